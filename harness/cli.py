@@ -1,0 +1,113 @@
+"""The ``harness`` command: parses, validates, calls the stepper, prints.
+
+Exit codes: 0 success, 2 bad input (one line on stderr naming file, key and what is allowed),
+1 a failure while running.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from harness import __version__
+from harness.errors import RunError, UserError
+
+
+def _print_summary(s, out_dir):
+    e = s["errors"]
+    lines = [
+        f"scenario {s['scenario']}  seed {s['seed']}  {s['duration_s']:.0f} s  IMU {s['imu_rate_hz']:g} Hz  "
+        f"filter {s['filter_model']}  ({s['wall_s']:.2f} s wall, {s['speed_x_realtime']:.0f}x real time)",
+        f"  position RMS  horiz {e['pos_rms_m']['horiz']:.3f} m   3D {e['pos_rms_m']['3d']:.3f} m   "
+        f"max 3D {e['pos_max_m']['3d']:.3f} m   final 3D {e['pos_final_m']['3d']:.3f} m",
+        f"  velocity RMS  3D {e['vel_rms_mps']['3d']:.4f} m/s",
+        f"  attitude RMS  roll {e['att_rms_deg']['roll']:.4f}  pitch {e['att_rms_deg']['pitch']:.4f}  "
+        f"yaw {e['att_rms_deg']['yaw']:.4f} deg",
+    ]
+    for o in s.get("outages", []):
+        lines.append(f"  outage {o['start_s']:g}-{o['end_s']:g} s: max horiz drift {o['horiz_drift_max_m']:.2f} m")
+    if "consistency" in s:
+        c = s["consistency"]
+        lines.append(f"  consistency   NEES {c['nees_mean']:.2f} (dof {c['nees_dof']})   "
+                     f"NIS {c['nis_mean']:.2f} (dof {c['nis_dof']})")
+    lines.append(f"  outputs in {out_dir}/")
+    print("\n".join(lines))
+
+
+def cmd_run(a):
+    from harness import config, stepper
+    from harness.outputs import writer
+    ov = config.parse_overrides(a.set)
+    sc, path = config.load(a.scenario, ov, duration_s=a.duration, seed=a.seed)
+    out = Path(a.out) if a.out else Path("runs") / sc.name
+    res = stepper.run(sc, path, quiet=a.quiet)
+    s = writer.write(res, out, plots=not a.no_plots)
+    if not a.quiet:
+        _print_summary(s, out)
+        if not a.no_plots:
+            print(f"  plots in {out / 'plots'}/")
+    return 0
+
+
+def cmd_validate(a):
+    from harness import config
+    for p in a.scenarios:
+        config.load(p)
+        print(f"{p}: ok")
+    return 0
+
+
+def cmd_check(a):
+    from harness import check
+    return check.main(a)
+
+
+def build_parser():
+    p = argparse.ArgumentParser(prog="harness", description="Flight co-simulation harness for inertial navigation.")
+    p.add_argument("--version", action="version", version=f"harness {__version__}")
+    sub = p.add_subparsers(dest="cmd", required=True)
+
+    r = sub.add_parser("run", help="run one scenario", description="Run one scenario and write its output folder.")
+    r.add_argument("scenario", nargs="?", default=None, help="scenario YAML (default: the bundled default)")
+    r.add_argument("--out", help="output folder (default runs/<scenario name>)")
+    r.add_argument("--seed", type=int, help="override the scenario's seed")
+    r.add_argument("--duration", type=float, help="override duration_s (seconds)")
+    r.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a key by dotted path (YAML value)")
+    r.add_argument("--mavlink", metavar="URL", help="stream MAVLink to this pymavlink URL")
+    r.add_argument("--realtime", type=float, metavar="X", help="pace at X times real time")
+    r.add_argument("--tlog", metavar="FILE", help="record the MAVLink stream to a tlog")
+    r.add_argument("--no-plots", action="store_true", help="skip the figures")
+    r.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
+    r.set_defaults(func=cmd_run)
+
+    v = sub.add_parser("validate", help="check scenario files without running them")
+    v.add_argument("scenarios", nargs="+")
+    v.set_defaults(func=cmd_validate)
+
+    c = sub.add_parser("check", help="CI replay: run every scenario and compare with golden summaries")
+    c.add_argument("folder", nargs="?", default="scenarios")
+    c.add_argument("--golden", default=None, help="golden folder (default tests/golden beside FOLDER)")
+    c.add_argument("--update", action="store_true", help="rewrite the golden files")
+    c.add_argument("--duration", type=float, help="shorten every scenario to this many seconds")
+    c.add_argument("--jobs", type=int, default=1, help="parallel processes")
+    c.set_defaults(func=cmd_check)
+    return p
+
+
+def main(argv=None):
+    a = build_parser().parse_args(argv)
+    if getattr(a, "mavlink", None) or getattr(a, "tlog", None):
+        print("harness: --mavlink/--tlog are not available yet in this version", file=sys.stderr)
+        return 2
+    try:
+        return a.func(a)
+    except UserError as e:
+        print(f"harness: {e}", file=sys.stderr)
+        return 2
+    except RunError as e:
+        print(f"harness: run failed: {e}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("harness: interrupted", file=sys.stderr)
+        return 130

@@ -1,0 +1,308 @@
+"""The scenario schema (pydantic, ``extra="forbid"``): loading, ``--set`` overrides, validation.
+
+Values carry datasheet units in their names (``bias_dph``, ``alt_m``, ``speed_kts``); the run
+converts them to SI once (``stepper.py``, ``sensors/``). Every validation problem becomes one
+``UserError`` line naming the file, the dotted key and what is allowed.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Annotated, Literal, Optional, Union
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from harness.errors import UserError
+
+DEFAULT_SCENARIO = Path(__file__).parent / "data" / "default.yaml"
+
+Vec3 = tuple[float, float, float]
+NonNeg = Annotated[float, Field(ge=0)]
+NonNegVec3 = tuple[NonNeg, NonNeg, NonNeg]
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", validate_default=True)
+
+
+# ---------------------------------------------------------------- manoeuvres
+class Hold(Strict):
+    """Straight and level at the heading and altitude held when it starts."""
+    type: Literal["hold"]
+    duration_s: Annotated[float, Field(gt=0)]
+
+
+class Turn(Strict):
+    """Turn to a heading at a bank angle, left or right, then roll out."""
+    type: Literal["turn"]
+    heading_deg: float
+    bank_deg: Annotated[float, Field(gt=0, le=60)] = 30.0
+    direction: Literal["left", "right", "shortest"] = "shortest"
+
+
+class Altitude(Strict):
+    """Climb or descend to an altitude at a rate, holding heading."""
+    type: Literal["climb", "descend"]
+    alt_m: float
+    rate_mps: Annotated[float, Field(gt=0, le=20)] = 3.0
+
+
+class STurns(Strict):
+    """S-turns: alternate banks of +/-bank_deg, each held for half_period_s, count full cycles."""
+    type: Literal["s_turns"]
+    bank_deg: Annotated[float, Field(gt=0, le=60)] = 20.0
+    half_period_s: Annotated[float, Field(gt=0)] = 15.0
+    count: Annotated[int, Field(ge=1)] = 2
+
+
+class RollDoublet(Strict):
+    """Roll doublet: bank to +bank_deg, then -bank_deg, each for half of duration_s, then level."""
+    type: Literal["roll_doublet"]
+    bank_deg: Annotated[float, Field(gt=0, le=75)] = 30.0
+    duration_s: Annotated[float, Field(gt=0)] = 6.0
+
+
+Manoeuvre = Annotated[Union[Hold, Turn, Altitude, STurns, RollDoublet], Field(discriminator="type")]
+
+
+# ---------------------------------------------------------------- truth
+class Initial(Strict):
+    lat_deg: Annotated[float, Field(ge=-89.9, le=89.9)] = 45.5
+    lon_deg: Annotated[float, Field(ge=-180, le=360)] = -73.6
+    alt_m: float = 1000.0
+    heading_deg: float = 90.0
+    speed_kts: Annotated[float, Field(ge=0)] = 100.0
+
+
+class Truth(Strict):
+    source: Literal["jsbsim", "static", "trajectory", "recorded"] = "jsbsim"
+    aircraft: str = "c172x"
+    script: Optional[str] = None
+    rate_hz: Annotated[float, Field(gt=0, le=2000)] = 200.0
+    file: Optional[str] = None
+    initial: Initial = Initial()
+    manoeuvres: list[Manoeuvre] = []
+    autopilot_hz: Annotated[float, Field(gt=0, le=1000)] = 50.0
+
+
+# ---------------------------------------------------------------- IMU
+class GyroTerms(Strict):
+    """Gyro triad error terms; None means "the grade's value"."""
+    bias_dph: Optional[Vec3] = None
+    noise_dph_rthz: Optional[NonNeg] = None
+    scale_factor_ppm: Optional[Vec3] = None
+
+
+class AccelTerms(Strict):
+    """Accelerometer triad error terms; None means "the grade's value"."""
+    bias_ug: Optional[Vec3] = None
+    noise_ug_rthz: Optional[NonNeg] = None
+    scale_factor_ppm: Optional[Vec3] = None
+
+
+GRADES = ("ideal", "navigation_ii", "navigation_i", "tactical", "commercial_mems",
+          "memsense_accelrate3d", "summit_65210a")
+
+
+class Imu(Strict):
+    grade: Literal[GRADES] = "tactical"  # type: ignore[valid-type]
+    rate_hz: Annotated[float, Field(gt=0, le=2000)] = 100.0
+    file: Optional[str] = None
+    gyro: GyroTerms = GyroTerms()
+    accel: AccelTerms = AccelTerms()
+
+
+# ---------------------------------------------------------------- GNSS
+class Outage(Strict):
+    start_s: Annotated[float, Field(ge=0)]
+    end_s: float
+
+    @model_validator(mode="after")
+    def _ordered(self):
+        if self.end_s <= self.start_s:
+            raise ValueError(f"end_s ({self.end_s}) must be after start_s ({self.start_s})")
+        return self
+
+
+class Gnss(Strict):
+    enabled: bool = True
+    rate_hz: Annotated[float, Field(gt=0, le=100)] = 1.0
+    outages: list[Outage] = []
+    pos_sigma_m: Annotated[tuple[NonNeg, NonNeg, NonNeg], Field()] = (1.5, 1.5, 3.0)
+    vel_sigma_mps: NonNegVec3 = (0.05, 0.05, 0.1)
+
+
+# ---------------------------------------------------------------- INS and filter
+class Ins(Strict):
+    compensation: Literal["none", "bias", "full"] = "none"
+    gravity_model: Literal["jsbsim_j2", "somigliana"] = "jsbsim_j2"
+
+
+class Filter(Strict):
+    model: Literal["none", "simplified9", "psi9", "psi15", "psi21"] = "psi15"
+    propagation_hz: Optional[Annotated[float, Field(gt=0)]] = None
+
+
+class Mavlink(Strict):
+    url: Optional[str] = None
+    truth: bool = False
+
+
+class Scenario(Strict):
+    name: str = "default"
+    seed: Annotated[int, Field(ge=0)] = 1
+    duration_s: Annotated[float, Field(gt=0)] = 600.0
+    truth: Truth = Truth()
+    imu: Imu = Imu()
+    gnss: Gnss = Gnss()
+    ins: Ins = Ins()
+    filter: Filter = Filter()
+    mavlink: Mavlink = Mavlink()
+
+    @field_validator("name")
+    @classmethod
+    def _name_is_a_folder_name(cls, v):
+        if not v or "/" in v or v in (".", ".."):
+            raise ValueError("must be a plain folder name (no '/')")
+        return v
+
+
+# ---------------------------------------------------------------- loading
+def _set_dotted(raw, dotted, value, source):
+    keys = dotted.split(".")
+    node = raw
+    for i, k in enumerate(keys[:-1]):
+        nxt = node[int(k)] if isinstance(node, list) else node.get(k)
+        if nxt is None:
+            nxt = {}
+            node[k] = nxt
+        elif not isinstance(nxt, (dict, list)):
+            raise UserError(f"{source}: --set {dotted}: '{'.'.join(keys[:i + 1])}' is not a section")
+        node = nxt
+    if isinstance(node, list):
+        node[int(keys[-1])] = value
+    else:
+        node[keys[-1]] = value
+
+
+def parse_overrides(pairs, source="command line"):
+    """``["imu.grade=tactical", ...]`` -> list of (dotted key, YAML-parsed value)."""
+    out = []
+    for p in pairs or []:
+        if "=" not in p:
+            raise UserError(f"{source}: --set {p!r}: expected KEY=VALUE (e.g. imu.grade=tactical)")
+        k, v = p.split("=", 1)
+        try:
+            out.append((k.strip(), yaml.safe_load(v)))
+        except yaml.YAMLError as e:
+            raise UserError(f"{source}: --set {k}: value is not YAML ({str(e).splitlines()[0]})") from None
+    return out
+
+
+def _format_error(path, err, model):
+    loc = ".".join(str(p) for p in err["loc"] if not str(p).startswith("function-"))
+    # drop discriminator tags that pydantic inserts for unions (e.g. 'turn')
+    parts = [str(p) for p in err["loc"]]
+    t = err["type"]
+    if t == "extra_forbidden":
+        allowed = _allowed_keys(model, err["loc"][:-1])
+        hint = f"; allowed: {', '.join(allowed)}" if allowed else ""
+        return f"{path}: {loc}: unknown key{hint}"
+    msg = err["msg"]
+    if t == "union_tag_invalid":
+        msg = msg.replace("Input tag", "manoeuvre type")
+    if msg.startswith("Value error, "):
+        msg = msg[len("Value error, "):]
+    return f"{path}: {loc or '(top level)'}: {msg}"
+
+
+def _allowed_keys(model, loc):
+    m = model
+    for p in loc:
+        if isinstance(p, int):
+            continue
+        f = getattr(m, "model_fields", {}).get(p)
+        if f is None:
+            # a union member named by its tag
+            for cls in (Hold, Turn, Altitude, STurns, RollDoublet):
+                if p in cls.model_fields["type"].annotation.__args__:
+                    m = cls
+                    break
+            continue
+        ann = f.annotation
+        for cand in _candidates(ann):
+            if isinstance(cand, type) and issubclass(cand, BaseModel):
+                m = cand
+                break
+    return list(getattr(m, "model_fields", {}).keys())
+
+
+def _candidates(ann):
+    args = getattr(ann, "__args__", None)
+    if not args:
+        return [ann]
+    out = []
+    for a in args:
+        out.extend(_candidates(a))
+    return out
+
+
+def load_raw(path):
+    """Read a scenario YAML file into a dict (UserError on a missing file or bad YAML)."""
+    p = Path(path)
+    if not p.is_file():
+        raise UserError(f"{path}: scenario file not found")
+    try:
+        raw = yaml.safe_load(p.read_text())
+    except yaml.YAMLError as e:
+        raise UserError(f"{path}: not valid YAML: {str(e).splitlines()[0]}") from None
+    if raw is None:
+        raw = {}
+    if not isinstance(raw, dict):
+        raise UserError(f"{path}: a scenario is a mapping of keys (name, truth, imu, ...)")
+    return raw
+
+
+def load(path=None, overrides=(), duration_s=None, seed=None):
+    """Load and validate a scenario; returns (Scenario, the scenario file's Path)."""
+    path = Path(path) if path is not None else DEFAULT_SCENARIO
+    raw = load_raw(path)
+    for k, v in overrides:
+        _set_dotted(raw, k, v, path)
+    if duration_s is not None:
+        raw["duration_s"] = duration_s
+    if seed is not None:
+        raw["seed"] = seed
+    try:
+        sc = Scenario.model_validate(raw)
+    except ValidationError as e:
+        raise UserError(_format_error(path, e.errors()[0], Scenario)) from None
+    check_consistency(sc, path)
+    return sc, path
+
+
+def check_consistency(sc, path):
+    """Cross-key checks pydantic cannot express field by field."""
+    ratio = sc.truth.rate_hz / sc.imu.rate_hz
+    if sc.truth.source == "jsbsim" and sc.truth.script is None or sc.truth.source == "static":
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise UserError(f"{path}: imu.rate_hz: {sc.imu.rate_hz:g} Hz must divide truth.rate_hz "
+                            f"({sc.truth.rate_hz:g} Hz); allowed: {_divisors(sc.truth.rate_hz)}")
+    if sc.gnss.enabled and not math.isclose(sc.imu.rate_hz / sc.gnss.rate_hz,
+                                            round(sc.imu.rate_hz / sc.gnss.rate_hz)):
+        raise UserError(f"{path}: gnss.rate_hz: {sc.gnss.rate_hz:g} Hz must divide imu.rate_hz "
+                        f"({sc.imu.rate_hz:g} Hz)")
+    if sc.truth.source in ("trajectory", "recorded"):
+        raise UserError(f"{path}: truth.source: '{sc.truth.source}' is not available yet; "
+                        "allowed: jsbsim, static")
+
+
+def _divisors(rate):
+    r = int(round(rate))
+    return ", ".join(str(d) for d in range(1, r + 1) if r % d == 0 and d >= 10) or "1"
+
+
+def dump_resolved(sc):
+    """The scenario as run, every default filled in, as YAML text."""
+    return yaml.safe_dump(sc.model_dump(mode="json"), sort_keys=False)

@@ -1,0 +1,1 @@
+"""Strapdown inertial navigation: Earth model and the NED mechanisation."""

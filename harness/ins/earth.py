@@ -1,0 +1,146 @@
+"""WGS-84 Earth: radii of curvature, rates and gravity, as numba kernels for the hot path.
+
+The default gravity model is the one JSBSim uses (``simulation/gravity-model`` = 1): J2
+gravitation plus the centrifugal term, with JSBSim's constants converted to SI. Somigliana
+normal gravity (Groves, eq. 2.134-2.139) is the alternative.
+
+Radii: Groves, "Principles of GNSS, Inertial, and Multisensor Integrated Navigation Systems",
+2nd ed., eq. 2.105-2.106 (R_N meridian, R_E transverse). Rates: eq. 5.44 and 5.38.
+"""
+import math
+
+import numpy as np
+from numba import njit
+
+from harness.units import FT_TO_M
+
+# JSBSim FGInertial constants (ft, ft^3/s^2) converted once.
+A = 20925646.32546 * FT_TO_M                 # semi-major axis, m (6378137.0)
+B = 20855486.5951 * FT_TO_M                  # semi-minor axis, m
+GM = 14.0764417572e15 * FT_TO_M ** 3         # m^3/s^2
+J2 = 1.08262982e-3
+OMEGA_IE = 7.292115e-5                       # Earth rotation rate, rad/s
+E2 = 1.0 - (B / A) ** 2                      # first eccentricity squared
+
+GRAVITY_J2 = 0        # JSBSim's model: J2 gravitation + centrifugal
+GRAVITY_SOMIGLIANA = 1
+GRAVITY_MODELS = {"jsbsim_j2": GRAVITY_J2, "somigliana": GRAVITY_SOMIGLIANA}
+
+
+@njit(cache=True, fastmath=False)
+def radii(lat):
+    """Meridian and transverse radii of curvature (m) at geodetic latitude ``lat`` (rad)."""
+    s = math.sin(lat)
+    d = 1.0 - E2 * s * s
+    r_e = A / math.sqrt(d)
+    r_n = A * (1.0 - E2) / (d * math.sqrt(d))
+    return r_n, r_e
+
+
+@njit(cache=True)
+def gravity_n(lat, h, model, out):
+    """Gravity (gravitation plus centrifugal) in local NED, m/s^2, written into ``out[3]``."""
+    s = math.sin(lat)
+    c = math.cos(lat)
+    if model == GRAVITY_SOMIGLIANA:
+        # Groves eq. 2.134 (Somigliana) with the free-air height correction eq. 2.139.
+        g0 = 9.7803253359 * (1.0 + 0.001931853 * s * s) / math.sqrt(1.0 - E2 * s * s)
+        f = 1.0 / 298.257223563
+        m = OMEGA_IE ** 2 * A * A * B / GM
+        out[0] = -8.08e-9 * h * math.sin(2.0 * lat)
+        out[1] = 0.0
+        out[2] = g0 * (1.0 - 2.0 / A * (1.0 + f + m - 2.0 * f * s * s) * h + 3.0 * h * h / (A * A))
+        return
+    r_n, r_e = radii(lat)
+    x = (r_e + h) * c                      # ECEF at longitude 0 (gravity is axisymmetric)
+    z = (r_e * (1.0 - E2) + h) * s
+    r2 = x * x + z * z
+    r = math.sqrt(r2)
+    sin_gc = z / r
+    pre = 1.5 * J2 * (A / r) ** 2
+    gm_r2 = GM / r2
+    gx = -gm_r2 * (1.0 + pre * (1.0 - 5.0 * sin_gc * sin_gc)) * x / r + OMEGA_IE * OMEGA_IE * x
+    gz = -gm_r2 * (1.0 + pre * (3.0 - 5.0 * sin_gc * sin_gc)) * z / r
+    out[0] = -s * gx + c * gz
+    out[1] = 0.0
+    out[2] = -c * gx - s * gz
+
+
+def gravity_n_py(lat, h, model=GRAVITY_J2):
+    """Gravity in NED (m/s^2) as a new array: for tests and set-up, not the hot path."""
+    out = np.zeros(3)
+    gravity_n(lat, h, model, out)
+    return out
+
+
+@njit(cache=True)
+def omega_ie_n(lat, out):
+    """Earth rate resolved in NED (rad/s) into ``out[3]``."""
+    out[0] = OMEGA_IE * math.cos(lat)
+    out[1] = 0.0
+    out[2] = -OMEGA_IE * math.sin(lat)
+
+
+@njit(cache=True)
+def omega_en_n(lat, h, vn, ve, out):
+    """Transport rate of NED with respect to the Earth, resolved in NED (rad/s), into ``out[3]``."""
+    r_n, r_e = radii(lat)
+    out[0] = ve / (r_e + h)
+    out[1] = -vn / (r_n + h)
+    out[2] = -ve * math.tan(lat) / (r_e + h)
+
+
+def geodetic_to_ecef(lat, lon, h):
+    """Geodetic (rad, rad, m; scalars or arrays) to ECEF (m), shape (..., 3)."""
+    lat = np.asarray(lat, float)
+    lon = np.asarray(lon, float)
+    h = np.asarray(h, float)
+    s = np.sin(lat)
+    r_e = A / np.sqrt(1.0 - E2 * s * s)
+    return np.stack([(r_e + h) * np.cos(lat) * np.cos(lon), (r_e + h) * np.cos(lat) * np.sin(lon),
+                     (r_e * (1.0 - E2) + h) * s], axis=-1)
+
+
+def ecef_to_geodetic(r_e):
+    """ECEF (m, shape (..., 3)) to geodetic lat, lon (rad), h (m), by Bowring's iteration."""
+    x, y, z = r_e[..., 0], r_e[..., 1], r_e[..., 2]
+    lon = np.arctan2(y, x)
+    p = np.hypot(x, y)
+    lat = np.arctan2(z, p * (1.0 - E2))
+    for _ in range(6):
+        s = np.sin(lat)
+        r_e_ = A / np.sqrt(1.0 - E2 * s * s)
+        h = p / np.cos(lat) - r_e_
+        lat = np.arctan2(z, p * (1.0 - E2 * r_e_ / (r_e_ + h)))
+    s = np.sin(lat)
+    r_e_ = A / np.sqrt(1.0 - E2 * s * s)
+    h = p / np.cos(lat) - r_e_
+    return lat, lon, h
+
+
+def C_e_n(lat, lon):
+    """Rotation ECEF -> NED at (lat, lon) rad, shape (..., 3, 3)."""
+    sl, cl = np.sin(lat), np.cos(lat)
+    so, co = np.sin(lon), np.cos(lon)
+    return np.stack([np.stack([-sl * co, -sl * so, cl], -1),
+                     np.stack([-so, co, np.zeros_like(so)], -1),
+                     np.stack([-cl * co, -cl * so, -sl], -1)], -2)
+
+
+def ned_error_m(lat, lon, h, lat_ref, lon_ref, h_ref):
+    """Position difference (lat, lon, h) minus reference, as north, east, down metres."""
+    r_n, r_e = _radii_vec(lat_ref)
+    dn = (lat - lat_ref) * (r_n + h_ref)
+    de = _wrap_pi(lon - lon_ref) * (r_e + h_ref) * np.cos(lat_ref)
+    dd = -(h - h_ref)
+    return np.stack([dn, de, dd], axis=-1)
+
+
+def _radii_vec(lat):
+    s = np.sin(lat)
+    d = 1.0 - E2 * s * s
+    return A * (1.0 - E2) / (d * np.sqrt(d)), A / np.sqrt(d)
+
+
+def _wrap_pi(a):
+    return (a + np.pi) % (2.0 * np.pi) - np.pi

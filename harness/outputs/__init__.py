@@ -1,0 +1,1 @@
+"""Outputs: CSV/JSON files, plots, and (later) the MAVLink stream."""

@@ -1,0 +1,149 @@
+"""The lockstep loop: the only place that knows the order of things.
+
+Per chunk of IMU epochs (one second of simulation time): truth steps, then the IMU turns them
+into increments, then the navigator (free INS or INS/GNSS filter) advances, then outputs. All
+arrays of the run are preallocated; the per-IMU-step work happens inside numba kernels.
+"""
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from harness import config
+from harness.errors import RunError, UserError
+from harness.ins import earth, mechanization
+from harness.sensors import imu as imu_model
+from harness.truth.record import T
+from harness.units import RAD_TO_DEG
+
+
+@dataclass
+class RunResult:
+    """Everything a run produced, in SI (radians), one row per IMU epoch."""
+    sc: config.Scenario
+    t: np.ndarray          # (K+1,)
+    truth: np.ndarray      # (K+1, 9) lat, lon, h, vN, vE, vD, roll, pitch, yaw
+    imu: np.ndarray        # (K+1, 6) measured rate (rad/s) and specific force (m/s^2)
+    nav: np.ndarray        # (K+1, 9)
+    sig: np.ndarray        # (K+1, 9) 1-sigma of N, E, D, vN, vE, vD, roll, pitch, yaw (NaN: none)
+    err: np.ndarray        # (K+1, 9) nav minus truth: N, E, D m, velocity, attitude rad
+    gnss: np.ndarray | None
+    wall_s: float
+    truth_desc: str
+
+
+def make_truth(sc, path):
+    if sc.truth.source == "static":
+        from harness.truth.static import StaticTruth
+        return StaticTruth(sc, path)
+    from harness.truth.jsbsim import JsbsimTruth
+    return JsbsimTruth(sc, path)
+
+
+def nav_errors(nav, truth):
+    """nav minus truth: NED metres, NED velocity, Euler-angle differences wrapped to +/-pi."""
+    err = np.empty_like(nav)
+    err[:, 0:3] = earth.ned_error_m(nav[:, 0], nav[:, 1], nav[:, 2], truth[:, 0], truth[:, 1], truth[:, 2])
+    err[:, 3:6] = nav[:, 3:6] - truth[:, 3:6]
+    err[:, 6:9] = (nav[:, 6:9] - truth[:, 6:9] + np.pi) % (2 * np.pi) - np.pi
+    return err
+
+
+def _nav_from_row(row):
+    C_b_n = Rotation.from_euler("ZYX", [row[T.YAW], row[T.PITCH], row[T.ROLL]]).as_matrix()
+    return mechanization.new_nav(row[T.LAT], row[T.LON], row[T.H], row[T.VEL], C_b_n)
+
+
+class Progress:
+    """A tqdm bar in simulation seconds with the speed as a multiple of real time."""
+
+    def __init__(self, total_s, quiet, label):
+        self.bar = None
+        if not quiet:
+            from tqdm import tqdm
+            self.bar = tqdm(total=round(total_s, 3), unit="sim-s", desc=label, file=sys.stderr,
+                            bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} sim-s "
+                                       "[{elapsed}<{remaining}, {postfix}]", leave=False)
+        self.t_wall0 = time.perf_counter()
+
+    def update(self, ds, t_sim):
+        if self.bar is not None:
+            el = max(time.perf_counter() - self.t_wall0, 1e-9)
+            self.bar.set_postfix_str(f"{t_sim / el:.0f}x real time", refresh=False)
+            self.bar.update(ds)
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.close()
+
+
+def run(sc, path, quiet=True):
+    """Run a validated scenario; returns a RunResult (no files written)."""
+    wall0 = time.perf_counter()
+    truth = make_truth(sc, path)
+    ratio = truth.rate_hz / sc.imu.rate_hz
+    n_per = int(round(ratio))
+    if abs(ratio - n_per) > 1e-6 * ratio or n_per < 1:
+        raise UserError(f"{path}: imu.rate_hz: {sc.imu.rate_hz:g} Hz must divide the truth rate "
+                        f"({truth.rate_hz:g} Hz from {'the script' if truth.script else 'truth.rate_hz'}); "
+                        f"allowed: {config._divisors(truth.rate_hz)}")
+    dt_truth = 1.0 / truth.rate_hz
+    dt_imu = n_per * dt_truth
+    K = int(np.floor(sc.duration_s / dt_imu + 1e-9))
+    t = np.arange(K + 1) * dt_imu
+    truth_nav = np.empty((K + 1, 9))
+    imu_out = np.empty((K + 1, 6))
+    nav_out = np.empty((K + 1, 9))
+    sig_out = np.full((K + 1, 9), np.nan)
+    gravity = earth.GRAVITY_MODELS[sc.ins.gravity_model]
+
+    last = truth.initial_row()[0]
+    truth_nav[0] = last[T.NAV9]
+    imu_out[0, 0:3], imu_out[0, 3:6] = last[T.W], last[T.F]
+    nav = _nav_from_row(last)
+    mechanization.write_nav_row(nav, nav_out, 0)
+
+    chunk = max(1, int(round(sc.imu.rate_hz)))
+    ideal = imu_model.IdealImu(n_per, dt_truth)
+    prog = Progress(K * dt_imu, quiet, sc.name)
+    k = 0
+    try:
+        while k < K:
+            c = min(chunk, K - k)
+            rows, ended = truth.advance(c * n_per)
+            allrows = np.vstack([last[None, :], rows])
+            c_eff = (allrows.shape[0] - 1) // n_per
+            if c_eff == 0:
+                break
+            dth, dv = ideal.increments(allrows[:c_eff * n_per + 1])
+            if not (np.isfinite(dth).all() and np.isfinite(dv).all()):
+                bad = k + 1 + int(np.argmax(~(np.isfinite(dth).all(1) & np.isfinite(dv).all(1))))
+                raise RunError(f"non-finite IMU sample at epoch {bad} (t = {bad * dt_imu:.3f} s)")
+            imu_out[k + 1:k + 1 + c_eff, 0:3] = dth / dt_imu
+            imu_out[k + 1:k + 1 + c_eff, 3:6] = dv / dt_imu
+            mechanization.run_free(nav, dth, dv, dt_imu, gravity, nav_out, k)
+            truth_nav[k + 1:k + 1 + c_eff] = allrows[n_per:c_eff * n_per + 1:n_per, T.NAV9]
+            last = allrows[c_eff * n_per]
+            k += c_eff
+            prog.update(c_eff * dt_imu, k * dt_imu)
+            if ended:
+                break
+    finally:
+        prog.close()
+    if k < K:
+        K = k
+        t, truth_nav, imu_out, nav_out, sig_out = t[:K + 1], truth_nav[:K + 1], imu_out[:K + 1], \
+            nav_out[:K + 1], sig_out[:K + 1]
+    nav_out[:, 6:9] = (nav_out[:, 6:9] + np.pi) % (2 * np.pi) - np.pi
+    truth_nav[:, 6:9] = (truth_nav[:, 6:9] + np.pi) % (2 * np.pi) - np.pi
+    if not np.isfinite(nav_out).all():
+        bad = int(np.argmax(~np.isfinite(nav_out).all(1)))
+        raise RunError(f"navigation solution became non-finite at t = {t[bad]:.3f} s")
+    err = nav_errors(nav_out, truth_nav)
+    return RunResult(sc=sc, t=t, truth=truth_nav, imu=imu_out, nav=nav_out, sig=sig_out, err=err, gnss=None,
+                     wall_s=time.perf_counter() - wall0, truth_desc=truth.info_record(sc.duration_s).description)

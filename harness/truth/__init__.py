@@ -1,0 +1,1 @@
+"""Where truth comes from. Every source yields the same columnar truth chunks (see ``record``)."""

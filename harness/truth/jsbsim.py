@@ -1,0 +1,256 @@
+"""Truth from JSBSim: the only module that imports jsbsim.
+
+Which properties are truth (measured, see ../shared/notes/jsbsim-truth.md): body rate w.r.t.
+inertial space ``velocities/pi|qi|ri-rad_sec``; specific force at the CG
+``forces/fb[xyz]-total-lbs / inertia/mass-slugs``; geodetic latitude, longitude and height
+above the ellipsoid; NED velocity; 3-2-1 Euler angles.
+
+JSBSim runs Propagate first in each frame: after ``run()`` the state at t_k and the rates and
+forces computed at that state sit side by side. The next ``run()`` integrates attitude with
+rectangular Euler on omega_k and velocity with Adams-Bashforth 2 on the inertial
+acceleration, so the specific force effectively applied over [t_k, t_k+1] is
+1.5 f_k - 0.5 f_{k-1}, with f_{k-1} rotated into b_k. ``advance`` returns that effective force
+resolved in the mid-step body axes (rotated by omega_k dt / 2), as a rate-integrating
+accelerometer would see it, in the F columns; the ideal IMU sums it (sensors/imu.py).
+"""
+from __future__ import annotations
+
+import math
+import os
+import re
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from harness.errors import RunError, UserError
+from harness.truth import aircraft as aircraft_db
+from harness.truth.autopilot import Autopilot, Guidance
+from harness.truth.record import T, TruthInfo
+from harness.units import DEG_TO_RAD, FT_TO_M, KTS_TO_MPS, LBF_TO_N, SLUG_TO_KG
+
+os.environ.setdefault("JSBSIM_DEBUG", "0")
+import jsbsim  # noqa: E402
+
+READ = ["position/lat-geod-rad", "position/long-gc-rad", "position/geod-alt-ft",
+        "velocities/v-north-fps", "velocities/v-east-fps", "velocities/v-down-fps",
+        "attitude/phi-rad", "attitude/theta-rad", "attitude/psi-rad",
+        "velocities/pi-rad_sec", "velocities/qi-rad_sec", "velocities/ri-rad_sec",
+        "forces/fbx-total-lbs", "forces/fby-total-lbs", "forces/fbz-total-lbs",
+        "inertia/mass-slugs", "simulation/sim-time-sec"]
+_SCALE = np.array([1.0, 1.0, FT_TO_M, FT_TO_M, FT_TO_M, FT_TO_M, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0])
+LBS_PER_SLUG_TO_MPS2 = LBF_TO_N / SLUG_TO_KG
+
+
+class _Quiet(jsbsim.FGLogger):
+    """A logger that drops every JSBSim message."""
+
+    def set_level(self, *a): pass
+    def file_location(self, *a): pass
+    def message(self, *a): pass
+    def format(self, *a): pass
+    def flush(self, *a): pass
+
+
+_QUIET = _Quiet()
+
+
+def root_dir():
+    return Path(jsbsim.get_default_root_dir())
+
+
+def new_fdm(model_dir=None):
+    """A silent FGFDMExec writing nothing into the working directory."""
+    jsbsim.set_logger(_QUIET)
+    fdm = jsbsim.FGFDMExec(str(root_dir()))
+    fdm.set_debug_level(0)
+    fdm.set_output_path(tempfile.gettempdir())
+    fdm.disable_output()
+    if model_dir is not None:
+        fdm.set_aircraft_path(str(model_dir))
+    return fdm
+
+
+def resolve_script(script, scenario_dir):
+    """A script path relative to the scenario file, else one bundled with jsbsim."""
+    cands = [Path(script)] if Path(script).is_absolute() else \
+        [Path(scenario_dir) / script, root_dir() / script, root_dir() / "scripts" / script]
+    for c in cands:
+        if c.is_file():
+            return c.resolve()
+    return None
+
+
+def _script_trims(path):
+    text = Path(path).read_text(errors="replace")
+    return re.search(r"do_simple_trim|simulation/do_trim", text) is not None
+
+
+class JsbsimTruth:
+    """Flies a scenario in JSBSim; ``initial_row()`` then ``advance(n)`` give truth rows."""
+
+    def __init__(self, sc, scenario_path):
+        self.sc = sc
+        tr = sc.truth
+        sdir = Path(scenario_path).parent
+        self.guidance = self.autopilot = None
+        self.ap_every = 1
+        if tr.script is not None:
+            spath = resolve_script(tr.script, sdir)
+            if spath is None:
+                raise UserError(f"{scenario_path}: truth.script: file not found: {tr.script!r} "
+                                f"(looked beside the scenario and in jsbsim's scripts/)")
+            self.fdm = new_fdm()
+            try:
+                ok = self.fdm.load_script(str(spath))
+            except Exception as e:  # JSBSim raises BaseException subclasses on bad XML
+                raise UserError(f"{scenario_path}: truth.script: {spath.name} does not load: {e}") from None
+            if not ok:
+                raise UserError(f"{scenario_path}: truth.script: {spath.name} does not load as a JSBSim script")
+            self.fdm.run_ic()
+            dt = self.fdm.get_delta_t()
+            self.rate_hz = 1.0 / dt
+            self.aircraft = self.fdm.get_aircraft().get_aircraft_name() if hasattr(self.fdm, "get_aircraft") else "?"
+            if _script_trims(spath):
+                for _ in range(int(60.0 / dt)):
+                    if self.fdm["simulation/trim-completed"] >= 1:
+                        break
+                    if not self.fdm.run():
+                        break
+                else:
+                    raise RunError(f"{spath.name}: trim did not complete within 60 s of script time")
+            self.t0 = self.fdm["simulation/sim-time-sec"]
+            self.script = spath
+            self.description = f"JSBSim script {spath.name}"
+        else:
+            info = aircraft_db.find(tr.aircraft, root_dir(), sdir)
+            if info is None:
+                names = aircraft_db.bundled_aircraft(root_dir())
+                raise UserError(f"{scenario_path}: truth.aircraft: unknown aircraft {tr.aircraft!r}; allowed: "
+                                f"{', '.join(names)} (or a JSBSim folder in aircraft/)")
+            self.info = info
+            self.fdm = new_fdm(info.model_dir)
+            if not self.fdm.load_model(tr.aircraft):
+                raise UserError(f"{scenario_path}: truth.aircraft: JSBSim could not load {tr.aircraft!r}")
+            self.rate_hz = tr.rate_hz
+            self.fdm.set_dt(1.0 / tr.rate_hz)
+            ini = tr.initial
+            f = self.fdm
+            f["ic/lat-geod-deg"] = ini.lat_deg
+            f["ic/long-gc-deg"] = ini.lon_deg
+            f["ic/psi-true-deg"] = ini.heading_deg
+            f["ic/vc-kts"] = ini.speed_kts
+            f["ic/gamma-deg"] = 0.0
+            # ic/geod-alt-ft does not take; h-sl-ft does, so correct it to the ellipsoidal height
+            h_sl_ft = ini.alt_m / FT_TO_M
+            for _ in range(2):
+                f["ic/h-sl-ft"] = h_sl_ft
+                f.run_ic()
+                h_sl_ft += ini.alt_m / FT_TO_M - f["position/geod-alt-ft"]
+            f["propulsion/set-running"] = -1
+            try:
+                f["simulation/do_simple_trim"] = 1
+            except Exception as e:  # jsbsim.TrimFailureError
+                raise UserError(f"{scenario_path}: truth.initial: {tr.aircraft} does not trim at "
+                                f"{ini.alt_m:g} m, {ini.speed_kts:g} kts ({type(e).__name__})") from None
+            self.t0 = f["simulation/sim-time-sec"]
+            self.aircraft = tr.aircraft
+            self.script = None
+            g = info.gains
+            self.ap_every = max(1, int(round(tr.rate_hz / tr.autopilot_hz)))
+            self.guidance = Guidance(tr.manoeuvres, g, f["attitude/psi-rad"], f["position/geod-alt-ft"] * FT_TO_M)
+            self.autopilot = Autopilot(g, self.ap_every / tr.rate_hz, f["attitude/theta-rad"],
+                                       f["fcs/elevator-cmd-norm"], f["fcs/throttle-cmd-norm"],
+                                       f["velocities/vc-kts"] * KTS_TO_MPS)
+            self.description = f"JSBSim {tr.aircraft}, {len(tr.manoeuvres)} manoeuvres"
+        pm = self.fdm.get_property_manager()
+        self._nodes = [pm.get_node(n, False) for n in READ]
+        self._get = [n.get_double_value for n in self._nodes]
+        ap = ["fcs/aileron-cmd-norm", "fcs/elevator-cmd-norm", "fcs/rudder-cmd-norm", "fcs/throttle-cmd-norm",
+              "velocities/vc-kts"]
+        self._ap_nodes = [pm.get_node(n, False) for n in ap]
+        self._step = 0
+        self._prev = None           # previous raw row (omega, f) for the AB2 effective force
+        self.dt = 1.0 / self.rate_hz
+
+    def info_record(self, duration_s):
+        return TruthInfo(rate_hz=self.rate_hz, duration_s=duration_s, aircraft=self.aircraft,
+                         description=self.description)
+
+    def _read(self, out, i):
+        g = self._get
+        out[i, 0] = g[16]() - self.t0
+        for j in range(15):
+            out[i, 1 + j] = g[j]()
+        out[i, 16] = g[15]()
+
+    def _raw_block(self, n, first=False):
+        raw = np.empty((n, T.N + 1))       # +1: mass
+        run = self.fdm.run
+        read = self._read
+        ap_every = self.ap_every
+        for i in range(n):
+            if not first:
+                if self.guidance is not None and self._step % ap_every == 0:
+                    self._fly()
+                if not run():
+                    return raw[:i], True
+                self._step += 1
+            read(raw, i)
+        return raw, False
+
+    def _fly(self):
+        g = self._get
+        phi, theta, psi = g[6](), g[7](), g[8]()
+        alt = g[2]() * FT_TO_M
+        t = g[16]() - self.t0
+        bank_cmd, climb_cmd, _ = self.guidance.update(t, psi, alt, phi)
+        n = self._ap_nodes
+        ail, elev, rud, thr = self.autopilot.update(bank_cmd, climb_cmd, phi, theta, g[9](), g[10](), g[11](),
+                                                    -g[5]() * FT_TO_M, n[4].get_double_value() * KTS_TO_MPS)
+        n[0].set_double_value(ail)
+        n[1].set_double_value(elev)
+        n[2].set_double_value(rud)
+        n[3].set_double_value(thr)
+
+    def _convert(self, raw):
+        out = raw[:, :T.N].copy()
+        out[:, 1:13] *= _SCALE
+        out[:, T.F] = raw[:, 13:16] / raw[:, 16:17] * LBS_PER_SLUG_TO_MPS2
+        if not np.all(np.isfinite(out)) or np.any(out[:, T.H] < -500.0):
+            bad = np.argmax(~np.all(np.isfinite(out), axis=1) | (out[:, T.H] < -500.0))
+            raise RunError(f"JSBSim truth left the envelope at t = {out[bad, T.T]:.2f} s "
+                           f"(height {out[bad, T.H]:.0f} m)")
+        # effective specific force over [t_k, t_k+1]: AB2 on the inertial acceleration
+        f = out[:, T.F].copy()
+        w = out[:, T.W]
+        prev_f = np.empty_like(f)
+        prev_w = np.empty_like(w)
+        if self._prev is None:
+            prev_f[0], prev_w[0] = f[0], 0.0
+        else:
+            prev_w[0], prev_f[0] = self._prev
+        prev_f[1:], prev_w[1:] = f[:-1], w[:-1]
+        rot = np.cross(prev_w * self.dt, prev_f)         # f_{k-1} resolved in b_k: f - (w dt) x f
+        f_eff = 1.5 * f - 0.5 * (prev_f - rot)          # resolved in b_k
+        # a rate-integrating sensor sees it in the body axes of mid-interval, b_k+1/2
+        out[:, T.F] = f_eff - np.cross(0.5 * w * self.dt, f_eff)
+        # rectangular Euler on the quaternion, then normalisation, turns the body by
+        # 2 atan(|w| dt / 2) about w in one step: give the rate that turns it by exactly that
+        wn = np.linalg.norm(w, axis=1)
+        x = wn * self.dt
+        scale = np.ones_like(wn)
+        big = x > 1e-9
+        scale[big] = 2.0 * np.arctan(0.5 * x[big]) / x[big]
+        out[:, T.W] = w * scale[:, None]
+        self._prev = (w[-1].copy(), f[-1].copy())
+        return out
+
+    def initial_row(self):
+        raw, _ = self._raw_block(1, first=True)
+        return self._convert(raw)
+
+    def advance(self, n):
+        """The next ``n`` truth rows (fewer, with ``ended`` True, when a script ends)."""
+        raw, ended = self._raw_block(n)
+        return self._convert(raw), ended
