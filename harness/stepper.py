@@ -88,7 +88,7 @@ def run(sc, path, quiet=True):
     truth = make_truth(sc, path)
     ratio = truth.rate_hz / sc.imu.rate_hz
     n_per = int(round(ratio))
-    if abs(ratio - n_per) > 1e-6 * ratio or n_per < 1:
+    if abs(ratio - n_per) > 1e-3 * ratio or n_per < 1:   # scripts give dt = 0.008333 s
         raise UserError(f"{path}: imu.rate_hz: {sc.imu.rate_hz:g} Hz must divide the truth rate "
                         f"({truth.rate_hz:g} Hz from {'the script' if truth.script else 'truth.rate_hz'}); "
                         f"allowed: {config._divisors(truth.rate_hz)}")

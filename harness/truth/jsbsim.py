@@ -167,7 +167,7 @@ class JsbsimTruth:
         self._nodes = [pm.get_node(n, False) for n in READ]
         self._get = [n.get_double_value for n in self._nodes]
         ap = ["fcs/aileron-cmd-norm", "fcs/elevator-cmd-norm", "fcs/rudder-cmd-norm", "fcs/throttle-cmd-norm",
-              "velocities/vc-kts"]
+              "velocities/vc-kts", "position/h-agl-ft"]
         self._ap_nodes = [pm.get_node(n, False) for n in ap]
         self._step = 0
         self._prev = None           # previous raw row (omega, f) for the AB2 effective force
@@ -204,6 +204,8 @@ class JsbsimTruth:
         phi, theta, psi = g[6](), g[7](), g[8]()
         alt = g[2]() * FT_TO_M
         t = g[16]() - self.t0
+        if self._ap_nodes[5].get_double_value() < 5.0:     # CG within 5 ft of the terrain
+            raise RunError(f"the aircraft hit the ground at t = {t:.2f} s (flight plan below terrain?)")
         bank_cmd, climb_cmd, _ = self.guidance.update(t, psi, alt, phi)
         n = self._ap_nodes
         ail, elev, rud, thr = self.autopilot.update(bank_cmd, climb_cmd, phi, theta, g[9](), g[10](), g[11](),
@@ -214,6 +216,8 @@ class JsbsimTruth:
         n[3].set_double_value(thr)
 
     def _convert(self, raw):
+        if raw.shape[0] == 0:
+            return np.empty((0, T.N))
         out = raw[:, :T.N].copy()
         out[:, 1:13] *= _SCALE
         out[:, T.F] = raw[:, 13:16] / raw[:, 16:17] * LBS_PER_SLUG_TO_MPS2

@@ -1,0 +1,148 @@
+"""The spine: JSBSim truth -> ideal IMU -> strapdown INS closes on truth; inputs and outputs."""
+import json
+import math
+
+import numpy as np
+import pytest
+
+from harness import config, stepper
+from harness.ins import earth
+from harness.truth.jsbsim import JsbsimTruth
+from harness.truth.record import T
+from conftest import ROOT, harness
+
+FREE_IDEAL = [("imu.grade", "ideal"), ("filter.model", "none"), ("gnss.enabled", False)]
+
+
+def _closure(overrides, duration=None):
+    sc, p = config.load(ROOT / "scenarios" / "default.yaml", FREE_IDEAL + overrides, duration_s=duration)
+    r = stepper.run(sc, p)
+    return (float(np.linalg.norm(r.err[:, 0:3], axis=1).max()),
+            float(np.degrees(np.abs(r.err[:, 6:9]).max())), r)
+
+
+def test_free_ins_on_ideal_imu_closes_on_default_flight():
+    # GIVEN the default 10-minute flight, an ideal IMU, no GNSS, no filter
+    # WHEN the INS navigates it from the true initial state
+    pos_max, att_max, r = _closure([])
+    # THEN it stays on JSBSim's path
+    assert r.t[-1] == pytest.approx(600.0)
+    assert pos_max < 0.5, pos_max
+    assert att_max < 0.01, att_max
+
+
+@pytest.mark.parametrize("script,rate", [("c1723.xml", 120), ("737_cruise.xml", 120), ("ball.xml", 100)])
+def test_free_ins_closes_on_bundled_scripts(script, rate):
+    # GIVEN a bundled JSBSim script replayed as it is (three aircraft: c172x, 737, ball)
+    pos_max, att_max, r = _closure([("truth.script", script), ("imu.rate_hz", rate)], duration=300)
+    assert r.t[-1] > 60
+    assert pos_max < 0.5, pos_max
+    assert att_max < 0.01, att_max
+
+
+def _fly(manoeuvres, seconds):
+    sc, p = config.load(ROOT / "scenarios" / "default.yaml", [("truth.manoeuvres", manoeuvres)])
+    tr = JsbsimTruth(sc, p)
+    tr.initial_row()
+    rows, _ = tr.advance(int(seconds * tr.rate_hz))
+    return rows
+
+
+def test_specific_force_equals_gravity_in_level_flight():
+    rows = _fly([{"type": "hold", "duration_s": 100}], 20)
+    f = np.linalg.norm(rows[:, T.F], axis=1)
+    g = np.array([np.linalg.norm(earth.gravity_n_py(la, h)) for la, h in zip(rows[:, T.LAT], rows[:, T.H])])
+    # straight and level: the accelerometers carry the aircraft's weight only
+    assert np.mean(f / g) == pytest.approx(1.0, rel=1e-3)
+
+
+def test_specific_force_in_level_turn_is_g_over_cos_bank():
+    rows = _fly([{"type": "turn", "heading_deg": 89, "bank_deg": 30, "direction": "right"}], 40)
+    steady = rows[int(20 * 200):]                   # well after roll-in
+    bank = np.abs(steady[:, T.ROLL])
+    assert np.all(np.abs(np.degrees(bank) - 30.0) < 3.0)
+    f = np.linalg.norm(steady[:, T.F], axis=1)
+    g = np.array([np.linalg.norm(earth.gravity_n_py(la, h)) for la, h in zip(steady[:, T.LAT], steady[:, T.H])])
+    assert np.mean(f / (g / np.cos(bank))) == pytest.approx(1.0, rel=5e-3)
+
+
+def test_static_bench_reads_earth_rate_and_minus_gravity():
+    sc, p = config.load(ROOT / "scenarios" / "default.yaml",
+                        FREE_IDEAL + [("truth.source", "static"), ("truth.initial.heading_deg", 30.0)], duration_s=60)
+    r = stepper.run(sc, p)
+    w = np.linalg.norm(r.imu[:, 0:3], axis=1)
+    f = np.linalg.norm(r.imu[:, 3:6], axis=1)
+    g = np.linalg.norm(earth.gravity_n_py(math.radians(45.5), 1000.0))
+    np.testing.assert_allclose(w, earth.OMEGA_IE, rtol=1e-9)
+    np.testing.assert_allclose(f, g, rtol=1e-9)
+    # resolved in NED the gyro reads omega_ie_n and the accelerometer -g_n
+    lat = math.radians(45.5)
+    C_b_n = np.array([[math.cos(math.radians(30)), -math.sin(math.radians(30)), 0],
+                      [math.sin(math.radians(30)), math.cos(math.radians(30)), 0], [0, 0, 1]])
+    np.testing.assert_allclose(C_b_n @ r.imu[-1, 0:3],
+                               [earth.OMEGA_IE * math.cos(lat), 0, -earth.OMEGA_IE * math.sin(lat)], atol=1e-15)
+    np.testing.assert_allclose(C_b_n @ r.imu[-1, 3:6], -earth.gravity_n_py(lat, 1000.0), rtol=1e-9, atol=1e-12)
+    # and the INS sitting on it stays put
+    assert np.abs(r.err[:, 0:3]).max() < 1e-6
+
+
+def test_same_scenario_and_seed_give_byte_identical_files(tmp_path):
+    for d in ("a", "b"):
+        p = harness("run", "--duration", "30", "--no-plots", "--quiet", "--out", str(tmp_path / d))
+        assert p.returncode == 0, p.stderr
+    for name in ("truth.csv", "imu.csv", "nav.csv", "errors.csv", "gnss.csv", "scenario.resolved.yaml"):
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
+    s = json.loads((tmp_path / "a" / "summary.json").read_text())
+    assert s["duration_s"] == pytest.approx(30.0)
+
+
+BAD = [
+    ("unknown: 1\n", "unknown", "unknown key"),
+    ("seed: soon\n", "seed", "integer"),
+    ("truth: {aircraft: nosuchplane}\n", "truth.aircraft", "allowed: "),
+    ("truth: {script: missing_script.xml}\n", "truth.script", "not found"),
+    ("imu: {rate_hz: 70}\n", "imu.rate_hz", "allowed: "),
+    ("imu: {grade: superb}\n", "imu.grade", "ideal"),
+    ("gnss: {outages: [{start_s: 100, end_s: 50}]}\n", "gnss.outages.0", "after"),
+    ("truth: {manoeuvres: [{type: loop}]}\n", "truth.manoeuvres.0", "hold"),
+]
+
+
+@pytest.mark.parametrize("text,key,allowed", BAD)
+def test_bad_input_exits_2_with_one_line(tmp_path, text, key, allowed):
+    f = tmp_path / "bad.yaml"
+    f.write_text("name: bad\n" + text)
+    p = harness("run", str(f), "--duration", "5", "--no-plots", "--quiet", "--out", str(tmp_path / "out"))
+    assert p.returncode == 2
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1, p.stderr
+    assert str(f) in lines[0] and key in lines[0] and allowed in lines[0], lines[0]
+    assert "Traceback" not in p.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_validate_accepts_shipped_and_rejects_bad(tmp_path):
+    assert harness("validate", "scenarios/default.yaml").returncode == 0
+    f = tmp_path / "bad.yaml"
+    f.write_text("imu: {rate_hz: -1}\n")
+    p = harness("validate", str(f))
+    assert p.returncode == 2 and "imu.rate_hz" in p.stderr
+
+
+def test_failed_run_leaves_existing_output_folder_untouched(tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "summary.json").write_text("{\"old\": true}")
+    # a flight plan that flies the aircraft into the ground fails while running (exit 1)
+    f = tmp_path / "crash.yaml"
+    f.write_text("name: crash\ntruth:\n  manoeuvres: [{type: descend, alt_m: -3000, rate_mps: 20}]\n"
+                 "filter: {model: none}\n")
+    p = harness("run", str(f), "--duration", "400", "--no-plots", "--quiet", "--out", str(out))
+    assert p.returncode == 1, p.stderr
+    assert (out / "summary.json").read_text() == "{\"old\": true}"
+    assert [x.name for x in tmp_path.iterdir() if x.name.startswith(".out")] == []
+
+
+def test_set_overrides_by_dotted_path(tmp_path):
+    sc, _ = config.load(None, config.parse_overrides(["imu.grade=ideal", "gnss.outages=[]", "truth.initial.alt_m=500"]))
+    assert sc.imu.grade == "ideal" and sc.gnss.outages == [] and sc.truth.initial.alt_m == 500
