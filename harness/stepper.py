@@ -18,6 +18,8 @@ from harness import config
 from harness.errors import RunError, UserError
 from harness.ins import earth, mechanization
 from harness.sensors import imu as imu_model
+from harness.sensors.gnss import GnssPv
+from harness.filter.navfilter import NavFilter
 from harness.truth.record import T
 from harness.units import RAD_TO_DEG
 
@@ -35,6 +37,7 @@ class RunResult:
     gnss: np.ndarray | None
     wall_s: float
     truth_desc: str
+    extra: dict             # filter figures for summary.json (consistency, updates, timing)
 
 
 def make_truth(sc, path):
@@ -105,7 +108,16 @@ def run(sc, path, quiet=True):
     last = truth.initial_row()[0]
     truth_nav[0] = last[T.NAV9]
     imu_out[0, 0:3], imu_out[0, 3:6] = last[T.W], last[T.F]
-    nav = _nav_from_row(last)
+    errs = imu_model.ImuErrors(sc.imu, 1.0 / dt_imu, np.random.default_rng([sc.seed, 1]))
+    gnss_every = int(round(sc.gnss.rate_hz and (1.0 / dt_imu) / sc.gnss.rate_hz)) if sc.gnss.enabled else 0
+    gnss_model = GnssPv(sc.gnss, np.random.default_rng([sc.seed, 2])) if sc.gnss.enabled else None
+    gnss_rows = np.full((K // gnss_every if gnss_every else 0, 8), np.nan)
+    nav_filter = None
+    if sc.filter.model != "none":
+        nav_filter = NavFilter(sc, errs, last, dt_imu, K, np.random.default_rng([sc.seed, 3]))
+        nav = nav_filter.nav
+    else:
+        nav = _nav_from_row(last)
     mechanization.write_nav_row(nav, nav_out, 0)
 
     chunk = max(1, int(round(sc.imu.rate_hz)))
@@ -124,10 +136,24 @@ def run(sc, path, quiet=True):
             if not (np.isfinite(dth).all() and np.isfinite(dv).all()):
                 bad = k + 1 + int(np.argmax(~(np.isfinite(dth).all(1) & np.isfinite(dv).all(1))))
                 raise RunError(f"non-finite IMU sample at epoch {bad} (t = {bad * dt_imu:.3f} s)")
+            dth, dv = errs.apply(dth, dv)
             imu_out[k + 1:k + 1 + c_eff, 0:3] = dth / dt_imu
             imu_out[k + 1:k + 1 + c_eff, 3:6] = dv / dt_imu
-            mechanization.run_free(nav, dth, dv, dt_imu, gravity, nav_out, k)
+            dth, dv = errs.compensate(sc.ins.compensation, dth, dv)
             truth_nav[k + 1:k + 1 + c_eff] = allrows[n_per:c_eff * n_per + 1:n_per, T.NAV9]
+            gidx = np.full(c_eff, -1, np.int64)
+            if gnss_model is not None:
+                for j in range(c_eff):
+                    e = k + 1 + j
+                    if e % gnss_every == 0 and e // gnss_every - 1 < gnss_rows.shape[0]:
+                        m = e // gnss_every - 1
+                        gnss_rows[m, 0] = t[e]
+                        gnss_rows[m, 1:] = gnss_model.measure(t[e], truth_nav[e])
+                        gidx[j] = m
+            if nav_filter is None:
+                mechanization.run_free(nav, dth, dv, dt_imu, gravity, nav_out, k)
+            else:
+                nav_filter.run(dth, dv, gidx, gnss_rows, nav_out, k)
             last = allrows[c_eff * n_per]
             k += c_eff
             prog.update(c_eff * dt_imu, k * dt_imu)
@@ -139,11 +165,22 @@ def run(sc, path, quiet=True):
         K = k
         t, truth_nav, imu_out, nav_out, sig_out = t[:K + 1], truth_nav[:K + 1], imu_out[:K + 1], \
             nav_out[:K + 1], sig_out[:K + 1]
+        gnss_rows = gnss_rows[:K // gnss_every] if gnss_every else gnss_rows
     nav_out[:, 6:9] = (nav_out[:, 6:9] + np.pi) % (2 * np.pi) - np.pi
     truth_nav[:, 6:9] = (truth_nav[:, 6:9] + np.pi) % (2 * np.pi) - np.pi
     if not np.isfinite(nav_out).all():
         bad = int(np.argmax(~np.isfinite(nav_out).all(1)))
         raise RunError(f"navigation solution became non-finite at t = {t[bad]:.3f} s")
     err = nav_errors(nav_out, truth_nav)
-    return RunResult(sc=sc, t=t, truth=truth_nav, imu=imu_out, nav=nav_out, sig=sig_out, err=err, gnss=None,
-                     wall_s=time.perf_counter() - wall0, truth_desc=truth.info_record(sc.duration_s).description)
+    extra = {}
+    if nav_filter is not None:
+        sig_out, extra = nav_filter.finish(K, t, truth_nav, nav_out, err, gnss_rows)
+    gn = None
+    if gnss_model is not None:
+        gr = gnss_rows[~np.isnan(gnss_rows[:, 0])]
+        gn = gr[:, [0, 1, 2, 3, 4, 5, 6, 7]].copy()
+        gn[gn[:, 1] < 0.5, 2:] = np.nan
+        gn[:, 2:4] *= RAD_TO_DEG
+    return RunResult(sc=sc, t=t, truth=truth_nav, imu=imu_out, nav=nav_out, sig=sig_out, err=err, gnss=gn,
+                     wall_s=time.perf_counter() - wall0, truth_desc=truth.info_record(sc.duration_s).description,
+                     extra=extra)

@@ -34,6 +34,7 @@ def summary_dict(res):
         "errors": summary.error_block(res.err),
         "outages": summary.outage_block(res.t, res.err, sc.gnss.outages if sc.gnss.enabled else []),
     }
+    s.update(res.extra)
     return s
 
 

@@ -52,3 +52,69 @@ class IdealImu:
         dtheta = phi - np.cross(prev, phi) / 12.0
         self.phi_prev = phi[-1].copy()
         return dtheta, dv
+
+
+# ---------------------------------------------------------------- error model
+from harness.sensors.grades import GRADES  # noqa: E402
+from harness.units import DPH_TO_RADPS, PPM, UG_TO_MPS2  # noqa: E402
+
+BIAS_SIGNS = np.array([1.0, -1.0, 1.0])   # fixed biases: the grade's value with this sign pattern
+
+
+class ImuErrors:
+    """Deterministic and random IMU errors (SI) resolved from the grade and the scenario terms."""
+
+    def __init__(self, imu_cfg, rate_hz, rng):
+        g = GRADES[imu_cfg.grade]
+        gy, ac = imu_cfg.gyro, imu_cfg.accel
+        self.bg = np.asarray(gy.bias_dph if gy.bias_dph is not None else g.gyro_bias_dph * BIAS_SIGNS) * DPH_TO_RADPS
+        self.ba = np.asarray(ac.bias_ug if ac.bias_ug is not None else g.accel_bias_ug * BIAS_SIGNS) * UG_TO_MPS2
+        self.sg = np.asarray(gy.scale_factor_ppm if gy.scale_factor_ppm is not None else (g.gyro_sf_ppm,) * 3) * PPM
+        self.sa = np.asarray(ac.scale_factor_ppm if ac.scale_factor_ppm is not None else (g.accel_sf_ppm,) * 3) * PPM
+        self.ng = np.asarray((gy.noise_dph_rthz,) * 3 if gy.noise_dph_rthz is not None else g.gyro_noise_dph_rthz,
+                             float) * DPH_TO_RADPS
+        self.na = np.asarray((ac.noise_ug_rthz,) * 3 if ac.noise_ug_rthz is not None else g.accel_noise_ug_rthz,
+                             float) * UG_TO_MPS2
+        self.gm_sigma_g = g.gm_fraction * np.abs(self.bg)
+        self.gm_sigma_a = g.gm_fraction * np.abs(self.ba)
+        self.gm_tau = g.gm_tau_s
+        self.dt = 1.0 / rate_hz
+        self.rng = rng
+        self.gm_g = rng.standard_normal(3) * self.gm_sigma_g
+        self.gm_a = rng.standard_normal(3) * self.gm_sigma_a
+        self.ideal = imu_cfg.grade == "ideal" and not any(
+            np.any(x) for x in (self.bg, self.ba, self.sg, self.sa, self.ng, self.na))
+
+    def _gm(self, state, sigma, k):
+        phi = np.exp(-self.dt / self.gm_tau)
+        q = sigma * np.sqrt(1.0 - phi * phi)
+        w = self.rng.standard_normal((k, 3)) * q
+        out = np.empty((k, 3))
+        x = state.copy()
+        for i in range(k):          # k is one chunk (~100 epochs): a short loop over vectors
+            x = phi * x + w[i]
+            out[i] = x
+        return out, x
+
+    def apply(self, dtheta, dv):
+        """Measured increments from ideal ones (new arrays): scale factor, bias, GM, white noise."""
+        if self.ideal:
+            return dtheta, dv
+        k = dtheta.shape[0]
+        dt = self.dt
+        gg, self.gm_g = self._gm(self.gm_g, self.gm_sigma_g, k)
+        ga, self.gm_a = self._gm(self.gm_a, self.gm_sigma_a, k)
+        dth = dtheta * (1.0 + self.sg) + (self.bg + gg) * dt + self.rng.standard_normal((k, 3)) * self.ng * np.sqrt(dt)
+        dvm = dv * (1.0 + self.sa) + (self.ba + ga) * dt + self.rng.standard_normal((k, 3)) * self.na * np.sqrt(dt)
+        return dth, dvm
+
+    def compensate(self, mode, dtheta, dv):
+        """Remove the deterministic errors before the INS (ins.compensation)."""
+        if mode == "none" or self.ideal:
+            return dtheta, dv
+        dth = dtheta - self.bg * self.dt
+        dvm = dv - self.ba * self.dt
+        if mode == "full":
+            dth = dth / (1.0 + self.sg)
+            dvm = dvm / (1.0 + self.sa)
+        return dth, dvm

@@ -1,0 +1,1 @@
+"""The loosely coupled INS/GNSS error-state Kalman filter."""

@@ -1,0 +1,222 @@
+"""Closed-loop error-state EKF over the strapdown INS, as one numba kernel per chunk.
+
+Dynamic models (Li & Landry; Savage, Strapdown Analytics II; Groves ch. 14):
+- ``psi9``, eq. 3: psi' = -omega_in x psi - C_b_n dw;  dv' = C_b_n df + f_n x psi + dg
+  - (2 omega_ie + omega_en) x dv;  dr' = dv - omega_en x dr  (f_n x psi: our psi sign, see
+  states.py; the paper writes -f x psi with the opposite sign of psi);
+- ``simplified9``, eq. 4-6: psi' = -C_b_n dw; dv' = C_b_n df + f_n x psi; dr' = dv;
+- ``psi15``: psi9 plus gyro and accelerometer biases as first-order Gauss-Markov states
+  (dw = bg, df = ba); ``psi21``: plus scale factors (dw += diag(omega_b) sg, df += diag(f_b) sa).
+Phi = I + F T + (F T)^2 / 2 over the propagation interval T; Qd = (Phi G Qc G^T + G Qc G^T Phi^T) T / 2.
+Updates: GNSS position and velocity, Joseph form, chi-square gate on the NIS.
+"""
+import math
+
+import numpy as np
+from numba import njit
+
+from harness.ins.earth import gravity_n, radii, OMEGA_IE
+from harness.ins.mechanization import step, write_nav_row, W_N
+
+
+@njit(cache=True)
+def _skew_into(F, r, c, x, y, z, s):
+    F[r, c + 1] += -s * z; F[r, c + 2] += s * y
+    F[r + 1, c] += s * z; F[r + 1, c + 2] += -s * x
+    F[r + 2, c] += -s * y; F[r + 2, c + 1] += s * x
+
+
+@njit(cache=True)
+def build_F(F, model, nav, f_b, w_b, tau_g, tau_a, gravity_model, w):
+    """Continuous-time error dynamics F (nx, nx) at the current navigation state."""
+    F[:, :] = 0.0
+    lat, h, vn, ve, vd = nav[0], nav[2], nav[3], nav[4], nav[5]
+    C = nav[6:15]
+    fn = C[0] * f_b[0] + C[1] * f_b[1] + C[2] * f_b[2]
+    fe = C[3] * f_b[0] + C[4] * f_b[1] + C[5] * f_b[2]
+    fd = C[6] * f_b[0] + C[7] * f_b[1] + C[8] * f_b[2]
+    r_n, r_e = radii(lat)
+    wie0, wie2 = OMEGA_IE * math.cos(lat), -OMEGA_IE * math.sin(lat)
+    wen0, wen1, wen2 = ve / (r_e + h), -vn / (r_n + h), -ve * math.tan(lat) / (r_e + h)
+    for i in range(3):
+        F[i, 3 + i] = 1.0                       # dr' = dv
+    _skew_into(F, 3, 6, fn, fe, fd, 1.0)        # dv' += f_n x psi
+    if model != 0:
+        _skew_into(F, 0, 0, wen0, wen1, wen2, -1.0)              # - omega_en x dr
+        _skew_into(F, 3, 3, 2 * wie0 + wen0, wen1, 2 * wie2 + wen2, -1.0)
+        _skew_into(F, 6, 6, wie0 + wen0, wen1, wie2 + wen2, -1.0)
+        gravity_n(lat, h, gravity_model, w[0:3])
+        g = w[2]
+        rr = math.sqrt(r_n * r_e) + h
+        F[3, 0] += -g / rr
+        F[4, 1] += -g / rr
+        F[5, 2] += 2.0 * g / rr
+    if model >= 2:
+        for i in range(3):
+            for j in range(3):
+                F[6 + i, 9 + j] = -C[3 * i + j]
+                F[3 + i, 12 + j] = C[3 * i + j]
+            F[9 + i, 9 + i] = -1.0 / tau_g
+            F[12 + i, 12 + i] = -1.0 / tau_a
+    if model >= 3:
+        for i in range(3):
+            for j in range(3):
+                F[6 + i, 15 + j] = -C[3 * i + j] * w_b[j]
+                F[3 + i, 18 + j] = C[3 * i + j] * f_b[j]
+
+
+@njit(cache=True)
+def _propagate(P, F, Phi, GQG, nav, nx, model, T, qc, tmp):
+    """P <- Phi P Phi^T + Qd with G Qc G^T built from the noise densities ``qc``."""
+    C = nav[6:15]
+    for i in range(nx):
+        for j in range(nx):
+            Phi[i, j] = F[i, j] * T
+    # Phi = I + FT + (FT)^2/2
+    tmp[:nx, :nx] = Phi[:nx, :nx] @ Phi[:nx, :nx]
+    for i in range(nx):
+        for j in range(nx):
+            Phi[i, j] += 0.5 * tmp[i, j]
+        Phi[i, i] += 1.0
+    GQG[:, :] = 0.0
+    # gyro white noise drives psi through -C, accel white noise drives dv through C:
+    # C diag(q) C^T for each block
+    for blk, q0 in ((6, 0), (3, 3)):
+        for i in range(3):
+            for j in range(3):
+                s = 0.0
+                for k in range(3):
+                    s += C[3 * i + k] * qc[q0 + k] * C[3 * j + k]
+                GQG[blk + i, blk + j] = s
+    if model >= 2:
+        for i in range(3):
+            GQG[9 + i, 9 + i] = qc[6 + i]
+            GQG[12 + i, 12 + i] = qc[9 + i]
+    if model >= 3:
+        for i in range(6):
+            GQG[15 + i, 15 + i] = qc[12 + i]
+    PhiN = Phi[:nx, :nx]
+    Pn = P[:nx, :nx]
+    tmp[:nx, :nx] = PhiN @ Pn @ PhiN.T
+    Q = PhiN @ GQG[:nx, :nx]
+    for i in range(nx):
+        for j in range(nx):
+            P[i, j] = tmp[i, j] + 0.5 * (Q[i, j] + Q[j, i]) * T
+    for i in range(nx):
+        for j in range(i + 1, nx):
+            m = 0.5 * (P[i, j] + P[j, i])
+            P[i, j] = m
+            P[j, i] = m
+
+
+@njit(cache=True)
+def _update(P, nav, xb, nx, model, meas, R, gate, stats, nis_out, m_idx):
+    """GNSS position+velocity update with feedback; returns True when accepted."""
+    lat, lon, h = nav[0], nav[1], nav[2]
+    r_n, r_e = radii(lat)
+    z = np.empty(6)
+    z[0] = (lat - meas[1]) * (r_n + h)
+    z[1] = ((lon - meas[2] + math.pi) % (2 * math.pi) - math.pi) * (r_e + h) * math.cos(lat)
+    z[2] = -(h - meas[3])
+    z[3] = nav[3] - meas[4]
+    z[4] = nav[4] - meas[5]
+    z[5] = nav[5] - meas[6]
+    # H = [I6 0]: S = P[:6,:6] + R
+    S = P[:6, :6].copy()
+    for i in range(6):
+        S[i, i] += R[i]
+    Sinv = np.linalg.inv(S)
+    nis = 0.0
+    for i in range(6):
+        for j in range(6):
+            nis += z[i] * Sinv[i, j] * z[j]
+    nis_out[m_idx] = nis
+    if nis > gate:
+        stats[2] += 1.0
+        return False
+    stats[0] += nis
+    stats[1] += 1.0
+    K = P[:nx, :6] @ Sinv
+    x = K @ z
+    # Joseph form: P = (I - K H) P (I - K H)^T + K R K^T
+    IKH = np.eye(nx)
+    IKH[:, :6] -= K
+    Pn = IKH @ P[:nx, :nx] @ IKH.T
+    for i in range(nx):
+        for j in range(nx):
+            s = 0.0
+            for k in range(6):
+                s += K[i, k] * R[k] * K[j, k]
+            Pn[i, j] += s
+    for i in range(nx):
+        for j in range(nx):
+            P[i, j] = 0.5 * (Pn[i, j] + Pn[j, i])
+    # feedback: position, velocity, attitude (phi = psi + dtheta), sensor errors
+    nav[0] = lat - x[0] / (r_n + h)
+    nav[1] = lon - x[1] / ((r_e + h) * math.cos(lat))
+    nav[2] = h + x[2]
+    nav[3] -= x[3]; nav[4] -= x[4]; nav[5] -= x[5]
+    px = x[6] + x[1] / (r_e + h)
+    py = x[7] - x[0] / (r_n + h)
+    pz = x[8] - x[1] * math.tan(lat) / (r_e + h)
+    C = nav[6:15].copy()
+    # C_true = (I + [phi x]) C_est, then re-orthonormalise by one Gram-Schmidt-like step
+    for j in range(3):
+        c0, c1, c2 = C[j], C[3 + j], C[6 + j]
+        nav[6 + j] = c0 - pz * c1 + py * c2
+        nav[9 + j] = c1 + pz * c0 - px * c2
+        nav[12 + j] = c2 - py * c0 + px * c1
+    for i in range(3):
+        nrm = math.sqrt(nav[6 + 3 * i] ** 2 + nav[7 + 3 * i] ** 2 + nav[8 + 3 * i] ** 2)
+        for j in range(3):
+            nav[6 + 3 * i + j] /= nrm
+    if model >= 2:
+        for i in range(6):
+            xb[i] += x[9 + i]
+    if model >= 3:
+        for i in range(6):
+            xb[6 + i] += x[15 + i]
+    return True
+
+
+@njit(cache=True)
+def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau_g, tau_a, qc,
+              gnss_idx, gnss, R, gate, out_nav, out_P9, k0, stats, nis_out, acc):
+    """Navigate K IMU intervals with the filter; rows k0+1.. of out_nav/out_P9 get the results.
+
+    xb: (12,) estimated gyro bias, accel bias, gyro and accel scale factor, removed from the
+    increments before the INS. gnss_idx[k] >= 0 marks a GNSS fix (row of ``gnss``) at the end
+    of interval k. acc: (8,) running sums of f_b, w_b and the step count for F.
+    """
+    w = np.zeros(W_N)
+    F = np.zeros((nx, nx))
+    Phi = np.zeros((nx, nx))
+    GQG = np.zeros((nx, nx))
+    tmp = np.zeros((nx, nx))
+    th = np.empty(3)
+    u = np.empty(3)
+    fb = np.empty(3)
+    wb = np.empty(3)
+    for k in range(dth.shape[0]):
+        for i in range(3):
+            th[i] = (dth[k, i] - xb[i] * dt) / (1.0 + xb[6 + i])
+            u[i] = (dv[k, i] - xb[3 + i] * dt) / (1.0 + xb[9 + i])
+            acc[i] += u[i]
+            acc[3 + i] += th[i]
+        acc[6] += 1.0
+        step(nav, th, u, dt, gravity_model, w)
+        if acc[6] >= prop_every:
+            T = acc[6] * dt
+            for i in range(3):
+                fb[i] = acc[i] / T
+                wb[i] = acc[3 + i] / T
+            build_F(F, model, nav, fb, wb, tau_g, tau_a, gravity_model, w)
+            _propagate(P, F, Phi, GQG, nav, nx, model, T, qc, tmp)
+            acc[:] = 0.0
+        m = gnss_idx[k]
+        if m >= 0 and gnss[m, 0] > 0.5:
+            _update(P, nav, xb, nx, model, gnss[m], R, gate, stats, nis_out, m)
+        write_nav_row(nav, out_nav, k0 + k + 1)
+        for i in range(9):
+            for j in range(9):
+                out_P9[k0 + k + 1, i, j] = P[i, j]
