@@ -1,0 +1,21 @@
+# What the harness adds to JSBSim's bundled c172x (the JSBSim model itself comes from the jsbsim
+# package; put a c172x.xml here to fly your own model instead).
+#
+# Lever arms from the CG, body axes (forward, right, down), metres. The IMU sits at the CG and
+# the antenna on the cabin roof is not modelled yet: the GNSS model currently reports the CG, so
+# both are zero until the sensor models apply lever arms.
+imu_lever_arm_m: [0.0, 0.0, 0.0]
+gnss_lever_arm_m: [0.0, 0.0, 0.0]
+# Python-side autopilot gains (SI, radians; see harness/truth/aircraft.py for every key).
+autopilot:
+  roll_kp: 2.0
+  roll_ki: 0.3
+  roll_kd: 0.4
+  pitch_kp: 3.0
+  pitch_kd: 0.8
+  pitch_ki: 0.5
+  climb_kp: 0.03
+  climb_ki: 0.01
+  alt_kp: 0.15
+  heading_kp: 1.2
+  max_bank_deg: 30.0

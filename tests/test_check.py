@@ -1,0 +1,65 @@
+"""`harness check`: CI replay against golden summaries can pass, fail, and report failures."""
+import json
+import shutil
+
+from conftest import ROOT, harness
+
+
+def test_shipped_scenarios_hold_and_a_perturbed_golden_fails(tmp_path):
+    # GIVEN a copy of the committed golden folder
+    gold = tmp_path / "golden"
+    shutil.copytree(ROOT / "tests" / "golden", gold)
+    # WHEN every shipped scenario is replayed (this is the CI replay of every flight script)
+    p = harness("check", "scenarios", "--golden", str(gold), "--jobs", "2")
+    assert p.returncode == 0, p.stdout[-3000:] + p.stderr
+    assert "all 4 scenarios hold" in p.stdout
+    # AND one figure is moved beyond its tolerance
+    g = json.loads((gold / "default.json").read_text())
+    fig = g["figures"]["errors.pos_rms_m.horiz"]
+    fig["value"] = fig["value"] * (1 + 3 * fig["rel_tol"]) + 3 * fig["abs_tol"]
+    (gold / "default.json").write_text(json.dumps(g))
+    only = tmp_path / "scen"
+    only.mkdir()
+    shutil.copy(ROOT / "scenarios" / "default.yaml", only / "default.yaml")
+    p = harness("check", str(only), "--golden", str(gold))
+    # THEN the check fails naming the scenario and the figure
+    assert p.returncode == 1
+    bad = [line for line in p.stdout.splitlines() if "REGRESSION" in line]
+    assert len(bad) == 1 and bad[0].startswith("default") and "errors.pos_rms_m.horiz" in bad[0], p.stdout
+    # AND restored, it passes again
+    shutil.copy(ROOT / "tests" / "golden" / "default.json", gold / "default.json")
+    assert harness("check", str(only), "--golden", str(gold)).returncode == 0
+
+
+def test_results_do_not_depend_on_jobs(tmp_path):
+    for jobs in ("1", "2"):
+        p = harness("check", "scenarios/scripts", "--golden", str(tmp_path / jobs), "--update",
+                    "--duration", "40", "--jobs", jobs)
+        assert p.returncode == 0, p.stdout + p.stderr
+    names = sorted(x.name for x in (tmp_path / "1").iterdir())
+    assert names == ["script-737_cruise.json", "script-ball.json", "script-c1723.json"]
+    for n in names:
+        assert (tmp_path / "1" / n).read_bytes() == (tmp_path / "2" / n).read_bytes(), n
+
+
+def test_failing_run_and_malformed_golden_are_reported_by_name(tmp_path):
+    scen = tmp_path / "scen"
+    scen.mkdir()
+    (scen / "crash.yaml").write_text("name: crash\nduration_s: 200\ntruth:\n"
+                                     "  manoeuvres: [{type: descend, alt_m: -3000, rate_mps: 20}]\n")
+    (scen / "bench.yaml").write_text("name: bench\nduration_s: 20\ntruth: {source: static}\n")
+    (scen / "fine.yaml").write_text("name: fine\nduration_s: 20\ntruth: {source: static}\n")
+    gold = tmp_path / "golden"
+    assert harness("check", str(scen), "--golden", str(gold), "--update").returncode == 1   # crash fails
+    assert (gold / "bench.json").exists() and (gold / "fine.json").exists()
+    (gold / "bench.json").write_text("{not json")
+    p = harness("check", str(scen), "--golden", str(gold))
+    assert p.returncode == 1
+    out = p.stdout
+    assert any(line.startswith("crash") and "FAILED" in line and "ground" in line for line in out.splitlines()), out
+    assert any(line.startswith("bench") and "malformed golden" in line for line in out.splitlines()), out
+    assert any(line.startswith("fine") and line.rstrip().endswith("ok") for line in out.splitlines()), out
+    # a scenario without a golden file is new, not silently passed
+    (gold / "fine.json").unlink()
+    p = harness("check", str(scen), "--golden", str(gold))
+    assert p.returncode == 1 and "NEW: no golden file" in p.stdout
