@@ -202,8 +202,6 @@ def parse_overrides(pairs, source="command line"):
 
 def _format_error(path, err, model):
     loc = ".".join(str(p) for p in err["loc"] if not str(p).startswith("function-"))
-    # drop discriminator tags that pydantic inserts for unions (e.g. 'turn')
-    parts = [str(p) for p in err["loc"]]
     t = err["type"]
     if t == "extra_forbidden":
         allowed = _allowed_keys(model, err["loc"][:-1])
@@ -285,7 +283,7 @@ def load(path=None, overrides=(), duration_s=None, seed=None):
 def check_consistency(sc, path):
     """Cross-key checks pydantic cannot express field by field."""
     ratio = sc.truth.rate_hz / sc.imu.rate_hz
-    if sc.truth.source == "jsbsim" and sc.truth.script is None or sc.truth.source == "static":
+    if (sc.truth.source == "jsbsim" and sc.truth.script is None) or sc.truth.source == "static":
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
             raise UserError(f"{path}: imu.rate_hz: {sc.imu.rate_hz:g} Hz must divide truth.rate_hz "
                             f"({sc.truth.rate_hz:g} Hz); allowed: {_divisors(sc.truth.rate_hz)}")

@@ -73,7 +73,7 @@ def _propagate(P, F, Phi, GQG, nav, nx, model, T, qc, tmp):
         for j in range(nx):
             Phi[i, j] = F[i, j] * T
     # Phi = I + FT + (FT)^2/2
-    tmp[:nx, :nx] = Phi[:nx, :nx] @ Phi[:nx, :nx]
+    tmp[:, :] = Phi @ Phi
     for i in range(nx):
         for j in range(nx):
             Phi[i, j] += 0.5 * tmp[i, j]
@@ -95,10 +95,9 @@ def _propagate(P, F, Phi, GQG, nav, nx, model, T, qc, tmp):
     if model >= 3:
         for i in range(6):
             GQG[15 + i, 15 + i] = qc[12 + i]
-    PhiN = Phi[:nx, :nx]
-    Pn = P[:nx, :nx]
-    tmp[:nx, :nx] = PhiN @ Pn @ PhiN.T
-    Q = PhiN @ GQG[:nx, :nx]
+    PhiT = np.ascontiguousarray(Phi.T)
+    tmp[:, :] = Phi @ P @ PhiT
+    Q = Phi @ GQG
     for i in range(nx):
         for j in range(nx):
             P[i, j] = tmp[i, j] + 0.5 * (Q[i, j] + Q[j, i]) * T
@@ -136,12 +135,12 @@ def _update(P, nav, xb, nx, model, meas, R, gate, stats, nis_out, m_idx):
         return False
     stats[0] += nis
     stats[1] += 1.0
-    K = P[:nx, :6] @ Sinv
+    K = np.ascontiguousarray(P[:, :6]) @ Sinv
     x = K @ z
     # Joseph form: P = (I - K H) P (I - K H)^T + K R K^T
     IKH = np.eye(nx)
     IKH[:, :6] -= K
-    Pn = IKH @ P[:nx, :nx] @ IKH.T
+    Pn = IKH @ P @ np.ascontiguousarray(IKH.T)
     for i in range(nx):
         for j in range(nx):
             s = 0.0

@@ -5,8 +5,7 @@ gravitation plus the centrifugal term, with JSBSim's constants converted to SI. 
 normal gravity (Groves, eq. 2.134-2.139) is the alternative.
 
 Radii: Groves, "Principles of GNSS, Inertial, and Multisensor Integrated Navigation Systems",
-2nd ed., eq. 2.105-2.106 (R_N meridian, R_E transverse). Rates: eq. 5.44 and 5.38.
-"""
+2nd ed., eq. 2.105-2.106 (R_N meridian, R_E transverse). """
 import math
 
 import numpy as np
@@ -71,60 +70,6 @@ def gravity_n_py(lat, h, model=GRAVITY_J2):
     out = np.zeros(3)
     gravity_n(lat, h, model, out)
     return out
-
-
-@njit(cache=True)
-def omega_ie_n(lat, out):
-    """Earth rate resolved in NED (rad/s) into ``out[3]``."""
-    out[0] = OMEGA_IE * math.cos(lat)
-    out[1] = 0.0
-    out[2] = -OMEGA_IE * math.sin(lat)
-
-
-@njit(cache=True)
-def omega_en_n(lat, h, vn, ve, out):
-    """Transport rate of NED with respect to the Earth, resolved in NED (rad/s), into ``out[3]``."""
-    r_n, r_e = radii(lat)
-    out[0] = ve / (r_e + h)
-    out[1] = -vn / (r_n + h)
-    out[2] = -ve * math.tan(lat) / (r_e + h)
-
-
-def geodetic_to_ecef(lat, lon, h):
-    """Geodetic (rad, rad, m; scalars or arrays) to ECEF (m), shape (..., 3)."""
-    lat = np.asarray(lat, float)
-    lon = np.asarray(lon, float)
-    h = np.asarray(h, float)
-    s = np.sin(lat)
-    r_e = A / np.sqrt(1.0 - E2 * s * s)
-    return np.stack([(r_e + h) * np.cos(lat) * np.cos(lon), (r_e + h) * np.cos(lat) * np.sin(lon),
-                     (r_e * (1.0 - E2) + h) * s], axis=-1)
-
-
-def ecef_to_geodetic(r_e):
-    """ECEF (m, shape (..., 3)) to geodetic lat, lon (rad), h (m), by Bowring's iteration."""
-    x, y, z = r_e[..., 0], r_e[..., 1], r_e[..., 2]
-    lon = np.arctan2(y, x)
-    p = np.hypot(x, y)
-    lat = np.arctan2(z, p * (1.0 - E2))
-    for _ in range(6):
-        s = np.sin(lat)
-        r_e_ = A / np.sqrt(1.0 - E2 * s * s)
-        h = p / np.cos(lat) - r_e_
-        lat = np.arctan2(z, p * (1.0 - E2 * r_e_ / (r_e_ + h)))
-    s = np.sin(lat)
-    r_e_ = A / np.sqrt(1.0 - E2 * s * s)
-    h = p / np.cos(lat) - r_e_
-    return lat, lon, h
-
-
-def C_e_n(lat, lon):
-    """Rotation ECEF -> NED at (lat, lon) rad, shape (..., 3, 3)."""
-    sl, cl = np.sin(lat), np.cos(lat)
-    so, co = np.sin(lon), np.cos(lon)
-    return np.stack([np.stack([-sl * co, -sl * so, cl], -1),
-                     np.stack([-so, co, np.zeros_like(so)], -1),
-                     np.stack([-cl * co, -cl * so, -sl], -1)], -2)
 
 
 def ned_error_m(lat, lon, h, lat_ref, lon_ref, h_ref):

@@ -15,7 +15,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from harness.sensors.grades import GRADES
 from harness.truth.record import T
+from harness.units import DPH_TO_RADPS, PPM, UG_TO_MPS2
 
 
 class IdealImu:
@@ -55,8 +57,6 @@ class IdealImu:
 
 
 # ---------------------------------------------------------------- error model
-from harness.sensors.grades import GRADES  # noqa: E402
-from harness.units import DPH_TO_RADPS, PPM, UG_TO_MPS2  # noqa: E402
 
 BIAS_SIGNS = np.array([1.0, -1.0, 1.0])   # fixed biases: the grade's value with this sign pattern
 

@@ -7,7 +7,6 @@ the interval, see truth/jsbsim.py).
 """
 from dataclasses import dataclass
 
-import numpy as np
 
 
 class T:
@@ -30,7 +29,3 @@ class TruthInfo:
     duration_s: float        # how long it will run (may be shorter than asked for a script)
     aircraft: str
     description: str
-
-
-def empty_chunk(n):
-    return np.empty((n, T.N))
