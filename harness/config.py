@@ -291,6 +291,11 @@ def check_consistency(sc, path):
                                             round(sc.imu.rate_hz / sc.gnss.rate_hz)):
         raise UserError(f"{path}: gnss.rate_hz: {sc.gnss.rate_hz:g} Hz must divide imu.rate_hz "
                         f"({sc.imu.rate_hz:g} Hz)")
+    if sc.mavlink.url is not None:
+        raise UserError(f"{path}: mavlink.url: MAVLink streaming is not available yet; allowed: null")
+    for key, val in (("truth.file", sc.truth.file), ("imu.file", sc.imu.file)):
+        if val is not None and sc.truth.source in ("jsbsim", "static"):
+            raise UserError(f"{path}: {key}: only used with truth.source trajectory or recorded; allowed: null")
     if sc.truth.source in ("trajectory", "recorded"):
         raise UserError(f"{path}: truth.source: '{sc.truth.source}' is not available yet; "
                         "allowed: jsbsim, static")
