@@ -15,8 +15,6 @@ from __future__ import annotations
 import json
 import math
 import multiprocessing as mp
-import sys
-import traceback
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 

@@ -6,7 +6,6 @@ Exit codes: 0 success, 2 bad input (one line on stderr naming file, key and what
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 

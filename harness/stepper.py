@@ -9,7 +9,6 @@ from __future__ import annotations
 import sys
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -178,7 +177,7 @@ def run(sc, path, quiet=True):
     gn = None
     if gnss_model is not None:
         gr = gnss_rows[~np.isnan(gnss_rows[:, 0])]
-        gn = gr[:, [0, 1, 2, 3, 4, 5, 6, 7]].copy()
+        gn = gr.copy()
         gn[gn[:, 1] < 0.5, 2:] = np.nan
         gn[:, 2:4] *= RAD_TO_DEG
     return RunResult(sc=sc, t=t, truth=truth_nav, imu=imu_out, nav=nav_out, sig=sig_out, err=err, gnss=gn,

@@ -30,7 +30,7 @@ def _skew_into(F, r, c, x, y, z, s):
 def build_F(F, model, nav, f_b, w_b, tau_g, tau_a, gravity_model, w):
     """Continuous-time error dynamics F (nx, nx) at the current navigation state."""
     F[:, :] = 0.0
-    lat, h, vn, ve, vd = nav[0], nav[2], nav[3], nav[4], nav[5]
+    lat, h, vn, ve = nav[0], nav[2], nav[3], nav[4]
     C = nav[6:15]
     fn = C[0] * f_b[0] + C[1] * f_b[1] + C[2] * f_b[2]
     fe = C[3] * f_b[0] + C[4] * f_b[1] + C[5] * f_b[2]

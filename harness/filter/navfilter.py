@@ -9,7 +9,7 @@ from scipy.spatial.transform import Rotation
 from scipy.stats import chi2
 
 from harness.filter import ekf
-from harness.filter.states import MODELS, Idx
+from harness.filter.states import MODELS
 from harness.ins import earth, mechanization
 from harness.truth.record import T
 from harness.units import DEG_TO_RAD
@@ -40,7 +40,7 @@ class NavFilter:
         self.P = np.diag(diag)
         # the INS starts from truth plus an error drawn from the same P0 (position, velocity, attitude)
         e0 = rng.standard_normal(9) * np.sqrt(diag[:9])
-        r_n, r_e = earth._radii_vec(row0[T.LAT])
+        r_n, r_e = earth.radii_vec(row0[T.LAT])
         C_true = Rotation.from_euler("ZYX", [row0[T.YAW], row0[T.PITCH], row0[T.ROLL]]).as_matrix()
         C_est = Rotation.from_rotvec(-e0[6:9]).as_matrix() @ C_true     # (I - [psi]) C_true
         self.nav = mechanization.new_nav(row0[T.LAT] + e0[0] / (r_n + row0[T.H]),
@@ -89,7 +89,6 @@ class NavFilter:
         Patt = np.einsum("kij,kjl,kml->kim", J, P9[:, 6:9, 6:9], J)
         sig[:, 6:9] = np.sqrt(np.maximum(np.einsum("kii->ki", Patt), 0.0))
         nees = np.einsum("ki,ki->k", e[1:], np.linalg.solve(P9[1:], e[1:, :, None])[:, :, 0])
-        nis = self.nis[~np.isnan(self.nis)]
         used = int(self.stats[1])
         extra = {
             "consistency": {"nees_mean": float(np.mean(nees)), "nees_dof": 9,
@@ -99,5 +98,4 @@ class NavFilter:
             "estimated_bias": {"gyro_dph": (self.xb[0:3] / (DEG_TO_RAD / 3600)).tolist(),
                                "accel_ug": (self.xb[3:6] / 9.80665e-6).tolist()},
         }
-        self.nees_series = nees
         return sig, extra

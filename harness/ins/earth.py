@@ -74,14 +74,15 @@ def gravity_n_py(lat, h, model=GRAVITY_J2):
 
 def ned_error_m(lat, lon, h, lat_ref, lon_ref, h_ref):
     """Position difference (lat, lon, h) minus reference, as north, east, down metres."""
-    r_n, r_e = _radii_vec(lat_ref)
+    r_n, r_e = radii_vec(lat_ref)
     dn = (lat - lat_ref) * (r_n + h_ref)
     de = _wrap_pi(lon - lon_ref) * (r_e + h_ref) * np.cos(lat_ref)
     dd = -(h - h_ref)
     return np.stack([dn, de, dd], axis=-1)
 
 
-def _radii_vec(lat):
+def radii_vec(lat):
+    """Meridian and transverse radii (m) for arrays of latitude (rad): the numpy twin of ``radii``."""
     s = np.sin(lat)
     d = 1.0 - E2 * s * s
     return A * (1.0 - E2) / (d * np.sqrt(d)), A / np.sqrt(d)

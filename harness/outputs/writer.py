@@ -1,7 +1,6 @@
 """Writes a run folder as ../shared/interface.md fixes it (atomically)."""
 from __future__ import annotations
 
-from pathlib import Path
 
 import numpy as np
 

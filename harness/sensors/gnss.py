@@ -20,7 +20,7 @@ class GnssPv:
         """One fix: (valid, lat, lon, h, vN, vE, vD) in rad, m, m/s."""
         dp = self.rng.standard_normal(3) * self.sig_pos
         dvel = self.rng.standard_normal(3) * self.sig_vel
-        r_n, r_e = earth._radii_vec(truth9[0])
+        r_n, r_e = earth.radii_vec(truth9[0])
         lat = truth9[0] + dp[0] / (r_n + truth9[2])
         lon = truth9[1] + dp[1] / ((r_e + truth9[2]) * np.cos(truth9[0]))
         h = truth9[2] - dp[2]

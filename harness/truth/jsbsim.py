@@ -15,7 +15,6 @@ accelerometer would see it, in the F columns; the ideal IMU sums it (sensors/imu
 """
 from __future__ import annotations
 
-import math
 import os
 import re
 import tempfile
@@ -27,7 +26,7 @@ from harness.errors import RunError, UserError
 from harness.truth import aircraft as aircraft_db
 from harness.truth.autopilot import Autopilot, Guidance
 from harness.truth.record import T, TruthInfo
-from harness.units import DEG_TO_RAD, FT_TO_M, KTS_TO_MPS, LBF_TO_N, SLUG_TO_KG
+from harness.units import FT_TO_M, KTS_TO_MPS, LBF_TO_N, SLUG_TO_KG
 
 os.environ.setdefault("JSBSIM_DEBUG", "0")
 import jsbsim  # noqa: E402
