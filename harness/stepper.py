@@ -132,10 +132,11 @@ def run(sc, path, quiet=True):
             if c_eff == 0:
                 break
             dth, dv = ideal.increments(allrows[:c_eff * n_per + 1])
+            dth, dv = errs.apply(dth, dv)
+            # checked on the measured stream, so a NaN from the sensor model is caught too
             if not (np.isfinite(dth).all() and np.isfinite(dv).all()):
                 bad = k + 1 + int(np.argmax(~(np.isfinite(dth).all(1) & np.isfinite(dv).all(1))))
                 raise RunError(f"non-finite IMU sample at epoch {bad} (t = {bad * dt_imu:.3f} s)")
-            dth, dv = errs.apply(dth, dv)
             imu_out[k + 1:k + 1 + c_eff, 0:3] = dth / dt_imu
             imu_out[k + 1:k + 1 + c_eff, 3:6] = dv / dt_imu
             dth, dv = errs.compensate(sc.ins.compensation, dth, dv)
