@@ -26,6 +26,7 @@ check: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_spine.py
+	$(BIN)/python benchmarks/bench_imu.py
 
 clean:
 	rm -rf runs .pytest_cache

@@ -57,6 +57,17 @@ def cmd_validate(a):
     return 0
 
 
+def cmd_grades(a):
+    from harness.sensors.grades import table
+    print(table())
+    return 0
+
+
+def cmd_allan(a):
+    from harness import allan
+    return allan.main(a)
+
+
 def cmd_check(a):
     from harness import check
     return check.main(a)
@@ -91,6 +102,19 @@ def build_parser():
     c.add_argument("--duration", type=float, help="shorten every scenario to this many seconds")
     c.add_argument("--jobs", type=int, default=1, help="parallel processes")
     c.set_defaults(func=cmd_check)
+
+    g = sub.add_parser("grades", help="the IMU grade presets, every term with its unit and source")
+    g.set_defaults(func=cmd_grades)
+
+    al = sub.add_parser("allan", help="Allan deviation of imu.csv columns, with fitted noise terms",
+                        description="Overlapping Allan deviation of an imu.csv column, a log-log plot, and the "
+                                    "fitted random walk, bias instability, Gauss-Markov and rate random walk "
+                                    "terms in datasheet units.")
+    al.add_argument("file", help="an imu.csv (t_s, wx_radps, ..., fz_mps2)")
+    al.add_argument("--column", help="one column (default: all six)")
+    al.add_argument("--plot", help="plot file (default: <file>_allan.png beside the file)")
+    al.add_argument("--json", help="also write the fitted terms (SI) to this JSON file")
+    al.set_defaults(func=cmd_allan)
     return p
 
 

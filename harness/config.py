@@ -87,18 +87,83 @@ class Truth(Strict):
 
 
 # ---------------------------------------------------------------- IMU
-class GyroTerms(Strict):
-    """Gyro triad error terms; None means "the grade's value"."""
+Mat3 = tuple[Vec3, Vec3, Vec3]
+ScalarOrVec3 = Union[NonNeg, NonNegVec3]
+
+
+def _mat3(v, what):
+    """Accept a 3x3 nested list; anything else gets a message saying the shape."""
+    if v is None:
+        return v
+    ok = isinstance(v, (list, tuple)) and len(v) == 3 and all(
+        isinstance(r, (list, tuple)) and len(r) == 3 for r in v)
+    if not ok:
+        raise ValueError(f"must be a 3x3 matrix ({what}), e.g. [[0, 0.1, 0], [0, 0, 0], [0, 0, 0]]")
+    return v
+
+
+class _Terms(Strict):
+    @field_validator("misalignment_mrad", "g_sensitivity_dph_per_g", "size_effect_m", mode="before",
+                     check_fields=False)
+    @classmethod
+    def _shape(cls, v, info):
+        what = {"misalignment_mrad": "row i: sensor axis i's small angles towards x, y, z in mrad, diagonal 0",
+                "g_sensitivity_dph_per_g": "deg/h per g, row: gyro axis, column: specific-force axis",
+                "size_effect_m": "row i: accelerometer i's position in the IMU, m"}[info.field_name]
+        return _mat3(v, what)
+
+    @field_validator("misalignment_mrad", check_fields=False)
+    @classmethod
+    def _diag_zero(cls, v):
+        if v is not None and any(v[i][i] != 0 for i in range(3)):
+            raise ValueError("diagonal must be 0 (the scale factor is scale_factor_ppm)")
+        return v
+
+
+class GyroTerms(_Terms):
+    """Gyro triad error terms (eq. 1); None means "the grade's value"; vectors are x, y, z."""
     bias_dph: Optional[Vec3] = None
-    noise_dph_rthz: Optional[NonNeg] = None
+    bias_turnon_dph: Optional[NonNegVec3] = None
+    bias_instability_dph: Optional[NonNegVec3] = None
+    bias_corr_time_s: Optional[Annotated[float, Field(gt=0)]] = None
+    rrw_dph_rth: Optional[NonNegVec3] = None
+    noise_dph_rthz: Optional[ScalarOrVec3] = None
+    arw_deg_rth: Optional[ScalarOrVec3] = None
     scale_factor_ppm: Optional[Vec3] = None
+    scale_factor_asym_ppm: Optional[Vec3] = None
+    misalignment_mrad: Optional[Mat3] = None
+    g_sensitivity_dph_per_g: Optional[Mat3] = None
+    pulse_weight_arcsec: Optional[NonNeg] = None
+
+    @model_validator(mode="after")
+    def _one_noise_unit(self):
+        if self.noise_dph_rthz is not None and self.arw_deg_rth is not None:
+            raise ValueError("give noise_dph_rthz or arw_deg_rth, not both (1 deg/sqrt(h) = 60 deg/h/sqrt(Hz))")
+        return self
 
 
-class AccelTerms(Strict):
-    """Accelerometer triad error terms; None means "the grade's value"."""
+class AccelTerms(_Terms):
+    """Accelerometer triad error terms (eq. 2); None means "the grade's value"."""
     bias_ug: Optional[Vec3] = None
-    noise_ug_rthz: Optional[NonNeg] = None
+    bias_turnon_ug: Optional[NonNegVec3] = None
+    bias_instability_ug: Optional[NonNegVec3] = None
+    bias_corr_time_s: Optional[Annotated[float, Field(gt=0)]] = None
+    rrw_ug_rth: Optional[NonNegVec3] = None
+    noise_ug_rthz: Optional[ScalarOrVec3] = None
+    vrw_mps_rth: Optional[ScalarOrVec3] = None
     scale_factor_ppm: Optional[Vec3] = None
+    scale_factor_asym_ppm: Optional[Vec3] = None
+    misalignment_mrad: Optional[Mat3] = None
+    size_effect_m: Optional[Mat3] = None
+    aniso_ug_per_dps2: Optional[Vec3] = None
+    pulse_weight_mps: Optional[NonNeg] = None
+
+    @model_validator(mode="after")
+    def _one_noise_unit(self):
+        if self.noise_ug_rthz is not None and self.vrw_mps_rth is not None:
+            raise ValueError("give noise_ug_rthz or vrw_mps_rth, not both "
+                             "(1 m/s/sqrt(h) = 1699.7 ug/sqrt(Hz))")
+        return self
 
 
 GRADES = ("ideal", "navigation_ii", "navigation_i", "tactical", "commercial_mems",
@@ -109,6 +174,8 @@ class Imu(Strict):
     grade: Literal[GRADES] = "tactical"  # type: ignore[valid-type]
     rate_hz: Annotated[float, Field(gt=0, le=2000)] = 100.0
     file: Optional[str] = None
+    lever_arm_m: Optional[Vec3] = None          # IMU from the CG, body axes; None: the aircraft's
+    calibration_residual_fraction: Annotated[float, Field(ge=0, le=1)] = 0.0
     gyro: GyroTerms = GyroTerms()
     accel: AccelTerms = AccelTerms()
 
@@ -125,12 +192,32 @@ class Outage(Strict):
         return self
 
 
+class Pseudorange(Strict):
+    """Raw measurements (gnss.mode: pseudorange): nominal 24-slot GPS constellation."""
+    sigma_m: NonNeg = 0.5                    # pseudorange white noise
+    rate_sigma_mps: NonNeg = 0.05            # pseudorange-rate white noise
+    elevation_mask_deg: Annotated[float, Field(ge=0, lt=90)] = 10.0
+    clock_bias_m: float = 3000.0             # receiver clock bias at t = 0, as a range (c dt)
+    clock_drift_mps: float = 0.5             # receiver clock drift at t = 0, as a range rate
+    clock_bias_noise_m_rths: NonNeg = 0.1    # random walk of the bias, m/sqrt(s)
+    clock_drift_noise_mps_rths: NonNeg = 0.01   # random walk of the drift, m/s/sqrt(s)
+    gps_time_s: Annotated[float, Field(ge=0)] = 0.0   # time of week at t = 0: sets the geometry
+
+
 class Gnss(Strict):
     enabled: bool = True
+    mode: Literal["pv", "pseudorange"] = "pv"
     rate_hz: Annotated[float, Field(gt=0, le=100)] = 1.0
     outages: list[Outage] = []
-    pos_sigma_m: Annotated[tuple[NonNeg, NonNeg, NonNeg], Field()] = (1.5, 1.5, 3.0)
+    pos_sigma_m: NonNegVec3 = (1.5, 1.5, 3.0)          # white, N E D
     vel_sigma_mps: NonNegVec3 = (0.05, 0.05, 0.1)
+    pos_gm_sigma_m: NonNegVec3 = (0.0, 0.0, 0.0)       # first-order Gauss-Markov part
+    pos_gm_tau_s: Annotated[float, Field(gt=0)] = 300.0
+    vel_gm_sigma_mps: NonNegVec3 = (0.0, 0.0, 0.0)
+    vel_gm_tau_s: Annotated[float, Field(gt=0)] = 60.0
+    lever_arm_m: Optional[Vec3] = None                 # antenna from the CG, body axes; None: the aircraft's
+    latency_s: Annotated[float, Field(ge=0, le=1)] = 0.0
+    pseudorange: Pseudorange = Pseudorange()
 
 
 # ---------------------------------------------------------------- INS and filter

@@ -17,8 +17,9 @@ from harness import config
 from harness.errors import RunError, UserError
 from harness.ins import earth, mechanization
 from harness.sensors import imu as imu_model
-from harness.sensors.gnss import GnssPv
+from harness.sensors.gnss import FIX_N, make_receiver
 from harness.filter.navfilter import NavFilter
+from harness.truth import lever
 from harness.truth.record import T
 from harness.units import RAD_TO_DEG
 
@@ -37,6 +38,8 @@ class RunResult:
     wall_s: float
     truth_desc: str
     extra: dict             # filter figures for summary.json (consistency, updates, timing)
+    pulses: np.ndarray | None = None     # (K+1, 6) integer pulse counts per interval (quantized IMU)
+    gnss_raw: np.ndarray | None = None   # pseudorange mode: one row per satellite per epoch
 
 
 def make_truth(sc, path):
@@ -98,29 +101,35 @@ def run(sc, path, quiet=True):
     dt_imu = n_per * dt_truth
     K = int(np.floor(sc.duration_s / dt_imu + 1e-9))
     t = np.arange(K + 1) * dt_imu
-    truth_nav = np.empty((K + 1, 9))
+    r_imu = np.asarray(sc.imu.lever_arm_m if sc.imu.lever_arm_m is not None else truth.lever_arms[0], float)
+    r_ant = np.asarray(sc.gnss.lever_arm_m if sc.gnss.lever_arm_m is not None else truth.lever_arms[1], float)
+    truth_cg = np.empty((K + 1, 9))      # at the CG, as the truth source gives it
+    w_ib = np.empty((K + 1, 3))
     imu_out = np.empty((K + 1, 6))
     nav_out = np.empty((K + 1, 9))
     sig_out = np.full((K + 1, 9), np.nan)
     gravity = earth.GRAVITY_MODELS[sc.ins.gravity_model]
 
     last = truth.initial_row()[0]
-    truth_nav[0] = last[T.NAV9]
-    imu_out[0, 0:3], imu_out[0, 3:6] = last[T.W], last[T.F]
+    truth_cg[0], w_ib[0] = last[T.NAV9], last[T.W]
     errs = imu_model.ImuErrors(sc.imu, 1.0 / dt_imu, np.random.default_rng([sc.seed, 1]))
+    pulses = np.zeros((K + 1, 6), np.int64) if errs.quantized else None
     gnss_every = int(round(1.0 / (dt_imu * sc.gnss.rate_hz))) if sc.gnss.enabled else 0   # IMU epochs per fix
-    gnss_model = GnssPv(sc.gnss, np.random.default_rng([sc.seed, 2])) if sc.gnss.enabled else None
-    gnss_rows = np.full((K // gnss_every if gnss_every else 0, 8), np.nan)
+    receiver = make_receiver(sc.gnss, np.random.default_rng([sc.seed, 2])) if sc.gnss.enabled else None
+    gnss_rows = np.full((K // gnss_every if gnss_every else 0, 1 + FIX_N), np.nan)
     nav_filter = None
+    row0 = last.copy()
+    row0[T.NAV9] = lever.at_point(last[None, T.NAV9], last[None, T.W], r_imu)[0]
     if sc.filter.model != "none":
-        nav_filter = NavFilter(sc, errs, last, dt_imu, K, np.random.default_rng([sc.seed, 3]))
+        nav_filter = NavFilter(sc, errs, row0, dt_imu, K, np.random.default_rng([sc.seed, 3]), r_ant - r_imu)
         nav = nav_filter.nav
     else:
-        nav = _nav_from_row(last)
+        nav = _nav_from_row(row0)
     mechanization.write_nav_row(nav, nav_out, 0)
+    imu_out[0, 0:3], imu_out[0, 3:6] = last[T.W], last[T.F]
 
     chunk = max(1, int(round(sc.imu.rate_hz)))
-    ideal = imu_model.IdealImu(n_per, dt_truth)
+    ideal = imu_model.IdealImu(n_per, dt_truth, r_imu)
     prog = Progress(K * dt_imu, quiet, sc.name)
     k = 0
     try:
@@ -131,25 +140,23 @@ def run(sc, path, quiet=True):
             c_eff = (allrows.shape[0] - 1) // n_per
             if c_eff == 0:
                 break
-            dth, dv = ideal.increments(allrows[:c_eff * n_per + 1])
-            dth, dv = errs.apply(dth, dv)
+            dth, dv, dw = ideal.increments(allrows[:c_eff * n_per + 1])
+            dth, dv, pc = errs.apply(dth, dv, dw)
             # checked on the measured stream, so a NaN from the sensor model is caught too
             if not (np.isfinite(dth).all() and np.isfinite(dv).all()):
                 bad = k + 1 + int(np.argmax(~(np.isfinite(dth).all(1) & np.isfinite(dv).all(1))))
                 raise RunError(f"non-finite IMU sample at epoch {bad} (t = {bad * dt_imu:.3f} s)")
-            imu_out[k + 1:k + 1 + c_eff, 0:3] = dth / dt_imu
-            imu_out[k + 1:k + 1 + c_eff, 3:6] = dv / dt_imu
+            sl = slice(k + 1, k + 1 + c_eff)
+            imu_out[sl, 0:3] = dth / dt_imu
+            imu_out[sl, 3:6] = dv / dt_imu
+            if pc is not None:
+                pulses[sl] = pc
             dth, dv = errs.compensate(sc.ins.compensation, dth, dv)
-            truth_nav[k + 1:k + 1 + c_eff] = allrows[n_per:c_eff * n_per + 1:n_per, T.NAV9]
+            truth_cg[sl] = allrows[n_per:c_eff * n_per + 1:n_per, T.NAV9]
+            w_ib[sl] = allrows[n_per:c_eff * n_per + 1:n_per, T.W]
             gidx = np.full(c_eff, -1, np.int64)
-            if gnss_model is not None:
-                for j in range(c_eff):
-                    e = k + 1 + j
-                    if e % gnss_every == 0 and e // gnss_every - 1 < gnss_rows.shape[0]:
-                        m = e // gnss_every - 1
-                        gnss_rows[m, 0] = t[e]
-                        gnss_rows[m, 1:] = gnss_model.measure(t[e], truth_nav[e])
-                        gidx[j] = m
+            if receiver is not None:
+                _gnss_epochs(sc.gnss, receiver, k, c_eff, gnss_every, t, truth_cg, w_ib, r_ant, gnss_rows, gidx)
             if nav_filter is None:
                 mechanization.run_free(nav, dth, dv, dt_imu, gravity, nav_out, k)
             else:
@@ -163,9 +170,11 @@ def run(sc, path, quiet=True):
         prog.close()
     if k < K:
         K = k
-        t, truth_nav, imu_out, nav_out, sig_out = t[:K + 1], truth_nav[:K + 1], imu_out[:K + 1], \
-            nav_out[:K + 1], sig_out[:K + 1]
+        t, truth_cg, w_ib, imu_out, nav_out, sig_out = t[:K + 1], truth_cg[:K + 1], w_ib[:K + 1], \
+            imu_out[:K + 1], nav_out[:K + 1], sig_out[:K + 1]
+        pulses = pulses[:K + 1] if pulses is not None else None
         gnss_rows = gnss_rows[:K // gnss_every] if gnss_every else gnss_rows
+    truth_nav = lever.at_point(truth_cg, w_ib, r_imu)
     nav_out[:, 6:9] = (nav_out[:, 6:9] + np.pi) % (2 * np.pi) - np.pi
     truth_nav[:, 6:9] = (truth_nav[:, 6:9] + np.pi) % (2 * np.pi) - np.pi
     if not np.isfinite(nav_out).all():
@@ -175,12 +184,35 @@ def run(sc, path, quiet=True):
     extra = {}
     if nav_filter is not None:
         sig_out, extra = nav_filter.finish(K, t, truth_nav, nav_out, err, gnss_rows)
-    gn = None
-    if gnss_model is not None:
+    gn = raw = None
+    if receiver is not None:
         gr = gnss_rows[~np.isnan(gnss_rows[:, 0])]
-        gn = gr.copy()
+        gn = gr[:, :8].copy()
         gn[gn[:, 1] < 0.5, 2:] = np.nan
         gn[:, 2:4] *= RAD_TO_DEG
+        raw = receiver.raw_rows()
+        extra["gnss"] = receiver.finish_summary()
     return RunResult(sc=sc, t=t, truth=truth_nav, imu=imu_out, nav=nav_out, sig=sig_out, err=err, gnss=gn,
                      wall_s=time.perf_counter() - wall0, truth_desc=truth.info_record(sc.duration_s).description,
-                     extra=extra)
+                     extra=extra, pulses=pulses, gnss_raw=raw)
+
+
+def _gnss_epochs(cfg, receiver, k, c_eff, every, t, truth_cg, w_ib, r_ant, gnss_rows, gidx):
+    """Fixes due in this chunk: truth at the antenna at (t - latency), by linear interpolation
+    between IMU epochs, through the receiver model."""
+    dt = t[1] - t[0]
+    for j in range(c_eff):
+        e = k + 1 + j
+        if e % every or e // every - 1 >= gnss_rows.shape[0]:
+            continue
+        m = e // every - 1
+        x = max(e - cfg.latency_s / dt, 0.0)
+        i0 = min(int(np.floor(x)), e)
+        i1 = min(i0 + 1, e)
+        a = x - i0
+        ant = lever.at_point(truth_cg[[i0, i1]], w_ib[[i0, i1]], r_ant)
+        d = ant[1] - ant[0]
+        d[6:9] = (d[6:9] + np.pi) % (2 * np.pi) - np.pi
+        gnss_rows[m, 0] = t[e]
+        gnss_rows[m, 1:] = receiver.measure(t[e], ant[0] + a * d)
+        gidx[j] = m

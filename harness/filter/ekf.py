@@ -109,19 +109,46 @@ def _propagate(P, F, Phi, GQG, nav, nx, model, T, qc, tmp):
 
 
 @njit(cache=True)
-def _update(P, nav, xb, nx, model, meas, R, gate, stats, nis_out, m_idx):
-    """GNSS position+velocity update with feedback; returns True when accepted."""
+def _update(P, nav, xb, nx, model, meas, gate, stats, nis_out, m_idx, lever, w_ib):
+    """GNSS position+velocity update with feedback; returns True when accepted.
+
+    ``meas``: valid, lat, lon, h, vN, vE, vD, then the six variances R. ``lever``: antenna from
+    the IMU (body, m); ``w_ib``: the current body rate. The antenna's predicted position is
+    p + C l and velocity v + C (w_nb x l); with C_est = (I - [phi x]) C their errors are
+    dr + (C l) x phi and dv + (C (w_nb x l)) x phi (Groves eq. 14.113-14.116, bias term dropped).
+    """
     lat, lon, h = nav[0], nav[1], nav[2]
     r_n, r_e = radii(lat)
+    C = nav[6:15]
+    wn = OMEGA_IE * math.cos(lat) + nav[4] / (r_e + h)
+    we = -nav[3] / (r_n + h)
+    wd = -OMEGA_IE * math.sin(lat) - nav[4] * math.tan(lat) / (r_e + h)
+    wnb = np.empty(3)
+    for i in range(3):      # w_nb = w_ib - C^T w_in
+        wnb[i] = w_ib[i] - (C[i] * wn + C[3 + i] * we + C[6 + i] * wd)
+    c0 = wnb[1] * lever[2] - wnb[2] * lever[1]
+    c1 = wnb[2] * lever[0] - wnb[0] * lever[2]
+    c2 = wnb[0] * lever[1] - wnb[1] * lever[0]
+    lc = np.empty(3)
+    lv = np.empty(3)
+    for i in range(3):
+        lc[i] = C[3 * i] * lever[0] + C[3 * i + 1] * lever[1] + C[3 * i + 2] * lever[2]
+        lv[i] = C[3 * i] * c0 + C[3 * i + 1] * c1 + C[3 * i + 2] * c2
     z = np.empty(6)
-    z[0] = (lat - meas[1]) * (r_n + h)
-    z[1] = ((lon - meas[2] + math.pi) % (2 * math.pi) - math.pi) * (r_e + h) * math.cos(lat)
-    z[2] = -(h - meas[3])
-    z[3] = nav[3] - meas[4]
-    z[4] = nav[4] - meas[5]
-    z[5] = nav[5] - meas[6]
-    # H = [I6 0]: S = P[:6,:6] + R
-    S = P[:6, :6].copy()
+    z[0] = (lat - meas[1]) * (r_n + h) + lc[0]
+    z[1] = ((lon - meas[2] + math.pi) % (2 * math.pi) - math.pi) * (r_e + h) * math.cos(lat) + lc[1]
+    z[2] = -(h - meas[3]) + lc[2]
+    z[3] = nav[3] + lv[0] - meas[4]
+    z[4] = nav[4] + lv[1] - meas[5]
+    z[5] = nav[5] + lv[2] - meas[6]
+    H = np.zeros((6, nx))
+    for i in range(6):
+        H[i, i] = 1.0
+    _skew_into(H, 0, 6, lc[0], lc[1], lc[2], 1.0)
+    _skew_into(H, 3, 6, lv[0], lv[1], lv[2], 1.0)
+    R = meas[7:13]
+    PHt = P @ np.ascontiguousarray(H.T)
+    S = H @ PHt
     for i in range(6):
         S[i, i] += R[i]
     Sinv = np.linalg.inv(S)
@@ -135,11 +162,10 @@ def _update(P, nav, xb, nx, model, meas, R, gate, stats, nis_out, m_idx):
         return False
     stats[0] += nis
     stats[1] += 1.0
-    K = np.ascontiguousarray(P[:, :6]) @ Sinv
+    K = PHt @ Sinv
     x = K @ z
     # Joseph form: P = (I - K H) P (I - K H)^T + K R K^T
-    IKH = np.eye(nx)
-    IKH[:, :6] -= K
+    IKH = np.eye(nx) - K @ H
     Pn = IKH @ P @ np.ascontiguousarray(IKH.T)
     for i in range(nx):
         for j in range(nx):
@@ -180,7 +206,7 @@ def _update(P, nav, xb, nx, model, meas, R, gate, stats, nis_out, m_idx):
 
 @njit(cache=True)
 def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau_g, tau_a, qc,
-              gnss_idx, gnss, R, gate, out_nav, out_P9, k0, stats, nis_out, acc):
+              gnss_idx, gnss, gate, lever, out_nav, out_P9, k0, stats, nis_out, acc):
     """Navigate K IMU intervals with the filter; rows k0+1.. of out_nav/out_P9 get the results.
 
     xb: (12,) estimated gyro bias, accel bias, gyro and accel scale factor, removed from the
@@ -214,7 +240,9 @@ def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau
             acc[:] = 0.0
         m = gnss_idx[k]
         if m >= 0 and gnss[m, 0] > 0.5:
-            _update(P, nav, xb, nx, model, gnss[m], R, gate, stats, nis_out, m)
+            for i in range(3):
+                wb[i] = th[i] / dt
+            _update(P, nav, xb, nx, model, gnss[m], gate, stats, nis_out, m, lever, wb)
         write_nav_row(nav, out_nav, k0 + k + 1)
         for i in range(9):
             for j in range(9):

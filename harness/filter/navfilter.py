@@ -20,22 +20,19 @@ GATE_PROB = 0.9999
 
 
 class NavFilter:
-    def __init__(self, sc, errs, row0, dt, K, rng):
+    def __init__(self, sc, errs, row0, dt, K, rng, lever_m=(0.0, 0.0, 0.0)):
         self.model, self.nx = MODELS[sc.filter.model]
         nx = self.nx
         self.dt = dt
         self.gravity = earth.GRAVITY_MODELS[sc.ins.gravity_model]
+        self.lever = np.asarray(lever_m, float)          # GNSS antenna from the IMU, body axes
         prop_hz = sc.filter.propagation_hz or 1.0 / dt
         self.prop_every = max(1, int(round(1.0 / (dt * prop_hz))))
         sp = np.array(INIT_SIGMA["pos_m"]); sv = np.array(INIT_SIGMA["vel_mps"])
         sa = np.array(INIT_SIGMA["att_deg"]) * DEG_TO_RAD
-        comp = sc.ins.compensation
-        tau = errs.gm_tau
-        # bias uncertainty: the fixed bias unless compensated, plus the in-run Gauss-Markov part
-        sbg = np.sqrt((0 if comp != "none" else 1) * errs.bg ** 2 + errs.gm_sigma_g ** 2) + 1e-12
-        sba = np.sqrt((0 if comp != "none" else 1) * errs.ba ** 2 + errs.gm_sigma_a ** 2) + 1e-12
-        ssg = (errs.sg if comp != "full" else 0 * errs.sg) + 1e-9
-        ssa = (errs.sa if comp != "full" else 0 * errs.sa) + 1e-9
+        # what is left of the sensor errors after ins.compensation: biases and scale factors
+        sbg, sba, ssg, ssa = errs.residual_sigmas(sc.ins.compensation)
+        sbg, sba, ssg, ssa = sbg + 1e-12, sba + 1e-12, ssg + 1e-9, ssa + 1e-9
         diag = np.concatenate([sp, sv, sa, sbg, sba, ssg, ssa])[:nx] ** 2
         self.P = np.diag(diag)
         # the INS starts from truth plus an error drawn from the same P0 (position, velocity, attitude)
@@ -47,13 +44,12 @@ class NavFilter:
                                          row0[T.LON] + e0[1] / ((r_e + row0[T.H]) * np.cos(row0[T.LAT])),
                                          row0[T.H] - e0[2], row0[T.VEL] + e0[3:6], C_est)
         self.xb = np.zeros(12)
-        self.tau_g = self.tau_a = tau
-        qg = errs.ng ** 2
-        qa = errs.na ** 2
-        self.qc = np.concatenate([qg, qa, 2 * errs.gm_sigma_g ** 2 / tau + 1e-30, 2 * errs.gm_sigma_a ** 2 / tau + 1e-30,
+        self.tau_g, self.tau_a = errs.tau_g, errs.tau_a
+        qg, qa = errs.white_psd()
+        # bias states: Gauss-Markov driving noise plus the rate random walk
+        self.qc = np.concatenate([qg, qa, 2 * errs.gm_sigma_g ** 2 / self.tau_g + errs.rrw_g ** 2 + 1e-30,
+                                  2 * errs.gm_sigma_a ** 2 / self.tau_a + errs.rrw_a ** 2 + 1e-30,
                                   np.full(6, 1e-18)])
-        self.R = np.concatenate([np.square(sc.gnss.pos_sigma_m), np.square(sc.gnss.vel_sigma_mps)]).astype(float)
-        self.R = np.maximum(self.R, 1e-6)
         self.gate = float(chi2.ppf(GATE_PROB, 6))
         self.P9 = np.empty((K + 1, 9, 9))
         self.P9[0] = self.P[:9, :9]
@@ -66,8 +62,8 @@ class NavFilter:
     def run(self, dth, dv, gidx, gnss_rows, out_nav, k0):
         c0 = time.process_time()
         ekf.run_chunk(self.nav, self.xb, self.P, dth, dv, self.dt, self.gravity, self.model, self.nx,
-                      self.prop_every, self.tau_g, self.tau_a, self.qc, gidx, gnss_rows[:, 1:], self.R, self.gate,
-                      out_nav, self.P9, k0, self.stats, self.nis, self.acc)
+                      self.prop_every, self.tau_g, self.tau_a, self.qc, gidx, gnss_rows[:, 1:], self.gate,
+                      self.lever, out_nav, self.P9, k0, self.stats, self.nis, self.acc)
         self.cpu += time.process_time() - c0
         self.steps += dth.shape[0]
 

@@ -17,6 +17,9 @@ import numpy as np
 TRUTH_COLS = ["t_s", "lat_deg", "lon_deg", "alt_m", "vn_mps", "ve_mps", "vd_mps", "roll_deg", "pitch_deg", "yaw_deg"]
 NAV_FMT = ["%.4f", "%.10f", "%.10f", "%.4f", "%.5f", "%.5f", "%.5f", "%.6f", "%.6f", "%.6f"]
 IMU_COLS = ["t_s", "wx_radps", "wy_radps", "wz_radps", "fx_mps2", "fy_mps2", "fz_mps2"]
+PULSE_COLS = ["t_s", "gx_pulses", "gy_pulses", "gz_pulses", "ax_pulses", "ay_pulses", "az_pulses"]
+GNSS_RAW_COLS = ["t_s", "prn", "pseudorange_m", "pseudorange_rate_mps", "elevation_deg", "azimuth_deg",
+                 "range_m", "clock_bias_m"]
 GNSS_COLS = ["t_s", "valid", "lat_deg", "lon_deg", "alt_m", "vn_mps", "ve_mps", "vd_mps"]
 SIG_COLS = ["sig_pn_m", "sig_pe_m", "sig_pd_m", "sig_vn_mps", "sig_ve_mps", "sig_vd_mps",
             "sig_roll_deg", "sig_pitch_deg", "sig_yaw_deg"]

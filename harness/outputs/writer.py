@@ -56,6 +56,12 @@ def write(res, out_dir, plots=True):
         g = res.gnss if res.gnss is not None else np.empty((0, 8))
         files.write_csv(tmp / "gnss.csv", files.GNSS_COLS, g,
                         ["%.4f", "%d", "%.10f", "%.10f", "%.4f", "%.5f", "%.5f", "%.5f"])
+        if res.pulses is not None:
+            files.write_csv(tmp / "imu_pulses.csv", files.PULSE_COLS, np.column_stack([res.t, res.pulses]),
+                            ["%.4f"] + ["%d"] * 6)
+        if res.gnss_raw is not None:
+            files.write_csv(tmp / "gnss_raw.csv", files.GNSS_RAW_COLS, res.gnss_raw,
+                            ["%.4f", "%d", "%.4f", "%.5f", "%.4f", "%.4f", "%.4f", "%.4f"])
         files.write_json(tmp / "summary.json", summ)
         (tmp / "scenario.resolved.yaml").write_text(config.dump_resolved(sc))
         if plots:

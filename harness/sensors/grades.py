@@ -1,45 +1,152 @@
-"""IMU grade presets (datasheet units), each citing its source.
+"""IMU grade presets in datasheet units, each citing its source.
 
-Li & Landry Table 1 (after Gavidia 2005) gives ranges; a preset takes the middle of each range.
-Terms a table does not give get documented defaults: in-run bias instability is a first-order
-Gauss-Markov process with sigma = 10 % of the fixed bias and a 300 s correlation time.
+Li & Landry Table 1 (after Gavidia 2005) gives ranges of bias, scale-factor error and noise for
+four grades; a preset takes the middle of each range. Tables 2 and 3 give two MEMS parts.
+
+Terms the tables do not give get the defaults in ``DEFAULTS_NOTE`` (also shown by ``harness
+grades``).
 """
+from __future__ import annotations
+
 from dataclasses import dataclass
 
-
-@dataclass(frozen=True)
-class Grade:
-    gyro_bias_dph: float
-    gyro_sf_ppm: float
-    gyro_noise_dph_rthz: tuple
-    accel_bias_ug: float
-    accel_sf_ppm: float
-    accel_noise_ug_rthz: tuple
-    source: str
-    gm_fraction: float = 0.1          # in-run bias instability sigma / fixed bias (default)
-    gm_tau_s: float = 300.0
+DEFAULTS_NOTE = """\
+Chosen from the usual figures for each class (Groves, Principles of GNSS, Inertial and
+Multisensor Integrated Navigation Systems, 2nd ed., sec. 4.4 and table 4.1):
+- the table's bias is the fixed (deterministic, calibratable) bias, with signs +, -, + on x, y, z;
+- turn-on bias (run to run) 1-sigma = 10 % of it; in-run instability: a first-order
+  Gauss-Markov process with sigma = 10 % of it and a 300 s correlation time; no rate random walk;
+- misalignment: small angles, the same pattern on every grade scaled by the grade's figure;
+- gyro g-sensitivity: 0 for the optical navigation grades, 1 deg/h/g tactical, 36 deg/h/g
+  (0.01 deg/s/g) for MEMS;
+- quantization: pulse weights of typical parts (ring-laser gyros about 1 arcsec, MEMS 16-bit
+  converters); no asymmetric scale factor;
+- size effect and anisoinertia: 0 (compensated inside most IMUs; set them to study them).
+"""
 
 
 def _mid(lo, hi):
     return 0.5 * (lo + hi)
 
 
+# misalignment pattern (mrad per unit of the grade's figure): row i is sensor axis i's small
+# rotations towards the other body axes; diagonal 0
+_MIS = ((0.0, 1.0, -0.5), (-0.8, 0.0, 0.6), (0.7, -0.9, 0.0))
+
+
+def _mis(scale):
+    return tuple(tuple(scale * v for v in row) for row in _MIS)
+
+
+def _diag(v):
+    return ((v, 0.0, 0.0), (0.0, v, 0.0), (0.0, 0.0, v))
+
+
+@dataclass(frozen=True)
+class Grade:
+    source: str
+    gyro: dict
+    accel: dict
+
+
+def _gyro(bias, sf, noise, mis_mrad, gsens, pulse_arcsec):
+    return {"bias_dph": (bias, -bias, bias), "bias_turnon_dph": (0.1 * bias,) * 3,
+            "bias_instability_dph": (0.1 * bias,) * 3, "bias_corr_time_s": 300.0,
+            "rrw_dph_rth": (0.0,) * 3, "noise_dph_rthz": noise if isinstance(noise, tuple) else (noise,) * 3,
+            "scale_factor_ppm": (sf,) * 3, "scale_factor_asym_ppm": (0.0,) * 3,
+            "misalignment_mrad": _mis(mis_mrad), "g_sensitivity_dph_per_g": _diag(gsens),
+            "pulse_weight_arcsec": pulse_arcsec}
+
+
+def _accel(bias, sf, noise, mis_mrad, pulse_mps):
+    return {"bias_ug": (bias, -bias, bias), "bias_turnon_ug": (0.1 * bias,) * 3,
+            "bias_instability_ug": (0.1 * bias,) * 3, "bias_corr_time_s": 300.0,
+            "rrw_ug_rth": (0.0,) * 3, "noise_ug_rthz": noise if isinstance(noise, tuple) else (noise,) * 3,
+            "scale_factor_ppm": (sf,) * 3, "scale_factor_asym_ppm": (0.0,) * 3,
+            "misalignment_mrad": _mis(mis_mrad), "size_effect_m": ((0.0,) * 3,) * 3,
+            "aniso_ug_per_dps2": (0.0,) * 3, "pulse_weight_mps": pulse_mps}
+
+
+def _zero_grade():
+    g = _gyro(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    a = _accel(0.0, 0.0, 0.0, 0.0, 0.0)
+    return Grade("error-free", g, a)
+
+
 GRADES = {
-    "ideal": Grade(0, 0, (0, 0, 0), 0, 0, (0, 0, 0), "error-free"),
-    "navigation_ii": Grade(_mid(0.002, 0.01), _mid(5, 50), (_mid(0.002, 0.005),) * 3,
-                           _mid(0.1, 10), _mid(2, 20), (_mid(1, 10),) * 3, "Li & Landry Table 1, Navigation II"),
-    "navigation_i": Grade(_mid(0.002, 0.1), _mid(100, 300), (_mid(0.002, 0.05),) * 3,
-                          _mid(10, 300), _mid(100, 300), (50.0,) * 3, "Li & Landry Table 1, Navigation I"),
-    "tactical": Grade(_mid(1, 50), _mid(100, 1000), (_mid(0.2, 0.5),) * 3,
-                      _mid(200, 1000), _mid(400, 1000), (_mid(200, 600),) * 3, "Li & Landry Table 1, Tactic"),
-    "commercial_mems": Grade(_mid(50, 3600), _mid(100, 5000), (_mid(0.5, 1),) * 3,
-                             _mid(1000, 10000), _mid(800, 5000), (_mid(800, 10000),) * 3,
-                             "Li & Landry Table 1, Commercial (MEMS)"),
+    "ideal": _zero_grade(),
+    "navigation_ii": Grade(
+        "Li & Landry Table 1, Navigation II",
+        _gyro(_mid(0.002, 0.01), _mid(5, 50), _mid(0.002, 0.005), 0.01, 0.0, 0.5),
+        _accel(_mid(0.1, 10), _mid(2, 20), _mid(1, 10), 0.01, 1e-5)),
+    "navigation_i": Grade(
+        "Li & Landry Table 1, Navigation I",
+        _gyro(_mid(0.002, 0.1), _mid(100, 300), _mid(0.002, 0.05), 0.05, 0.0, 1.0),
+        _accel(_mid(10, 300), _mid(100, 300), 50.0, 0.05, 2e-5)),
+    "tactical": Grade(
+        "Li & Landry Table 1, Tactic",
+        _gyro(_mid(1, 50), _mid(100, 1000), _mid(0.2, 0.5), 0.2, 1.0, 1.0),
+        _accel(_mid(200, 1000), _mid(400, 1000), _mid(200, 600), 0.2, 1e-4)),
+    "commercial_mems": Grade(
+        "Li & Landry Table 1, Commercial (MEMS)",
+        _gyro(_mid(50, 3600), _mid(100, 5000), _mid(0.5, 1), 1.0, 36.0, 0.36),
+        _accel(_mid(1000, 10000), _mid(800, 5000), _mid(800, 10000), 1.0, 2.4e-4)),
     # Table 2: accelerometer bias N.A. in the datasheet: 10 mg taken (typical for the class);
-    # scale factors are given as sensitivities (mV/g, mV/deg/s), not errors: 1000 ppm taken.
-    "memsense_accelrate3d": Grade(200.0, 1000.0, (180.0,) * 3, 10000.0, 1000.0, (35.0, 35.0, 65.0),
-                                  "Li & Landry Table 2, MEMSense AccelRate3D"),
+    # scale factors are given as sensitivities (12.5 mV/deg/s, 1000 mV/g), which set the pulse
+    # weight of a 16-bit converter, not an error: 1000 ppm scale-factor error taken.
+    "memsense_accelrate3d": Grade(
+        "Li & Landry Table 2, MEMSense AccelRate3D",
+        _gyro(200.0, 1000.0, 180.0, 1.0, 36.0, 0.36),
+        _accel(10000.0, 1000.0, (35.0, 35.0, 65.0), 1.0, 2.4e-4)),
     # Table 3: gyro noise 1.2 deg/sqrt(h) = 72 deg/h/sqrt(Hz); scale factor not given: 1000 ppm.
-    "summit_65210a": Grade(1e4, 1000.0, (1.2 * 60.0,) * 3, 3e5, 1000.0, (1e3,) * 3,
-                           "Li & Landry Table 3, Summit Instruments 65210A"),
+    "summit_65210a": Grade(
+        "Li & Landry Table 3, Summit Instruments 65210A",
+        _gyro(1e4, 1000.0, 1.2 * 60.0, 1.0, 36.0, 0.36),
+        _accel(3e5, 1000.0, 1e3, 1.0, 2.4e-4)),
 }
+
+# units of each term, for `harness grades` and the README
+UNITS = {
+    "bias_dph": "deg/h", "bias_turnon_dph": "deg/h (1-sigma)", "bias_instability_dph": "deg/h (GM sigma)",
+    "bias_corr_time_s": "s", "rrw_dph_rth": "deg/h/sqrt(h)", "noise_dph_rthz": "deg/h/sqrt(Hz)",
+    "scale_factor_ppm": "ppm", "scale_factor_asym_ppm": "ppm", "misalignment_mrad": "mrad (3x3)",
+    "g_sensitivity_dph_per_g": "deg/h/g (3x3)", "pulse_weight_arcsec": "arcsec/pulse",
+    "bias_ug": "ug", "bias_turnon_ug": "ug (1-sigma)", "bias_instability_ug": "ug (GM sigma)",
+    "rrw_ug_rth": "ug/sqrt(h)", "noise_ug_rthz": "ug/sqrt(Hz)", "size_effect_m": "m (3x3)",
+    "aniso_ug_per_dps2": "ug/(deg/s)^2", "pulse_weight_mps": "m/s/pulse",
+}
+
+
+def _fmt(v):
+    if isinstance(v, (int, float)):
+        return f"{v:g}"
+    flat = [x for row in v for x in (row if isinstance(row, tuple) else (row,))]
+    if isinstance(v[0], tuple):                      # 3x3
+        off = [abs(v[i][j]) for i in range(3) for j in range(3) if i != j]
+        dg = [v[i][i] for i in range(3)]
+        if not any(off):
+            return f"diag {dg[0]:g}" if len(set(dg)) == 1 else "diag " + "/".join(f"{d:g}" for d in dg)
+        return f"max {max(off):g}"
+    if len(set(abs(x) for x in flat)) == 1 and len(set(flat)) > 1:
+        return f"+/-{abs(flat[0]):g}"
+    if len(set(flat)) == 1:
+        return f"{flat[0]:g}"
+    return "/".join(f"{x:g}" for x in flat)
+
+
+def table():
+    """Every preset's values with units, as text (``harness grades``)."""
+    names = list(GRADES)
+    head = ["term", "unit"] + names
+    rows = []
+    for sensor in ("gyro", "accel"):
+        for key in GRADES["tactical"].__dict__[sensor]:
+            rows.append([f"{sensor}.{key}", UNITS[key]] + [_fmt(GRADES[n].__dict__[sensor][key]) for n in names])
+    widths = [max(len(r[i]) for r in rows + [head]) for i in range(len(head))]
+    line = lambda r: "  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip()   # noqa: E731
+    out = [line(head), line(["-" * w for w in widths])] + [line(r) for r in rows]
+    out += ["", "sources:"] + [f"  {n}: {GRADES[n].source}" for n in names]
+    out += ["", "bias vectors are x, y, z (+/-: signs +, -, + on x, y, z); 'max': largest off-diagonal "
+            "entry of a 3x3 term.", "defaults for terms the tables do not give:"]
+    out += ["  " + ln for ln in DEFAULTS_NOTE.splitlines()]
+    return "\n".join(out)

@@ -120,6 +120,7 @@ class JsbsimTruth:
                     raise RunError(f"{spath.name}: trim did not complete within 60 s of script time")
             self.t0 = self.fdm["simulation/sim-time-sec"]
             self.script = spath
+            self.info = aircraft_db.find(self.aircraft, root_dir(), sdir)
             self.description = f"JSBSim script {spath.name}"
         else:
             info = aircraft_db.find(tr.aircraft, root_dir(), sdir)
@@ -162,6 +163,9 @@ class JsbsimTruth:
                                        f["fcs/elevator-cmd-norm"], f["fcs/throttle-cmd-norm"],
                                        f["velocities/vc-kts"] * KTS_TO_MPS)
             self.description = f"JSBSim {tr.aircraft}, {len(tr.manoeuvres)} manoeuvres"
+        # IMU and GNSS antenna positions from the CG (body axes, m): the aircraft's harness.yaml
+        self.lever_arms = ((self.info.imu_lever_arm_m, self.info.gnss_lever_arm_m) if self.info is not None
+                           else ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
         pm = self.fdm.get_property_manager()
         self._nodes = [pm.get_node(n, False) for n in READ]
         self._get = [n.get_double_value for n in self._nodes]

@@ -32,6 +32,7 @@ class StaticTruth:
         self.row = row
         self._step = 0
         self.aircraft = "bench"
+        self.lever_arms = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
         self.script = None
 
     def info_record(self, duration_s):

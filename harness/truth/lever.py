@@ -1,0 +1,35 @@
+"""Truth at a point fixed on the airframe (the IMU, the GNSS antenna) from the truth at the CG.
+
+For a point at r (body axes, m) from the CG: position p + C_b_n r; velocity v + C_b_n (w_nb x r)
+with w_nb = w_ib - C_n_b w_in (Groves eq. 2.140-2.141, 14.114); attitude is the body's.
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from harness.ins import earth
+
+
+def at_point(truth9, w_ib, r_b):
+    """Truth rows (K, 9: lat, lon, h, vN, vE, vD, roll, pitch, yaw) at ``r_b`` (new array).
+
+    ``w_ib`` (K, 3) is the body rate w.r.t. inertial space in body axes at the same epochs.
+    """
+    r_b = np.asarray(r_b, float)
+    if not np.any(r_b):
+        return truth9
+    out = truth9.copy()
+    lat, h = truth9[:, 0], truth9[:, 2]
+    C = Rotation.from_euler("ZYX", truth9[:, [8, 7, 6]]).as_matrix()      # C_b_n
+    d = C @ r_b
+    r_n, r_e = earth.radii_vec(lat)
+    out[:, 0] = lat + d[:, 0] / (r_n + h)
+    out[:, 1] = truth9[:, 1] + d[:, 1] / ((r_e + h) * np.cos(lat))
+    out[:, 2] = h - d[:, 2]
+    vn, ve = truth9[:, 3], truth9[:, 4]
+    w_in = np.stack([earth.OMEGA_IE * np.cos(lat) + ve / (r_e + h), -vn / (r_n + h),
+                     -earth.OMEGA_IE * np.sin(lat) - ve * np.tan(lat) / (r_e + h)], axis=1)
+    w_nb = w_ib - np.einsum("kji,kj->ki", C, w_in)
+    out[:, 3:6] = truth9[:, 3:6] + np.einsum("kij,kj->ki", C, np.cross(w_nb, r_b))
+    return out
