@@ -204,6 +204,12 @@ class Pseudorange(Strict):
     gps_time_s: Annotated[float, Field(ge=0)] = 0.0   # time of week at t = 0: sets the geometry
 
 
+class Outliers(Strict):
+    """Faults for testing the filter's gate: every every_s seconds a fix jumps size_m north."""
+    every_s: Annotated[float, Field(ge=0)] = 0.0      # 0: none
+    size_m: float = 500.0
+
+
 class Gnss(Strict):
     enabled: bool = True
     mode: Literal["pv", "pseudorange"] = "pv"
@@ -218,6 +224,7 @@ class Gnss(Strict):
     lever_arm_m: Optional[Vec3] = None                 # antenna from the CG, body axes; None: the aircraft's
     latency_s: Annotated[float, Field(ge=0, le=1)] = 0.0
     pseudorange: Pseudorange = Pseudorange()
+    outliers: Outliers = Outliers()
 
 
 # ---------------------------------------------------------------- INS and filter
@@ -226,9 +233,24 @@ class Ins(Strict):
     gravity_model: Literal["jsbsim_j2", "somigliana"] = "jsbsim_j2"
 
 
+class InitialSigma(Strict):
+    """The filter's initial 1-sigma; position and velocity default to the first fix's own sigmas
+    (init: gnss) or to 2, 2, 3 m and 0.1 m/s (init: truth)."""
+    pos_m: Optional[NonNegVec3] = None
+    vel_mps: Optional[NonNegVec3] = None
+    att_deg: NonNegVec3 = (0.05, 0.05, 0.2)
+
+
 class Filter(Strict):
     model: Literal["none", "simplified9", "psi9", "psi15", "psi21"] = "psi15"
+    init: Literal["gnss", "truth"] = "gnss"          # position/velocity from the fix at t = 0, or truth + error
+    initial_sigma: InitialSigma = InitialSigma()
+    initial_att_error_deg: Optional[Vec3] = None     # a set attitude error (roll, pitch, yaw-ish psi); None: drawn
+    measurements: Literal["pos_vel", "pos"] = "pos_vel"
     propagation_hz: Optional[Annotated[float, Field(gt=0)]] = None
+    q_scale: Annotated[float, Field(gt=0)] = 1.0            # tuning factor on the white-noise PSDs
+    unmodelled_tau_s: Annotated[float, Field(ge=0)] = 10.0  # correlation time given to unmodelled errors
+    bias_tau_s: Optional[Annotated[float, Field(gt=0)]] = None   # None: bias states are random walks
 
 
 class Mavlink(Strict):

@@ -40,6 +40,7 @@ class RunResult:
     extra: dict             # filter figures for summary.json (consistency, updates, timing)
     pulses: np.ndarray | None = None     # (K+1, 6) integer pulse counts per interval (quantized IMU)
     gnss_raw: np.ndarray | None = None   # pseudorange mode: one row per satellite per epoch
+    nis: tuple | None = None             # (t of each fix, NIS or NaN, dof, gate) with a filter
 
 
 def make_truth(sc, path):
@@ -121,7 +122,10 @@ def run(sc, path, quiet=True):
     row0 = last.copy()
     row0[T.NAV9] = lever.at_point(last[None, T.NAV9], last[None, T.W], r_imu)[0]
     if sc.filter.model != "none":
-        nav_filter = NavFilter(sc, errs, row0, dt_imu, K, np.random.default_rng([sc.seed, 3]), r_ant - r_imu)
+        fix0 = None
+        if receiver is not None and sc.filter.init == "gnss":
+            fix0 = receiver.measure(0.0, lever.at_point(last[None, T.NAV9], last[None, T.W], r_ant)[0])
+        nav_filter = NavFilter(sc, errs, row0, dt_imu, K, np.random.default_rng([sc.seed, 3]), r_ant - r_imu, fix0)
         nav = nav_filter.nav
     else:
         nav = _nav_from_row(row0)
@@ -182,8 +186,10 @@ def run(sc, path, quiet=True):
         raise RunError(f"navigation solution became non-finite at t = {t[bad]:.3f} s")
     err = nav_errors(nav_out, truth_nav)
     extra = {}
+    nis = None
     if nav_filter is not None:
         sig_out, extra = nav_filter.finish(K, t, truth_nav, nav_out, err, gnss_rows)
+        nis = nav_filter.nis_series
     gn = raw = None
     if receiver is not None:
         gr = gnss_rows[~np.isnan(gnss_rows[:, 0])]
@@ -194,7 +200,7 @@ def run(sc, path, quiet=True):
         extra["gnss"] = receiver.finish_summary()
     return RunResult(sc=sc, t=t, truth=truth_nav, imu=imu_out, nav=nav_out, sig=sig_out, err=err, gnss=gn,
                      wall_s=time.perf_counter() - wall0, truth_desc=truth.info_record(sc.duration_s).description,
-                     extra=extra, pulses=pulses, gnss_raw=raw)
+                     extra=extra, pulses=pulses, gnss_raw=raw, nis=nis)
 
 
 def _gnss_epochs(cfg, receiver, k, c_eff, every, t, truth_cg, w_ib, r_ant, gnss_rows, gidx):
@@ -215,4 +221,8 @@ def _gnss_epochs(cfg, receiver, k, c_eff, every, t, truth_cg, w_ib, r_ant, gnss_
         d[6:9] = (d[6:9] + np.pi) % (2 * np.pi) - np.pi
         gnss_rows[m, 0] = t[e]
         gnss_rows[m, 1:] = receiver.measure(t[e], ant[0] + a * d)
+        ol = cfg.outliers
+        if ol.every_s > 0 and gnss_rows[m, 1] > 0.5 and abs(t[e] / ol.every_s - round(t[e] / ol.every_s)) < 1e-9:
+            r_n, _ = earth.radii_vec(gnss_rows[m, 2])
+            gnss_rows[m, 2] += ol.size_m / (r_n + gnss_rows[m, 4])
         gidx[j] = m

@@ -109,8 +109,9 @@ def _propagate(P, F, Phi, GQG, nav, nx, model, T, qc, tmp):
 
 
 @njit(cache=True)
-def _update(P, nav, xb, nx, model, meas, gate, stats, nis_out, m_idx, lever, w_ib):
-    """GNSS position+velocity update with feedback; returns True when accepted.
+def _update(P, nav, xb, nx, model, meas, gate, nm, stats, nis_out, m_idx, lever, w_ib):
+    """GNSS position+velocity (nm = 6) or position-only (nm = 3) update with feedback; returns
+    True when accepted.
 
     ``meas``: valid, lat, lon, h, vN, vE, vD, then the six variances R. ``lever``: antenna from
     the IMU (body, m); ``w_ib``: the current body rate. The antenna's predicted position is
@@ -141,21 +142,23 @@ def _update(P, nav, xb, nx, model, meas, gate, stats, nis_out, m_idx, lever, w_i
     z[3] = nav[3] + lv[0] - meas[4]
     z[4] = nav[4] + lv[1] - meas[5]
     z[5] = nav[5] + lv[2] - meas[6]
-    H = np.zeros((6, nx))
-    for i in range(6):
+    H = np.zeros((nm, nx))
+    for i in range(nm):
         H[i, i] = 1.0
     _skew_into(H, 0, 6, lc[0], lc[1], lc[2], 1.0)
-    _skew_into(H, 3, 6, lv[0], lv[1], lv[2], 1.0)
-    R = meas[7:13]
+    if nm == 6:
+        _skew_into(H, 3, 6, lv[0], lv[1], lv[2], 1.0)
+    R = meas[7:7 + nm]
+    zz = z[:nm]
     PHt = P @ np.ascontiguousarray(H.T)
     S = H @ PHt
-    for i in range(6):
+    for i in range(nm):
         S[i, i] += R[i]
     Sinv = np.linalg.inv(S)
     nis = 0.0
-    for i in range(6):
-        for j in range(6):
-            nis += z[i] * Sinv[i, j] * z[j]
+    for i in range(nm):
+        for j in range(nm):
+            nis += zz[i] * Sinv[i, j] * zz[j]
     nis_out[m_idx] = nis
     if nis > gate:
         stats[2] += 1.0
@@ -163,14 +166,14 @@ def _update(P, nav, xb, nx, model, meas, gate, stats, nis_out, m_idx, lever, w_i
     stats[0] += nis
     stats[1] += 1.0
     K = PHt @ Sinv
-    x = K @ z
+    x = K @ zz
     # Joseph form: P = (I - K H) P (I - K H)^T + K R K^T
     IKH = np.eye(nx) - K @ H
     Pn = IKH @ P @ np.ascontiguousarray(IKH.T)
     for i in range(nx):
         for j in range(nx):
             s = 0.0
-            for k in range(6):
+            for k in range(nm):
                 s += K[i, k] * R[k] * K[j, k]
             Pn[i, j] += s
     for i in range(nx):
@@ -205,8 +208,8 @@ def _update(P, nav, xb, nx, model, meas, gate, stats, nis_out, m_idx, lever, w_i
 
 
 @njit(cache=True)
-def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau_g, tau_a, qc,
-              gnss_idx, gnss, gate, lever, out_nav, out_P9, k0, stats, nis_out, acc):
+def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau_g, tau_a, qc, un, tau_u,
+              gnss_idx, gnss, gate, n_meas, lever, out_nav, out_P9, k0, stats, nis_out, acc, f_lp):
     """Navigate K IMU intervals with the filter; rows k0+1.. of out_nav/out_P9 get the results.
 
     xb: (12,) estimated gyro bias, accel bias, gyro and accel scale factor, removed from the
@@ -222,6 +225,8 @@ def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau
     u = np.empty(3)
     fb = np.empty(3)
     wb = np.empty(3)
+    fd = np.empty(3)
+    qeff = np.empty(18)
     for k in range(dth.shape[0]):
         for i in range(3):
             th[i] = (dth[k, i] - xb[i] * dt) / (1.0 + xb[6 + i])
@@ -236,13 +241,30 @@ def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau
                 fb[i] = acc[i] / T
                 wb[i] = acc[3 + i] / T
             build_F(F, model, nav, fb, wb, tau_g, tau_a, gravity_model, w)
-            _propagate(P, F, Phi, GQG, nav, nx, model, T, qc, tmp)
+            # errors the model has no state for (scale factor, misalignment, g-sensitivity)
+            # enter as noise of correlation time tau_u: PSD 2 e^2 tau_u, with e their 1-sigma
+            # size at the current rate and at the specific force's departure from its slow mean
+            a = T / (T + 60.0)
+            for i in range(3):
+                f_lp[i] += a * (fb[i] - f_lp[i])
+                fd[i] = fb[i] - f_lp[i]
+            for i in range(18):
+                qeff[i] = qc[i]
+            for i in range(3):
+                sg = 0.0
+                sa = 0.0
+                for j in range(3):
+                    sg += un[0, i, j] * wb[j] * wb[j] + un[1, i, j] * fd[j] * fd[j]
+                    sa += un[2, i, j] * fd[j] * fd[j]
+                qeff[i] += 2.0 * tau_u * sg
+                qeff[3 + i] += 2.0 * tau_u * sa
+            _propagate(P, F, Phi, GQG, nav, nx, model, T, qeff, tmp)
             acc[:] = 0.0
         m = gnss_idx[k]
         if m >= 0 and gnss[m, 0] > 0.5:
             for i in range(3):
                 wb[i] = th[i] / dt
-            _update(P, nav, xb, nx, model, gnss[m], gate, stats, nis_out, m, lever, wb)
+            _update(P, nav, xb, nx, model, gnss[m], gate, n_meas, stats, nis_out, m, lever, wb)
         write_nav_row(nav, out_nav, k0 + k + 1)
         for i in range(9):
             for j in range(9):

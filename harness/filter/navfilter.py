@@ -14,43 +14,65 @@ from harness.ins import earth, mechanization
 from harness.truth.record import T
 from harness.units import DEG_TO_RAD
 
-# initial 1-sigma errors of the filter (and of the INS start state drawn from them)
-INIT_SIGMA = {"pos_m": (2.0, 2.0, 3.0), "vel_mps": (0.1, 0.1, 0.1), "att_deg": (0.05, 0.05, 0.2)}
+# initial 1-sigma position and velocity errors when the filter starts from truth plus an error
+TRUTH_INIT_SIGMA = {"pos_m": (2.0, 2.0, 3.0), "vel_mps": (0.1, 0.1, 0.1)}
 GATE_PROB = 0.9999
 
 
 class NavFilter:
-    def __init__(self, sc, errs, row0, dt, K, rng, lever_m=(0.0, 0.0, 0.0)):
-        self.model, self.nx = MODELS[sc.filter.model]
+    def __init__(self, sc, errs, row0, dt, K, rng, lever_m=(0.0, 0.0, 0.0), fix0=None):
+        """``row0``: truth at the IMU at t = 0; ``fix0``: the GNSS fix at t = 0 (init: gnss)."""
+        fc = sc.filter
+        self.model, self.nx = MODELS[fc.model]
         nx = self.nx
         self.dt = dt
         self.gravity = earth.GRAVITY_MODELS[sc.ins.gravity_model]
         self.lever = np.asarray(lever_m, float)          # GNSS antenna from the IMU, body axes
-        prop_hz = sc.filter.propagation_hz or 1.0 / dt
+        prop_hz = fc.propagation_hz or 1.0 / dt
         self.prop_every = max(1, int(round(1.0 / (dt * prop_hz))))
-        sp = np.array(INIT_SIGMA["pos_m"]); sv = np.array(INIT_SIGMA["vel_mps"])
-        sa = np.array(INIT_SIGMA["att_deg"]) * DEG_TO_RAD
+        self.n_meas = 3 if fc.measurements == "pos" else 6
+        # attitude: truth plus a set or drawn error; position and velocity: the first fix, or truth + error
+        sa = np.array(fc.initial_sigma.att_deg) * DEG_TO_RAD
+        e_att = (np.asarray(fc.initial_att_error_deg) * DEG_TO_RAD if fc.initial_att_error_deg is not None
+                 else rng.standard_normal(3) * sa)
+        C_true = Rotation.from_euler("ZYX", [row0[T.YAW], row0[T.PITCH], row0[T.ROLL]]).as_matrix()
+        C_est = Rotation.from_rotvec(-e_att).as_matrix() @ C_true     # (I - [psi]) C_true
+        lat0, h0 = row0[T.LAT], row0[T.H]
+        r_n, r_e = earth.radii_vec(lat0)
+        use_fix = fc.init == "gnss" and fix0 is not None and fix0[0] > 0.5
+        if use_fix:
+            sp = np.sqrt(fix0[7:10]); sv = np.sqrt(fix0[10:13])
+            sp = np.asarray(fc.initial_sigma.pos_m, float) if fc.initial_sigma.pos_m is not None else sp
+            sv = np.asarray(fc.initial_sigma.vel_mps, float) if fc.initial_sigma.vel_mps is not None else sv
+            d = C_est @ self.lever               # the fix is at the antenna: move it to the IMU
+            lat, lon, h = fix0[1] - d[0] / (r_n + h0), fix0[2] - d[1] / ((r_e + h0) * np.cos(lat0)), fix0[3] + d[2]
+            vel = fix0[4:7] - C_est @ np.cross(row0[T.W], self.lever)
+        else:
+            sp = np.asarray(fc.initial_sigma.pos_m or TRUTH_INIT_SIGMA["pos_m"], float)
+            sv = np.asarray(fc.initial_sigma.vel_mps or TRUTH_INIT_SIGMA["vel_mps"], float)
+            e0 = rng.standard_normal(6) * np.concatenate([sp, sv])
+            lat, lon, h = lat0 + e0[0] / (r_n + h0), row0[T.LON] + e0[1] / ((r_e + h0) * np.cos(lat0)), h0 - e0[2]
+            vel = row0[T.VEL] + e0[3:6]
+        self.nav = mechanization.new_nav(lat, lon, h, vel, C_est)
+        self.init_desc = "first GNSS fix" if use_fix else "truth plus drawn error"
         # what is left of the sensor errors after ins.compensation: biases and scale factors
         sbg, sba, ssg, ssa = errs.residual_sigmas(sc.ins.compensation)
         sbg, sba, ssg, ssa = sbg + 1e-12, sba + 1e-12, ssg + 1e-9, ssa + 1e-9
-        diag = np.concatenate([sp, sv, sa, sbg, sba, ssg, ssa])[:nx] ** 2
-        self.P = np.diag(diag)
-        # the INS starts from truth plus an error drawn from the same P0 (position, velocity, attitude)
-        e0 = rng.standard_normal(9) * np.sqrt(diag[:9])
-        r_n, r_e = earth.radii_vec(row0[T.LAT])
-        C_true = Rotation.from_euler("ZYX", [row0[T.YAW], row0[T.PITCH], row0[T.ROLL]]).as_matrix()
-        C_est = Rotation.from_rotvec(-e0[6:9]).as_matrix() @ C_true     # (I - [psi]) C_true
-        self.nav = mechanization.new_nav(row0[T.LAT] + e0[0] / (r_n + row0[T.H]),
-                                         row0[T.LON] + e0[1] / ((r_e + row0[T.H]) * np.cos(row0[T.LAT])),
-                                         row0[T.H] - e0[2], row0[T.VEL] + e0[3:6], C_est)
+        self.P = np.diag(np.concatenate([sp, sv, sa, sbg, sba, ssg, ssa])[:nx] ** 2)
         self.xb = np.zeros(12)
-        self.tau_g, self.tau_a = errs.tau_g, errs.tau_a
+        # bias states: random walks driven by the in-run instability's short-term growth
+        # (2 sigma^2 / tau of the Gauss-Markov process) and the rate random walk; a random
+        # walk keeps the unobserved part of the fixed and turn-on biases, which a decaying
+        # Gauss-Markov state would forget (overconfident heading); filter.bias_tau_s sets a finite one
+        self.tau_g = self.tau_a = sc.filter.bias_tau_s or 1e12
         qg, qa = errs.white_psd()
-        # bias states: Gauss-Markov driving noise plus the rate random walk
-        self.qc = np.concatenate([qg, qa, 2 * errs.gm_sigma_g ** 2 / self.tau_g + errs.rrw_g ** 2 + 1e-30,
-                                  2 * errs.gm_sigma_a ** 2 / self.tau_a + errs.rrw_a ** 2 + 1e-30,
+        self.qc = np.concatenate([qg, qa, 2 * errs.gm_sigma_g ** 2 / errs.tau_g + errs.rrw_g ** 2 + 1e-30,
+                                  2 * errs.gm_sigma_a ** 2 / errs.tau_a + errs.rrw_a ** 2 + 1e-30,
                                   np.full(6, 1e-18)])
-        self.gate = float(chi2.ppf(GATE_PROB, 6))
+        self.qc[:6] *= sc.filter.q_scale
+        self.un, self.tau_u = errs.unmodelled(sc.ins.compensation, self.model >= 3), sc.filter.unmodelled_tau_s
+        self.f_lp = row0[T.F].copy()
+        self.gate = float(chi2.ppf(GATE_PROB, self.n_meas))
         self.P9 = np.empty((K + 1, 9, 9))
         self.P9[0] = self.P[:9, :9]
         self.stats = np.zeros(3)
@@ -62,8 +84,8 @@ class NavFilter:
     def run(self, dth, dv, gidx, gnss_rows, out_nav, k0):
         c0 = time.process_time()
         ekf.run_chunk(self.nav, self.xb, self.P, dth, dv, self.dt, self.gravity, self.model, self.nx,
-                      self.prop_every, self.tau_g, self.tau_a, self.qc, gidx, gnss_rows[:, 1:], self.gate,
-                      self.lever, out_nav, self.P9, k0, self.stats, self.nis, self.acc)
+                      self.prop_every, self.tau_g, self.tau_a, self.qc, self.un, self.tau_u, gidx, gnss_rows[:, 1:],
+                      self.gate, self.n_meas, self.lever, out_nav, self.P9, k0, self.stats, self.nis, self.acc, self.f_lp)
         self.cpu += time.process_time() - c0
         self.steps += dth.shape[0]
 
@@ -86,10 +108,13 @@ class NavFilter:
         sig[:, 6:9] = np.sqrt(np.maximum(np.einsum("kii->ki", Patt), 0.0))
         nees = np.einsum("ki,ki->k", e[1:], np.linalg.solve(P9[1:], e[1:, :, None])[:, :, 0])
         used = int(self.stats[1])
+        m = gnss_rows.shape[0]
+        self.nis_series = (gnss_rows[:, 0].copy(), self.nis[:m].copy(), self.n_meas, self.gate)
         extra = {
             "consistency": {"nees_mean": float(np.mean(nees)), "nees_dof": 9,
-                            "nis_mean": float(self.stats[0] / used) if used else 0.0, "nis_dof": 6},
+                            "nis_mean": float(self.stats[0] / used) if used else 0.0, "nis_dof": self.n_meas},
             "gnss_updates": {"used": used, "rejected": int(self.stats[2])},
+            "filter_init": self.init_desc,
             "filter_step_us": round(1e6 * self.cpu / max(self.steps, 1), 3),
             "estimated_bias": {"gyro_dph": (self.xb[0:3] / (DEG_TO_RAD / 3600)).tolist(),
                                "accel_ug": (self.xb[3:6] / 9.80665e-6).tolist()},

@@ -1,8 +1,10 @@
 """Error-state layouts by name, one place per model.
 
-Errors are estimate minus truth: dr position (NED metres), dv velocity (NED), psi attitude with
-C_b_n(est) = (I - [psi x]) C_b_n(true), bg/ba gyro/accelerometer biases (body, SI), sg/sa
-scale-factor errors (dimensionless).
+Navigation errors are estimate minus truth: dr position (NED metres), dv velocity (NED), psi
+attitude with C_b_n(est) = (I - [psi x]) C_b_n(true). Sensor states are what is left of each
+sensor error after the current estimate is removed (truth minus estimate), so the feedback adds
+them to the estimate: bg/ba gyro/accelerometer biases (body, SI), sg/sa scale-factor errors
+(dimensionless).
 """
 
 

@@ -57,3 +57,27 @@ def errors(path, t, err, sig, outages, title):
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
+
+
+def innovations(path, t_fix, nis, dof, gate, outages, title):
+    """NIS of every GNSS fix with the two-sided 95 % chi-square bounds of one fix and the gate."""
+    from scipy.stats import chi2
+    fig, ax = plt.subplots(figsize=(12, 4.5))
+    _shade(ax, outages)
+    ok = np.isfinite(nis)
+    acc = ok & (nis <= gate)
+    ax.semilogy(t_fix[acc], nis[acc], "C0.", ms=3, label="NIS (used)")
+    if (ok & ~acc).any():
+        ax.semilogy(t_fix[ok & ~acc], nis[ok & ~acc], "rx", ms=6, label="rejected by the gate")
+    lo, hi = chi2.ppf([0.025, 0.975], dof)
+    ax.axhline(lo, color="C2", ls=":", label=f"95 % bounds, chi-square {dof} dof")
+    ax.axhline(hi, color="C2", ls=":")
+    ax.axhline(dof, color="C2", ls="-", lw=0.8, label=f"expected {dof}")
+    ax.axhline(gate, color="C3", ls="--", lw=0.8, label="gate")
+    mean = float(np.mean(nis[acc])) if acc.any() else float("nan")
+    ax.set_xlabel("t [s]"); ax.set_ylabel("NIS"); ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8, loc="upper right")
+    ax.set_title(f"{title}\nmean NIS of used fixes {mean:.2f} (dof {dof})", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)

@@ -74,4 +74,6 @@ def write(res, out_dir, plots=True):
             outs = sc.gnss.outages if sc.gnss.enabled else []
             pl.trajectory(tmp / "plots" / "trajectory.png", tn, nn, title)
             pl.errors(tmp / "plots" / "errors.png", res.t, res.err, res.sig, outs, title)
+            if res.nis is not None and np.isfinite(res.nis[1]).any():
+                pl.innovations(tmp / "plots" / "innovations.png", *res.nis, outs, title)
     return summ

@@ -216,6 +216,19 @@ class ImuErrors:
         ssa = fsf * (np.abs(self.sa) + np.abs(self.sa_asym))
         return sbg, sba, ssg, ssa
 
+    def unmodelled(self, mode, sf_states):
+        """Squared 1-sigma coefficients of the deterministic errors a filter has no state for:
+        (3, 3, 3) = gyro per rate^2, gyro per specific force^2 (g-sensitivity), accel per
+        specific force^2; scale factors left out when the filter estimates them."""
+        frac = 1.0 if mode == "none" else self.cal_fraction
+        fsf = 0.0 if sf_states else (1.0 if mode != "full" else frac)
+        fm = 1.0 if mode != "full" else frac
+        out = np.zeros((3, 3, 3))
+        out[0] = (fm * self.Mg) ** 2 + np.diag((fsf * (np.abs(self.sg) + np.abs(self.sg_asym))) ** 2)
+        out[1] = self.Gg ** 2
+        out[2] = (fm * self.Ma) ** 2 + np.diag((fsf * (np.abs(self.sa) + np.abs(self.sa_asym))) ** 2)
+        return out
+
     def white_psd(self):
         """White rate and specific-force noise PSD (SI^2/Hz), quantization noise included
         (a uniform error of W/sqrt(12) per increment)."""

@@ -1,0 +1,302 @@
+"""The INS/GNSS filter: free-INS error physics, Jacobians, consistency over seeds, accuracy,
+outages, outliers and bad samples."""
+import math
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+import pytest
+from scipy.optimize import curve_fit
+from scipy.spatial.transform import Rotation
+from scipy.stats import chi2
+
+from harness import cli, config, stepper
+from harness.errors import RunError
+from harness.filter import ekf
+from harness.filter.states import MODELS
+from harness.ins import earth, mechanization
+from harness.sensors import imu as imu_model
+from harness.units import DPH_TO_RADPS, UG_TO_MPS2
+
+BENCH_FREE = [("imu.grade", "ideal"), ("truth.source", "static"), ("truth.rate_hz", 100),
+              ("truth.initial.heading_deg", 0.0), ("filter.model", "none"), ("gnss.enabled", False)]
+
+
+def _run(ov, duration_s=None, seed=None):
+    sc, p = config.load(None, ov, duration_s=duration_s, seed=seed)
+    return stepper.run(sc, p)
+
+
+# ---------------------------------------------------------------- free INS physics
+def test_accelerometer_bias_gives_half_b_t_squared():
+    # GIVEN an INS at rest heading north with only an x-accelerometer bias b
+    b_ug = 1000.0
+    r = _run(BENCH_FREE + [("imu.accel.bias_ug", [b_ug, 0, 0])], duration_s=60)
+    # THEN the north error is 0.5 b t^2 at 60 s
+    expect = 0.5 * b_ug * UG_TO_MPS2 * 60.0 ** 2
+    assert r.err[-1, 0] == pytest.approx(expect, rel=0.05)
+    assert abs(r.err[-1, 1]) < 0.01 * expect
+
+
+def test_horizontal_gyro_bias_gives_g_e_t_cubed_over_6():
+    # GIVEN a y (east-pointing) gyro bias e at rest heading north
+    e_dph = 10.0
+    r = _run(BENCH_FREE + [("imu.gyro.bias_dph", [0, e_dph, 0])], duration_s=120)
+    g = np.linalg.norm(earth.gravity_n_py(math.radians(45.5), 1000.0))
+    expect = g * e_dph * DPH_TO_RADPS * 120.0 ** 3 / 6.0
+    horiz = math.hypot(r.err[-1, 0], r.err[-1, 1])
+    assert horiz == pytest.approx(expect, rel=0.10)
+    # the tilt about east makes gravity leak into the north channel
+    assert abs(r.err[-1, 0]) > 0.9 * horiz
+
+
+def test_one_hour_run_shows_the_schuler_oscillation():
+    r = _run(BENCH_FREE + [("imu.accel.bias_ug", [200.0, 0, 0])], duration_s=3600)
+    lat, h = math.radians(45.5), 1000.0
+    r_n, r_e = earth.radii_vec(lat)
+    g = np.linalg.norm(earth.gravity_n_py(lat, h))
+    period_theory = 2 * math.pi * math.sqrt((math.sqrt(r_n * r_e) + h) / g)
+    assert period_theory / 60 == pytest.approx(84.4, abs=0.3)
+    # the north velocity error of a bias b is (b / w_s) sin(w_s t): fit its period
+    t, vn = r.t, r.err[:, 3]
+    (amp, w, ph), _ = curve_fit(lambda t, a, w, p: a * np.sin(w * t + p), t, vn, p0=[vn.max(), 2 * math.pi / 5000, 0])
+    assert 2 * math.pi / w == pytest.approx(period_theory, rel=0.02)
+    assert abs(amp) == pytest.approx(200.0 * UG_TO_MPS2 / (2 * math.pi / period_theory), rel=0.05)
+
+
+# ---------------------------------------------------------------- Jacobians
+def _skew(a):
+    return np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+
+
+def _dtheta(lat, h, dr):
+    """Rotation of the computer frame (at the estimated position) from the true NED frame."""
+    r_n, r_e = earth.radii_vec(lat)
+    return np.array([dr[1] / (r_e + h), -dr[0] / (r_n + h), -dr[1] * np.tan(lat) / (r_e + h)])
+
+
+def _perturb(nav, x):
+    """The navigation state with the psi-model error x = (dr, dv, psi) added: dv and psi are in
+    the computer frame, so v = v_true + dv - dtheta x v and phi = psi + dtheta."""
+    out = nav.copy()
+    lat, h = nav[0], nav[2]
+    r_n, r_e = earth.radii_vec(lat)
+    dr, dv, psi = x[0:3], x[3:6], x[6:9]
+    out[0] = lat + dr[0] / (r_n + h)
+    out[1] = nav[1] + dr[1] / ((r_e + h) * np.cos(lat))
+    out[2] = h - dr[2]
+    dth = _dtheta(lat, h, dr)
+    out[3:6] = nav[3:6] + dv - np.cross(dth, nav[3:6])
+    out[6:15] = ((np.eye(3) - _skew(psi + dth)) @ nav[6:15].reshape(3, 3)).reshape(9)
+    return out
+
+
+def _error(nav_e, nav_t):
+    dr = earth.ned_error_m(nav_e[0], nav_e[1], nav_e[2], nav_t[0], nav_t[1], nav_t[2])
+    dth = _dtheta(nav_t[0], nav_t[2], dr)
+    dv = nav_e[3:6] - nav_t[3:6] + np.cross(dth, nav_t[3:6])
+    phi = Rotation.from_matrix(nav_t[6:15].reshape(3, 3) @ nav_e[6:15].reshape(3, 3).T).as_rotvec()
+    return np.concatenate([dr, dv, phi - dth])
+
+
+SCALES = np.array([1, 1, 1, 0.01, 0.01, 0.01, 1e-5, 1e-5, 1e-5, 1e-6, 1e-6, 1e-6,
+                   1e-4, 1e-4, 1e-4, 1e-5, 1e-5, 1e-5, 1e-5, 1e-5, 1e-5])
+
+
+def _phi_fd(nav, dth, dv, dt, nx):
+    """Transition matrix of one mechanisation step by central differences."""
+    w = np.zeros(mechanization.W_N)
+    base = nav.copy()
+    mechanization.step(base, dth, dv, dt, 0, w)
+    Phi = np.zeros((nx, nx))
+    for j in range(nx):
+        cols = []
+        for sgn in (1.0, -1.0):
+            x = np.zeros(21)
+            x[j] = sgn * SCALES[j]
+            n = _perturb(nav, x[:9])
+            # sensor states: what is left of the sensor error, added to the true increments
+            mechanization.step(n, dth * (1 + x[15:18]) + x[9:12] * dt, dv * (1 + x[18:21]) + x[12:15] * dt, dt, 0, w)
+            e = np.concatenate([_error(n, base), x[9:nx]])
+            cols.append(e)
+        Phi[:, j] = (cols[0] - cols[1]) / (2 * SCALES[j])
+    return Phi
+
+
+def _phi_model(model, nav, f_b, w_b, dt, nx):
+    F = np.zeros((nx, nx))
+    ekf.build_F(F, MODELS[model][0], nav, f_b, w_b, 1e12, 1e12, 0, np.zeros(mechanization.W_N))
+    Ft = F * dt
+    return np.eye(nx) + Ft + Ft @ Ft / 2
+
+
+def _states(n):
+    rng = np.random.default_rng(11)
+    for i in range(n):
+        lat, h = math.radians(rng.uniform(-70, 70)), rng.uniform(0, 8000)
+        v = rng.uniform(-200, 200, 3) * np.array([1, 1, 0.1])
+        C = Rotation.random(random_state=100 + i).as_matrix()
+        f_b = C.T @ -earth.gravity_n_py(lat, h) + rng.normal(0, 3, 3)
+        yield mechanization.new_nav(lat, rng.uniform(-3, 3), h, v, C), f_b, rng.normal(0, 0.3, 3)
+
+
+# differences allowed, in units of the perturbation sizes (SCALES): 2 % of the largest entry of
+# the same block (the model resolves f_b with C at the end of the step, the mechanisation turns
+# through it: |w| dt / 2 of |f|) plus 2e-8, a hundred times below the smallest physical term
+# kept (g/R in the velocity error, 1.5e-6)
+RTOL, ATOL = 0.02, 2e-8
+BLOCKS = [slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15), slice(15, 18), slice(18, 21)]
+
+
+def _tol(fd):
+    d = np.abs(fd - np.eye(fd.shape[0]))
+    tol = np.empty_like(d)
+    nb = fd.shape[0] // 3
+    for bi in BLOCKS[:nb]:
+        for bj in BLOCKS[:nb]:
+            tol[bi, bj] = RTOL * d[bi, bj].max() + ATOL
+    return tol
+
+
+@pytest.mark.parametrize("model", ["psi9", "psi15", "psi21"])
+def test_F_matches_finite_differences_of_the_mechanisation(model):
+    nx = MODELS[model][1]
+    dt = 0.01
+    S = np.diag(SCALES[:nx])
+    Si = np.linalg.inv(S)
+    for nav, f_b, w_b in _states(5):
+        fd = Si @ _phi_fd(nav, w_b * dt, f_b * dt, dt, nx) @ S
+        mo = Si @ _phi_model(model, nav, f_b, w_b, dt, nx) @ S
+        bad = np.abs(mo - fd) > _tol(fd)
+        assert not bad.any(), f"{model}: entries {np.argwhere(bad)[:5].tolist()} differ"
+
+
+def test_simplified9_drops_only_the_terms_of_eq_4_to_6():
+    dt, nx = 0.01, 9
+    S = np.diag(SCALES[:nx])
+    Si = np.linalg.inv(S)
+    dropped = np.zeros((9, 9), bool)
+    dropped[0:3, 0:3] = dropped[3:6, 0:6] = dropped[6:9, 6:9] = True   # -w_en x dr, gravity, Coriolis, -w_in x psi
+    for nav, f_b, w_b in _states(3):
+        fd = Si @ _phi_fd(nav, w_b * dt, f_b * dt, dt, nx) @ S
+        mo = Si @ _phi_model("simplified9", nav, f_b, w_b, dt, nx) @ S
+        bad = (np.abs(mo - fd) > _tol(fd)) & ~dropped
+        assert not bad.any(), np.argwhere(bad).tolist()
+        # what it drops is real: the vertical gravity gradient 2 g / R among them
+        assert np.abs(mo - fd)[dropped].max() > 1e-6
+
+
+# ---------------------------------------------------------------- consistency over seeds
+def _consistency(args):
+    seed, ov = args
+    r = _run(ov, seed=seed)
+    c = r.extra["consistency"]
+    return c["nees_mean"], c["nis_mean"]
+
+
+def test_psi15_is_consistent_over_20_seeds_and_simplified9_is_documented(record_property):
+    # GIVEN 20 seeded runs of the default scenario (tactical, psi15, GNSS white errors)
+    with ProcessPoolExecutor(2) as ex:
+        res = np.array(list(ex.map(_consistency, [(s, []) for s in range(1, 21)])))
+        simp = np.array(list(ex.map(_consistency, [(s, [("filter.model", "simplified9")]) for s in range(1, 5)])))
+    n = len(res)
+    nees_lo, nees_hi = chi2.ppf([0.025, 0.975], n * 9) / n
+    nis_lo, nis_hi = chi2.ppf([0.025, 0.975], n * 6) / n
+    # THEN the average NEES (9 dof) and NIS (6 dof) lie inside their two-sided 95 % intervals
+    assert nees_lo <= res[:, 0].mean() <= nees_hi, res[:, 0]
+    assert nis_lo <= res[:, 1].mean() <= nis_hi, res[:, 1]
+    # simplified9 on a tactical IMU has no bias states and no Earth-rate, Coriolis or gravity
+    # terms: documented, not asserted (measured: NEES about 10^4, NIS about 7)
+    record_property("simplified9_nees_mean", float(simp[:, 0].mean()))
+    record_property("simplified9_nis_mean", float(simp[:, 1].mean()))
+    print(f"\npsi15 NEES {res[:, 0].mean():.2f} in [{nees_lo:.2f}, {nees_hi:.2f}], NIS {res[:, 1].mean():.2f} "
+          f"in [{nis_lo:.2f}, {nis_hi:.2f}]; simplified9 NEES {simp[:, 0].mean():.1f}, NIS {simp[:, 1].mean():.2f}")
+    assert simp[:, 0].mean() > nees_hi          # it is over-confident, by how much is printed above
+
+
+# ---------------------------------------------------------------- accuracy and outages
+def test_psi15_accuracy_with_white_gnss():
+    r = _run([])
+    sig_gnss = config.load(None)[0].gnss.pos_sigma_m
+    horiz = np.hypot(r.err[:, 0], r.err[:, 1])
+    assert np.sqrt(np.mean(horiz ** 2)) < sig_gnss[0]
+    after = r.t > 60.0
+    att = np.degrees(np.sqrt(np.mean(r.err[after, 6:9] ** 2, axis=0)))
+    assert att[0] < 0.1 and att[1] < 0.1, att
+
+
+def test_outage_drift_tactical_vs_mems_and_reacquisition():
+    out = {}
+    for grade in ("tactical", "commercial_mems"):
+        r = _run([("imu.grade", grade), ("ins.compensation", "bias")])
+        o = r.sc.gnss.outages[0]
+        m = (r.t >= o.start_s) & (r.t <= o.end_s)
+        out[grade] = np.hypot(r.err[m, 0], r.err[m, 1]).max()
+        # after re-acquisition the position error is back inside 3 sigma within 10 s
+        back = (r.t >= o.end_s + 10.0) & (r.t <= o.end_s + 60.0)
+        assert np.all(np.abs(r.err[back, 0:3]) <= 3 * r.sig[back, 0:3]), grade
+        # and the sigma itself grew during the outage and shrank after it
+        i0, i1, i2 = (np.searchsorted(r.t, x) for x in (o.start_s, o.end_s, o.end_s + 10))
+        assert r.sig[i1, 0] > 2 * r.sig[i0, 0] and r.sig[i2, 0] < 0.5 * r.sig[i1, 0]
+    assert out["commercial_mems"] >= 5 * out["tactical"], out
+
+
+def test_position_only_updates_are_consistent():
+    r = _run([("filter.measurements", "pos")])
+    c = r.extra["consistency"]
+    assert c["nis_dof"] == 3
+    assert 2.0 < c["nis_mean"] < 4.0 and c["nees_mean"] < 13.0, c
+
+
+def test_gnss_lever_arm_is_compensated():
+    # an antenna 1 m forward and 1.5 m above the IMU: with the lever arm in the update model
+    # the filter stays as accurate and as consistent as without one
+    r = _run([("gnss.lever_arm_m", [1.0, 0.0, -1.5])])
+    r0 = _run([])
+    h, h0 = (np.sqrt(np.mean(np.hypot(x.err[:, 0], x.err[:, 1]) ** 2)) for x in (r, r0))
+    assert h < 1.2 * h0
+    assert r.extra["consistency"]["nees_mean"] < 13.0
+
+
+def test_initialised_from_the_first_fix_and_converges_from_a_heading_error():
+    # GIVEN a 5 deg heading error at start, position and velocity from the t = 0 fix
+    r = _run([("filter.initial_att_error_deg", [0.0, 0.0, 5.0]), ("filter.initial_sigma.att_deg", [0.1, 0.1, 5.0])],
+             duration_s=300)
+    assert r.extra["filter_init"] == "first GNSS fix"
+    assert abs(np.degrees(r.err[0, 8])) == pytest.approx(5.0, abs=0.05)
+    assert 0.5 < np.linalg.norm(r.err[0, 0:3]) < 15.0        # the fix's error, not the truth's
+    # THEN heading converges (the turns make it observable) and stays inside 3 sigma
+    late = r.t > 200
+    assert np.abs(np.degrees(r.err[late, 8])).max() < 0.5
+    assert np.all(np.abs(r.err[1:, 8]) <= 3 * r.sig[1:, 8] + 1e-9)
+
+
+# ---------------------------------------------------------------- robustness
+def test_outliers_are_rejected_and_counted():
+    r = _run([("gnss.outliers.every_s", 50.0), ("gnss.outliers.size_m", 500.0)])
+    o = r.sc.gnss.outages[0]
+    injected = [t for t in np.arange(50.0, 601.0, 50.0) if not (o.start_s <= t <= o.end_s)]
+    assert r.extra["gnss_updates"]["rejected"] == len(injected)
+    assert np.sqrt(np.mean(np.hypot(r.err[:, 0], r.err[:, 1]) ** 2)) < 1.5
+
+
+def test_nan_in_the_imu_stream_stops_the_run_naming_the_epoch(monkeypatch, tmp_path, capsys):
+    real = imu_model.ImuErrors.apply
+    state = {"k": 0}
+
+    def poisoned(self, dth, dv, dw):
+        g, a, p = real(self, dth, dv, dw)
+        k0 = state["k"]
+        state["k"] += g.shape[0]
+        if k0 <= 249 < k0 + g.shape[0]:
+            g = g.copy()
+            g[250 - k0 - 1, 1] = np.nan          # epoch 250 is row 249 of the run's increments
+        return g, a, p
+
+    monkeypatch.setattr(imu_model.ImuErrors, "apply", poisoned)
+    with pytest.raises(RunError, match=r"epoch 250 \(t = 2.500 s\)"):
+        _run([], duration_s=10)
+    state["k"] = 0
+    rc = cli.main(["run", "--duration", "10", "--quiet", "--no-plots", "--out", str(tmp_path / "o")])
+    assert rc == 1
+    assert "epoch 250" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
