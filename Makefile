@@ -27,6 +27,7 @@ check: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_spine.py
 	$(BIN)/python benchmarks/bench_imu.py
+	$(BIN)/python benchmarks/bench_filter.py
 
 clean:
 	rm -rf runs .pytest_cache

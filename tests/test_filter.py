@@ -190,7 +190,7 @@ def _consistency(args):
     seed, ov = args
     r = _run(ov, seed=seed)
     c = r.extra["consistency"]
-    return c["nees_mean"], c["nis_mean"]
+    return c["nees_mean"], c["nis_mean"], float(np.sqrt(np.mean(r.err[:, 0] ** 2 + r.err[:, 1] ** 2)))
 
 
 def test_psi15_is_consistent_over_20_seeds_and_simplified9_is_documented(record_property):
@@ -204,13 +204,16 @@ def test_psi15_is_consistent_over_20_seeds_and_simplified9_is_documented(record_
     # THEN the average NEES (9 dof) and NIS (6 dof) lie inside their two-sided 95 % intervals
     assert nees_lo <= res[:, 0].mean() <= nees_hi, res[:, 0]
     assert nis_lo <= res[:, 1].mean() <= nis_hi, res[:, 1]
-    # simplified9 on a tactical IMU has no bias states and no Earth-rate, Coriolis or gravity
-    # terms: documented, not asserted (measured: NEES about 10^4, NIS about 7)
+    # simplified9 on an uncompensated tactical IMU has no bias states and no Earth-rate,
+    # Coriolis or gravity terms; the biases enter it as noise (navfilter.BIAS_AS_NOISE_TAU_S).
+    # Documented, not asserted: measured over 4 seeds NEES about 4.3 (conservative), NIS 4.3,
+    # horizontal RMS about 11 m against psi15's 1 m
     record_property("simplified9_nees_mean", float(simp[:, 0].mean()))
     record_property("simplified9_nis_mean", float(simp[:, 1].mean()))
     print(f"\npsi15 NEES {res[:, 0].mean():.2f} in [{nees_lo:.2f}, {nees_hi:.2f}], NIS {res[:, 1].mean():.2f} "
-          f"in [{nis_lo:.2f}, {nis_hi:.2f}]; simplified9 NEES {simp[:, 0].mean():.1f}, NIS {simp[:, 1].mean():.2f}")
-    assert simp[:, 0].mean() > nees_hi          # it is over-confident, by how much is printed above
+          f"in [{nis_lo:.2f}, {nis_hi:.2f}]; simplified9 NEES {simp[:, 0].mean():.1f}, NIS {simp[:, 1].mean():.2f}, "
+          f"horiz RMS {simp[:, 2].mean():.1f} m vs {res[:, 2].mean():.2f} m")
+    assert res[:4, 2].mean() < 0.5 * simp[:, 2].mean()     # what the bias states buy on this IMU
 
 
 # ---------------------------------------------------------------- accuracy and outages

@@ -17,6 +17,7 @@ from harness.units import DEG_TO_RAD
 # initial 1-sigma position and velocity errors when the filter starts from truth plus an error
 TRUTH_INIT_SIGMA = {"pos_m": (2.0, 2.0, 3.0), "vel_mps": (0.1, 0.1, 0.1)}
 GATE_PROB = 0.9999
+BIAS_AS_NOISE_TAU_S = 100.0
 
 
 class NavFilter:
@@ -70,6 +71,12 @@ class NavFilter:
                                   2 * errs.gm_sigma_a ** 2 / errs.tau_a + errs.rrw_a ** 2 + 1e-30,
                                   np.full(6, 1e-18)])
         self.qc[:6] *= sc.filter.q_scale
+        if self.model < 2:
+            # no bias states (simplified9, psi9): what is left of the biases after compensation
+            # enters as noise with a correlation time of BIAS_AS_NOISE_TAU_S (PSD 2 sigma^2 tau),
+            # so the filter knows it drifts instead of rejecting every fix as an outlier
+            self.qc[0:3] += 2.0 * sbg ** 2 * BIAS_AS_NOISE_TAU_S
+            self.qc[3:6] += 2.0 * sba ** 2 * BIAS_AS_NOISE_TAU_S
         self.un, self.tau_u = errs.unmodelled(sc.ins.compensation, self.model >= 3), sc.filter.unmodelled_tau_s
         self.f_lp = row0[T.F].copy()
         self.gate = float(chi2.ppf(GATE_PROB, self.n_meas))

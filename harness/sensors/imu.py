@@ -60,17 +60,34 @@ class IdealImu:
             f = f + (wr[1:] - wr[:-1]) / self.dt + np.cross(W[:-1], wr[:-1])
         dv = f.reshape(k, n, 3).sum(axis=1) * self.dt
         dw = W[n::n] - W[:-1:n]
-        if n == 1:
-            phi = a[:, 0, :].copy()
-        else:
-            r = Rotation.from_rotvec(a[:, 0, :])
-            for i in range(1, n):
-                r = r * Rotation.from_rotvec(a[:, i, :])
-            phi = r.as_rotvec()
+        phi = a[:, 0, :].copy() if n == 1 else _compose(a)
         prev = np.vstack([self.phi_prev[None, :], phi[:-1]])
         dtheta = phi - np.cross(prev, phi) / 12.0
         self.phi_prev = phi[-1].copy()
         return dtheta, dv, dw
+
+
+@njit(cache=True)
+def _compose(a):
+    """Rotation vector of exp(a_1) exp(a_2) ... exp(a_n) for each row of a (K, n, 3), by quaternions."""
+    k, n = a.shape[0], a.shape[1]
+    out = np.empty((k, 3))
+    for r in range(k):
+        w, x, y, z = 1.0, 0.0, 0.0, 0.0
+        for i in range(n):
+            ax, ay, az = a[r, i, 0], a[r, i, 1], a[r, i, 2]
+            th = math.sqrt(ax * ax + ay * ay + az * az)
+            c = math.cos(0.5 * th)
+            sc = 0.5 - th * th / 48.0 if th < 1e-4 else math.sin(0.5 * th) / th
+            bw, bx, by, bz = c, ax * sc, ay * sc, az * sc
+            w, x, y, z = (w * bw - x * bx - y * by - z * bz, w * bx + x * bw + y * bz - z * by,
+                          w * by - x * bz + y * bw + z * bx, w * bz + x * by - y * bx + z * bw)
+        if w < 0.0:
+            w, x, y, z = -w, -x, -y, -z
+        sn = math.sqrt(x * x + y * y + z * z)
+        f = 2.0 * math.atan2(sn, w) / sn if sn > 1e-12 else 2.0 / w
+        out[r, 0], out[r, 1], out[r, 2] = x * f, y * f, z * f
+    return out
 
 
 # ---------------------------------------------------------------- error model

@@ -180,27 +180,33 @@ class JsbsimTruth:
         return TruthInfo(rate_hz=self.rate_hz, duration_s=duration_s, aircraft=self.aircraft,
                          description=self.description)
 
-    def _read(self, out, i):
-        g = self._get
-        out[i, 0] = g[16]() - self.t0
-        for j in range(15):
-            out[i, 1 + j] = g[j]()
-        out[i, 16] = g[15]()
-
     def _raw_block(self, n, first=False):
-        raw = np.empty((n, T.N + 1))       # +1: mass
+        """n JSBSim steps; raw rows in READ's order (sim time last, t0 not yet removed)."""
+        raw = np.empty((n, len(READ)))
         run = self.fdm.run
-        read = self._read
-        ap_every = self.ap_every
+        get = self._get
+        ap_every = self.ap_every if self.guidance is not None else 0
+        step = self._step
         for i in range(n):
             if not first:
-                if self.guidance is not None and self._step % ap_every == 0:
+                if ap_every and step % ap_every == 0:
+                    self._step = step
                     self._fly()
                 if not run():
-                    return raw[:i], True
-                self._step += 1
-            read(raw, i)
-        return raw, False
+                    self._step = step
+                    return self._order(raw[:i]), True
+                step += 1
+            raw[i] = [f() for f in get]
+        self._step = step
+        return self._order(raw), False
+
+    def _order(self, raw):
+        """READ's order -> t, the 15 state and force values, mass (the record's layout + mass)."""
+        out = np.empty((raw.shape[0], T.N + 1))
+        out[:, 0] = raw[:, 16] - self.t0
+        out[:, 1:16] = raw[:, 0:15]
+        out[:, 16] = raw[:, 15]
+        return out
 
     def _fly(self):
         g = self._get
