@@ -12,7 +12,7 @@ from harness.sensors.constellation import Constellation
 from harness.sensors.imu import IdealImu, ImuErrors
 from harness.truth import lever
 from harness.units import ARCSEC_TO_RAD, DEG_TO_RAD, DPH_TO_RADPS, G0_MPS2, PPM, UG_TO_MPS2
-from conftest import harness
+from conftest import assert_one_line_error, harness
 
 DT = 0.01
 W_IN = np.array([0.1, -0.2, 0.3])           # rad/s, a constant-rate table
@@ -340,11 +340,7 @@ BAD_SENSORS = [
 def test_bad_sensor_input_exits_2_with_one_line(tmp_path, text, key, allowed):
     f = tmp_path / "bad.yaml"
     f.write_text("name: bad\n" + text)
-    p = harness("validate", str(f))
-    assert p.returncode == 2
-    lines = p.stderr.strip().splitlines()
-    assert len(lines) == 1 and "Traceback" not in p.stderr, p.stderr
-    assert str(f) in lines[0] and key in lines[0] and allowed in lines[0], lines[0]
+    assert_one_line_error(harness("validate", str(f)), f, key, allowed)
 
 
 def test_allan_bad_column_exits_2(tmp_path):

@@ -9,7 +9,7 @@ from harness import config, stepper
 from harness.ins import earth
 from harness.truth.jsbsim import JsbsimTruth
 from harness.truth.record import T
-from conftest import ROOT, harness
+from conftest import ROOT, assert_one_line_error, harness
 
 FREE_IDEAL = [("imu.grade", "ideal"), ("filter.model", "none"), ("gnss.enabled", False)]
 
@@ -113,11 +113,7 @@ def test_bad_input_exits_2_with_one_line(tmp_path, text, key, allowed):
     f = tmp_path / "bad.yaml"
     f.write_text("name: bad\n" + text)
     p = harness("run", str(f), "--duration", "5", "--no-plots", "--quiet", "--out", str(tmp_path / "out"))
-    assert p.returncode == 2
-    lines = p.stderr.strip().splitlines()
-    assert len(lines) == 1, p.stderr
-    assert str(f) in lines[0] and key in lines[0] and allowed in lines[0], lines[0]
-    assert "Traceback" not in p.stderr
+    assert_one_line_error(p, f, key, allowed)
     assert not (tmp_path / "out").exists()
 
 

@@ -12,7 +12,7 @@ import numpy as np
 import pymap3d
 
 from harness.ins import earth
-from harness.sensors.constellation import C_LIGHT, Constellation
+from harness.sensors.constellation import Constellation
 
 FIX_N = 13
 

@@ -15,8 +15,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.spatial.transform import Rotation
-
 from numba import njit
 
 from harness.sensors.grades import GRADES
