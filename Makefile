@@ -28,6 +28,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_spine.py
 	$(BIN)/python benchmarks/bench_imu.py
 	$(BIN)/python benchmarks/bench_filter.py
+	$(BIN)/python benchmarks/bench_mavlink.py
 
 clean:
 	rm -rf runs .pytest_cache

@@ -6,6 +6,8 @@ Exit codes: 0 success, 2 bad input (one line on stderr naming file, key and what
 from __future__ import annotations
 
 import argparse
+import os
+import shutil
 import sys
 from pathlib import Path
 
@@ -40,8 +42,24 @@ def cmd_run(a):
     ov = config.parse_overrides(a.set)
     sc, path = config.load(a.scenario, ov, duration_s=a.duration, seed=a.seed)
     out = Path(a.out) if a.out else Path("runs") / sc.name
-    res = stepper.run(sc, path, quiet=a.quiet)
-    s = writer.write(res, out, plots=not a.no_plots)
+    url = a.mavlink or sc.mavlink.url
+    if a.mavlink:
+        config.check_url(a.mavlink)
+    stream, tlog_tmp = None, None
+    if url or a.tlog or a.realtime is not None:
+        if url or a.tlog:
+            out.parent.mkdir(parents=True, exist_ok=True)
+            tlog_tmp = out.parent / f".{out.name}.tlog-{os.getpid()}"
+        realtime = a.realtime if a.realtime is not None else (1.0 if url else 0.0)
+        stream = {"url": url, "tlog": tlog_tmp, "realtime": realtime}
+    try:
+        res = stepper.run(sc, path, quiet=a.quiet, stream=stream)
+        s = writer.write(res, out, plots=not a.no_plots, extra_files={"run.tlog": tlog_tmp} if tlog_tmp else None)
+    finally:
+        if tlog_tmp is not None and tlog_tmp.exists():
+            tlog_tmp.unlink()
+    if a.tlog:
+        shutil.copyfile(out / "run.tlog", a.tlog)
     if not a.quiet:
         _print_summary(s, out)
         if not a.no_plots:
@@ -68,6 +86,13 @@ def cmd_allan(a):
     return allan.main(a)
 
 
+def cmd_replay(a):
+    from harness.outputs import mavlink
+    n, late = mavlink.replay(a.tlog, a.mavlink, a.realtime if a.realtime is not None else 1.0)
+    print(f"replayed {n} messages from {a.tlog} to {a.mavlink} (latest send {late * 1000:.1f} ms late)")
+    return 0
+
+
 def cmd_check(a):
     from harness import check
     return check.main(a)
@@ -85,7 +110,8 @@ def build_parser():
     r.add_argument("--duration", type=float, help="override duration_s (seconds)")
     r.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a key by dotted path (YAML value)")
     r.add_argument("--mavlink", metavar="URL", help="stream MAVLink to this pymavlink URL")
-    r.add_argument("--realtime", type=float, metavar="X", help="pace at X times real time")
+    r.add_argument("--realtime", type=float, metavar="X",
+                   help="pace at X times real time (default: unpaced, or 1 when streaming MAVLink; 0: unpaced)")
     r.add_argument("--tlog", metavar="FILE", help="record the MAVLink stream to a tlog")
     r.add_argument("--no-plots", action="store_true", help="skip the figures")
     r.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
@@ -102,6 +128,12 @@ def build_parser():
     c.add_argument("--duration", type=float, help="shorten every scenario to this many seconds")
     c.add_argument("--jobs", type=int, default=1, help="parallel processes")
     c.set_defaults(func=cmd_check)
+
+    rp = sub.add_parser("replay", help="stream a recorded tlog to a ground station")
+    rp.add_argument("tlog")
+    rp.add_argument("--mavlink", required=True, metavar="URL", help="pymavlink connection string")
+    rp.add_argument("--realtime", type=float, metavar="X", help="pace at X times real time (default 1; 0: unpaced)")
+    rp.set_defaults(func=cmd_replay)
 
     g = sub.add_parser("grades", help="the IMU grade presets, every term with its unit and source")
     g.set_defaults(func=cmd_grades)
@@ -120,9 +152,6 @@ def build_parser():
 
 def main(argv=None):
     a = build_parser().parse_args(argv)
-    if getattr(a, "mavlink", None) or getattr(a, "tlog", None):
-        print("harness: --mavlink/--tlog are not available yet in this version", file=sys.stderr)
-        return 2
     try:
         return a.func(a)
     except UserError as e:

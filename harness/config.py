@@ -7,6 +7,7 @@ converts them to SI once (``stepper.py``, ``sensors/``). Every validation proble
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 from typing import Annotated, Literal, Optional, Union
 
@@ -253,9 +254,16 @@ class Filter(Strict):
     bias_tau_s: Optional[Annotated[float, Field(gt=0)]] = None   # None: bias states are random walks
 
 
+MAVLINK_MESSAGES = ("HEARTBEAT", "SYS_STATUS", "ATTITUDE", "GLOBAL_POSITION_INT", "HIGHRES_IMU", "VFR_HUD",
+                    "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "SYSTEM_TIME", "ESTIMATOR_STATUS", "DEBUG_VECT",
+                    "GPS_RAW_INT", "HIL_SENSOR", "HIL_GPS")
+
+
 class Mavlink(Strict):
-    url: Optional[str] = None
-    truth: bool = False
+    url: Optional[str] = None          # e.g. udpout:127.0.0.1:14550
+    truth: bool = False                # also stream the truth as system 2
+    hil: bool = False                  # also send HIL_SENSOR and HIL_GPS from the sensor models
+    rates: dict[Literal[MAVLINK_MESSAGES], NonNeg] = {}   # type: ignore[valid-type]  # Hz per message
 
 
 class Scenario(Strict):
@@ -401,13 +409,27 @@ def check_consistency(sc, path):
         raise UserError(f"{path}: gnss.rate_hz: {sc.gnss.rate_hz:g} Hz must divide imu.rate_hz "
                         f"({sc.imu.rate_hz:g} Hz)")
     if sc.mavlink.url is not None:
-        raise UserError(f"{path}: mavlink.url: MAVLink streaming is not available yet; allowed: null")
+        check_url(sc.mavlink.url, f"{path}: mavlink.url")
     for key, val in (("truth.file", sc.truth.file), ("imu.file", sc.imu.file)):
         if val is not None and sc.truth.source in ("jsbsim", "static"):
             raise UserError(f"{path}: {key}: only used with truth.source trajectory or recorded; allowed: null")
     if sc.truth.source in ("trajectory", "recorded"):
         raise UserError(f"{path}: truth.source: '{sc.truth.source}' is not available yet; "
                         "allowed: jsbsim, static")
+
+
+MAVLINK_URL_RE = re.compile(r"^(udpout|udpin|udp|udpbcast|tcp|tcpin):[^:\s]+:\d{1,5}$")
+
+
+def check_url(url, where="--mavlink"):
+    """A pymavlink connection string we accept, else UserError naming the forms."""
+    serial = url.startswith("/dev/") or url.upper().startswith("COM")
+    if not (MAVLINK_URL_RE.match(url) or serial):
+        raise UserError(f"{where}: {url!r} is not a MAVLink connection string; allowed: udpout:HOST:PORT, "
+                        "udpin:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT, or a serial device (/dev/ttyUSB0,57600)")
+    if serial and not Path(url.split(",")[0]).exists():
+        raise UserError(f"{where}: serial device {url.split(',')[0]} not found")
+
 
 
 def _divisors(rate):

@@ -88,8 +88,11 @@ class Progress:
             self.bar.close()
 
 
-def run(sc, path, quiet=True):
-    """Run a validated scenario; returns a RunResult (no files written)."""
+def run(sc, path, quiet=True, stream=None):
+    """Run a validated scenario; returns a RunResult (no files written).
+
+    ``stream``: None, or {"url": URL or None, "tlog": path or None, "realtime": X} to stream
+    MAVLink as the run goes (outputs/mavlink.py)."""
     wall0 = time.perf_counter()
     truth = make_truth(sc, path)
     ratio = truth.rate_hz / sc.imu.rate_hz
@@ -134,6 +137,18 @@ def run(sc, path, quiet=True):
 
     chunk = max(1, int(round(sc.imu.rate_hz)))
     ideal = imu_model.IdealImu(n_per, dt_truth, r_imu)
+    mav = pacer = None
+    if stream is not None and stream.get("url") is None and stream.get("tlog") is None:
+        from harness.pacing import Pacer
+        pacer = Pacer(stream.get("realtime"))         # --realtime without MAVLink: pace the chunks
+        chunk = max(1, int(round(sc.imu.rate_hz / 10)))
+    elif stream is not None:
+        from harness.outputs.mavlink import MavlinkStream
+        mav = MavlinkStream(sc, stream.get("url"), stream.get("tlog"), stream.get("realtime"),
+                            {"grades": list(config.GRADES), "models": list(config.Filter.model_fields["model"]
+                                                                             .annotation.__args__)})
+        if stream.get("realtime"):
+            chunk = max(1, int(round(sc.imu.rate_hz / 10)))    # a tenth of a second: smooth pacing
     prog = Progress(K * dt_imu, quiet, sc.name)
     k = 0
     try:
@@ -165,6 +180,11 @@ def run(sc, path, quiet=True):
                 mechanization.run_free(nav, dth, dv, dt_imu, gravity, nav_out, k)
             else:
                 nav_filter.run(dth, dv, gidx, gnss_rows, nav_out, k)
+            if mav is not None:
+                _stream_chunk(mav, sc, receiver, nav_filter, t, k, c_eff, nav_out, imu_out, truth_cg, w_ib,
+                              r_imu, gidx, gnss_rows)
+            if pacer is not None:
+                pacer.wait(t[k + c_eff])
             last = allrows[c_eff * n_per]
             k += c_eff
             prog.update(c_eff * dt_imu, k * dt_imu)
@@ -172,6 +192,7 @@ def run(sc, path, quiet=True):
                 break
     finally:
         prog.close()
+        mav_summary = mav.close() if mav is not None else None
     if k < K:
         K = k
         t, truth_cg, w_ib, imu_out, nav_out, sig_out = t[:K + 1], truth_cg[:K + 1], w_ib[:K + 1], \
@@ -198,6 +219,8 @@ def run(sc, path, quiet=True):
         gn[:, 2:4] *= RAD_TO_DEG
         raw = receiver.raw_rows()
         extra["gnss"] = receiver.finish_summary()
+    if mav_summary is not None:
+        extra["mavlink"] = mav_summary
     return RunResult(sc=sc, t=t, truth=truth_nav, imu=imu_out, nav=nav_out, sig=sig_out, err=err, gnss=gn,
                      wall_s=time.perf_counter() - wall0, truth_desc=truth.info_record(sc.duration_s).description,
                      extra=extra, pulses=pulses, gnss_raw=raw, nis=nis)
@@ -226,3 +249,23 @@ def _gnss_epochs(cfg, receiver, k, c_eff, every, t, truth_cg, w_ib, r_ant, gnss_
             r_n, _ = earth.radii_vec(gnss_rows[m, 2])
             gnss_rows[m, 2] += ol.size_m / (r_n + gnss_rows[m, 4])
         gidx[j] = m
+
+
+def _stream_chunk(mav, sc, receiver, nav_filter, t, k, c, nav_out, imu_out, truth_cg, w_ib, r_imu, gidx, gnss_rows):
+    """Hand one chunk to the MAVLink stream: estimate, its sigmas, measured IMU, truth at the IMU
+    and the GNSS fixes (with the constellation's satellite count and DOPs)."""
+    from harness.sensors.gnss import fix_geometry
+    sl = slice(k + 1, k + 1 + c)
+    tru = lever.at_point(truth_cg[sl], w_ib[sl], r_imu)
+    sig = (np.sqrt(np.maximum(np.einsum("kii->ki", nav_filter.P9[sl]), 0.0)) if nav_filter is not None
+           else np.full((c, 9), np.nan))
+    fixes = {}
+    for j in np.flatnonzero(gidx >= 0):
+        e = k + 1 + j
+        row = gnss_rows[gidx[j], 1:]
+        if row[0] > 0.5:
+            n, hdop, vdop = fix_geometry(sc.gnss, receiver, t[e], tru[j])
+            fixes[e] = (1.0, *row[1:7].tolist(), n, hdop, vdop, float(np.sqrt(row[7] + row[8])), float(np.sqrt(row[9])))
+        else:
+            fixes[e] = (0.0,) + (0.0,) * 11
+    mav.chunk(t, k, k + c, nav_out[sl], sig, imu_out[sl], tru, fixes)

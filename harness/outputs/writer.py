@@ -2,6 +2,8 @@
 from __future__ import annotations
 
 
+import shutil
+
 import numpy as np
 
 from harness import config
@@ -37,8 +39,9 @@ def summary_dict(res):
     return s
 
 
-def write(res, out_dir, plots=True):
-    """Write every output file of the run into ``out_dir`` (replaced whole, atomically)."""
+def write(res, out_dir, plots=True, extra_files=None):
+    """Write every output file of the run into ``out_dir`` (replaced whole, atomically);
+    ``extra_files`` {name: path} are moved in as well (the MAVLink tlog)."""
     sc = res.sc
     summ = summary_dict(res)
     with files.atomic_dir(out_dir) as tmp:
@@ -63,6 +66,8 @@ def write(res, out_dir, plots=True):
             files.write_csv(tmp / "gnss_raw.csv", files.GNSS_RAW_COLS, res.gnss_raw,
                             ["%.4f", "%d", "%.4f", "%.5f", "%.4f", "%.4f", "%.4f", "%.4f"])
         files.write_json(tmp / "summary.json", summ)
+        for name, src in (extra_files or {}).items():
+            shutil.move(str(src), tmp / name)
         (tmp / "scenario.resolved.yaml").write_text(config.dump_resolved(sc))
         if plots:
             from harness.outputs import plots as pl

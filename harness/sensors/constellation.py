@@ -80,3 +80,20 @@ class Constellation:
             tau = rng / C_LIGHT
         vr = np.stack([c * vel[:, 0] + s * vel[:, 1], -s * vel[:, 0] + c * vel[:, 1], vel[:, 2]], axis=1)
         return pr, vr, rng
+
+
+def geometry(const, t_gps, r_rx_ecef, lat, lon, mask_deg):
+    """Satellites above the mask and their HDOP, VDOP for a receiver (ECEF position, geodetic
+    lat/lon in rad): what a receiver reports with its fix."""
+    pos, _ = const.state_ecef(t_gps)
+    d = pos - r_rx_ecef
+    u = d / np.linalg.norm(d, axis=1)[:, None]
+    sl, cl, so, co = np.sin(lat), np.cos(lat), np.sin(lon), np.cos(lon)
+    C = np.array([[-sl * co, -sl * so, cl], [-so, co, 0.0], [-cl * co, -cl * so, -sl]])   # ECEF -> NED
+    u_ned = u @ C.T
+    el = np.degrees(np.arcsin(-u_ned[:, 2]))
+    vis = u_ned[el >= mask_deg]
+    if vis.shape[0] < 4:
+        return int(vis.shape[0]), 99.99, 99.99
+    G = np.linalg.inv(np.column_stack([-vis, np.ones(vis.shape[0])]).T @ np.column_stack([-vis, np.ones(vis.shape[0])]))
+    return int(vis.shape[0]), float(np.sqrt(G[0, 0] + G[1, 1])), float(np.sqrt(G[2, 2]))

@@ -12,7 +12,7 @@ import numpy as np
 import pymap3d
 
 from harness.ins import earth
-from harness.sensors.constellation import Constellation
+from harness.sensors.constellation import Constellation, geometry
 
 FIX_N = 13
 
@@ -165,6 +165,15 @@ class GnssPseudorange:
         if self.n_sats:
             self.summary.update(mean_sats=float(np.mean(self.n_sats)), mean_pdop=float(np.mean(self.pdop)))
         return self.summary
+
+
+def fix_geometry(cfg, receiver, t, truth9):
+    """(satellites, HDOP, VDOP) at a fix, from the nominal constellation (for MAVLink's GPS_RAW_INT)."""
+    const = getattr(receiver, "const", None)
+    if const is None:
+        const = receiver.const = Constellation()
+    r = np.array(pymap3d.geodetic2ecef(truth9[0], truth9[1], truth9[2], deg=False))
+    return geometry(const, cfg.pseudorange.gps_time_s + t, r, truth9[0], truth9[1], cfg.pseudorange.elevation_mask_deg)
 
 
 def make_receiver(cfg, rng):

@@ -1,0 +1,364 @@
+"""MAVLink 2 out of a run: live stream, tlog, replay, parameter/command answers, HIL sensors.
+
+The only module importing pymavlink. The estimate is system 1 (component 1, a fixed-wing), the
+truth system 2 when ``mavlink.truth`` is on. Each message type has a rate (``mavlink.rates``
+overrides, by message name); a message is due at every IMU epoch where t * rate crosses a whole
+number, so rates hold exactly in simulation time. Sends are paced one by one against a
+monotonic clock at ``realtime`` x real time (0: unpaced); lateness is measured and reported.
+
+A tlog is, per message, an 8-byte big-endian timestamp (simulation time, microseconds) then
+the packed message (pymavlink's mavlogfile, MAVExplorer and QGroundControl read it).
+"""
+from __future__ import annotations
+
+import binascii
+import math
+import os
+import struct
+from pathlib import Path
+
+import numpy as np
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402
+
+from harness.config import check_url  # noqa: E402
+from harness.errors import UserError  # noqa: E402
+from harness.pacing import Pacer  # noqa: E402
+from harness.units import RAD_TO_DEG  # noqa: E402
+
+mav = mavutil.mavlink
+DEFAULT_RATES = {  # Hz; the interface page's minimum set first
+    "HEARTBEAT": 1, "SYS_STATUS": 1, "ATTITUDE": 50, "GLOBAL_POSITION_INT": 10, "HIGHRES_IMU": 50,
+    "VFR_HUD": 10, "ATTITUDE_QUATERNION": 10, "LOCAL_POSITION_NED": 10, "SYSTEM_TIME": 1,
+    "ESTIMATOR_STATUS": 2, "DEBUG_VECT": 2,
+}
+EPOCH_UNIX_US = 1767225600 * 1_000_000       # 2026-01-01T00:00:00Z: SYSTEM_TIME's clock at t = 0
+def open_connection(url, where="--mavlink"):
+    check_url(url, where)
+    try:
+        return mavutil.mavlink_connection(url, source_system=1, source_component=1, autoreconnect=True)
+    except Exception as e:  # pymavlink raises socket and serial errors of many kinds
+        raise UserError(f"{where}: cannot open {url}: {e}") from None
+
+
+_REV8 = bytes(int(f"{i:08b}"[::-1], 2) for i in range(256))
+
+
+def x25_crc(data):
+    """MAVLink's CRC-16/MCRF4XX (X.25, reflected 0x1021, init 0xFFFF) through binascii's
+    unreflected CRC-CCITT: reflect each byte in, reflect the result out."""
+    c = binascii.crc_hqx(data.translate(_REV8), 0xFFFF)
+    return _REV8[c & 0xFF] << 8 | _REV8[c >> 8]
+
+
+class Encoder:
+    """MAVLink 2 framing for one system/component, with pymavlink's message definitions
+    (field order, struct format, CRC extra); byte-identical to pymavlink's own pack (tested),
+    several times cheaper. Each packet goes to the connection (errors ignored: nobody
+    listening, listener gone) and, stamped with simulation time, to the tlog."""
+
+    _layout = {}
+
+    def __init__(self, sink, sysid, compid=1):
+        self.sink, self.sysid, self.compid, self.seq = sink, sysid, compid, 0
+
+    @classmethod
+    def layout(cls, name):
+        lay = cls._layout.get(name)
+        if lay is None:
+            c = mav.mavlink_map[getattr(mav, f"MAVLINK_MSG_ID_{name}")]
+            items = []
+            for i, f in enumerate(c.ordered_fieldnames):
+                j = c.fieldnames.index(f)
+                items.append((j, c.array_lengths[i] if c.fieldtypes[j] != "char" else 0))
+            lay = cls._layout[name] = (c.unpacker, items, c.id, bytes([c.crc_extra]))
+        return lay
+
+    def send(self, name, args):
+        unpacker, items, mid, extra = self.layout(name)
+        flat = []
+        for j, n in items:
+            if n:
+                flat.extend(args[j])
+            else:
+                flat.append(args[j])
+        payload = unpacker.pack(*flat).rstrip(b"\0") or b"\0"
+        head = struct.pack("<BBBBBBBHB", 0xFD, len(payload), 0, 0, self.seq, self.sysid, self.compid,
+                           mid & 0xFFFF, mid >> 16)
+        body = head + payload
+        buf = body + struct.pack("<H", x25_crc(body[1:] + extra))
+        self.seq = (self.seq + 1) & 0xFF
+        self.sink.write(buf)
+
+
+class _Sink:
+    """Where packets go: the connection and the tlog."""
+
+    def __init__(self, conn, tlog):
+        self.conn, self.tlog, self.t_us = conn, tlog, 0
+        self.count = 0
+        self.stamp = struct.pack(">Q", 0)
+
+    def set_time(self, t_us):
+        self.t_us = t_us
+        self.stamp = struct.pack(">Q", t_us)
+
+    def write(self, buf):
+        self.count += 1
+        if self.tlog is not None:
+            self.tlog.write(self.stamp + buf)
+        if self.conn is not None:
+            try:
+                self.conn.write(buf)
+            except OSError:
+                pass
+
+
+def _isa_pressure_hpa(h_m):
+    return 1013.25 * (1.0 - 2.25577e-5 * h_m) ** 5.25588
+
+
+class MavlinkStream:
+    """Streams a run chunk by chunk as the stepper produces it."""
+
+    def __init__(self, sc, url, tlog_path, realtime, names):
+        m = sc.mavlink
+        self.conn = open_connection(url, "mavlink.url" if url == sc.mavlink.url else "--mavlink") if url else None
+        self.tlog = open(tlog_path, "wb") if tlog_path else None
+        self.sink = _Sink(self.conn, self.tlog)
+        self.est = Encoder(self.sink, 1)
+        self.tru = Encoder(self.sink, 2) if m.truth else None
+        self.rates = dict(DEFAULT_RATES)
+        self.rates["GPS_RAW_INT"] = sc.gnss.rate_hz if sc.gnss.enabled else 0.0
+        if m.hil:
+            self.rates["HIL_SENSOR"] = sc.imu.rate_hz
+            self.rates["HIL_GPS"] = self.rates["GPS_RAW_INT"]
+        self.rates.update(m.rates or {})
+        self.pacer = Pacer(realtime)
+        self.origin = None
+        self.params = [("HRN_SEED", float(sc.seed)), ("HRN_DURATION", float(sc.duration_s)),
+                       ("HRN_IMU_RATE", float(sc.imu.rate_hz)), ("HRN_GNSS_RATE", float(sc.gnss.rate_hz)),
+                       ("HRN_IMU_GRADE", float(names["grades"].index(sc.imu.grade))),
+                       ("HRN_FILTER", float(names["models"].index(sc.filter.model)))]
+        self.last = None
+        self.answers = {"param_list": 0, "param_read": 0, "commands": 0}
+
+    # ------------------------------------------------------------ per chunk
+    def chunk(self, t, k0, k1, nav, sig, imu, truth, fixes):
+        """Send everything due at epochs k0+1..k1 (rows 0.. of the chunk arrays ``nav``/``truth``:
+        lat, lon, h, v, Euler, rad; ``sig``: 9 sigmas, SI or NaN; ``imu``: measured rates and
+        specific forces); ``fixes``: {epoch: (valid, lat, lon, h, vn, ve, vd, sats, hdop, vdop,
+        sig_h, sig_v)}."""
+        if self.origin is None:
+            self.origin = nav[0].tolist()
+        dt = t[1] - t[0]
+        te = t[k0 + 1:k1 + 1]
+        periodic = [(n, r) for n, r in self.rates.items() if r > 0 and n not in ("GPS_RAW_INT", "HIL_GPS")]
+        due = np.zeros((len(periodic), te.size), bool)
+        for i, (n, r) in enumerate(periodic):
+            due[i] = np.floor(te * r + 1e-6) > np.floor((te - dt) * r + 1e-6)
+        gps = [n for n in ("GPS_RAW_INT", "HIL_GPS") if self.rates.get(n, 0) > 0]
+        for j in np.flatnonzero(due.any(axis=0) | np.isin(np.arange(k0 + 1, k1 + 1), list(fixes))):
+            e = k0 + 1 + j
+            tj = float(te[j])
+            self.sink.set_time(int(round(tj * 1e6)))
+            x, sg, w, tr = nav[j].tolist(), sig[j].tolist(), imu[j].tolist(), truth[j].tolist()
+            names = [periodic[i][0] for i in np.flatnonzero(due[:, j])] + (gps if e in fixes else [])
+            fix = fixes.get(e)
+            for n in names:
+                self.pacer.wait(tj)
+                self._send(self.est, n, tj, x, sg, w, fix, tr)
+                if self.tru is not None and n not in ("HIL_SENSOR", "HIL_GPS", "DEBUG_VECT", "ESTIMATOR_STATUS"):
+                    self._send(self.tru, n, tj, tr, None, w, fix, tr)
+            self.last = (tj, x, sg, w, tr)
+        self.poll()
+
+    def _send(self, m, name, t, x, sig, w, fix, truth):
+        ms, us = int(t * 1000), int(round(t * 1e6))
+        lat, lon, h, vn, ve, vd, roll, pitch, yaw = x
+        if name == "ATTITUDE":
+            m.send(name, (ms, roll, pitch, yaw, w[0], w[1], w[2]))
+        elif name == "HIGHRES_IMU":
+            m.send(name, (us, w[3], w[4], w[5], w[0], w[1], w[2], 0.0, 0.0, 0.0, _isa_pressure_hpa(truth[2]), 0.0,
+                          truth[2], 15.0, 0b1101000111111, 0))
+        elif name == "GLOBAL_POSITION_INT":
+            hdg = int(round((math.degrees(math.atan2(ve, vn)) % 360) * 100)) % 36000
+            m.send(name, (ms, int(round(lat * RAD_TO_DEG * 1e7)), int(round(lon * RAD_TO_DEG * 1e7)),
+                          int(round(h * 1000)), int(round((h - self.origin[2]) * 1000)),
+                          int(round(vn * 100)), int(round(ve * 100)), int(round(vd * 100)), hdg))
+        elif name == "ATTITUDE_QUATERNION":
+            cr, sr, cp, sp, cy, sy = (math.cos(roll / 2), math.sin(roll / 2), math.cos(pitch / 2),
+                                      math.sin(pitch / 2), math.cos(yaw / 2), math.sin(yaw / 2))
+            m.send(name, (ms, cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
+                          cr * cp * sy - sr * sp * cy, w[0], w[1], w[2], (0.0, 0.0, 0.0, 0.0)))
+        elif name == "LOCAL_POSITION_NED":
+            o = self.origin
+            r_n, r_e = _radii(o[0])
+            m.send(name, (ms, (lat - o[0]) * (r_n + o[2]), (lon - o[1]) * (r_e + o[2]) * math.cos(o[0]), o[2] - h,
+                          vn, ve, vd))
+        elif name == "VFR_HUD":
+            m.send(name, (math.hypot(vn, ve), math.hypot(vn, ve), int(round(math.degrees(yaw) % 360)) % 360, 0, h, -vd))
+        elif name == "HEARTBEAT":
+            m.send(name, (mav.MAV_TYPE_FIXED_WING, mav.MAV_AUTOPILOT_GENERIC,
+                          mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mav.MAV_MODE_FLAG_SAFETY_ARMED, 0,
+                          mav.MAV_STATE_ACTIVE, 3))
+        elif name == "SYS_STATUS":
+            s = mav.MAV_SYS_STATUS_SENSOR_3D_GYRO | mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL | mav.MAV_SYS_STATUS_SENSOR_GPS
+            m.send(name, (s, s, s, 0, 12000, -1, -1, 0, 0, 0, 0, 0, 0, 0, 0, 0))
+        elif name == "SYSTEM_TIME":
+            m.send(name, (EPOCH_UNIX_US + us, ms))
+        elif name == "ESTIMATOR_STATUS" and sig is not None:
+            flags = (mav.ESTIMATOR_ATTITUDE | mav.ESTIMATOR_VELOCITY_HORIZ | mav.ESTIMATOR_VELOCITY_VERT |
+                     mav.ESTIMATOR_POS_HORIZ_ABS | mav.ESTIMATOR_POS_VERT_ABS)
+            sh = math.hypot(sig[0], sig[1]) if math.isfinite(sig[0]) else 0.0
+            sv = sig[2] if math.isfinite(sig[2]) else 0.0
+            m.send(name, (us, flags, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, sh, sv))
+        elif name == "DEBUG_VECT" and sig is not None:
+            s = [v if math.isfinite(v) else 0.0 for v in sig]
+            m.send(name, (b"SIG_VEL", us, s[3], s[4], s[5]))
+            m.send(name, (b"SIG_ATT", us, s[6] * RAD_TO_DEG, s[7] * RAD_TO_DEG, s[8] * RAD_TO_DEG))
+        elif name == "GPS_RAW_INT" and fix is not None:
+            m.send(name, (us, *self._gps_fields(fix)))
+        elif name == "HIL_SENSOR":
+            # the error-modelled IMU; magnetometer: a fixed NED field (0.2, 0, 0.45) gauss in truth attitude
+            cr, sr, cp, sp, cy, sy = (math.cos(truth[6]), math.sin(truth[6]), math.cos(truth[7]), math.sin(truth[7]),
+                                      math.cos(truth[8]), math.sin(truth[8]))
+            C = ((cp * cy, sr * sp * cy - cr * sy, cr * sp * cy + sr * sy),
+                 (cp * sy, sr * sp * sy + cr * cy, cr * sp * sy - sr * cy), (-sp, sr * cp, cr * cp))
+            mag = [0.2 * C[0][i] + 0.45 * C[2][i] for i in range(3)]      # C^T (0.2, 0, 0.45)
+            m.send(name, (us, w[3], w[4], w[5], w[0], w[1], w[2], mag[0], mag[1], mag[2], _isa_pressure_hpa(truth[2]),
+                          0.0, truth[2], 15.0, 0b1101111111111, 0))
+        elif name == "HIL_GPS" and fix is not None:
+            f = self._gps_fields(fix)
+            v = (0, 0, 0) if fix[0] < 0.5 else tuple(int(round(c * 100)) for c in fix[4:7])
+            m.send(name, (us, f[0], f[1], f[2], f[3], f[4], f[5], f[6], v[0], v[1], v[2], f[7], f[8], 0, 0))
+
+    @staticmethod
+    def _gps_fields(fix):
+        valid, lat, lon, h, vn, ve, vd, sats, hdop, vdop, sh, sv = fix
+        if valid < 0.5:
+            return (0, 0, 0, 0, 65535, 65535, 65535, 65535, 0, 0, 0, 0, 0, 0, 0)
+        cog = int(round((math.degrees(math.atan2(ve, vn)) % 360) * 100)) % 36000
+        return (mav.GPS_FIX_TYPE_3D_FIX, int(round(lat * RAD_TO_DEG * 1e7)), int(round(lon * RAD_TO_DEG * 1e7)),
+                int(round(h * 1000)), int(min(hdop * 100, 65534)), int(min(vdop * 100, 65534)),
+                int(round(math.hypot(vn, ve) * 100)), cog, int(sats), int(round(h * 1000)), int(sh * 1000),
+                int(sv * 1000), 0, 0, 0)
+
+    # ------------------------------------------------------------ what a ground station asks
+    def poll(self):
+        """Answer PARAM_REQUEST_LIST/READ, PARAM_SET (read-only) and COMMAND_LONG requests."""
+        if self.conn is None:
+            return
+        for _ in range(50):
+            try:
+                msg = self.conn.recv_match(blocking=False)
+            except (OSError, ValueError):
+                return
+            if msg is None:
+                return
+            typ = msg.get_type()
+            if typ == "PARAM_REQUEST_LIST":
+                self.answers["param_list"] += 1
+                for i in range(len(self.params)):
+                    self._param(i)
+            elif typ in ("PARAM_REQUEST_READ", "PARAM_SET"):
+                self.answers["param_read"] += 1
+                pid = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
+                idx = getattr(msg, "param_index", -1)
+                names = [p[0] for p in self.params]
+                i = idx if 0 <= idx < len(names) and typ == "PARAM_REQUEST_READ" else \
+                    (names.index(pid) if pid in names else None)
+                if i is not None:
+                    self._param(i)
+            elif typ == "COMMAND_LONG":
+                self.answers["commands"] += 1
+                self._command(msg)
+
+    def _param(self, i):
+        name, val = self.params[i]
+        self.est.send("PARAM_VALUE", (name.encode(), val, mav.MAV_PARAM_TYPE_REAL32, len(self.params), i))
+
+    def _command(self, msg):
+        res = mav.MAV_RESULT_UNSUPPORTED
+        want = None
+        if msg.command == mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            want = mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION
+        elif msg.command == mav.MAV_CMD_REQUEST_MESSAGE:
+            want = int(msg.param1)
+        elif msg.command == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
+            name = mav.mavlink_map[int(msg.param1)].msgname if int(msg.param1) in mav.mavlink_map else None
+            if name in self.rates:
+                us = msg.param2
+                self.rates[name] = 0.0 if us < 0 else (DEFAULT_RATES.get(name, 1.0) if us == 0 else 1e6 / us)
+                res = mav.MAV_RESULT_ACCEPTED
+        if want is not None:
+            if want == mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+                self.est.send("AUTOPILOT_VERSION", (mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2 |
+                                                    mav.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT, 1, 0, 0, 0,
+                                                    [0] * 8, [0] * 8, [0] * 8, 0, 0, 0, [0] * 18))
+                res = mav.MAV_RESULT_ACCEPTED
+            elif want in mav.mavlink_map and mav.mavlink_map[want].msgname in DEFAULT_RATES and self.last:
+                te, x, sig, w, truth = self.last
+                self._send(self.est, mav.mavlink_map[want].msgname, te, x, sig, w, None, truth)
+                res = mav.MAV_RESULT_ACCEPTED
+        self.est.send("COMMAND_ACK", (msg.command, res, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
+
+    def close(self):
+        """Stop; returns the figures for summary.json."""
+        if self.tlog is not None:
+            self.tlog.close()
+        if self.conn is not None:
+            try:
+                self.conn.close()
+            except OSError:
+                pass
+        p = self.pacer
+        return {"messages_sent": self.sink.count, "realtime_x": p.x,
+                "late_max_s": round(p.late_max, 4), "late_mean_s": round(p.late_sum / max(p.n, 1), 6),
+                "answers": self.answers}
+
+
+def _radii(lat):
+    from harness.ins.earth import radii_vec
+    r_n, r_e = radii_vec(lat)
+    return float(r_n), float(r_e)
+
+
+# ---------------------------------------------------------------- tlog reading and replay
+def read_tlog(path):
+    """(t_us, raw bytes) of every message in a tlog, by walking the MAVLink framing."""
+    data = Path(path).read_bytes()
+    out = []
+    i = 0
+    while i + 8 < len(data):
+        (t_us,) = struct.unpack(">Q", data[i:i + 8])
+        j = i + 8
+        magic = data[j]
+        if magic == 0xFD:
+            n = 12 + data[j + 1] + (13 if data[j + 2] & 1 else 0)
+        elif magic == 0xFE:
+            n = 8 + data[j + 1]
+        else:
+            raise UserError(f"{path}: not a tlog (no MAVLink start byte at offset {j})")
+        out.append((t_us, data[j:j + n]))
+        i = j + n
+    return out
+
+
+def replay(path, url, realtime=1.0):
+    """Stream a tlog again, byte for byte, paced by its own timestamps."""
+    if not Path(path).is_file():
+        raise UserError(f"{path}: tlog not found")
+    msgs = read_tlog(path)
+    conn = open_connection(url)
+    pacer = Pacer(realtime)
+    t0 = msgs[0][0] if msgs else 0
+    for t_us, buf in msgs:
+        pacer.wait((t_us - t0) * 1e-6)
+        try:
+            conn.write(buf)
+        except OSError:
+            pass
+    conn.close()
+    return len(msgs), pacer.late_max

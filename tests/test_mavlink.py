@@ -1,0 +1,214 @@
+"""MAVLink: a real receiver on loopback (raw UDP socket, parsed by pymavlink), tlog, replay,
+parameter and command protocols, HIL, bad URLs."""
+import os
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections import Counter
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402
+
+from harness.outputs import mavlink as hm  # noqa: E402
+from conftest import ROOT, assert_one_line_error, harness  # noqa: E402
+
+mav = mavutil.mavlink
+
+
+class Receiver:
+    """Collects raw datagrams on 127.0.0.1 (default socket buffer) and can answer the sender."""
+
+    def __init__(self):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.2)
+        self.port = self.sock.getsockname()[1]
+        self.packets, self.peer, self.stop = [], None, False
+        self.on_first = None
+        self.thread = threading.Thread(target=self._loop, daemon=True)
+        self.thread.start()
+
+    def _loop(self):
+        while not self.stop:
+            try:
+                data, addr = self.sock.recvfrom(65536)
+            except socket.timeout:
+                continue
+            self.packets.append(data)
+            if self.peer is None:
+                self.peer = addr
+                if self.on_first:
+                    self.on_first(self)
+
+    def send(self, msg):
+        self.sock.sendto(msg.pack(mav.MAVLink(None, srcSystem=255, srcComponent=190)), self.peer)
+
+    def close(self):
+        self.stop = True
+        self.thread.join(2)
+        self.sock.close()
+
+    def messages(self):
+        p = mav.MAVLink(None)
+        p.robust_parsing = True
+        out = []
+        for d in self.packets:
+            out += p.parse_buffer(d) or []
+        return out
+
+
+def _requests(rx):
+    # a ground station's first questions: the parameter list, one parameter by name, the autopilot version
+    rx.send(mav.MAVLink_param_request_list_message(1, 1))
+    rx.send(mav.MAVLink_param_request_read_message(1, 1, b"HRN_SEED", -1))
+    rx.send(mav.MAVLink_command_long_message(1, 1, mav.MAV_CMD_REQUEST_MESSAGE, 0,
+                                             mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0))
+    rx.send(mav.MAVLink_command_long_message(1, 1, 31999, 0, 0, 0, 0, 0, 0, 0, 0))   # unknown command
+
+
+@pytest.fixture(scope="module")
+def streamed(tmp_path_factory):
+    # GIVEN a 30 s run streamed at 10x real time with the truth as system 2 and an outage at 10-15 s
+    out = tmp_path_factory.mktemp("mav") / "run"
+    rx = Receiver()
+    rx.on_first = _requests
+    p = harness("run", "--duration", "30", "--no-plots", "--quiet", "--out", str(out),
+                "--mavlink", f"udpout:127.0.0.1:{rx.port}", "--realtime", "10",
+                "--set", "mavlink.truth=true", "--set", "gnss.outages=[{start_s: 10, end_s: 15}]")
+    time.sleep(0.5)
+    rx.close()
+    assert p.returncode == 0, p.stderr
+    return out, rx
+
+
+def test_every_interface_message_arrives_at_its_rate(streamed):
+    out, rx = streamed
+    msgs = rx.messages()
+    c = Counter((m.get_srcSystem(), m.get_type()) for m in msgs)
+    rates = {"HEARTBEAT": 1, "SYS_STATUS": 1, "ATTITUDE": 50, "GLOBAL_POSITION_INT": 10, "GPS_RAW_INT": 1,
+             "HIGHRES_IMU": 50, "VFR_HUD": 10, "ATTITUDE_QUATERNION": 10, "LOCAL_POSITION_NED": 10, "SYSTEM_TIME": 1}
+    for sysid in (1, 2):
+        for name, hz in rates.items():
+            assert c[(sysid, name)] == pytest.approx(30 * hz, rel=0.05), (sysid, name, c[(sysid, name)])
+    assert c[(1, "ESTIMATOR_STATUS")] > 0 and c[(1, "DEBUG_VECT")] > 0
+    hb = [m for m in msgs if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1]
+    assert hb[0].type == mav.MAV_TYPE_FIXED_WING and hb[0].get_srcComponent() == 1
+    # timestamps are simulation time
+    att = [m for m in msgs if m.get_type() == "ATTITUDE" and m.get_srcSystem() == 1]
+    assert att[-1].time_boot_ms == 30000
+    # the last position equals the last row of nav.csv
+    gpi = [m for m in msgs if m.get_type() == "GLOBAL_POSITION_INT" and m.get_srcSystem() == 1][-1]
+    last = np.loadtxt(out / "nav.csv", delimiter=",", skiprows=1)[-1]
+    assert abs(gpi.lat * 1e-7 - last[1]) <= 1e-7 and abs(gpi.lon * 1e-7 - last[2]) <= 1e-7
+
+
+def test_gps_fix_type_is_zero_exactly_inside_outages(streamed):
+    _, rx = streamed
+    gps = [m for m in rx.messages() if m.get_type() == "GPS_RAW_INT" and m.get_srcSystem() == 1]
+    for m in gps:
+        t = m.time_usec * 1e-6
+        inside = 10.0 <= t <= 15.0
+        assert (m.fix_type == 0) == inside, t
+        assert (m.satellites_visible == 0) == inside and (inside or m.eph < 1000)
+
+
+def test_tlog_holds_exactly_the_sent_packets_and_replay_resends_them(streamed, tmp_path):
+    out, rx = streamed
+    tl = hm.read_tlog(out / "run.tlog")
+    stamps = [t for t, _ in tl]
+    assert all(b >= a for a, b in zip(stamps, stamps[1:]))
+    assert [b for _, b in tl] == rx.packets                 # nothing lost, nothing extra
+    # pymavlink's own tlog reader reads it
+    m = mavutil.mavlink_connection(str(out / "run.tlog"))
+    n = 0
+    while m.recv_match() is not None:
+        n += 1
+    assert n == len(tl)
+    # replay sends the same bytes again
+    rx2 = Receiver()
+    p = harness("replay", str(out / "run.tlog"), "--mavlink", f"udpout:127.0.0.1:{rx2.port}", "--realtime", "20")
+    time.sleep(0.5)
+    rx2.close()
+    assert p.returncode == 0, p.stderr
+    assert rx2.packets == [b for _, b in tl]
+
+
+def test_parameter_and_command_protocols_answer(streamed):
+    _, rx = streamed
+    msgs = [m for m in rx.messages() if m.get_srcSystem() == 1]
+    params = [m for m in msgs if m.get_type() == "PARAM_VALUE"]
+    names = {m.param_id for m in params}
+    assert {"HRN_SEED", "HRN_DURATION", "HRN_IMU_RATE", "HRN_GNSS_RATE", "HRN_IMU_GRADE", "HRN_FILTER"} <= names
+    assert all(m.param_count == 6 for m in params)
+    assert sum(m.param_id == "HRN_SEED" for m in params) == 2          # the list, and the read by name
+    assert any(m.get_type() == "AUTOPILOT_VERSION" for m in msgs)
+    acks = {m.command: m.result for m in msgs if m.get_type() == "COMMAND_ACK"}
+    assert acks[mav.MAV_CMD_REQUEST_MESSAGE] == mav.MAV_RESULT_ACCEPTED
+    assert acks[31999] == mav.MAV_RESULT_UNSUPPORTED
+
+
+def test_streaming_to_nobody_completes(tmp_path):
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()                                             # a port nobody listens on
+    p = harness("run", "--duration", "10", "--no-plots", "--quiet", "--out", str(tmp_path / "o"),
+                "--mavlink", f"udpout:127.0.0.1:{port}", "--realtime", "0")
+    assert p.returncode == 0, p.stderr
+    assert (tmp_path / "o" / "run.tlog").stat().st_size > 0
+
+
+@pytest.mark.parametrize("url", ["udpout:127.0.0.1", "carrier-pigeon:1", "udpout:localhost:notaport"])
+def test_bad_url_exits_2(tmp_path, url):
+    p = harness("run", "--duration", "5", "--no-plots", "--quiet", "--out", str(tmp_path / "o"), "--mavlink", url)
+    assert_one_line_error(p, "--mavlink", url, "udpout:HOST:PORT")
+    assert not (tmp_path / "o").exists()
+
+
+def test_bad_url_in_a_scenario_names_the_key(tmp_path):
+    f = tmp_path / "s.yaml"
+    f.write_text("mavlink: {url: 'udp-out:1.2.3.4:5'}\n")
+    assert_one_line_error(harness("validate", str(f)), f, "mavlink.url", "udpout:HOST:PORT")
+
+
+def test_hil_messages_from_the_sensor_models(tmp_path):
+    p = harness("run", "--duration", "10", "--no-plots", "--quiet", "--out", str(tmp_path / "o"),
+                "--tlog", str(tmp_path / "x.tlog"), "--set", "mavlink.hil=true")
+    assert p.returncode == 0, p.stderr
+    par = mav.MAVLink(None)
+    msgs = [par.decode(bytearray(b)) for _, b in hm.read_tlog(tmp_path / "x.tlog")]
+    hs = [m for m in msgs if m.get_type() == "HIL_SENSOR"]
+    hg = [m for m in msgs if m.get_type() == "HIL_GPS"]
+    assert len(hs) == 1000 and len(hg) == 10                  # IMU rate and GNSS rate over 10 s
+    imu = np.loadtxt(tmp_path / "o" / "imu.csv", delimiter=",", skiprows=1)
+    # HIL_SENSOR carries the error-modelled IMU, as imu.csv has it
+    np.testing.assert_allclose([hs[-1].xacc, hs[-1].zgyro], [imu[-1, 4], imu[-1, 3]], rtol=1e-6)
+    assert (tmp_path / "x.tlog").read_bytes() == (tmp_path / "o" / "run.tlog").read_bytes()
+
+
+def test_encoder_is_byte_identical_to_pymavlink():
+    sink = type("S", (), {"write": lambda self, b: out.append(bytes(b))})()
+    out = []
+    enc = hm.Encoder(sink, 1, 1)
+    ref = mav.MAVLink(None, srcSystem=1, srcComponent=1)
+    cases = [
+        ("ATTITUDE", (1234, 0.1, -0.2, 3.0, 0.01, 0.0, -0.03)),
+        ("GLOBAL_POSITION_INT", (5, 455000000, -736000000, 1000000, 0, 100, -5400, 0, 9000)),
+        ("ATTITUDE_QUATERNION", (7, 1.0, 0.0, 0.0, 0.0, 0.1, 0.2, 0.3, (0.0, 0.0, 0.0, 0.0))),
+        ("DEBUG_VECT", (b"SIG_ATT", 99, 1.0, 2.0, 3.0)),
+        ("GPS_RAW_INT", (1, 3, 2, 3, 4, 100, 150, 5000, 9000, 9, 4, 1500, 3000, 0, 0, 0)),
+        ("PARAM_VALUE", (b"HRN_SEED", 1.0, 9, 6, 0)),
+        ("HEARTBEAT", (1, 0, 129, 0, 4, 3)),
+        ("AUTOPILOT_VERSION", (6, 1, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0, [0] * 18)),
+    ]
+    for name, args in cases:
+        enc.send(name, args)
+        msg = mav.mavlink_map[getattr(mav, f"MAVLINK_MSG_ID_{name}")](*args)
+        ref.seq = enc.seq - 1 & 0xFF
+        assert out[-1] == msg.pack(ref), name
+    assert hm.x25_crc(b"123456789") == 0x6F91                  # CRC-16/MCRF4XX check value
