@@ -2,8 +2,6 @@
 parameter and command protocols, HIL, bad URLs."""
 import os
 import socket
-import subprocess
-import sys
 import threading
 import time
 from collections import Counter
@@ -15,7 +13,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
 from harness.outputs import mavlink as hm  # noqa: E402
-from conftest import ROOT, assert_one_line_error, harness  # noqa: E402
+from conftest import assert_one_line_error, harness  # noqa: E402
 
 mav = mavutil.mavlink
 
