@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test bench check clean
+.PHONY: demo test bench check paper clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -23,6 +23,14 @@ test: $(STAMP)
 
 check: $(STAMP)
 	$(BIN)/harness check scenarios --duration 120
+
+PAPER := standalone-mems gnss-mems-uncompensated gnss-mems-compensated outage-mems outage-tactical
+paper: $(STAMP)
+	@for s in $(PAPER); do $(BIN)/harness run scenarios/paper/$$s.yaml --quiet --out runs/paper/$$s || exit 1; done
+	@for m in simplified9 psi9 psi15; do $(BIN)/harness run scenarios/paper/models-mems.yaml --quiet \
+	  --set filter.model=$$m --out runs/paper/models-mems-$$m || exit 1; done
+	$(BIN)/harness report $(addprefix runs/paper/,$(PAPER)) runs/paper/models-mems-simplified9 \
+	  runs/paper/models-mems-psi9 runs/paper/models-mems-psi15 --out runs/paper
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_spine.py

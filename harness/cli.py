@@ -93,6 +93,11 @@ def cmd_replay(a):
     return 0
 
 
+def cmd_report(a):
+    from harness import report
+    return report.main(a)
+
+
 def cmd_check(a):
     from harness import check
     return check.main(a)
@@ -134,6 +139,13 @@ def build_parser():
     rp.add_argument("--mavlink", required=True, metavar="URL", help="pymavlink connection string")
     rp.add_argument("--realtime", type=float, metavar="X", help="pace at X times real time (default 1; 0: unpaced)")
     rp.set_defaults(func=cmd_replay)
+
+    rep = sub.add_parser("report", help="results table and figures from run folders (Markdown and HTML)",
+                         description="Build a report (report.md, report.html with the images embedded, figures/) "
+                                     "from run folders written by harness run; nothing is re-run.")
+    rep.add_argument("runs", nargs="+", metavar="RUN_DIR")
+    rep.add_argument("--out", help="report folder (default ./report)")
+    rep.set_defaults(func=cmd_report)
 
     g = sub.add_parser("grades", help="the IMU grade presets, every term with its unit and source")
     g.set_defaults(func=cmd_grades)

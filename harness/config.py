@@ -379,10 +379,35 @@ def load_raw(path):
     return raw
 
 
+def _merge(base, over):
+    """``over`` on top of ``base``: mappings merge key by key, anything else replaces."""
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def _with_base(raw, path, seen=()):
+    """Resolve ``extends: FILE`` (relative to the scenario file): the scenario is its base with
+    its own keys on top; bases may extend bases."""
+    if "extends" not in raw:
+        return raw
+    ref = raw.pop("extends")
+    if not isinstance(ref, str):
+        raise UserError(f"{path}: extends: must be a scenario file name")
+    base_path = (Path(path).parent / ref).resolve()
+    if not base_path.is_file():
+        raise UserError(f"{path}: extends: file not found: {ref}")
+    if base_path in seen:
+        raise UserError(f"{path}: extends: {ref} extends itself (a cycle)")
+    base = _with_base(load_raw(base_path), base_path, (*seen, base_path))
+    return _merge(base, raw)
+
+
 def load(path=None, overrides=(), duration_s=None, seed=None):
     """Load and validate a scenario; returns (Scenario, the scenario file's Path)."""
     path = Path(path) if path is not None else DEFAULT_SCENARIO
-    raw = load_raw(path)
+    raw = _with_base(load_raw(path), path, (Path(path).resolve(),))
     for k, v in overrides:
         _set_dotted(raw, k, v, path)
     if duration_s is not None:

@@ -12,7 +12,8 @@ def test_shipped_scenarios_hold_and_a_perturbed_golden_fails(tmp_path):
     # WHEN every shipped scenario is replayed (this is the CI replay of every flight script)
     p = harness("check", "scenarios", "--golden", str(gold), "--jobs", "2")
     assert p.returncode == 0, p.stdout[-3000:] + p.stderr
-    assert "all 4 scenarios hold" in p.stdout
+    n = len([f for f in (ROOT / "scenarios").rglob("*.yaml") if not f.name.startswith(".")])
+    assert f"all {n} scenarios hold" in p.stdout
     # AND one figure is moved beyond its tolerance
     g = json.loads((gold / "default.json").read_text())
     fig = g["figures"]["errors.pos_rms_m.horiz"]

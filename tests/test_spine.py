@@ -142,3 +142,16 @@ def test_failed_run_leaves_existing_output_folder_untouched(tmp_path):
 def test_set_overrides_by_dotted_path(tmp_path):
     sc, _ = config.load(None, config.parse_overrides(["imu.grade=ideal", "gnss.outages=[]", "truth.initial.alt_m=500"]))
     assert sc.imu.grade == "ideal" and sc.gnss.outages == [] and sc.truth.initial.alt_m == 500
+
+
+def test_extends_merges_a_base_scenario_and_rejects_cycles(tmp_path):
+    (tmp_path / "base.yaml").write_text("name: base\nduration_s: 50\nimu: {grade: tactical, rate_hz: 50}\n")
+    (tmp_path / "child.yaml").write_text("extends: base.yaml\nname: child\nimu: {grade: ideal}\n")
+    sc, _ = config.load(tmp_path / "child.yaml")
+    assert (sc.name, sc.duration_s, sc.imu.grade, sc.imu.rate_hz) == ("child", 50, "ideal", 50)
+    (tmp_path / "a.yaml").write_text("extends: b.yaml\n")
+    (tmp_path / "b.yaml").write_text("extends: a.yaml\n")
+    p = harness("validate", str(tmp_path / "a.yaml"))
+    assert p.returncode == 2 and "cycle" in p.stderr
+    (tmp_path / "c.yaml").write_text("extends: nowhere.yaml\n")
+    assert_one_line_error(harness("validate", str(tmp_path / "c.yaml")), tmp_path / "c.yaml", "extends", "not found")

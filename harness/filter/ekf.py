@@ -269,3 +269,21 @@ def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau
         for i in range(9):
             for j in range(9):
                 out_P9[k0 + k + 1, i, j] = P[i, j]
+
+
+@njit(cache=True)
+def bench_propagation(nav, model, nx, qc, un, n):
+    """n covariance propagations (F and P) at one state: the processing load of a model."""
+    F = np.zeros((nx, nx))
+    Phi = np.zeros((nx, nx))
+    GQG = np.zeros((nx, nx))
+    tmp = np.zeros((nx, nx))
+    P = np.eye(nx) * 1e-4
+    w = np.zeros(W_N)
+    fb = np.array([0.1, 0.2, -9.8])
+    wb = np.array([0.01, -0.02, 0.03])
+    qeff = qc.copy()
+    for _ in range(n):
+        build_F(F, model, nav, fb, wb, 1e12, 1e12, 0, w)
+        _propagate(P, F, Phi, GQG, nav, nx, model, 0.01, qeff, tmp)
+    return P[0, 0]

@@ -12,12 +12,12 @@ from harness.filter import ekf
 from harness.filter.states import MODELS
 from harness.ins import earth, mechanization
 from harness.truth.record import T
-from harness.units import DEG_TO_RAD
+from harness.units import DEG_TO_RAD, G0_MPS2
 
 # initial 1-sigma position and velocity errors when the filter starts from truth plus an error
 TRUTH_INIT_SIGMA = {"pos_m": (2.0, 2.0, 3.0), "vel_mps": (0.1, 0.1, 0.1)}
 GATE_PROB = 0.9999
-BIAS_AS_NOISE_TAU_S = 100.0
+BIAS_AS_NOISE_TAU_S = 30.0
 
 
 class NavFilter:
@@ -72,11 +72,15 @@ class NavFilter:
                                   np.full(6, 1e-18)])
         self.qc[:6] *= sc.filter.q_scale
         if self.model < 2:
-            # no bias states (simplified9, psi9): what is left of the biases after compensation
-            # enters as noise with a correlation time of BIAS_AS_NOISE_TAU_S (PSD 2 sigma^2 tau),
-            # so the filter knows it drifts instead of rejecting every fix as an outlier
+            # no bias states (simplified9, psi9): what is left of the biases after compensation,
+            # and the constant part of the accelerometers' scale-factor and misalignment errors
+            # under 1 g (which bias states would absorb), enter as noise with a correlation time
+            # of BIAS_AS_NOISE_TAU_S (PSD 2 sigma^2 tau): the filter knows it drifts instead of
+            # rejecting every fix as an outlier
+            un = errs.unmodelled(sc.ins.compensation, False)[2]          # accel, per (m/s^2)^2
+            g_err2 = un[:, 2] * G0_MPS2 ** 2                              # f = (0, 0, -g) in level flight
             self.qc[0:3] += 2.0 * sbg ** 2 * BIAS_AS_NOISE_TAU_S
-            self.qc[3:6] += 2.0 * sba ** 2 * BIAS_AS_NOISE_TAU_S
+            self.qc[3:6] += 2.0 * (sba ** 2 + g_err2) * BIAS_AS_NOISE_TAU_S
         self.un, self.tau_u = errs.unmodelled(sc.ins.compensation, self.model >= 3), sc.filter.unmodelled_tau_s
         self.f_lp = row0[T.F].copy()
         self.gate = float(chi2.ppf(GATE_PROB, self.n_meas))
@@ -95,6 +99,17 @@ class NavFilter:
                       self.gate, self.n_meas, self.lever, out_nav, self.P9, k0, self.stats, self.nis, self.acc, self.f_lp)
         self.cpu += time.process_time() - c0
         self.steps += dth.shape[0]
+
+    def propagate_us(self, n=10000):
+        """CPU time of one covariance propagation (F, Phi, Q, P) of this model, by a timed loop
+        in the same kernels (best of five): the paper's processing-load figure."""
+        ekf.bench_propagation(self.nav, self.model, self.nx, self.qc, self.un, 10)
+        best = float("inf")
+        for _ in range(5):
+            c0 = time.perf_counter()
+            ekf.bench_propagation(self.nav, self.model, self.nx, self.qc, self.un, n)
+            best = min(best, time.perf_counter() - c0)
+        return round(1e6 * best / n, 3)
 
     def finish(self, K, t, truth, nav, err, gnss_rows):
         P9 = self.P9[:K + 1]
@@ -123,6 +138,7 @@ class NavFilter:
             "gnss_updates": {"used": used, "rejected": int(self.stats[2])},
             "filter_init": self.init_desc,
             "filter_step_us": round(1e6 * self.cpu / max(self.steps, 1), 3),
+            "filter_propagate_us": self.propagate_us(),
             "estimated_bias": {"gyro_dph": (self.xb[0:3] / (DEG_TO_RAD / 3600)).tolist(),
                                "accel_ug": (self.xb[3:6] / 9.80665e-6).tolist()},
         }

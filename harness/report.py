@@ -1,0 +1,194 @@
+"""``harness report RUN_DIR... [--out DIR]``: one results table and the paper's figures, from
+run folders alone (nothing is re-run), as Markdown and as one self-contained HTML page.
+
+Figures, after Li & Landry: the 3D trajectory of the truth and of every run's solution (the
+free INS or the integrated one, as fig. 2, 6, 11, 16); per run the attitude, velocity and
+position errors against time with +/-3 sigma (as fig. 7-9, 12-14, 17-19); and per filtered run
+the estimation errors over their own sigma (as fig. 10, 15).
+"""
+from __future__ import annotations
+
+import base64
+import html
+import json
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import yaml
+
+from harness.errors import UserError
+from harness.ins import earth
+
+NEEDED = ("summary.json", "errors.csv", "nav.csv", "truth.csv", "scenario.resolved.yaml")
+
+
+class Run:
+    """One run folder, read back."""
+
+    def __init__(self, folder):
+        self.dir = Path(folder)
+        if not self.dir.is_dir():
+            raise UserError(f"{folder}: not a folder")
+        missing = [n for n in NEEDED if not (self.dir / n).is_file()]
+        if missing:
+            raise UserError(f"{folder}: not a run folder (no {', '.join(missing)}); give folders written by harness run")
+        try:
+            self.summary = json.loads((self.dir / "summary.json").read_text())
+            self.scenario = yaml.safe_load((self.dir / "scenario.resolved.yaml").read_text())
+            self.err = _csv(self.dir / "errors.csv")
+            self.nav = _csv(self.dir / "nav.csv")
+            self.truth = _csv(self.dir / "truth.csv")
+        except (ValueError, json.JSONDecodeError, yaml.YAMLError) as e:
+            raise UserError(f"{folder}: a run file does not parse ({e})") from None
+        self.name = self.summary.get("scenario", self.dir.name)
+        if self.dir.name != self.name and self.dir.name not in self.name:
+            self.name = f"{self.name} ({self.dir.name})"
+        self.model = self.summary.get("filter_model", "none")
+
+    @property
+    def label(self):
+        return "INS" if self.model == "none" else f"INS/GNSS {self.model}"
+
+
+def _csv(path):
+    a = np.genfromtxt(path, delimiter=",", skip_header=1)
+    return a[None, :] if a.ndim == 1 else a
+
+
+def table(runs):
+    """The results table as Markdown rows."""
+    head = ["run", "IMU", "compensation", "filter", "pos RMS 3D m", "pos max 3D m", "vel RMS 3D m/s",
+            "vel max 3D m/s", "att RMS r/p/y deg", "att max r/p/y deg", "outage drift m", "step µs",
+            "propagate µs", "NEES (9)"]
+    rows = []
+    for r in runs:
+        s, sc = r.summary, r.scenario
+        e = s["errors"]
+        att = "/".join(f"{v:.2f}" for v in e["att_rms_deg"].values())
+        attm = "/".join(f"{v:.2f}" for v in e.get("att_max_deg", {}).values()) or "-"
+        drift = ", ".join(f"{o['horiz_drift_max_m']:.1f}" for o in s.get("outages", [])) or "-"
+        rows.append([r.name, sc["imu"]["grade"], sc["ins"]["compensation"], r.model,
+                     f"{e['pos_rms_m']['3d']:.2f}", f"{e['pos_max_m']['3d']:.2f}", f"{e['vel_rms_mps']['3d']:.3f}",
+                     f"{e.get('vel_max_mps', {}).get('3d', float('nan')):.3f}", att, attm, drift,
+                     _num(s.get("filter_step_us")), _num(s.get("filter_propagate_us")),
+                     _num(s.get("consistency", {}).get("nees_mean"))])
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return lines
+
+
+def _num(v):
+    return "-" if v is None else f"{v:.2f}"
+
+
+def _ned(nav, ref):
+    return earth.ned_error_m(np.radians(nav[:, 1]), np.radians(nav[:, 2]), nav[:, 3],
+                             np.radians(ref[1]), np.radians(ref[2]), ref[3])
+
+
+def figures(runs, fig_dir):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from harness.outputs import plots
+
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    out = []
+    ref = runs[0].truth[0]
+    fig = plt.figure(figsize=(9, 7))
+    ax = fig.add_subplot(projection="3d")
+    tn = _ned(runs[0].truth, ref)
+    ax.plot(tn[:, 1], tn[:, 0], -tn[:, 2], "k-", lw=2, label="truth")
+    for i, r in enumerate(runs):
+        n = _ned(r.nav, ref)
+        # a diverging free INS would flatten everything: draw it until it strays by a quarter
+        # of the flight's extent
+        span = 0.25 * max(np.ptp(tn[:, 0]), np.ptp(tn[:, 1]), 100.0)
+        m = min(len(n), len(tn))
+        off = np.flatnonzero(np.linalg.norm(n[:m] - tn[:m], axis=1) > span)
+        end = off[0] if off.size else m
+        note = "" if end == m else f" (drawn to t = {r.nav[end, 0]:.0f} s)"
+        ax.plot(n[:end, 1], n[:end, 0], -n[:end, 2], f"C{i}-", lw=1, label=f"{r.name}: {r.label}{note}")
+    ax.set_xlabel("east [m]"); ax.set_ylabel("north [m]"); ax.set_zlabel("up [m]")
+    ax.legend(fontsize=7, loc="upper left")
+    ax.set_title("trajectories (as Li & Landry fig. 2, 6, 11, 16)")
+    fig.tight_layout()
+    p = fig_dir / "trajectory_3d.png"
+    fig.savefig(p, dpi=90)
+    plt.close(fig)
+    out.append(("Trajectories of the truth and of each run's solution", p))
+
+    for r in runs:
+        t = r.err[:, 0]
+        err = r.err[:, 1:10].copy()
+        err[:, 6:9] = np.radians(err[:, 6:9])
+        sig = r.nav[:, 10:19].copy()
+        sig[:, 6:9] = np.radians(sig[:, 6:9])
+        outs = [SimpleNamespace(**o) for o in r.scenario["gnss"]["outages"]] if r.scenario["gnss"]["enabled"] else []
+        p = fig_dir / f"errors_{r.dir.name}.png"
+        plots.errors(p, t, err, sig, outs, f"{r.name}: {r.label} errors with ±3σ (as fig. 7-9, 12-14, 17-19)")
+        out.append((f"{r.name}: attitude, velocity and position errors", p))
+        if np.isfinite(sig).any():
+            p = fig_dir / f"estimation_{r.dir.name}.png"
+            _normalised(p, t, err, sig, outs, f"{r.name}: estimation error / σ (as fig. 10, 15)")
+            out.append((f"{r.name}: the filter's estimation errors over its sigma", p))
+    return out
+
+
+def _normalised(path, t, err, sig, outages, title):
+    import matplotlib.pyplot as plt
+    from harness.outputs.plots import _shade
+    fig, axes = plt.subplots(3, 1, figsize=(12, 8), sharex=True)
+    for ax, (sl, what) in zip(axes, ((slice(0, 3), "position"), (slice(3, 6), "velocity"), (slice(6, 9), "attitude"))):
+        _shade(ax, outages)
+        z = err[:, sl] / sig[:, sl]
+        for i, c in enumerate("NED" if what != "attitude" else ("roll", "pitch", "yaw")):
+            ax.plot(t, z[:, i], lw=0.7, label=c)
+        ax.axhline(3, color="C3", ls=":"); ax.axhline(-3, color="C3", ls=":")
+        inside = np.mean(np.abs(z[1:]) <= 3) * 100
+        ax.set_ylabel(f"{what} / σ"); ax.grid(True)
+        ax.set_title(f"{what}: {inside:.1f} % of samples inside ±3σ", fontsize=9)
+        ax.legend(fontsize=7, loc="upper right")
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def write(run_dirs, out_dir):
+    runs = [Run(d) for d in run_dirs]
+    if not runs:
+        raise UserError("report: give at least one run folder")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    figs = figures(runs, out / "figures")
+    md = ["# Results", "", *table(runs), ""]
+    for caption, p in figs:
+        md += [f"## {caption}", "", f"![{caption}](figures/{p.name})", ""]
+    (out / "report.md").write_text("\n".join(md))
+    body = ["<h1>Results</h1>", _html_table(table(runs))]
+    for caption, p in figs:
+        b64 = base64.b64encode(p.read_bytes()).decode()
+        body += [f"<h2>{html.escape(caption)}</h2>", f'<img alt="{html.escape(caption)}" src="data:image/png;base64,{b64}">']
+    (out / "report.html").write_text("<!doctype html><html><head><meta charset='utf-8'><title>harness report</title>"
+                                     "<style>body{font-family:sans-serif;max-width:1400px;margin:auto}"
+                                     "table{border-collapse:collapse;font-size:12px}td,th{border:1px solid #ccc;"
+                                     "padding:3px 6px}img{max-width:100%}</style></head><body>"
+                                     + "\n".join(body) + "</body></html>\n")
+    return out / "report.md", out / "report.html", runs
+
+
+def _html_table(md_lines):
+    rows = [ln.strip("|").split("|") for ln in md_lines if not ln.startswith("|---")]
+    h = "".join(f"<th>{html.escape(c.strip())}</th>" for c in rows[0])
+    b = "".join("<tr>" + "".join(f"<td>{html.escape(c.strip())}</td>" for c in r) + "</tr>" for r in rows[1:])
+    return f"<table><tr>{h}</tr>{b}</table>"
+
+
+def main(a):
+    md, page, runs = write(a.runs, a.out or "report")
+    print("\n".join(table(runs)))
+    print(f"report: {md} and {page}")
+    return 0

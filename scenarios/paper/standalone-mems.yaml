@@ -1,0 +1,8 @@
+# Paper fig. 3-5: the MEMS IMU of Table 3 (Summit Instruments 65210A) alone, no GNSS aiding and
+# no compensation: the free INS diverges.
+extends: flight.yaml
+name: paper-standalone-mems
+imu: {grade: summit_65210a}
+gnss: {enabled: false}
+ins: {compensation: none}
+filter: {model: none}
