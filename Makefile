@@ -37,6 +37,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_imu.py
 	$(BIN)/python benchmarks/bench_filter.py
 	$(BIN)/python benchmarks/bench_mavlink.py
+	$(BIN)/python benchmarks/bench_montecarlo.py
 
 clean:
 	rm -rf runs .pytest_cache

@@ -98,6 +98,11 @@ def cmd_report(a):
     return report.main(a)
 
 
+def cmd_montecarlo(a):
+    from harness import montecarlo
+    return montecarlo.main(a)
+
+
 def cmd_check(a):
     from harness import check
     return check.main(a)
@@ -146,6 +151,20 @@ def build_parser():
     rep.add_argument("runs", nargs="+", metavar="RUN_DIR")
     rep.add_argument("--out", help="report folder (default ./report)")
     rep.set_defaults(func=cmd_report)
+
+    mc = sub.add_parser("montecarlo", help="a seeded campaign on dask.distributed (local or a cluster)",
+                        description="N seeded runs of a scenario (seeds seed..seed+N-1) sharing one truth flight; "
+                                    "writes montecarlo.json, runs.csv and envelope/consistency/drift plots; resumes "
+                                    "an interrupted campaign in the same folder.")
+    mc.add_argument("scenario", nargs="?", default=None, help="scenario YAML (default: the bundled default)")
+    mc.add_argument("--runs", type=int, required=True, metavar="N")
+    mc.add_argument("--out", help="campaign folder (default runs/<scenario name>-montecarlo)")
+    mc.add_argument("--workers", type=int, metavar="K", help="local worker processes (default: the core count)")
+    mc.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler, e.g. tcp://host:8786")
+    mc.add_argument("--sweep", action="append", metavar="KEY=V1,V2", help="cross configurations (one folder each)")
+    mc.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a scenario key (YAML value)")
+    mc.add_argument("--quiet", action="store_true", help="no progress bar")
+    mc.set_defaults(func=cmd_montecarlo)
 
     g = sub.add_parser("grades", help="the IMU grade presets, every term with its unit and source")
     g.set_defaults(func=cmd_grades)

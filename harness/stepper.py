@@ -41,6 +41,7 @@ class RunResult:
     pulses: np.ndarray | None = None     # (K+1, 6) integer pulse counts per interval (quantized IMU)
     gnss_raw: np.ndarray | None = None   # pseudorange mode: one row per satellite per epoch
     nis: tuple | None = None             # (t of each fix, NIS or NaN, dof, gate) with a filter
+    nees: np.ndarray | None = None       # (K+1,) NEES of position, velocity, attitude per epoch
 
 
 def make_truth(sc, path):
@@ -88,13 +89,14 @@ class Progress:
             self.bar.close()
 
 
-def run(sc, path, quiet=True, stream=None):
+def run(sc, path, quiet=True, stream=None, truth=None):
     """Run a validated scenario; returns a RunResult (no files written).
 
     ``stream``: None, or {"url": URL or None, "tlog": path or None, "realtime": X} to stream
-    MAVLink as the run goes (outputs/mavlink.py)."""
+    MAVLink as the run goes (outputs/mavlink.py). ``truth``: a truth source to use instead of
+    the scenario's (a campaign's shared recording, truth/replay.py)."""
     wall0 = time.perf_counter()
-    truth = make_truth(sc, path)
+    truth = make_truth(sc, path) if truth is None else truth
     ratio = truth.rate_hz / sc.imu.rate_hz
     n_per = int(round(ratio))
     if abs(ratio - n_per) > 1e-3 * ratio or n_per < 1:   # scripts give dt = 0.008333 s
@@ -207,10 +209,11 @@ def run(sc, path, quiet=True, stream=None):
         raise RunError(f"navigation solution became non-finite at t = {t[bad]:.3f} s")
     err = nav_errors(nav_out, truth_nav)
     extra = {}
-    nis = None
+    nis = nees = None
     if nav_filter is not None:
         sig_out, extra = nav_filter.finish(K, t, truth_nav, nav_out, err, gnss_rows)
         nis = nav_filter.nis_series
+        nees = nav_filter.nees_series
     gn = raw = None
     if receiver is not None:
         gr = gnss_rows[~np.isnan(gnss_rows[:, 0])]
@@ -223,7 +226,7 @@ def run(sc, path, quiet=True, stream=None):
         extra["mavlink"] = mav_summary
     return RunResult(sc=sc, t=t, truth=truth_nav, imu=imu_out, nav=nav_out, sig=sig_out, err=err, gnss=gn,
                      wall_s=time.perf_counter() - wall0, truth_desc=truth.info_record(sc.duration_s).description,
-                     extra=extra, pulses=pulses, gnss_raw=raw, nis=nis)
+                     extra=extra, pulses=pulses, gnss_raw=raw, nis=nis, nees=nees)
 
 
 def _gnss_epochs(cfg, receiver, k, c_eff, every, t, truth_cg, w_ib, r_ant, gnss_rows, gidx):

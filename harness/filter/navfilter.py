@@ -129,6 +129,7 @@ class NavFilter:
         Patt = np.einsum("kij,kjl,kml->kim", J, P9[:, 6:9, 6:9], J)
         sig[:, 6:9] = np.sqrt(np.maximum(np.einsum("kii->ki", Patt), 0.0))
         nees = np.einsum("ki,ki->k", e[1:], np.linalg.solve(P9[1:], e[1:, :, None])[:, :, 0])
+        self.nees_series = np.concatenate([[np.nan], nees])
         used = int(self.stats[1])
         m = gnss_rows.shape[0]
         self.nis_series = (gnss_rows[:, 0].copy(), self.nis[:m].copy(), self.n_meas, self.gate)

@@ -1,6 +1,8 @@
 """Figures of a run: trajectory (plan view and 3D) and navigation errors against time."""
 from __future__ import annotations
 
+import warnings
+
 import matplotlib
 
 matplotlib.use("Agg")
@@ -78,6 +80,88 @@ def innovations(path, t_fix, nis, dof, gate, outages, title):
     ax.set_xlabel("t [s]"); ax.set_ylabel("NIS"); ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8, loc="upper right")
     ax.set_title(f"{title}\nmean NIS of used fixes {mean:.2f} (dof {dof})", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def envelopes(path, series, outages, title, n):
+    """Across runs at each time: mean, 1-sigma and 95th percentile of |error|, and the filter's
+    average 3-sigma."""
+    m = min(len(s["t"]) for s in series)
+    t = series[0]["t"][:m]
+    ae = np.stack([s["abs_err"][:m] for s in series])          # runs, time, 9
+    sg = np.stack([s["sig"][:m] for s in series])
+    fig, axes = plt.subplots(3, 3, figsize=(14, 9), sharex=True)
+    names = [("north [m]", "east [m]", "down [m]"), ("v north [m/s]", "v east [m/s]", "v down [m/s]"),
+             ("roll [deg]", "pitch [deg]", "yaw [deg]")]
+    for r in range(3):
+        for c in range(3):
+            ax = axes[r, c]
+            j = 3 * r + c
+            k = RAD_TO_DEG if r == 2 else 1.0
+            _shade(ax, outages)
+            mean = ae[:, :, j].mean(0) * k
+            sd = ae[:, :, j].std(0) * k
+            ax.fill_between(t, np.maximum(mean - sd, 0), mean + sd, color="C0", alpha=0.25, label="mean ± 1σ of |error|")
+            ax.plot(t, mean, "C0-", lw=0.9, label="mean |error|")
+            ax.plot(t, np.percentile(ae[:, :, j], 95, axis=0) * k, "C1-", lw=0.9, label="95th percentile")
+            if np.isfinite(sg[:, :, j]).any():
+                ax.plot(t, 3 * np.nanmean(sg[:, :, j], axis=0) * k, "C3:", lw=1.0, label="filter's mean 3σ")
+            ax.set_ylabel(names[r][c]); ax.grid(True)
+            if r == 2:
+                ax.set_xlabel("t [s]")
+    axes[0, 0].legend(fontsize=7, loc="upper left")
+    fig.suptitle(f"{title}: error envelopes over {n} runs")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def consistency(path, series, n, nis_dof, res, title):
+    """Average NEES over runs against time, and the campaign's mean NIS, with chi-square bounds."""
+    from scipy.stats import chi2
+    fig, axes = plt.subplots(2, 1, figsize=(12, 7))
+    have = [s for s in series if "nees" in s]
+    if have:
+        m = min(len(s["nees"]) for s in have)
+        t = have[0]["t"][:m]
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)      # t = 0 has no NEES
+            avg = np.nanmean(np.stack([s["nees"][:m] for s in have]), axis=0)
+        lo, hi = chi2.ppf([0.025, 0.975], len(have) * 9) / len(have)
+        axes[0].plot(t, avg, "C0-", lw=0.8, label=f"NEES averaged over {len(have)} runs")
+        axes[0].axhline(9, color="C2", lw=0.8, label="9 dof")
+        axes[0].axhspan(lo, hi, color="C2", alpha=0.15, label="95 % bounds of the average")
+        axes[0].set_ylabel("NEES"); axes[0].legend(fontsize=8); axes[0].grid(True)
+        axes[0].set_title(f"mean NEES {res['nees_mean']:.2f}, bounds {res['nees_bounds_95'][0]:.2f}-"
+                          f"{res['nees_bounds_95'][1]:.2f}", fontsize=9)
+    nis_runs = [s for s in series if "nis" in s]
+    if nis_runs:
+        m = min(len(s["nis"]) for s in nis_runs)
+        t = nis_runs[0]["nis_t"][:m]
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)      # fixes inside outages have no NIS
+            avg = np.nanmean(np.stack([s["nis"][:m] for s in nis_runs]), axis=0)
+        lo, hi = chi2.ppf([0.025, 0.975], len(nis_runs) * nis_dof) / len(nis_runs)
+        axes[1].plot(t, avg, "C0.", ms=2, label=f"NIS averaged over {len(nis_runs)} runs")
+        axes[1].axhline(nis_dof, color="C2", lw=0.8, label=f"{nis_dof} dof")
+        axes[1].axhspan(lo, hi, color="C2", alpha=0.15, label="95 % bounds of the average")
+        axes[1].set_ylabel("NIS"); axes[1].set_xlabel("t [s]"); axes[1].legend(fontsize=8); axes[1].grid(True)
+    fig.suptitle(f"{title}: filter consistency over {n} runs")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def drift_histogram(path, drifts, outage, title):
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    ax.hist(drifts, bins=max(5, min(40, len(drifts) // 3)), color="C0", alpha=0.8)
+    st = outage["horiz_drift_max_m"]
+    for v, lab, c in ((st["mean"], "mean", "C2"), (st["p95"], "95th percentile", "C1")):
+        ax.axvline(v, color=c, ls="--", label=f"{lab} {v:.2f} m")
+    ax.set_xlabel("largest horizontal error in the outage [m]"); ax.set_ylabel("runs"); ax.legend(); ax.grid(True)
+    ax.set_title(f"{title}: outage {outage['start_s']:g}-{outage['end_s']:g} s over {len(drifts)} runs", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)

@@ -1,0 +1,299 @@
+"""``harness montecarlo``: seeded campaigns on dask.distributed, resumable, with consistency
+statistics, error envelopes and sweeps.
+
+A campaign of N runs uses seeds seed, seed+1, ..., seed+N-1 (the scenario's ``seed``). The
+truth of the flight does not depend on the seed: it is flown once (truth/replay.py), scattered
+to every worker, and each run replays it with its own sensor, GNSS and initial-error draws, so
+a run's numbers depend on its seed only, not on the worker or the order. Each finished run is
+written at once to ``DIR/runs/seed_<n>.npz`` (atomically); a campaign started again with the
+same arguments reuses them. Per run only 1 Hz series are kept (|error|, sigma, NEES) for the
+envelopes.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy.stats import chi2
+
+from harness import config
+from harness.errors import RunError, UserError
+
+FIELDS_KEPT_HZ = 1.0
+
+
+# ---------------------------------------------------------------- one run (on a worker)
+def run_one(sc_dict, path, seed, rec):
+    """One seeded run on the shared truth; returns (seed, summary, series) or (seed, error text)."""
+    from harness import stepper
+    from harness.outputs import writer
+    from harness.truth.replay import ReplayTruth
+    sc = config.Scenario.model_validate({**sc_dict, "seed": seed})
+    try:
+        r = stepper.run(sc, Path(path), truth=ReplayTruth(rec))
+    except (RunError, UserError) as e:
+        return seed, None, str(e)
+    s = writer.summary_dict(r)
+    every = max(1, int(round(1.0 / (FIELDS_KEPT_HZ * (r.t[1] - r.t[0])))))
+    idx = np.arange(0, r.t.size, every)
+    series = {"t": r.t[idx], "abs_err": np.abs(r.err[idx]).astype(np.float32),
+              "sig": r.sig[idx].astype(np.float32)}
+    if r.nis is not None:
+        series["nis_t"], series["nis"] = r.nis[0].astype(np.float32), r.nis[1].astype(np.float32)
+    if r.nees is not None:
+        series["nees"] = r.nees[idx].astype(np.float32)
+    return seed, s, series
+
+
+# ---------------------------------------------------------------- campaign
+def _fingerprint(sc, runs):
+    d = sc.model_dump(mode="json")
+    return hashlib.sha256(json.dumps([d, runs], sort_keys=True).encode()).hexdigest()[:16]
+
+
+def _save_run(folder, seed, summary, series):
+    tmp = folder / f".seed_{seed}.tmp.npz"
+    np.savez(tmp, summary=np.array(json.dumps(summary)), **series)
+    os.replace(tmp, folder / f"seed_{seed}.npz")
+
+
+def _load_run(f):
+    with np.load(f) as z:
+        return json.loads(str(z["summary"])), {k: z[k] for k in z.files if k != "summary"}
+
+
+def start_client(workers, scheduler):
+    from dask.distributed import Client, LocalCluster
+    if scheduler:
+        try:
+            return Client(scheduler, timeout="10s"), None
+        except (OSError, TimeoutError) as e:
+            raise UserError(f"--scheduler: cannot reach {scheduler}: {e}") from None
+    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                           silence_logs=50)
+    return Client(cluster), cluster
+
+
+def campaign(sc, path, runs, out, client, quiet=False, label=None, truth_cache=None):
+    """Run (or finish) one campaign into ``out``; returns the montecarlo.json dict."""
+    from dask.distributed import as_completed
+    from harness.truth import replay
+    out = Path(out)
+    rdir = out / "runs"
+    rdir.mkdir(parents=True, exist_ok=True)
+    seeds = [sc.seed + i for i in range(runs)]
+    fp = _fingerprint(sc, runs)
+    man = out / "campaign.json"
+    if man.exists():
+        old = json.loads(man.read_text())
+        if old.get("fingerprint") != fp:
+            raise UserError(f"{out}: holds a different campaign (another scenario or --runs); "
+                            "give another --out or delete it")
+    else:
+        man.write_text(json.dumps({"fingerprint": fp, "runs": runs, "seeds": seeds}) + "\n")
+    done = {int(f.stem.split("_")[1]) for f in rdir.glob("seed_*.npz")}
+    todo = [s for s in seeds if s not in done]
+    t0 = time.perf_counter()
+    failed = {}
+    if todo:
+        key = json.dumps([sc.truth.model_dump(mode="json"), sc.duration_s, sc.imu.rate_hz], sort_keys=True)
+        if truth_cache is not None and key in truth_cache:
+            rec_f = truth_cache[key]
+        else:
+            rec_f = client.scatter(replay.record(sc, path), broadcast=True)
+            if truth_cache is not None:
+                truth_cache[key] = rec_f
+        d = sc.model_dump(mode="json")
+        futs = [client.submit(run_one, d, str(path), s, rec_f, pure=False) for s in todo]
+        bar = _bar(len(seeds), len(done), quiet, label or sc.name)
+        try:
+            for f in as_completed(futs):
+                seed, summ, series = f.result()
+                if summ is None:
+                    failed[seed] = series
+                else:
+                    _save_run(rdir, seed, summ, series)
+                if bar is not None:
+                    bar.update(1)
+        finally:
+            if bar is not None:
+                bar.close()
+            for f in futs:
+                f.cancel()
+    result = aggregate(out, seeds, failed, sc, time.perf_counter() - t0)
+    return result
+
+
+def _bar(total, initial, quiet, label):
+    if quiet:
+        return None
+    from tqdm import tqdm
+    return tqdm(total=total, initial=initial, unit="run", desc=label, file=sys.stderr, leave=False,
+                bar_format="{desc}: {n}/{total} runs |{bar}| {rate_fmt} [{elapsed}<{remaining}]")
+
+
+def aggregate(out, seeds, failed, sc, wall_s):
+    """montecarlo.json, runs.csv and the plots from the stored runs."""
+    rdir = Path(out) / "runs"
+    summaries, series = [], []
+    for s in seeds:
+        f = rdir / f"seed_{s}.npz"
+        if f.exists():
+            a, b = _load_run(f)
+            summaries.append(a)
+            series.append(b)
+    ok = [s["seed"] for s in summaries]
+    n = len(summaries)
+    if n == 0:
+        raise RunError(f"every run failed; first: seed {min(failed)}: {failed[min(failed)]}")
+    nees = [s["consistency"]["nees_mean"] for s in summaries if "consistency" in s]
+    nis = [s["consistency"]["nis_mean"] for s in summaries if "consistency" in s]
+    nis_dof = summaries[0].get("consistency", {}).get("nis_dof", 6)
+
+    def stat(vals):
+        v = np.asarray(vals, float)
+        return {"mean": float(v.mean()), "p95": float(np.percentile(v, 95)), "max": float(v.max())}
+
+    res = {
+        "runs": n, "seeds": ok, "scenario": sc.name, "filter_model": sc.filter.model,
+        "nees_mean": float(np.mean(nees)) if nees else None, "nees_dof": 9,
+        "nees_bounds_95": [float(x) for x in chi2.ppf([0.025, 0.975], n * 9) / n],
+        "nis_mean": float(np.mean(nis)) if nis else None, "nis_dof": nis_dof,
+        "nis_bounds_95": [float(x) for x in chi2.ppf([0.025, 0.975], n * nis_dof) / n],
+        "pos_rms_m": {k: {kk: vv for kk, vv in stat([s["errors"]["pos_rms_m"][k] for s in summaries]).items()
+                          if kk != "max"} for k in ("horiz", "3d")},
+        "outages": [{"start_s": o["start_s"], "end_s": o["end_s"],
+                     "horiz_drift_max_m": stat([s["outages"][i]["horiz_drift_max_m"] for s in summaries])}
+                    for i, o in enumerate(summaries[0].get("outages", []))],
+        "failed": [{"seed": k, "error": v} for k, v in sorted(failed.items())],
+        "wall_s": round(wall_s, 3),
+    }
+    out = Path(out)
+    (out / "montecarlo.json").write_text(json.dumps(res, indent=2) + "\n")
+    _runs_csv(out / "runs.csv", summaries)
+    from harness.outputs import plots
+    plots.envelopes(out / "envelopes.png", series, sc.gnss.outages if sc.gnss.enabled else [], sc.name, n)
+    plots.consistency(out / "consistency.png", series, n, nis_dof, res, sc.name)
+    for i, o in enumerate(res["outages"]):
+        plots.drift_histogram(out / f"outage_{i + 1}_drift.png",
+                              [s["outages"][i]["horiz_drift_max_m"] for s in summaries], o, sc.name)
+    return res
+
+
+def _runs_csv(path, summaries):
+    from harness.check import flatten
+    rows = [flatten(s) for s in summaries]
+    keys = ["seed"] + sorted({k for r in rows for k, v in r.items() if isinstance(v, (int, float)) and k != "seed"})
+    with open(path, "w") as fh:
+        fh.write(",".join(keys) + "\n")
+        for r in rows:
+            fh.write(",".join("" if r.get(k) is None else f"{r[k]:.10g}" for k in keys) + "\n")
+
+
+# ---------------------------------------------------------------- sweeps and the command
+def _split_values(text):
+    """'a,b,[1, 2],{x: 1}' -> ['a', 'b', '[1, 2]', '{x: 1}']: commas inside brackets stay."""
+    out, depth, cur = [], 0, ""
+    for ch in text:
+        if ch in "[{":
+            depth += 1
+        elif ch in "]}":
+            depth -= 1
+        if ch == "," and depth == 0:
+            out.append(cur.strip())
+            cur = ""
+        else:
+            cur += ch
+    if cur.strip():
+        out.append(cur.strip())
+    return out
+
+
+def parse_sweeps(items):
+    import yaml
+    out = []
+    for it in items or []:
+        if "=" not in it:
+            raise UserError(f"--sweep {it!r}: expected KEY=V1,V2,... (e.g. imu.grade=tactical,commercial_mems)")
+        k, v = it.split("=", 1)
+        vals = _split_values(v)
+        if not vals:
+            raise UserError(f"--sweep {k}: no values")
+        out.append((k.strip(), [yaml.safe_load(x) for x in vals], vals))
+    return out
+
+
+def main(a):
+    if a.runs < 1:
+        raise UserError("--runs: must be at least 1")
+    ov = config.parse_overrides(a.set)
+    sweeps = parse_sweeps(a.sweep)
+    points = [[]]
+    for k, vals, texts in sweeps:
+        points = [p + [(k, v, t)] for p in points for v, t in zip(vals, texts)]
+    scs = []
+    for p in points:
+        sc, path = config.load(a.scenario, ov + [(k, v) for k, v, _ in p])
+        scs.append((sc, path, p))
+    out = Path(a.out) if a.out else Path("runs") / f"{scs[0][0].name}-montecarlo"
+    workers = a.workers or os.cpu_count() or 1
+    t0 = time.perf_counter()
+    client, cluster = start_client(workers, a.scheduler)
+    results = []
+    cache = {}
+    try:
+        for sc, path, p in scs:
+            name = ",".join(f"{k}={t}" for k, _, t in p)
+            folder = out / _safe(name) if p else out
+            res = campaign(sc, path, a.runs, folder, client, quiet=a.quiet, label=name or sc.name, truth_cache=cache)
+            results.append((name, folder, res))
+    except KeyboardInterrupt:
+        print("harness: interrupted; finished runs are kept, run the same command again to resume", file=sys.stderr)
+        return 130
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    wall = time.perf_counter() - t0
+    if sweeps:
+        _comparison(out, results)
+    for name, folder, res in results:
+        _print(name or res["scenario"], folder, res)
+    n = sum(r["runs"] for _, _, r in results)
+    print(f"{n} runs in {wall:.1f} s ({n / wall:.2f} runs/s, {workers if not a.scheduler else 'cluster'} workers)")
+    return 0
+
+
+def _safe(name):
+    return "".join(c if c.isalnum() or c in "=.,-_" else "_" for c in name)[:120]
+
+
+def _print(name, folder, r):
+    lo, hi = r["nees_bounds_95"]
+    nees = f"{r['nees_mean']:.2f} in [{lo:.2f}, {hi:.2f}]" if r["nees_mean"] is not None else "-"
+    print(f"{name}: {r['runs']} runs, NEES {nees}, horizontal RMS {r['pos_rms_m']['horiz']['mean']:.2f} m "
+          f"(p95 {r['pos_rms_m']['horiz']['p95']:.2f})" +
+          "".join(f", outage {o['start_s']:g}-{o['end_s']:g} s drift {o['horiz_drift_max_m']['mean']:.1f} m "
+                  f"(p95 {o['horiz_drift_max_m']['p95']:.1f})" for o in r["outages"]) +
+          (f", {len(r['failed'])} failed" if r["failed"] else "") + f"  -> {folder}/")
+
+
+def _comparison(out, results):
+    head = ["point", "runs", "NEES", "NEES 95 %", "horiz RMS mean m", "horiz RMS p95 m", "outage drift mean m",
+            "outage drift p95 m", "failed"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for name, folder, r in results:
+        o = r["outages"][0]["horiz_drift_max_m"] if r["outages"] else None
+        lines.append("| " + " | ".join([
+            name, str(r["runs"]), f"{r['nees_mean']:.2f}" if r["nees_mean"] is not None else "-",
+            "{:.2f}-{:.2f}".format(*r["nees_bounds_95"]), f"{r['pos_rms_m']['horiz']['mean']:.2f}",
+            f"{r['pos_rms_m']['horiz']['p95']:.2f}", f"{o['mean']:.1f}" if o else "-", f"{o['p95']:.1f}" if o else "-",
+            str(len(r["failed"]))]) + " |")
+    Path(out).mkdir(parents=True, exist_ok=True)
+    (Path(out) / "comparison.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))

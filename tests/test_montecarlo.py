@@ -1,0 +1,120 @@
+"""Monte Carlo campaigns: consistency over 20 runs, determinism across workers and a real Dask
+cluster, resuming after SIGINT."""
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from conftest import ROOT, harness
+
+SHORT = ["--set", "duration_s=120", "--set", "gnss.outages=[{start_s: 60, end_s: 90}]"]
+
+
+def _mc(out, *args, timeout=600):
+    p = harness("montecarlo", "--out", str(out), "--quiet", *args, timeout=timeout)
+    assert p.returncode == 0, p.stdout + p.stderr
+    return json.loads((out / "montecarlo.json").read_text())
+
+
+def _same(a, b):
+    a, b = dict(a), dict(b)
+    a.pop("wall_s"), b.pop("wall_s")
+    return a == b
+
+
+def test_20_runs_are_consistent_and_independent_of_the_worker_count(tmp_path):
+    # GIVEN 20 runs of the default scenario (10 minutes, psi15, tactical)
+    two = _mc(tmp_path / "w2", "--runs", "20", "--workers", "2")
+    # THEN the campaign's mean NEES lies inside its 95 % chi-square interval
+    lo, hi = two["nees_bounds_95"]
+    assert lo <= two["nees_mean"] <= hi, two["nees_mean"]
+    assert two["runs"] == 20 and two["seeds"] == list(range(1, 21)) and not two["failed"]
+    lo, hi = two["nis_bounds_95"]
+    assert lo <= two["nis_mean"] <= hi
+    # AND one worker gives the same numbers (each run depends on its seed only)
+    one = _mc(tmp_path / "w1", "--runs", "20", "--workers", "1")
+    assert _same(one, two)
+    # runs.csv: one row per run with the seed and every summary figure; the plots exist
+    rows = (tmp_path / "w2" / "runs.csv").read_text().splitlines()
+    assert len(rows) == 21 and rows[0].startswith("seed,") and "consistency.nees_mean" in rows[0]
+    for f in ("envelopes.png", "consistency.png", "outage_1_drift.png"):
+        assert (tmp_path / "w2" / f).stat().st_size > 10000
+
+
+def _free_port():
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def test_a_real_dask_cluster_gives_the_same_campaign(tmp_path):
+    port = _free_port()
+    dask = str(Path(sys.executable).parent / "dask")          # the `dask` command of this environment
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    sched = subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env, cwd=tmp_path)
+    workers = [subprocess.Popen([dask, "worker", f"tcp://127.0.0.1:{port}", "--nthreads", "1", "--no-dashboard"],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env, cwd=tmp_path)
+               for _ in range(2)]
+    try:
+        time.sleep(3)
+        on_cluster = _mc(tmp_path / "cluster", "--runs", "6", "--scheduler", f"tcp://127.0.0.1:{port}", *SHORT)
+    finally:
+        for p in workers + [sched]:
+            p.terminate()
+        for p in workers + [sched]:
+            p.wait(20)
+    local = _mc(tmp_path / "local", "--runs", "6", "--workers", "2", *SHORT)
+    assert _same(on_cluster, local)
+
+
+def test_an_interrupted_campaign_resumes_without_redoing_runs(tmp_path):
+    out = tmp_path / "mc"
+    cmd = [sys.executable, "-m", "harness", "montecarlo", "--runs", "12", "--workers", "2", "--quiet",
+           "--out", str(out), *SHORT]
+    p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    runs = out / "runs"
+    deadline = time.time() + 300
+    while time.time() < deadline and len(list(runs.glob("seed_*.npz"))) < 3:
+        time.sleep(0.2)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130, err
+    done = {f.name: f.stat().st_mtime_ns for f in runs.glob("seed_*.npz")}
+    assert 3 <= len(done) < 12, len(done)
+    assert not (out / "montecarlo.json").exists()
+    # WHEN started again with the same arguments
+    resumed = _mc(out, "--runs", "12", "--workers", "2", *SHORT)
+    # THEN the finished runs were reused, not redone, and the result is an uninterrupted campaign's
+    after = {f.name: f.stat().st_mtime_ns for f in runs.glob("seed_*.npz")}
+    assert all(after[k] == v for k, v in done.items()) and len(after) == 12
+    straight = _mc(tmp_path / "straight", "--runs", "12", "--workers", "2", *SHORT)
+    assert _same(resumed, straight)
+
+
+def test_sweep_writes_one_campaign_per_point_and_a_comparison(tmp_path):
+    p = harness("montecarlo", "--runs", "3", "--workers", "2", "--quiet", "--out", str(tmp_path / "sw"), *SHORT,
+                "--sweep", "imu.grade=tactical,commercial_mems")
+    assert p.returncode == 0, p.stderr
+    table = (tmp_path / "sw" / "comparison.md").read_text()
+    assert "imu.grade=tactical" in table and "imu.grade=commercial_mems" in table
+    t = json.loads((tmp_path / "sw" / "imu.grade=tactical" / "montecarlo.json").read_text())
+    m = json.loads((tmp_path / "sw" / "imu.grade=commercial_mems" / "montecarlo.json").read_text())
+    # the MEMS IMU drifts more in the outage than the tactical one
+    assert m["outages"][0]["horiz_drift_max_m"]["mean"] > 3 * t["outages"][0]["horiz_drift_max_m"]["mean"]
+
+
+def test_bad_arguments_exit_2(tmp_path):
+    p = harness("montecarlo", "--runs", "0", "--out", str(tmp_path / "x"))
+    assert p.returncode == 2 and "--runs" in p.stderr
+    p = harness("montecarlo", "--runs", "2", "--out", str(tmp_path / "x"), "--sweep", "imu.grade")
+    assert p.returncode == 2 and "KEY=V1,V2" in p.stderr
+    _mc(tmp_path / "y", "--runs", "2", "--workers", "1", *SHORT)
+    p = harness("montecarlo", "--runs", "3", "--out", str(tmp_path / "y"), *SHORT)
+    assert p.returncode == 2 and "different campaign" in p.stderr
