@@ -171,10 +171,22 @@ GRADES = ("ideal", "navigation_ii", "navigation_i", "tactical", "commercial_mems
           "memsense_accelrate3d", "summit_65210a")
 
 
+class ImuUnits(Strict):
+    time: Literal["s", "ms", "us"] = "s"
+    rate: Literal["rad/s", "deg/s", "deg/h"] = "rad/s"
+    accel: Literal["m/s^2", "g", "mg", "ft/s^2"] = "m/s^2"
+
+
 class Imu(Strict):
     grade: Literal[GRADES] = "tactical"  # type: ignore[valid-type]
     rate_hz: Annotated[float, Field(gt=0, le=2000)] = 100.0
-    file: Optional[str] = None
+    file: Optional[str] = None                  # truth.source recorded: the IMU log
+    format: Literal["imu_csv", "csv", "rtklibexplorer", "kf_gins"] = "imu_csv"
+    columns: Optional[dict[Literal["t", "wx", "wy", "wz", "fx", "fy", "fz"], Union[str, int]]] = None  # csv
+    units: ImuUnits = ImuUnits()
+    sampling: Literal["mean", "instant"] = "mean"   # rows are interval means (imu.csv) or instantaneous samples
+    time_offset_s: float = 0.0                  # added to the log's time stamps
+    mounting_rpy_deg: list[Vec3] = []           # IMU -> body: rotations applied in turn (roll, pitch, yaw each)
     lever_arm_m: Optional[Vec3] = None          # IMU from the CG, body axes; None: the aircraft's
     calibration_residual_fraction: Annotated[float, Field(ge=0, le=1)] = 0.0
     gyro: GyroTerms = GyroTerms()
@@ -226,6 +238,11 @@ class Gnss(Strict):
     latency_s: Annotated[float, Field(ge=0, le=1)] = 0.0
     pseudorange: Pseudorange = Pseudorange()
     outliers: Outliers = Outliers()
+    file: Optional[str] = None                 # truth.source recorded: gnss.csv's format or an RTKLIB .pos
+    quality_scale: dict[Literal["fixed", "float", "single"], Annotated[float, Field(gt=0)]] = \
+        {"fixed": 1.0, "float": 3.0, "single": 10.0}   # RTKLIB Q: sigma multipliers
+    min_sigma_m: NonNeg = 0.02                 # floors on the file's sigmas
+    min_vel_sigma_mps: NonNeg = 0.02
 
 
 # ---------------------------------------------------------------- INS and filter
@@ -244,10 +261,13 @@ class InitialSigma(Strict):
 
 class Filter(Strict):
     model: Literal["none", "simplified9", "psi9", "psi15", "psi21"] = "psi15"
-    init: Literal["gnss", "truth"] = "gnss"          # position/velocity from the fix at t = 0, or truth + error
+    init: Literal["gnss", "truth", "align"] = "gnss"   # fix at t = 0 / truth + error / level + GNSS heading
+    align_speed_mps: Annotated[float, Field(gt=0)] = 3.0   # init align: start once GNSS speed exceeds this
+    zupt: bool = False                               # zero-velocity updates when the IMU is at rest
     initial_sigma: InitialSigma = InitialSigma()
     initial_att_error_deg: Optional[Vec3] = None     # a set attitude error (roll, pitch, yaw-ish psi); None: drawn
     measurements: Literal["pos_vel", "pos"] = "pos_vel"
+    gate_max_rejections: Annotated[int, Field(ge=1)] = 5   # in a row; then a fix is taken regardless
     propagation_hz: Optional[Annotated[float, Field(gt=0)]] = None
     q_scale: Annotated[float, Field(gt=0)] = 1.0            # tuning factor on the white-noise PSDs
     unmodelled_tau_s: Annotated[float, Field(ge=0)] = 10.0  # correlation time given to unmodelled errors
@@ -429,18 +449,26 @@ def check_consistency(sc, path):
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
             raise UserError(f"{path}: imu.rate_hz: {sc.imu.rate_hz:g} Hz must divide truth.rate_hz "
                             f"({sc.truth.rate_hz:g} Hz); allowed: {_divisors(sc.truth.rate_hz)}")
-    if sc.gnss.enabled and not math.isclose(sc.imu.rate_hz / sc.gnss.rate_hz,
+    if sc.gnss.enabled and sc.truth.source != "recorded" and not math.isclose(sc.imu.rate_hz / sc.gnss.rate_hz,
                                             round(sc.imu.rate_hz / sc.gnss.rate_hz)):
         raise UserError(f"{path}: gnss.rate_hz: {sc.gnss.rate_hz:g} Hz must divide imu.rate_hz "
                         f"({sc.imu.rate_hz:g} Hz)")
     if sc.mavlink.url is not None:
         check_url(sc.mavlink.url, f"{path}: mavlink.url")
-    for key, val in (("truth.file", sc.truth.file), ("imu.file", sc.imu.file)):
+    for key, val in (("truth.file", sc.truth.file), ("imu.file", sc.imu.file), ("gnss.file", sc.gnss.file)):
         if val is not None and sc.truth.source in ("jsbsim", "static"):
             raise UserError(f"{path}: {key}: only used with truth.source trajectory or recorded; allowed: null")
-    if sc.truth.source in ("trajectory", "recorded"):
-        raise UserError(f"{path}: truth.source: '{sc.truth.source}' is not available yet; "
-                        "allowed: jsbsim, static")
+    if sc.truth.source == "trajectory" and sc.truth.file is None:
+        raise UserError(f"{path}: truth.file: truth.source trajectory needs a trajectory CSV (truth.csv's columns "
+                        "or Groves' profile format)")
+    if sc.truth.source == "recorded" and sc.imu.file is None:
+        raise UserError(f"{path}: imu.file: truth.source recorded needs an IMU log (imu.csv's columns, or a format "
+                        "given by imu.format)")
+    if sc.imu.format == "csv" and sc.imu.file is not None and not sc.imu.columns:
+        raise UserError(f"{path}: imu.columns: imu.format csv needs a column map "
+                        "(t, wx, wy, wz, fx, fy, fz: header names or 0-based indices)")
+    if sc.truth.source == "recorded" and sc.truth.file is None and sc.filter.init == "truth":
+        raise UserError(f"{path}: filter.init: 'truth' needs truth.file; allowed without one: gnss, align")
 
 
 MAVLINK_URL_RE = re.compile(r"^(udpout|udpin|udp|udpbcast|tcp|tcpin):[^:\s]+:\d{1,5}$")

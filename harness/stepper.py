@@ -45,6 +45,10 @@ class RunResult:
 
 
 def make_truth(sc, path):
+    if sc.truth.source == "trajectory":
+        from harness.truth import trajectory
+        from harness.truth.replay import ReplayTruth
+        return ReplayTruth(trajectory.load(sc, path))
     if sc.truth.source == "static":
         from harness.truth.static import StaticTruth
         return StaticTruth(sc, path)
@@ -95,6 +99,9 @@ def run(sc, path, quiet=True, stream=None, truth=None):
     ``stream``: None, or {"url": URL or None, "tlog": path or None, "realtime": X} to stream
     MAVLink as the run goes (outputs/mavlink.py). ``truth``: a truth source to use instead of
     the scenario's (a campaign's shared recording, truth/replay.py)."""
+    if sc.truth.source == "recorded":
+        from harness import recorded
+        return recorded.run(sc, path, quiet)
     wall0 = time.perf_counter()
     truth = make_truth(sc, path) if truth is None else truth
     ratio = truth.rate_hz / sc.imu.rate_hz

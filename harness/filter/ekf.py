@@ -160,9 +160,15 @@ def _update(P, nav, xb, nx, model, meas, gate, nm, stats, nis_out, m_idx, lever,
         for j in range(nm):
             nis += zz[i] * Sinv[i, j] * zz[j]
     nis_out[m_idx] = nis
-    if nis > gate:
+    # the gate rejects outliers; after stats[4] rejections in a row the filter, not the
+    # measurement, is the likelier culprit (its error outgrew P), so the next fix is taken
+    if nis > gate and stats[3] < stats[4]:
         stats[2] += 1.0
+        stats[3] += 1.0
         return False
+    if nis > gate:
+        stats[5] += 1.0
+    stats[3] = 0.0
     stats[0] += nis
     stats[1] += 1.0
     K = PHt @ Sinv
@@ -209,7 +215,8 @@ def _update(P, nav, xb, nx, model, meas, gate, nm, stats, nis_out, m_idx, lever,
 
 @njit(cache=True)
 def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau_g, tau_a, qc, un, tau_u,
-              gnss_idx, gnss, gate, n_meas, lever, out_nav, out_P9, k0, stats, nis_out, acc, f_lp):
+              gnss_idx, gnss, gate, n_meas, lever, out_nav, out_P9, k0, stats, nis_out, acc, f_lp,
+              zupt, zupt_var, zstats):
     """Navigate K IMU intervals with the filter; rows k0+1.. of out_nav/out_P9 get the results.
 
     xb: (12,) estimated gyro bias, accel bias, gyro and accel scale factor, removed from the
@@ -227,6 +234,9 @@ def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau
     wb = np.empty(3)
     fd = np.empty(3)
     qeff = np.empty(18)
+    zm = np.empty(13)
+    znis = np.empty(1)
+    zlever = np.zeros(3)
     for k in range(dth.shape[0]):
         for i in range(3):
             th[i] = (dth[k, i] - xb[i] * dt) / (1.0 + xb[6 + i])
@@ -265,6 +275,15 @@ def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau
             for i in range(3):
                 wb[i] = th[i] / dt
             _update(P, nav, xb, nx, model, gnss[m], gate, n_meas, stats, nis_out, m, lever, wb)
+        if zupt[k]:
+            # zero-velocity update: the vehicle is at rest, so the IMU's velocity is zero
+            zm[0] = 1.0
+            for i in range(3):
+                zm[1 + i] = nav[i]
+                zm[4 + i] = 0.0
+                zm[7 + i] = 1e6
+                zm[10 + i] = zupt_var
+            _update(P, nav, xb, nx, model, zm, 1e30, 6, zstats, znis, 0, zlever, wb)
         write_nav_row(nav, out_nav, k0 + k + 1)
         for i in range(9):
             for j in range(9):

@@ -18,10 +18,11 @@ from harness.units import DEG_TO_RAD, G0_MPS2
 TRUTH_INIT_SIGMA = {"pos_m": (2.0, 2.0, 3.0), "vel_mps": (0.1, 0.1, 0.1)}
 GATE_PROB = 0.9999
 BIAS_AS_NOISE_TAU_S = 30.0
+ZUPT_SIGMA_MPS = 0.02          # zero-velocity update: 1-sigma of "at rest"
 
 
 class NavFilter:
-    def __init__(self, sc, errs, row0, dt, K, rng, lever_m=(0.0, 0.0, 0.0), fix0=None):
+    def __init__(self, sc, errs, row0, dt, K, rng, lever_m=(0.0, 0.0, 0.0), fix0=None, att_exact=False):
         """``row0``: truth at the IMU at t = 0; ``fix0``: the GNSS fix at t = 0 (init: gnss)."""
         fc = sc.filter
         self.model, self.nx = MODELS[fc.model]
@@ -34,13 +35,13 @@ class NavFilter:
         self.n_meas = 3 if fc.measurements == "pos" else 6
         # attitude: truth plus a set or drawn error; position and velocity: the first fix, or truth + error
         sa = np.array(fc.initial_sigma.att_deg) * DEG_TO_RAD
-        e_att = (np.asarray(fc.initial_att_error_deg) * DEG_TO_RAD if fc.initial_att_error_deg is not None
-                 else rng.standard_normal(3) * sa)
+        e_att = (np.zeros(3) if att_exact else np.asarray(fc.initial_att_error_deg) * DEG_TO_RAD
+                 if fc.initial_att_error_deg is not None else rng.standard_normal(3) * sa)
         C_true = Rotation.from_euler("ZYX", [row0[T.YAW], row0[T.PITCH], row0[T.ROLL]]).as_matrix()
         C_est = Rotation.from_rotvec(-e_att).as_matrix() @ C_true     # (I - [psi]) C_true
         lat0, h0 = row0[T.LAT], row0[T.H]
         r_n, r_e = earth.radii_vec(lat0)
-        use_fix = fc.init == "gnss" and fix0 is not None and fix0[0] > 0.5
+        use_fix = fc.init in ("gnss", "align") and fix0 is not None and fix0[0] > 0.5
         if use_fix:
             sp = np.sqrt(fix0[7:10]); sv = np.sqrt(fix0[10:13])
             sp = np.asarray(fc.initial_sigma.pos_m, float) if fc.initial_sigma.pos_m is not None else sp
@@ -86,17 +87,23 @@ class NavFilter:
         self.gate = float(chi2.ppf(GATE_PROB, self.n_meas))
         self.P9 = np.empty((K + 1, 9, 9))
         self.P9[0] = self.P[:9, :9]
-        self.stats = np.zeros(3)
+        # NIS sum, used, rejected, rejections in a row, the most allowed in a row, forced accepts
+        self.stats = np.array([0.0, 0.0, 0.0, 0.0, float(fc.gate_max_rejections), 0.0])
+        self.zstats = np.zeros(6)              # the same for zero-velocity updates (never gated)
         self.acc = np.zeros(8)
         self.nis = np.full(max(K, 1), np.nan)
         self.cpu = 0.0
         self.steps = 0
 
-    def run(self, dth, dv, gidx, gnss_rows, out_nav, k0):
+    def run(self, dth, dv, gidx, gnss_rows, out_nav, k0, zupt=None):
+        """Navigate one chunk; ``zupt`` (bool per interval) marks zero-velocity updates."""
         c0 = time.process_time()
+        if zupt is None:
+            zupt = np.zeros(dth.shape[0], np.bool_)
         ekf.run_chunk(self.nav, self.xb, self.P, dth, dv, self.dt, self.gravity, self.model, self.nx,
                       self.prop_every, self.tau_g, self.tau_a, self.qc, self.un, self.tau_u, gidx, gnss_rows[:, 1:],
-                      self.gate, self.n_meas, self.lever, out_nav, self.P9, k0, self.stats, self.nis, self.acc, self.f_lp)
+                      self.gate, self.n_meas, self.lever, out_nav, self.P9, k0, self.stats, self.nis, self.acc, self.f_lp,
+                      zupt, ZUPT_SIGMA_MPS ** 2, self.zstats)
         self.cpu += time.process_time() - c0
         self.steps += dth.shape[0]
 
@@ -114,9 +121,11 @@ class NavFilter:
     def finish(self, K, t, truth, nav, err, gnss_rows):
         P9 = self.P9[:K + 1]
         sig = np.sqrt(np.maximum(np.einsum("kii->ki", P9), 0.0))
-        C_true = Rotation.from_euler("ZYX", truth[:, [8, 7, 6]])
+        have_att = np.isfinite(truth[:, 6:9]).all(axis=1)      # recorded references may lack attitude
+        C_true = Rotation.from_euler("ZYX", np.where(have_att[:, None], truth[:, [8, 7, 6]], nav[:, [8, 7, 6]]))
         C_est = Rotation.from_euler("ZYX", nav[:, [8, 7, 6]])
         psi = (C_true * C_est.inv()).as_rotvec()       # C_est = (I - [psi]) C_true
+        psi[~have_att] = np.nan
         e = np.concatenate([err[:, 0:6], psi], axis=1)
         # Euler-angle sigmas: J P_psi J^T with J = d(euler)/d(psi) by central differences
         eps = 1e-6
@@ -128,16 +137,20 @@ class NavFilter:
             J[:, :, i] = ((ep - em + np.pi) % (2 * np.pi) - np.pi) / (2 * eps)
         Patt = np.einsum("kij,kjl,kml->kim", J, P9[:, 6:9, 6:9], J)
         sig[:, 6:9] = np.sqrt(np.maximum(np.einsum("kii->ki", Patt), 0.0))
-        nees = np.einsum("ki,ki->k", e[1:], np.linalg.solve(P9[1:], e[1:, :, None])[:, :, 0])
+        e1 = np.nan_to_num(e[1:])
+        nees = np.einsum("ki,ki->k", e1, np.linalg.solve(P9[1:], e1[:, :, None])[:, :, 0])
+        nees[~np.isfinite(e[1:]).all(axis=1)] = np.nan
         self.nees_series = np.concatenate([[np.nan], nees])
+        nees_mean = float(np.nanmean(nees)) if np.isfinite(nees).any() else None
         used = int(self.stats[1])
         m = gnss_rows.shape[0]
         self.nis_series = (gnss_rows[:, 0].copy(), self.nis[:m].copy(), self.n_meas, self.gate)
         extra = {
-            "consistency": {"nees_mean": float(np.mean(nees)), "nees_dof": 9,
+            "consistency": {"nees_mean": nees_mean, "nees_dof": 9,
                             "nis_mean": float(self.stats[0] / used) if used else 0.0, "nis_dof": self.n_meas},
-            "gnss_updates": {"used": used, "rejected": int(self.stats[2])},
+            "gnss_updates": {"used": used, "rejected": int(self.stats[2]), "forced": int(self.stats[5])},
             "filter_init": self.init_desc,
+            "zupt_updates": int(self.zstats[1]),
             "filter_step_us": round(1e6 * self.cpu / max(self.steps, 1), 3),
             "filter_propagate_us": self.propagate_us(),
             "estimated_bias": {"gyro_dph": (self.xb[0:3] / (DEG_TO_RAD / 3600)).tolist(),

@@ -7,7 +7,19 @@ from harness.units import RAD_TO_DEG
 
 
 def _rms(x):
-    return float(np.sqrt(np.mean(np.square(x)))) if len(x) else 0.0
+    """RMS over the finite samples (recorded data may lack a reference); None if there are none."""
+    x = np.asarray(x)[np.isfinite(x)]
+    return float(np.sqrt(np.mean(np.square(x)))) if len(x) else None
+
+
+def _max(x):
+    x = np.asarray(x)[np.isfinite(x)]
+    return float(x.max()) if len(x) else None
+
+
+def _last(x):
+    x = np.asarray(x)[np.isfinite(x)]
+    return float(x[-1]) if len(x) else None
 
 
 def error_block(err):
@@ -20,14 +32,13 @@ def error_block(err):
     return {
         "pos_rms_m": {"n": _rms(p[:, 0]), "e": _rms(p[:, 1]), "d": _rms(p[:, 2]),
                       "horiz": _rms(horiz), "3d": _rms(p3)},
-        "pos_max_m": {"horiz": float(horiz.max()), "3d": float(p3.max())},
-        "pos_final_m": {"horiz": float(horiz[-1]), "3d": float(p3[-1])},
+        "pos_max_m": {"horiz": _max(horiz), "3d": _max(p3)},
+        "pos_final_m": {"horiz": _last(horiz), "3d": _last(p3)},
         "vel_rms_mps": {"n": _rms(v[:, 0]), "e": _rms(v[:, 1]), "d": _rms(v[:, 2]),
                         "3d": _rms(np.linalg.norm(v, axis=1))},
-        "vel_max_mps": {"3d": float(np.linalg.norm(v, axis=1).max())},
+        "vel_max_mps": {"3d": _max(np.linalg.norm(v, axis=1))},
         "att_rms_deg": {"roll": _rms(a[:, 0]), "pitch": _rms(a[:, 1]), "yaw": _rms(a[:, 2])},
-        "att_max_deg": {"roll": float(np.abs(a[:, 0]).max()), "pitch": float(np.abs(a[:, 1]).max()),
-                        "yaw": float(np.abs(a[:, 2]).max())},
+        "att_max_deg": {"roll": _max(np.abs(a[:, 0])), "pitch": _max(np.abs(a[:, 1])), "yaw": _max(np.abs(a[:, 2]))},
     }
 
 
@@ -39,6 +50,6 @@ def outage_block(t, err, outages):
     for o in outages:
         m = (t >= o.start_s) & (t <= o.end_s)
         out.append({"start_s": o.start_s, "end_s": o.end_s,
-                    "horiz_drift_max_m": float(horiz[m].max()) if m.any() else 0.0,
-                    "drift_3d_max_m": float(p3[m].max()) if m.any() else 0.0})
+                    "horiz_drift_max_m": (_max(horiz[m]) or 0.0) if m.any() else 0.0,
+                    "drift_3d_max_m": (_max(p3[m]) or 0.0) if m.any() else 0.0})
     return out

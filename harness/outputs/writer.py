@@ -72,7 +72,8 @@ def write(res, out_dir, plots=True, extra_files=None):
         if plots:
             from harness.outputs import plots as pl
             (tmp / "plots").mkdir()
-            lat0, lon0, h0 = res.truth[0, 0], res.truth[0, 1], res.truth[0, 2]
+            ok = np.flatnonzero(np.isfinite(res.truth[:, 0]))      # recorded references can have gaps
+            lat0, lon0, h0 = (res.truth[ok[0], 0:3] if ok.size else res.nav[0, 0:3])
             tn = earth.ned_error_m(res.truth[:, 0], res.truth[:, 1], res.truth[:, 2], lat0, lon0, h0)
             nn = earth.ned_error_m(res.nav[:, 0], res.nav[:, 1], res.nav[:, 2], lat0, lon0, h0)
             title = f"{sc.name}: {res.truth_desc}, IMU {sc.imu.grade}, filter {sc.filter.model}"

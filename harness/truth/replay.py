@@ -61,5 +61,4 @@ class ReplayTruth:
     def advance(self, n):
         rows = self.rec.rows[self._i:self._i + n]
         self._i += rows.shape[0]
-        return rows.copy(), rows.shape[0] < n and self.rec.ended or self._i >= self.rec.rows.shape[0] and \
-            rows.shape[0] < n
+        return rows.copy(), self._i >= self.rec.rows.shape[0]

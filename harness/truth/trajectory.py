@@ -1,0 +1,142 @@
+"""Truth from a trajectory file, by inverse kinematics.
+
+A trajectory is epochs of position, NED velocity and attitude: truth.csv's columns (with their
+header), or Groves' profile format (no header: t, lat deg, lon deg, height m, vN, vE, vD m/s,
+roll, pitch, yaw deg). For each step k -> k+1 the body rate and specific force are the ones that
+carry the INS of ins/mechanization.py exactly from epoch k to epoch k+1:
+
+- rotation: C_k+1 = exp(-[w_in dt]) C_k exp([a]) gives a = log(C_k^T exp([w_in dt]) C_k+1),
+  w_in at the step's midpoint; the row's rate is a / dt (the ideal IMU then hands the INS's
+  coning algorithm exactly this rotation, see sensors/imu.py);
+- velocity: v_k+1 = v_k + (I - [w_in dt / 2]) C_k s + (g - (2 w_ie + w_en) x v) dt at the
+  midpoint gives the sculling-corrected increment s; the sculling relation
+  s = u + theta x u / 2 + (theta_prev x u + u_prev x theta) / 12 is linear in the raw increment
+  u, which is solved step by step. The row's specific force is u / dt.
+
+The INS fed these increments reproduces the file's velocity and attitude to rounding and its
+position to the consistency of the file's own positions with its velocities.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+from scipy.spatial.transform import Rotation
+
+from harness.errors import UserError
+from harness.ins import earth
+from harness.truth.record import T
+from harness.truth.replay import RecordedTruth
+from harness.units import DEG_TO_RAD
+
+TRUTH_HEADER = ("t_s", "lat_deg", "lon_deg", "alt_m", "vn_mps", "ve_mps", "vd_mps", "roll_deg", "pitch_deg", "yaw_deg")
+
+
+def read(path, where="truth.file"):
+    """(N, 10) t, lat, lon (rad), h, vN, vE, vD, roll, pitch, yaw (rad), checked."""
+    from pathlib import Path
+    p = Path(path)
+    if not p.is_file():
+        raise UserError(f"{where}: file not found: {path}")
+    first = p.open().readline()
+    header = first.strip().split(",")
+    skip = 1 if any(c.strip().isalpha() or "_" in c for c in header) else 0
+    if skip:
+        missing = [c for c in TRUTH_HEADER if c not in header]
+        if missing:
+            raise UserError(f"{path}: missing column(s) {', '.join(missing)}; a trajectory has truth.csv's columns "
+                            f"({', '.join(TRUTH_HEADER)}) or Groves' 10 columns without a header")
+        cols = [header.index(c) for c in TRUTH_HEADER]
+    else:
+        cols = list(range(10))
+    try:
+        a = np.loadtxt(p, delimiter=",", skiprows=skip, usecols=cols, ndmin=2)
+    except (ValueError, IndexError) as e:
+        raise UserError(f"{path}: not a trajectory CSV of 10 numeric columns ({str(e).splitlines()[0]})") from None
+    if a.shape[0] < 3:
+        raise UserError(f"{path}: needs at least 3 epochs")
+    dt = np.diff(a[:, 0])
+    if np.any(dt <= 0):
+        i = int(np.argmax(dt <= 0)) + 1 + skip
+        raise UserError(f"{path}: t not increasing at line {i + 1} ({a[i - skip, 0]:g} s); sort the file")
+    step = np.median(dt)
+    if np.any(np.abs(dt - step) > 1e-3 * step):
+        i = int(np.argmax(np.abs(dt - step) > 1e-3 * step)) + 1
+        raise UserError(f"{path}: epochs are not evenly spaced ({dt[i - 1]:g} s after t = {a[i - 1, 0]:g} s, the "
+                        f"rest {step:g} s); resample it to one rate")
+    a[:, [1, 2, 7, 8, 9]] *= DEG_TO_RAD
+    a[:, 0] -= a[0, 0]
+    return a
+
+
+def inverse_kinematics(traj, gravity_model=earth.GRAVITY_J2):
+    """Truth rows (N, T.N) whose rates and specific forces carry the INS along ``traj``."""
+    n = traj.shape[0]
+    dt = float(np.median(np.diff(traj[:, 0])))
+    lat, h, v = traj[:, 1], traj[:, 3], traj[:, 4:7]
+    C = Rotation.from_euler("ZYX", traj[:, [9, 8, 7]]).as_matrix()
+    lat_m, h_m = 0.5 * (lat[:-1] + lat[1:]), 0.5 * (h[:-1] + h[1:])
+    v_m = 0.5 * (v[:-1] + v[1:])
+    r_n, r_e = earth.radii_vec(lat_m)
+    w_ie = np.stack([earth.OMEGA_IE * np.cos(lat_m), np.zeros_like(lat_m), -earth.OMEGA_IE * np.sin(lat_m)], 1)
+    w_en = np.stack([v_m[:, 1] / (r_e + h_m), -v_m[:, 0] / (r_n + h_m), -v_m[:, 1] * np.tan(lat_m) / (r_e + h_m)], 1)
+    w_in = (w_ie + w_en) * dt
+    g = np.array([earth.gravity_n_py(a, b, gravity_model) for a, b in zip(lat_m, h_m)])
+    # rotation of each step
+    R = Rotation.from_matrix(np.einsum("kji,kjl->kil", C[:-1], Rotation.from_rotvec(w_in).as_matrix() @ C[1:]))
+    alpha = R.as_rotvec()
+    # the INS's coning-corrected rotation equals alpha when the IMU gives theta (sensors/imu.py)
+    prev = np.vstack([np.zeros((1, 3)), alpha[:-1]])
+    theta = alpha - np.cross(prev, alpha) / 12.0
+    # sculling-corrected increment in body axes
+    dvn = v[1:] - v[:-1] - (g - np.cross(2 * w_ie + w_en, v_m)) * dt
+    # (I - [w_in/2]x)^-1 x ~ x + [w_in/2]x x (second order is below 1e-12 here)
+    half = 0.5 * w_in
+    x = dvn + np.cross(half, dvn) + np.cross(half, np.cross(half, dvn))
+    s = np.einsum("kji,kj->ki", C[:-1], x)
+    u = _unscull(theta, s)
+    rows = np.zeros((n, T.N))
+    rows[:, T.T] = traj[:, 0]
+    rows[:, T.NAV9] = traj[:, 1:10]
+    rows[:-1, T.W] = alpha / dt
+    rows[:-1, T.F] = u / dt
+    rows[-1, T.W], rows[-1, T.F] = rows[-2, T.W], rows[-2, T.F]
+    return rows, 1.0 / dt
+
+
+@njit(cache=True)
+def _unscull(theta, s):
+    """Solve s = u + th x u / 2 + (th_prev x u + u_prev x th) / 12 for u, step by step."""
+    n = theta.shape[0]
+    u = np.zeros((n, 3))
+    tp = np.zeros(3)
+    up = np.zeros(3)
+    M = np.empty((3, 3))
+    b = np.empty(3)
+    for k in range(n):
+        t = theta[k]
+        # M = I + [t/2 + tp/12]x
+        a0, a1, a2 = 0.5 * t[0] + tp[0] / 12.0, 0.5 * t[1] + tp[1] / 12.0, 0.5 * t[2] + tp[2] / 12.0
+        M[0, 0], M[0, 1], M[0, 2] = 1.0, -a2, a1
+        M[1, 0], M[1, 1], M[1, 2] = a2, 1.0, -a0
+        M[2, 0], M[2, 1], M[2, 2] = -a1, a0, 1.0
+        b[0] = s[k, 0] - (up[1] * t[2] - up[2] * t[1]) / 12.0
+        b[1] = s[k, 1] - (up[2] * t[0] - up[0] * t[2]) / 12.0
+        b[2] = s[k, 2] - (up[0] * t[1] - up[1] * t[0]) / 12.0
+        x = np.linalg.solve(M, b)
+        for i in range(3):
+            u[k, i] = x[i]
+            tp[i] = t[i]
+            up[i] = x[i]
+    return u
+
+
+def load(sc, scenario_path):
+    """The trajectory source as recorded truth (replayed by truth/replay.py)."""
+    from pathlib import Path
+    f = Path(sc.truth.file)
+    if not f.is_absolute():
+        f = Path(scenario_path).parent / f
+    traj = read(f, f"{scenario_path}: truth.file")
+    rows, rate = inverse_kinematics(traj, earth.GRAVITY_MODELS[sc.ins.gravity_model])
+    return RecordedTruth(rows, rate, ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0)),
+                         f"trajectory {f.name} ({traj[-1, 0]:.0f} s at {rate:g} Hz)", "trajectory", None, True)

@@ -1,0 +1,185 @@
+"""Bring your own data: trajectory truth (Groves), recorded IMU logs (NASA NESC check cases, a
+real car drive with RTK), the file formats, and bad logs."""
+import numpy as np
+import pytest
+
+from harness import config, stepper
+from conftest import ROOT, SHARED, assert_one_line_error, harness
+
+FT = 0.3048
+FREE = [("imu.grade", "ideal"), ("filter.model", "none"), ("gnss.enabled", False)]
+
+
+def test_groves_profile_as_trajectory_truth_closes_with_an_ideal_imu():
+    ov = [("truth.source", "trajectory"), ("truth.file", str(SHARED / "data/groves/Profile_3.csv"))] + FREE
+    sc, p = config.load(None, ov, duration_s=1000)
+    r = stepper.run(sc, p)
+    assert r.t[-1] == pytest.approx(418.0, abs=0.02)
+    # the aircraft at 10 km and 200 m/s, flown by the free INS on the synthesised IMU: under 1 m
+    assert np.linalg.norm(r.err[:, 0:3], axis=1).max() < 1.0
+    assert np.degrees(np.abs(r.err[:, 6:9]).max()) < 1e-4
+    # and the synthesised IMU is physical: level flight at 10 km reads about g
+    assert np.linalg.norm(r.imu[1:100, 3:6], axis=1).mean() == pytest.approx(9.78, abs=0.05)
+
+
+def _nesc(tmp_path, case):
+    f = sorted((SHARED / "data/nesc").glob(f"{case}*/{case}_sim_05.csv"))[0]
+    hdr = f.open().readline().strip().split(",")
+    d = np.genfromtxt(f, delimiter=",", skip_header=1)
+    col = lambda n: d[:, hdr.index(n)]   # noqa: E731
+    truth = np.column_stack([col("time"), col("latitude_deg"), col("longitude_deg"), col("altitudeMsl_ft") * FT,
+                             col("feVelocity_ft_s_X") * FT, col("feVelocity_ft_s_Y") * FT, col("feVelocity_ft_s_Z") * FT,
+                             col("eulerAngle_deg_Roll"), col("eulerAngle_deg_Pitch"), col("eulerAngle_deg_Yaw")])
+    tf = tmp_path / f"{case}_truth.csv"
+    np.savetxt(tf, truth, delimiter=",", comments="", fmt="%.12g",
+               header="t_s,lat_deg,lon_deg,alt_m,vn_mps,ve_mps,vd_mps,roll_deg,pitch_deg,yaw_deg")
+    # the IMU: inertial body rates and aerodynamic force / mass (1 slug: lbf per slug is ft/s^2),
+    # read straight from the case's CSV through a column map and unit spec
+    ov = [("truth.source", "recorded"), ("truth.file", str(tf)), ("imu.file", str(f)), ("imu.format", "csv"),
+          ("imu.columns", {"t": "time", "wx": "bodyAngularRateWrtEi_deg_s_Roll",
+                           "wy": "bodyAngularRateWrtEi_deg_s_Pitch", "wz": "bodyAngularRateWrtEi_deg_s_Yaw",
+                           "fx": "aero_bodyForce_lbf_X", "fy": "aero_bodyForce_lbf_Y", "fz": "aero_bodyForce_lbf_Z"}),
+          ("imu.units", {"time": "s", "rate": "deg/s", "accel": "ft/s^2"}), ("imu.sampling", "instant")] + FREE
+    sc, p = config.load(None, ov, duration_s=30)
+    return stepper.run(sc, p)
+
+
+@pytest.mark.parametrize("case", ["Atmos_06", "Atmos_09", "Atmos_10"])
+def test_nesc_check_cases_free_inertial_within_5_cm(tmp_path, case):
+    r = _nesc(tmp_path, case)
+    assert r.t[-1] > 29.9
+    assert np.linalg.norm(r.err[:, 0:3], axis=1).max() < 0.05
+
+
+def test_nesc_tumbling_brick_attitude_within_1e_3_deg(tmp_path):
+    r = _nesc(tmp_path, "Atmos_02")
+    assert np.degrees(np.abs(r.err[:, 6:9]).max()) < 1e-3
+
+
+def test_real_car_drive_outage_errors_inside_3_sigma(tmp_path):
+    # GIVEN the recorded drive, RTK as reference, GNSS withheld 15 s every 60 s
+    sc, p = config.load(ROOT / "scenarios/data/drive-0708.yaml")
+    r = stepper.run(sc, p)
+    assert r.extra["recorded"]["init"].startswith("align")
+    assert r.t[-1] > 480
+    ends = []
+    for o in sc.gnss.outages:
+        j = np.searchsorted(r.t, o.end_s, side="right") - 1
+        while j > 0 and not np.isfinite(r.err[j, 0]):          # the last RTK-fixed epoch inside it
+            j -= 1
+        if o.start_s < r.t[j] <= o.end_s:
+            ends.append((np.hypot(*r.err[j, 0:2]), np.hypot(*r.sig[j, 0:2])))
+    ends = np.array(ends)
+    print("\nhorizontal error at the end of each 15 s outage (m):", np.round(ends[:, 0], 2),
+          "3 sigma:", np.round(3 * ends[:, 1], 1))
+    assert len(ends) >= 7
+    assert np.mean(ends[:, 0] <= 3 * ends[:, 1]) >= 0.9
+    # with GNSS the solution follows RTK to decimetres
+    aided = np.isfinite(r.err[:, 0]) & ~np.any([(r.t >= o.start_s) & (r.t <= o.end_s + 10) for o in sc.gnss.outages], 0)
+    assert np.sqrt(np.mean(np.hypot(r.err[aided, 0], r.err[aided, 1]) ** 2)) < 0.5
+
+
+def test_kf_gins_formats_round_trip(tmp_path):
+    # GIVEN a simulated flight written out in KF-GINS's formats (IMU increments, GNSS, .nav)
+    out = tmp_path / "sim"
+    assert harness("run", "--duration", "120", "--no-plots", "--quiet", "--out", str(out),
+                   "--set", "imu.grade=ideal", "--set", "gnss.outages=[]").returncode == 0
+    imu = np.loadtxt(out / "imu.csv", delimiter=",", skiprows=1)
+    tr = np.loadtxt(out / "truth.csv", delimiter=",", skiprows=1)
+    gn = np.loadtxt(out / "gnss.csv", delimiter=",", skiprows=1)
+    sow = 345600.0
+    dt = imu[1, 0] - imu[0, 0]
+    np.savetxt(tmp_path / "imu.txt", np.column_stack([sow + imu[1:, 0], imu[1:, 1:] * dt]), fmt="%.12f")
+    np.savetxt(tmp_path / "truth.nav", np.column_stack([np.full(len(tr), 2400), sow + tr[:, 0], tr[:, 1:]]),
+               fmt="%.10f")
+    np.savetxt(tmp_path / "gnss.txt", np.column_stack([sow + gn[:, 0], gn[:, 2:5], np.tile([1.5, 1.5, 3.0], (len(gn), 1))]),
+               fmt="%.10f")
+    f = tmp_path / "kf.yaml"
+    f.write_text("truth: {source: recorded, file: truth.nav}\n"
+                 "imu: {file: imu.txt, format: kf_gins, grade: ideal}\n"
+                 "gnss: {file: gnss.txt, outages: []}\nfilter: {model: psi15, init: truth, measurements: pos}\n")
+    p = harness("run", str(f), "--no-plots", "--quiet", "--out", str(tmp_path / "o"))
+    assert p.returncode == 0, p.stderr
+    err = np.loadtxt(tmp_path / "o" / "errors.csv", delimiter=",", skiprows=1)
+    # THEN the filter on them is as good as on the simulation itself: metre-level
+    assert np.sqrt(np.mean(err[:, 1] ** 2 + err[:, 2] ** 2)) < 2.0
+
+
+def _imu_csv(tmp_path, t):
+    rows = np.column_stack([t, np.zeros((len(t), 5)), np.full(len(t), -9.8)])
+    f = tmp_path / "imu.csv"
+    np.savetxt(f, rows, delimiter=",", header="t_s,wx_radps,wy_radps,wz_radps,fx_mps2,fy_mps2,fz_mps2",
+               comments="", fmt="%.6f")
+    return f
+
+
+def _truth_csv(tmp_path, n):
+    f = tmp_path / "truth.csv"
+    t = np.arange(n) * 0.01
+    np.savetxt(f, np.column_stack([t, np.full(n, 45.0), np.full(n, 7.0), np.full(n, 100.0), np.zeros((n, 6))]),
+               delimiter=",", header="t_s,lat_deg,lon_deg,alt_m,vn_mps,ve_mps,vd_mps,roll_deg,pitch_deg,yaw_deg",
+               comments="", fmt="%.6f")
+    return f
+
+
+def _scenario(tmp_path, extra=""):
+    f = tmp_path / "s.yaml"
+    f.write_text("truth: {source: recorded, file: truth.csv}\nimu: {file: imu.csv, grade: ideal" + extra + "}\n"
+                 "gnss: {enabled: false}\nfilter: {model: none}\n")
+    return f
+
+
+def test_unsorted_imu_log_is_refused(tmp_path):
+    t = np.arange(300) * 0.01
+    t[150], t[151] = t[151], t[150]
+    _imu_csv(tmp_path, t)
+    _truth_csv(tmp_path, 300)
+    p = harness("run", str(_scenario(tmp_path)), "--no-plots", "--quiet", "--out", str(tmp_path / "o"))
+    assert_one_line_error(p, tmp_path / "imu.csv", "not increasing", "sample")
+
+
+def test_a_gap_in_the_imu_log_is_filled_with_a_warning(tmp_path):
+    t = np.arange(500) * 0.01
+    t = np.delete(t, np.arange(200, 230))                   # 0.3 s missing
+    _imu_csv(tmp_path, t)
+    _truth_csv(tmp_path, 500)
+    p = harness("run", str(_scenario(tmp_path)), "--no-plots", "--quiet", "--out", str(tmp_path / "o"))
+    assert p.returncode == 0, p.stderr
+    assert "warning: IMU log has 1 gap(s) (largest 0.310 s)" in p.stderr
+    assert len((tmp_path / "o" / "imu.csv").read_text().splitlines()) == 500
+
+
+def test_missing_column_and_bad_unit_spec_exit_2(tmp_path):
+    f = tmp_path / "imu.csv"
+    f.write_text("t_s,wx_radps,wy_radps\n0,0,0\n")
+    _truth_csv(tmp_path, 10)
+    p = harness("run", str(_scenario(tmp_path)), "--no-plots", "--quiet", "--out", str(tmp_path / "o"))
+    assert_one_line_error(p, f, "missing column", "fx_mps2")
+    s = _scenario(tmp_path, ", format: csv, columns: {t: 0, wx: 1, wy: 2, wz: 3, fx: 4, fy: 5, fz: 6}, "
+                            "units: {rate: furlongs/s}")
+    assert_one_line_error(harness("validate", str(s)), s, "imu.units.rate", "deg/s")
+
+
+def test_zero_velocity_updates_hold_a_vehicle_at_rest(tmp_path):
+    # GIVEN a recorded IMU at rest (Earth rate, minus gravity) with a 1 mg x-accelerometer bias
+    from harness.ins import earth
+    lat = np.radians(45.0)
+    n = 6001
+    t = np.arange(n) * 0.01
+    w = np.tile([earth.OMEGA_IE * np.cos(lat), 0.0, -earth.OMEGA_IE * np.sin(lat)], (n, 1))
+    f = np.tile(-earth.gravity_n_py(lat, 100.0) + [1e-3 * 9.80665, 0, 0], (n, 1))
+    np.savetxt(tmp_path / "imu.csv", np.column_stack([t, w, f]), delimiter=",", comments="", fmt="%.12g",
+               header="t_s,wx_radps,wy_radps,wz_radps,fx_mps2,fy_mps2,fz_mps2")
+    _truth_csv(tmp_path, n)
+    drift = {}
+    for z in (False, True):
+        s = tmp_path / f"z{z}.yaml"
+        s.write_text("truth: {source: recorded, file: truth.csv}\nimu: {file: imu.csv, grade: tactical}\n"
+                     f"gnss: {{enabled: false}}\nfilter: {{model: psi15, init: truth, zupt: {str(z).lower()},"
+                     " initial_att_error_deg: [0, 0, 0], initial_sigma: {pos_m: [0.01, 0.01, 0.01], vel_mps: [0.001, 0.001, 0.001]}}\n")
+        sc, p = config.load(s)
+        r = stepper.run(sc, p)
+        drift[z] = np.hypot(r.err[-1, 0], r.err[-1, 1])
+    # WITHOUT them the bias walks the position away (0.5 b t^2 = 17.7 m in 60 s); WITH them it stays
+    assert drift[False] == pytest.approx(0.5 * 1e-3 * 9.80665 * 60 ** 2, rel=0.1)
+    assert drift[True] < 0.05 * drift[False]
