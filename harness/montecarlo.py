@@ -287,7 +287,7 @@ def _comparison(out, results):
     head = ["point", "runs", "NEES", "NEES 95 %", "horiz RMS mean m", "horiz RMS p95 m", "outage drift mean m",
             "outage drift p95 m", "failed"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for name, folder, r in results:
+    for name, _, r in results:
         o = r["outages"][0]["horiz_drift_max_m"] if r["outages"] else None
         lines.append("| " + " | ".join([
             name, str(r["runs"]), f"{r['nees_mean']:.2f}" if r["nees_mean"] is not None else "-",

@@ -156,7 +156,7 @@ class MavlinkStream:
         te = t[k0 + 1:k1 + 1]
         periodic = [(n, r) for n, r in self.rates.items() if r > 0 and n not in ("GPS_RAW_INT", "HIL_GPS")]
         due = np.zeros((len(periodic), te.size), bool)
-        for i, (n, r) in enumerate(periodic):
+        for i, (_, r) in enumerate(periodic):
             due[i] = np.floor(te * r + 1e-6) > np.floor((te - dt) * r + 1e-6)
         gps = [n for n in ("GPS_RAW_INT", "HIL_GPS") if self.rates.get(n, 0) > 0]
         for j in np.flatnonzero(due.any(axis=0) | np.isin(np.arange(k0 + 1, k1 + 1), list(fixes))):

@@ -17,6 +17,21 @@ def _shade(ax, outages):
         ax.axvspan(o.start_s, o.end_s, color="0.85", zorder=0, label=None)
 
 
+NAMES9 = ("north [m]", "east [m]", "down [m]", "v north [m/s]", "v east [m/s]", "v down [m/s]",
+          "roll [deg]", "pitch [deg]", "yaw [deg]")
+
+
+def _nine(axes, outages):
+    """The 3 x 3 error panels: (axis, column, scale to display units), labelled and shaded."""
+    for j in range(9):
+        ax = axes[j // 3, j % 3]
+        _shade(ax, outages)
+        ax.set_ylabel(NAMES9[j]); ax.grid(True)
+        if j >= 6:
+            ax.set_xlabel("t [s]")
+        yield ax, j, (RAD_TO_DEG if j >= 6 else 1.0)
+
+
 def trajectory(path, truth_ned, nav_ned, title):
     fig = plt.figure(figsize=(12, 5.5))
     ax = fig.add_subplot(1, 2, 1)
@@ -39,21 +54,12 @@ def trajectory(path, truth_ned, nav_ned, title):
 def errors(path, t, err, sig, outages, title):
     """Position, velocity and attitude errors with +/-3 sigma where the filter gives one."""
     fig, axes = plt.subplots(3, 3, figsize=(14, 9), sharex=True)
-    names = [("north [m]", "east [m]", "down [m]"), ("v north [m/s]", "v east [m/s]", "v down [m/s]"),
-             ("roll [deg]", "pitch [deg]", "yaw [deg]")]
-    for r in range(3):
-        for c in range(3):
-            ax = axes[r, c]
-            j = 3 * r + c
-            scale = RAD_TO_DEG if r == 2 else 1.0
-            _shade(ax, outages)
-            ax.plot(t, err[:, j] * scale, "C0-", lw=0.8, label="error")
-            if sig is not None and np.isfinite(sig[:, j]).any():
-                ax.plot(t, 3 * sig[:, j] * scale, "C3:", lw=0.8, label="±3σ")
-                ax.plot(t, -3 * sig[:, j] * scale, "C3:", lw=0.8)
-            ax.set_ylabel(names[r][c]); ax.grid(True)
-            if r == 2:
-                ax.set_xlabel("t [s]")
+    for ax, j, scale in _nine(axes, outages):
+        ax.plot(t, err[:, j] * scale, "C0-", lw=0.8, label="error")
+        if sig is not None and np.isfinite(sig[:, j]).any():
+            ax.plot(t, 3 * sig[:, j] * scale, "C3:", lw=0.8, label="±3σ")
+            ax.plot(t, -3 * sig[:, j] * scale, "C3:", lw=0.8)
+        ax.set_xlim(t[0], t[-1])
     axes[0, 0].legend(loc="upper left", fontsize=8)
     fig.suptitle(title)
     fig.tight_layout()
@@ -93,24 +99,14 @@ def envelopes(path, series, outages, title, n):
     ae = np.stack([s["abs_err"][:m] for s in series])          # runs, time, 9
     sg = np.stack([s["sig"][:m] for s in series])
     fig, axes = plt.subplots(3, 3, figsize=(14, 9), sharex=True)
-    names = [("north [m]", "east [m]", "down [m]"), ("v north [m/s]", "v east [m/s]", "v down [m/s]"),
-             ("roll [deg]", "pitch [deg]", "yaw [deg]")]
-    for r in range(3):
-        for c in range(3):
-            ax = axes[r, c]
-            j = 3 * r + c
-            k = RAD_TO_DEG if r == 2 else 1.0
-            _shade(ax, outages)
-            mean = ae[:, :, j].mean(0) * k
-            sd = ae[:, :, j].std(0) * k
-            ax.fill_between(t, np.maximum(mean - sd, 0), mean + sd, color="C0", alpha=0.25, label="mean ± 1σ of |error|")
-            ax.plot(t, mean, "C0-", lw=0.9, label="mean |error|")
-            ax.plot(t, np.percentile(ae[:, :, j], 95, axis=0) * k, "C1-", lw=0.9, label="95th percentile")
-            if np.isfinite(sg[:, :, j]).any():
-                ax.plot(t, 3 * np.nanmean(sg[:, :, j], axis=0) * k, "C3:", lw=1.0, label="filter's mean 3σ")
-            ax.set_ylabel(names[r][c]); ax.grid(True)
-            if r == 2:
-                ax.set_xlabel("t [s]")
+    for ax, j, k in _nine(axes, outages):
+        mean = ae[:, :, j].mean(0) * k
+        sd = ae[:, :, j].std(0) * k
+        ax.fill_between(t, np.maximum(mean - sd, 0), mean + sd, color="C0", alpha=0.25, label="mean ± 1σ of |error|")
+        ax.plot(t, mean, "C0-", lw=0.9, label="mean |error|")
+        ax.plot(t, np.percentile(ae[:, :, j], 95, axis=0) * k, "C1-", lw=0.9, label="95th percentile")
+        if np.isfinite(sg[:, :, j]).any():
+            ax.plot(t, 3 * np.nanmean(sg[:, :, j], axis=0) * k, "C3:", lw=1.0, label="filter's mean 3σ")
     axes[0, 0].legend(fontsize=7, loc="upper left")
     fig.suptitle(f"{title}: error envelopes over {n} runs")
     fig.tight_layout()
