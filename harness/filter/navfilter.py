@@ -19,6 +19,7 @@ TRUTH_INIT_SIGMA = {"pos_m": (2.0, 2.0, 3.0), "vel_mps": (0.1, 0.1, 0.1)}
 GATE_PROB = 0.9999
 BIAS_AS_NOISE_TAU_S = 30.0
 ZUPT_SIGMA_MPS = 0.02          # zero-velocity update: 1-sigma of "at rest"
+_PROPAGATE_US = {}             # model code -> microseconds per propagation, measured once
 
 
 class NavFilter:
@@ -109,14 +110,18 @@ class NavFilter:
 
     def propagate_us(self, n=10000):
         """CPU time of one covariance propagation (F, Phi, Q, P) of this model, by a timed loop
-        in the same kernels (best of five): the paper's processing-load figure."""
+        in the same kernels (best of five): the paper's processing-load figure. A property of
+        the model and the machine, so measured once per process (a campaign's runs share it)."""
+        if self.model in _PROPAGATE_US:
+            return _PROPAGATE_US[self.model]
         ekf.bench_propagation(self.nav, self.model, self.nx, self.qc, self.un, 10)
         best = float("inf")
         for _ in range(5):
             c0 = time.perf_counter()
             ekf.bench_propagation(self.nav, self.model, self.nx, self.qc, self.un, n)
             best = min(best, time.perf_counter() - c0)
-        return round(1e6 * best / n, 3)
+        _PROPAGATE_US[self.model] = round(1e6 * best / n, 3)
+        return _PROPAGATE_US[self.model]
 
     def finish(self, K, t, truth, nav, err, gnss_rows):
         P9 = self.P9[:K + 1]
