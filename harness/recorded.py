@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from harness.errors import RunError, UserError
+from harness.errors import UserError
 from harness.ins import earth
 from harness.units import DEG_TO_RAD, DPH_TO_RADPS, FT_TO_M, G0_MPS2
 
@@ -398,24 +398,14 @@ def run(sc, path, quiet=True):
             prog.update(c * dt, (k + c) * dt)
     finally:
         prog.close()
-    nav_out[:, 6:9] = (nav_out[:, 6:9] + np.pi) % (2 * np.pi) - np.pi
-    if not np.isfinite(nav_out).all():
-        bad = int(np.argmax(~np.isfinite(nav_out).all(1)))
-        raise RunError(f"navigation solution became non-finite at t = {t[bad]:.3f} s")
-    err = stepper.nav_errors(nav_out, truth_nav)
-    sig = np.full((K + 1, 9), np.nan)
-    extra, nis, nees = {}, None, None
-    if nav_filter is not None:
-        sig, extra = nav_filter.finish(K, t, truth_nav, nav_out, err, gnss_rows)
-        nis, nees = nav_filter.nis_series, nav_filter.nees_series
+    err, sig, extra, nis, nees = stepper.finish_navigation(K, t, nav_out, truth_nav, nav_filter, gnss_rows)
+    if sig is None:
+        sig = np.full((K + 1, 9), np.nan)
     imu_out = np.vstack([np.concatenate([wm[k0], am[k0]])[None, :], np.hstack([wm[k0:k0 + K], am[k0:k0 + K]])])
     gn = None
     if fixes is not None:
-        gr = gnss_rows[~np.isnan(gnss_rows[:, 0])]
-        gn = gr[:, :8].copy()
-        gn[gn[:, 1] < 0.5, 2:] = np.nan
-        gn[:, 2:4] *= 180.0 / np.pi
-        extra["gnss"] = {"mode": "file", "fixes": int(len(gr))}
+        gn = stepper.gnss_table(gnss_rows)
+        extra["gnss"] = {"mode": "file", "fixes": int(len(gn))}
     extra["recorded"] = {"imu_rate_hz": round(1.0 / dt, 6), "start_gps_s": float(tg[0]),
                          "init": "align (levelled, GNSS heading)" if att_exact else fc.init}
     desc = f"recorded {Path(sc.imu.file).name}" + (f" against {Path(sc.truth.file).name}" if sc.truth.file else "")

@@ -209,24 +209,12 @@ def run(sc, path, quiet=True, stream=None, truth=None):
         pulses = pulses[:K + 1] if pulses is not None else None
         gnss_rows = gnss_rows[:K // gnss_every] if gnss_every else gnss_rows
     truth_nav = lever.at_point(truth_cg, w_ib, r_imu)
-    nav_out[:, 6:9] = (nav_out[:, 6:9] + np.pi) % (2 * np.pi) - np.pi
     truth_nav[:, 6:9] = (truth_nav[:, 6:9] + np.pi) % (2 * np.pi) - np.pi
-    if not np.isfinite(nav_out).all():
-        bad = int(np.argmax(~np.isfinite(nav_out).all(1)))
-        raise RunError(f"navigation solution became non-finite at t = {t[bad]:.3f} s")
-    err = nav_errors(nav_out, truth_nav)
-    extra = {}
-    nis = nees = None
-    if nav_filter is not None:
-        sig_out, extra = nav_filter.finish(K, t, truth_nav, nav_out, err, gnss_rows)
-        nis = nav_filter.nis_series
-        nees = nav_filter.nees_series
+    err, sig, extra, nis, nees = finish_navigation(K, t, nav_out, truth_nav, nav_filter, gnss_rows)
+    sig_out = sig if nav_filter is not None else sig_out
     gn = raw = None
     if receiver is not None:
-        gr = gnss_rows[~np.isnan(gnss_rows[:, 0])]
-        gn = gr[:, :8].copy()
-        gn[gn[:, 1] < 0.5, 2:] = np.nan
-        gn[:, 2:4] *= RAD_TO_DEG
+        gn = gnss_table(gnss_rows)
         raw = receiver.raw_rows()
         extra["gnss"] = receiver.finish_summary()
     if mav_summary is not None:
@@ -234,6 +222,28 @@ def run(sc, path, quiet=True, stream=None, truth=None):
     return RunResult(sc=sc, t=t, truth=truth_nav, imu=imu_out, nav=nav_out, sig=sig_out, err=err, gnss=gn,
                      wall_s=time.perf_counter() - wall0, truth_desc=truth.info_record(sc.duration_s).description,
                      extra=extra, pulses=pulses, gnss_raw=raw, nis=nis, nees=nees)
+
+
+def finish_navigation(K, t, nav_out, truth_nav, nav_filter, gnss_rows):
+    """After the loop: wrap the estimate's angles, refuse a non-finite solution, errors, and the
+    filter's sigmas and figures. Returns (err, sig or None, extra, nis, nees)."""
+    nav_out[:, 6:9] = (nav_out[:, 6:9] + np.pi) % (2 * np.pi) - np.pi
+    if not np.isfinite(nav_out).all():
+        bad = int(np.argmax(~np.isfinite(nav_out).all(1)))
+        raise RunError(f"navigation solution became non-finite at t = {t[bad]:.3f} s")
+    err = nav_errors(nav_out, truth_nav)
+    if nav_filter is None:
+        return err, None, {}, None, None
+    sig, extra = nav_filter.finish(K, t, truth_nav, nav_out, err, gnss_rows)
+    return err, sig, extra, nav_filter.nis_series, nav_filter.nees_series
+
+
+def gnss_table(gnss_rows):
+    """gnss.csv's rows from the fix rows: times kept, values empty where not valid, degrees."""
+    gn = gnss_rows[~np.isnan(gnss_rows[:, 0])][:, :8].copy()
+    gn[gn[:, 1] < 0.5, 2:] = np.nan
+    gn[:, 2:4] *= RAD_TO_DEG
+    return gn
 
 
 def _gnss_epochs(cfg, receiver, k, c_eff, every, t, truth_cg, w_ib, r_ant, gnss_rows, gidx):

@@ -90,3 +90,9 @@ def radii_vec(lat):
 
 def _wrap_pi(a):
     return (a + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def c_e_n(lat, lon):
+    """Rotation ECEF -> NED at (lat, lon) in rad: rows are north, east, down in ECEF axes."""
+    sl, cl, so, co = np.sin(lat), np.cos(lat), np.sin(lon), np.cos(lon)
+    return np.array([[-sl * co, -sl * so, cl], [-so, co, 0.0], [-cl * co, -cl * so, -sl]])

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from harness.ins.earth import c_e_n
+
 MU = 3.986005e14            # m^3/s^2, IS-GPS-200
 OMEGA_E = 7.2921151467e-5   # rad/s, IS-GPS-200
 C_LIGHT = 299792458.0       # m/s
@@ -88,9 +90,7 @@ def geometry(const, t_gps, r_rx_ecef, lat, lon, mask_deg):
     pos, _ = const.state_ecef(t_gps)
     d = pos - r_rx_ecef
     u = d / np.linalg.norm(d, axis=1)[:, None]
-    sl, cl, so, co = np.sin(lat), np.cos(lat), np.sin(lon), np.cos(lon)
-    C = np.array([[-sl * co, -sl * so, cl], [-so, co, 0.0], [-cl * co, -cl * so, -sl]])   # ECEF -> NED
-    u_ned = u @ C.T
+    u_ned = u @ c_e_n(lat, lon).T
     el = np.degrees(np.arcsin(-u_ned[:, 2]))
     vis = u_ned[el >= mask_deg]
     if vis.shape[0] < 4:

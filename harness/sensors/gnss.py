@@ -57,12 +57,6 @@ class GnssPv:
         return self.summary
 
 
-def c_e_n(lat, lon):
-    """Rotation ECEF -> NED at (lat, lon): rows are north, east, down in ECEF."""
-    sl, cl, so, co = np.sin(lat), np.cos(lat), np.sin(lon), np.cos(lon)
-    return np.array([[-sl * co, -sl * so, cl], [-so, co, 0.0], [-cl * co, -cl * so, -sl]])
-
-
 class GnssPseudorange:
     """Pseudorange and pseudorange-rate per visible satellite, then an iterative least-squares
     position, velocity, clock bias and drift solution; its error follows the geometry (DOP).
@@ -96,7 +90,7 @@ class GnssPseudorange:
         self._advance_clock()
         lat, lon, h = truth9[0:3]
         r = np.array(pymap3d.geodetic2ecef(lat, lon, h, deg=False))
-        Cen = c_e_n(lat, lon)
+        Cen = earth.c_e_n(lat, lon)
         v = Cen.T @ truth9[3:6]
         t_gps = self.p.gps_time_s + t
         ps, vs, rng_geo = self.const.at_reception(t_gps, r)
@@ -122,7 +116,7 @@ class GnssPseudorange:
         self.n_sats.append(k)
         self.pdop.append(pdop)
         la, lo, hh = pymap3d.ecef2geodetic(*r_est, deg=False)
-        Cn = c_e_n(la, lo)
+        Cn = earth.c_e_n(la, lo)
         Rp = np.diag(Cn @ Pp @ Cn.T)
         Rv = np.diag(Cn @ Pv @ Cn.T)
         return np.array([1.0, la, lo, hh, *(Cn @ v_est), *Rp, *Rv])
