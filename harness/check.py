@@ -42,15 +42,13 @@ def flatten(d, prefix=""):
 
 def _run_one(path, duration):
     """Run one scenario; returns (name, summary or None, error text or None)."""
-    from harness import config, stepper
-    from harness.outputs import writer
+    from harness import api, config
     try:
         sc, p = config.load(path, duration_s=duration)
     except UserError as e:
         return Path(path).stem, None, str(e)
     try:
-        res = stepper.run(sc, p, quiet=True)
-        return sc.name, writer.summary_dict(res), None
+        return sc.name, api.run_scenario(sc, p, keep_series=False).summary, None
     except Exception as e:  # reported by name, the other scenarios still run
         return sc.name, None, f"{type(e).__name__}: {e}"
 

@@ -1,4 +1,4 @@
-"""The ``harness`` command: parses, validates, calls the stepper, prints.
+"""The ``harness`` command: parses, validates, runs (api.py), prints.
 
 Exit codes: 0 success, 2 bad input (one line on stderr naming file, key and what is allowed),
 1 a failure while running.
@@ -6,8 +6,6 @@ Exit codes: 0 success, 2 bad input (one line on stderr naming file, key and what
 from __future__ import annotations
 
 import argparse
-import os
-import shutil
 import sys
 from pathlib import Path
 
@@ -15,53 +13,44 @@ from harness import __version__
 from harness.errors import RunError, UserError
 
 
+def _num(v, fmt):
+    """A figure for the summary lines: '-' where there is none (null in summary.json)."""
+    return "-" if v is None else format(v, fmt)
+
+
 def _print_summary(s, out_dir):
     e = s["errors"]
+    p, a = e["pos_rms_m"], e["att_rms_deg"]
     lines = [
         f"scenario {s['scenario']}  seed {s['seed']}  {s['duration_s']:.0f} s  IMU {s['imu_rate_hz']:g} Hz  "
         f"filter {s['filter_model']}  ({s['wall_s']:.2f} s wall, {s['speed_x_realtime']:.0f}x real time)",
-        f"  position RMS  horiz {e['pos_rms_m']['horiz']:.3f} m   3D {e['pos_rms_m']['3d']:.3f} m   "
-        f"max 3D {e['pos_max_m']['3d']:.3f} m   final 3D {e['pos_final_m']['3d']:.3f} m",
-        f"  velocity RMS  3D {e['vel_rms_mps']['3d']:.4f} m/s",
-        f"  attitude RMS  roll {e['att_rms_deg']['roll']:.4f}  pitch {e['att_rms_deg']['pitch']:.4f}  "
-        f"yaw {e['att_rms_deg']['yaw']:.4f} deg",
+        f"  position RMS  horiz {_num(p['horiz'], '.3f')} m   3D {_num(p['3d'], '.3f')} m   "
+        f"max 3D {_num(e['pos_max_m']['3d'], '.3f')} m   final 3D {_num(e['pos_final_m']['3d'], '.3f')} m",
+        f"  velocity RMS  3D {_num(e['vel_rms_mps']['3d'], '.4f')} m/s",
+        f"  attitude RMS  roll {_num(a['roll'], '.4f')}  pitch {_num(a['pitch'], '.4f')}  yaw {_num(a['yaw'], '.4f')} deg",
     ]
     for o in s.get("outages", []):
-        lines.append(f"  outage {o['start_s']:g}-{o['end_s']:g} s: max horiz drift {o['horiz_drift_max_m']:.2f} m")
+        lines.append(f"  outage {o['start_s']:g}-{o['end_s']:g} s: max horiz drift {_num(o['horiz_drift_max_m'], '.2f')} m")
     if "consistency" in s:
         c = s["consistency"]
-        lines.append(f"  consistency   NEES {c['nees_mean']:.2f} (dof {c['nees_dof']})   "
-                     f"NIS {c['nis_mean']:.2f} (dof {c['nis_dof']})")
+        lines.append(f"  consistency   NEES {_num(c['nees_mean'], '.2f')} (dof {c['nees_dof']})   "
+                     f"NIS {_num(c['nis_mean'], '.2f')} (dof {c['nis_dof']})")
     lines.append(f"  outputs in {out_dir}/")
     print("\n".join(lines))
 
 
 def cmd_run(a):
-    from harness import config, stepper
-    from harness.outputs import writer
+    from harness import api, config
+    from harness.urls import check_url
     ov = config.parse_overrides(a.set)
     sc, path = config.load(a.scenario, ov, duration_s=a.duration, seed=a.seed)
     out = Path(a.out) if a.out else Path("runs") / sc.name
-    url = a.mavlink or sc.mavlink.url
     if a.mavlink:
-        config.check_url(a.mavlink)
-    stream, tlog_tmp = None, None
-    if url or a.tlog or a.realtime is not None:
-        if url or a.tlog:
-            out.parent.mkdir(parents=True, exist_ok=True)
-            tlog_tmp = out.parent / f".{out.name}.tlog-{os.getpid()}"
-        realtime = a.realtime if a.realtime is not None else (1.0 if url else 0.0)
-        stream = {"url": url, "tlog": tlog_tmp, "realtime": realtime}
-    try:
-        res = stepper.run(sc, path, quiet=a.quiet, stream=stream)
-        s = writer.write(res, out, plots=not a.no_plots, extra_files={"run.tlog": tlog_tmp} if tlog_tmp else None)
-    finally:
-        if tlog_tmp is not None and tlog_tmp.exists():
-            tlog_tmp.unlink()
-    if a.tlog:
-        shutil.copyfile(out / "run.tlog", a.tlog)
+        check_url(a.mavlink)
+    res = api.run_scenario(sc, path, out=out, plots=not a.no_plots, quiet=a.quiet, mavlink=a.mavlink, tlog=a.tlog,
+                           realtime=a.realtime, keep_series=False)
     if not a.quiet:
-        _print_summary(s, out)
+        _print_summary(res.summary, out)
         if not a.no_plots:
             print(f"  plots in {out / 'plots'}/")
     return 0

@@ -1,13 +1,15 @@
 """The scenario schema (pydantic, ``extra="forbid"``): loading, ``--set`` overrides, validation.
 
-Values carry datasheet units in their names (``bias_dph``, ``alt_m``, ``speed_kts``); the run
-converts them to SI once (``stepper.py``, ``sensors/``). Every validation problem becomes one
-``UserError`` line naming the file, the dotted key and what is allowed.
+Values carry datasheet units in their names (``bias_dph``, ``alt_m``, ``speed_kts``); build.py
+converts them to SI once. Every validation problem becomes one ``UserError`` line naming the
+file, the dotted key and what is allowed; so does a key set for a source it does not apply to
+(``check_consistency``: nothing is silently ignored). Defaults that depend on the source
+(``filter.init``, ``imu.sampling``) are resolved by ``resolve`` and written to
+scenario.resolved.yaml as run.
 """
 from __future__ import annotations
 
 import math
-import re
 from pathlib import Path
 from typing import Annotated, Literal, Optional, Union
 
@@ -15,6 +17,8 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from harness.errors import UserError
+from harness.specs import divisors
+from harness.urls import check_url
 
 DEFAULT_SCENARIO = Path(__file__).parent / "data" / "default.yaml"
 
@@ -184,7 +188,8 @@ class Imu(Strict):
     format: Literal["imu_csv", "csv", "rtklibexplorer", "kf_gins"] = "imu_csv"
     columns: Optional[dict[Literal["t", "wx", "wy", "wz", "fx", "fy", "fz"], Union[str, int]]] = None  # csv
     units: ImuUnits = ImuUnits()
-    sampling: Literal["mean", "instant"] = "mean"   # rows are interval means (imu.csv) or instantaneous samples
+    # rows are interval means (imu.csv) or instantaneous samples; None: the format's own
+    sampling: Optional[Literal["mean", "instant"]] = None
     time_offset_s: float = 0.0                  # added to the log's time stamps
     mounting_rpy_deg: list[Vec3] = []           # IMU -> body: rotations applied in turn (roll, pitch, yaw each)
     lever_arm_m: Optional[Vec3] = None          # IMU from the CG, body axes; None: the aircraft's
@@ -259,9 +264,25 @@ class InitialSigma(Strict):
     att_deg: NonNegVec3 = (0.05, 0.05, 0.2)
 
 
+class ImuBelief(Strict):
+    """What the filter is told of the IMU (its tuning) where it differs from the sensor: a
+    grade's terms instead of the sensor's (``grade``), and any term on top; None: the sensor's."""
+    grade: Optional[Literal[GRADES]] = None  # type: ignore[valid-type]
+    calibration_residual_fraction: Optional[Annotated[float, Field(ge=0, le=1)]] = None
+    gyro: GyroTerms = GyroTerms()
+    accel: AccelTerms = AccelTerms()
+
+
+FILTER_MODELS = ("none", "simplified9", "psi9", "psi15", "psi21", "plugin")
+
+
 class Filter(Strict):
-    model: Literal["none", "simplified9", "psi9", "psi15", "psi21"] = "psi15"
-    init: Literal["gnss", "truth", "align"] = "gnss"   # fix at t = 0 / truth + error / level + GNSS heading
+    model: Literal[FILTER_MODELS] = "psi15"  # type: ignore[valid-type]
+    plugin: Optional[str] = None                     # model plugin: "package.module:Class" or "file.py:Class"
+    plugin_options: dict = {}                        # handed to the plug-in as context.options
+    imu: ImuBelief = ImuBelief()                     # what the filter believes of the IMU (default: the truth)
+    # first fix / truth + error / level + GNSS heading; None: gnss for a filter with GNSS, else truth
+    init: Optional[Literal["gnss", "truth", "align"]] = None
     align_speed_mps: Annotated[float, Field(gt=0)] = 3.0   # init align: start once GNSS speed exceeds this
     zupt: bool = False                               # zero-velocity updates when the IMU is at rest
     initial_sigma: InitialSigma = InitialSigma()
@@ -428,6 +449,21 @@ def load(path=None, overrides=(), duration_s=None, seed=None):
     """Load and validate a scenario; returns (Scenario, the scenario file's Path)."""
     path = Path(path) if path is not None else DEFAULT_SCENARIO
     raw = _with_base(load_raw(path), path, (Path(path).resolve(),))
+    return _validate(raw, path, overrides, duration_s, seed), path
+
+
+def load_mapping(raw, overrides=(), duration_s=None, seed=None):
+    """Validate a scenario given as a mapping (files in it are relative to the working
+    directory); returns (Scenario, a stand-in path naming it in messages)."""
+    import copy
+    path = Path("<scenario>")
+    if not isinstance(raw, dict):
+        raise UserError(f"{path}: a scenario is a mapping of keys (name, truth, imu, ...)")
+    raw = _with_base(copy.deepcopy(raw), path, ())
+    return _validate(raw, path, overrides, duration_s, seed), path
+
+
+def _validate(raw, path, overrides, duration_s, seed):
     for k, v in overrides:
         _set_dotted(raw, k, v, path)
     if duration_s is not None:
@@ -439,55 +475,147 @@ def load(path=None, overrides=(), duration_s=None, seed=None):
     except ValidationError as e:
         raise UserError(_format_error(path, e.errors()[0], Scenario)) from None
     check_consistency(sc, path)
-    return sc, path
+    return sc
+
+
+def changed(model, *names):
+    """The first of ``names`` whose value on ``model`` is not the schema's default, or None: a
+    default does nothing where a key cannot act, anything else is a request that would be
+    ignored there (and is refused)."""
+    for n in names:
+        if getattr(model, n) != type(model).model_fields[n].get_default(call_default_factory=True):
+            return n
+    return None
+
+
+SOURCE_RATE_WHY = {"script": "the script's own time step applies",
+                   "trajectory": "the trajectory file's own rate applies",
+                   "recorded": "a recorded log has no truth rate (imu.rate_hz sets the log's nominal rate)"}
 
 
 def check_consistency(sc, path):
-    """Cross-key checks pydantic cannot express field by field."""
-    ratio = sc.truth.rate_hz / sc.imu.rate_hz
-    if (sc.truth.source == "jsbsim" and sc.truth.script is None) or sc.truth.source == "static":
+    """Cross-key checks pydantic cannot express field by field, and which keys apply to which
+    source: a key set where it cannot act is refused, naming why."""
+    def refuse(key, why):
+        raise UserError(f"{path}: {key}: {why}")
+
+    tr, imu, gnss, fl = sc.truth, sc.imu, sc.gnss, sc.filter
+    src = tr.source
+    kind = "script" if src == "jsbsim" and tr.script is not None else src
+    sim = src != "recorded"
+    # truth
+    if tr.script is not None and src != "jsbsim":
+        refuse("truth.script", "only used with truth.source jsbsim")
+    if kind != "jsbsim":
+        if changed(tr, "aircraft"):
+            refuse("truth.aircraft", "a script flies its own aircraft" if kind == "script" else
+                   "only used with truth.source jsbsim")
+        if tr.manoeuvres:
+            refuse("truth.manoeuvres", ("a script flies itself" if kind == "script" else
+                   "only flown with truth.source jsbsim") + "; allowed: [] (--set 'truth.manoeuvres=[]')")
+        if changed(tr, "autopilot_hz"):
+            refuse("truth.autopilot_hz", "only used to fly truth.manoeuvres (truth.source jsbsim, no script)")
+    if kind in SOURCE_RATE_WHY and changed(tr, "rate_hz"):
+        refuse("truth.rate_hz", SOURCE_RATE_WHY[kind])
+    if kind in ("script", "trajectory", "recorded") and changed(tr, "initial"):
+        refuse("truth.initial", {"script": "the script's own initial conditions apply",
+                                 "trajectory": "the trajectory file starts where it starts",
+                                 "recorded": "a recorded log starts where it starts"}[kind])
+    if kind == "static" and changed(tr.initial, "speed_kts"):
+        refuse("truth.initial.speed_kts", "a static bench is at rest; allowed: the default (or remove it)")
+    if tr.file is not None and src not in ("trajectory", "recorded"):
+        refuse("truth.file", "only used with truth.source trajectory or recorded; allowed: null")
+    for key, val in (("imu.file", imu.file), ("gnss.file", gnss.file)):
+        if val is not None and sim:
+            refuse(key, "only used with truth.source recorded; allowed: null")
+    if src == "trajectory" and tr.file is None:
+        refuse("truth.file", "truth.source trajectory needs a trajectory CSV (truth.csv's columns or Groves' "
+               "profile format)")
+    if src == "recorded" and imu.file is None:
+        refuse("imu.file", "truth.source recorded needs an IMU log (imu.csv's columns, or a format given by imu.format)")
+    # IMU
+    if (kind == "jsbsim" or src == "static") and sim:
+        ratio = tr.rate_hz / imu.rate_hz
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
-            raise UserError(f"{path}: imu.rate_hz: {sc.imu.rate_hz:g} Hz must divide truth.rate_hz "
-                            f"({sc.truth.rate_hz:g} Hz); allowed: {_divisors(sc.truth.rate_hz)}")
-    if sc.gnss.enabled and sc.truth.source != "recorded" and not math.isclose(sc.imu.rate_hz / sc.gnss.rate_hz,
-                                            round(sc.imu.rate_hz / sc.gnss.rate_hz)):
-        raise UserError(f"{path}: gnss.rate_hz: {sc.gnss.rate_hz:g} Hz must divide imu.rate_hz "
-                        f"({sc.imu.rate_hz:g} Hz)")
+            refuse("imu.rate_hz", f"{imu.rate_hz:g} Hz must divide truth.rate_hz ({tr.rate_hz:g} Hz); "
+                   f"allowed: {divisors(tr.rate_hz)}")
+    if sim:
+        k = changed(imu, "format", "columns", "units", "time_offset_s")
+        if k:
+            refuse(f"imu.{k}", "only used with a recorded log (truth.source recorded)"
+                   + ("; to simulate a GNSS delay use gnss.latency_s" if k == "time_offset_s" else ""))
+        if imu.sampling == "instant":
+            refuse("imu.sampling", "the simulated IMU is rate-integrating: its rows are interval means; "
+                   "allowed: mean")
+    else:
+        if imu.format == "kf_gins" and imu.sampling == "instant":
+            refuse("imu.sampling", "KF-GINS files hold increments, which are interval means; allowed: mean")
+        k = changed(imu, "columns", "units")
+        if k and imu.format != "csv":
+            refuse(f"imu.{k}", f"only used with imu.format csv (this is {imu.format})")
+    if imu.format == "csv" and imu.file is not None and not imu.columns:
+        refuse("imu.columns", "imu.format csv needs a column map (t, wx, wy, wz, fx, fy, fz: header names or 0-based "
+               "indices)")
+    # GNSS
+    if gnss.enabled:
+        if sim and not math.isclose(imu.rate_hz / gnss.rate_hz, round(imu.rate_hz / gnss.rate_hz)):
+            refuse("gnss.rate_hz", f"{gnss.rate_hz:g} Hz must divide imu.rate_hz ({imu.rate_hz:g} Hz)")
+        if not sim:
+            if gnss.file is None:
+                refuse("gnss.file", "truth.source recorded with gnss.enabled needs a GNSS file (gnss.csv's format, "
+                       "RTKLIB .pos or KF-GINS); or set gnss.enabled: false")
+            k = changed(gnss, "mode", "rate_hz", "pos_gm_sigma_m", "pos_gm_tau_s", "vel_gm_sigma_mps", "vel_gm_tau_s",
+                       "latency_s", "pseudorange")
+            if k:
+                refuse(f"gnss.{k}", "a simulated receiver's; a recorded GNSS file has its own")
+        else:
+            k = changed(gnss, "quality_scale", "min_sigma_m", "min_vel_sigma_mps")
+            if k:
+                refuse(f"gnss.{k}", "only used with a recorded GNSS file (truth.source recorded)")
+            if gnss.mode == "pv" and changed(gnss, "pseudorange"):
+                refuse("gnss.pseudorange", "only used with gnss.mode pseudorange")
+    # filter
+    if fl.model == "plugin" and not fl.plugin:
+        refuse("filter.plugin", "filter.model plugin needs the navigator's class, 'package.module:Class'")
+    if fl.model != "plugin" and (fl.plugin or fl.plugin_options):
+        refuse("filter.plugin" if fl.plugin else "filter.plugin_options", "only used with filter.model plugin")
+    if fl.model == "none" and fl.zupt:
+        refuse("filter.zupt", "zero-velocity updates need a filter; filter.model is none")
+    init = fl.init
+    if init in ("gnss", "align") and not gnss.enabled:
+        refuse("filter.init", f"'{init}' starts from a GNSS fix and gnss.enabled is false; allowed: truth")
+    if init == "align" and src == "static":
+        refuse("filter.init", "'align' takes the heading from the GNSS course and a static bench never moves; "
+               "allowed: gnss, truth")
+    if init == "truth" and src == "recorded" and tr.file is None:
+        refuse("filter.init", "'truth' needs truth.file; allowed without one: gnss, align")
+    if changed(fl, "align_speed_mps") and resolve_init(sc) != "align":
+        refuse("filter.align_speed_mps", "only used with filter.init align")
+    if src == "recorded" and tr.file is None and not gnss.enabled and fl.init is None:
+        refuse("filter.init", "a recorded log without truth.file or GNSS has nothing to start from; give truth.file "
+               "or gnss.file")
     if sc.mavlink.url is not None:
         check_url(sc.mavlink.url, f"{path}: mavlink.url")
-    for key, val in (("truth.file", sc.truth.file), ("imu.file", sc.imu.file), ("gnss.file", sc.gnss.file)):
-        if val is not None and sc.truth.source in ("jsbsim", "static"):
-            raise UserError(f"{path}: {key}: only used with truth.source trajectory or recorded; allowed: null")
-    if sc.truth.source == "trajectory" and sc.truth.file is None:
-        raise UserError(f"{path}: truth.file: truth.source trajectory needs a trajectory CSV (truth.csv's columns "
-                        "or Groves' profile format)")
-    if sc.truth.source == "recorded" and sc.imu.file is None:
-        raise UserError(f"{path}: imu.file: truth.source recorded needs an IMU log (imu.csv's columns, or a format "
-                        "given by imu.format)")
-    if sc.imu.format == "csv" and sc.imu.file is not None and not sc.imu.columns:
-        raise UserError(f"{path}: imu.columns: imu.format csv needs a column map "
-                        "(t, wx, wy, wz, fx, fy, fz: header names or 0-based indices)")
-    if sc.truth.source == "recorded" and sc.truth.file is None and sc.filter.init == "truth":
-        raise UserError(f"{path}: filter.init: 'truth' needs truth.file; allowed without one: gnss, align")
+    if sc.mavlink.truth and src == "recorded" and tr.file is None:
+        refuse("mavlink.truth", "a recorded run has no truth to stream without truth.file")
 
 
-MAVLINK_URL_RE = re.compile(r"^(udpout|udpin|udp|udpbcast|tcp|tcpin):[^:\s]+:\d{1,5}$")
+def resolve_init(sc):
+    """filter.init as run: the given one, else gnss for a filter with GNSS, else truth (a
+    recorded log without a reference: align)."""
+    if sc.filter.init is not None:
+        return sc.filter.init
+    if sc.truth.source == "recorded" and sc.truth.file is None:
+        return "align"
+    return "gnss" if sc.filter.model != "none" and sc.gnss.enabled else "truth"
 
 
-def check_url(url, where="--mavlink"):
-    """A pymavlink connection string we accept, else UserError naming the forms."""
-    serial = url.startswith("/dev/") or url.upper().startswith("COM")
-    if not (MAVLINK_URL_RE.match(url) or serial):
-        raise UserError(f"{where}: {url!r} is not a MAVLink connection string; allowed: udpout:HOST:PORT, "
-                        "udpin:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT, or a serial device (/dev/ttyUSB0,57600)")
-    if serial and not Path(url.split(",")[0]).exists():
-        raise UserError(f"{where}: serial device {url.split(',')[0]} not found")
-
-
-
-def _divisors(rate):
-    r = int(round(rate))
-    return ", ".join(str(d) for d in range(1, r + 1) if r % d == 0 and d >= 10) or "1"
+def resolve(sc):
+    """The scenario with the defaults that depend on the source filled in (as run)."""
+    fmt_sampling = "instant" if sc.imu.format == "rtklibexplorer" else "mean"
+    sampling = sc.imu.sampling or (fmt_sampling if sc.truth.source == "recorded" else "mean")
+    return sc.model_copy(update={"filter": sc.filter.model_copy(update={"init": resolve_init(sc)}),
+                                 "imu": sc.imu.model_copy(update={"sampling": sampling})})
 
 
 def dump_resolved(sc):

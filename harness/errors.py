@@ -10,3 +10,12 @@ class UserError(Exception):
 
 class RunError(Exception):
     """A failure while running (exit 1), e.g. a NaN in the IMU stream."""
+
+
+class ScenarioError(UserError):
+    """Bad input tied to a scenario key, raised by a component that does not know the scenario
+    file; ``build`` adds the file's name in front: ``<file>: <key>: <message>``."""
+
+    def __init__(self, key, message):
+        super().__init__(f"{key}: {message}")
+        self.key = key

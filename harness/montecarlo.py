@@ -29,25 +29,15 @@ FIELDS_KEPT_HZ = 1.0
 
 # ---------------------------------------------------------------- one run (on a worker)
 def run_one(sc_dict, path, seed, rec):
-    """One seeded run on the shared truth; returns (seed, summary, series) or (seed, error text)."""
-    from harness import stepper
-    from harness.outputs import writer
-    from harness.truth.replay import ReplayTruth
+    """One seeded run (on the shared truth ``rec`` of a simulated flight, or None); returns
+    (seed, summary, series) or (seed, None, error text)."""
+    from harness import api
     sc = config.Scenario.model_validate({**sc_dict, "seed": seed})
     try:
-        r = stepper.run(sc, Path(path), truth=ReplayTruth(rec))
+        r = api.run_scenario(sc, Path(path), truth=rec, keep_series=False, series_every_s=1.0 / FIELDS_KEPT_HZ)
     except (RunError, UserError) as e:
         return seed, None, str(e)
-    s = writer.summary_dict(r)
-    every = max(1, int(round(1.0 / (FIELDS_KEPT_HZ * (r.t[1] - r.t[0])))))
-    idx = np.arange(0, r.t.size, every)
-    series = {"t": r.t[idx], "abs_err": np.abs(r.err[idx]).astype(np.float32),
-              "sig": r.sig[idx].astype(np.float32)}
-    if r.nis is not None:
-        series["nis_t"], series["nis"] = r.nis[0].astype(np.float32), r.nis[1].astype(np.float32)
-    if r.nees is not None:
-        series["nees"] = r.nees[idx].astype(np.float32)
-    return seed, s, series
+    return seed, r.summary, r.series
 
 
 # ---------------------------------------------------------------- campaign
@@ -82,6 +72,7 @@ def start_client(workers, scheduler):
 def campaign(sc, path, runs, out, client, quiet=False, label=None, truth_cache=None):
     """Run (or finish) one campaign into ``out``; returns the montecarlo.json dict."""
     from dask.distributed import as_completed
+    from harness import build
     from harness.truth import replay
     out = Path(out)
     rdir = out / "runs"
@@ -101,13 +92,18 @@ def campaign(sc, path, runs, out, client, quiet=False, label=None, truth_cache=N
     t0 = time.perf_counter()
     failed = {}
     if todo:
-        key = json.dumps([sc.truth.model_dump(mode="json"), sc.duration_s, sc.imu.rate_hz], sort_keys=True)
-        if truth_cache is not None and key in truth_cache:
-            rec_f = truth_cache[key]
-        else:
-            rec_f = client.scatter(replay.record(sc, path), broadcast=True)
-            if truth_cache is not None:
-                truth_cache[key] = rec_f
+        rec_f = None
+        if sc.truth.source != "recorded":       # a recorded log is its own truth; each run reads it
+            key = json.dumps([sc.truth.model_dump(mode="json"), sc.duration_s, sc.ins.gravity_model], sort_keys=True)
+            if truth_cache is not None and key in truth_cache:
+                rec_f = truth_cache[key]
+            else:
+                with build.named(path):
+                    source = build.truth_source(sc, path)
+                rec_f = client.scatter(replay.record(source, sc.duration_s, max(1, int(round(source.rate_hz)))),
+                                       broadcast=True)
+                if truth_cache is not None:
+                    truth_cache[key] = rec_f
         d = sc.model_dump(mode="json")
         futs = [client.submit(run_one, d, str(path), s, rec_f, pure=False) for s in todo]
         bar = _bar(len(seeds), len(done), quiet, label or sc.name)
@@ -177,7 +173,8 @@ def aggregate(out, seeds, failed, sc, wall_s):
     (out / "montecarlo.json").write_text(json.dumps(res, indent=2) + "\n")
     _runs_csv(out / "runs.csv", summaries)
     from harness.outputs import plots
-    plots.envelopes(out / "envelopes.png", series, sc.gnss.outages if sc.gnss.enabled else [], sc.name, n)
+    outages = [(o.start_s, o.end_s) for o in sc.gnss.outages] if sc.gnss.enabled else []
+    plots.envelopes(out / "envelopes.png", series, outages, sc.name, n)
     plots.consistency(out / "consistency.png", series, n, nis_dof, res, sc.name)
     for i, o in enumerate(res["outages"]):
         plots.drift_histogram(out / f"outage_{i + 1}_drift.png",

@@ -12,7 +12,6 @@ import base64
 import html
 import json
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 import yaml
@@ -65,12 +64,12 @@ def table(runs):
     for r in runs:
         s, sc = r.summary, r.scenario
         e = s["errors"]
-        att = "/".join(f"{v:.2f}" for v in e["att_rms_deg"].values())
-        attm = "/".join(f"{v:.2f}" for v in e.get("att_max_deg", {}).values()) or "-"
-        drift = ", ".join(f"{o['horiz_drift_max_m']:.1f}" for o in s.get("outages", [])) or "-"
+        att = "/".join(_num(v) for v in e["att_rms_deg"].values())
+        attm = "/".join(_num(v) for v in e.get("att_max_deg", {}).values()) or "-"
+        drift = ", ".join(_num(o["horiz_drift_max_m"], ".1f") for o in s.get("outages", [])) or "-"
         rows.append([r.name, sc["imu"]["grade"], sc["ins"]["compensation"], r.model,
-                     f"{e['pos_rms_m']['3d']:.2f}", f"{e['pos_max_m']['3d']:.2f}", f"{e['vel_rms_mps']['3d']:.3f}",
-                     f"{e.get('vel_max_mps', {}).get('3d', float('nan')):.3f}", att, attm, drift,
+                     _num(e["pos_rms_m"]["3d"]), _num(e["pos_max_m"]["3d"]), _num(e["vel_rms_mps"]["3d"], ".3f"),
+                     _num(e.get("vel_max_mps", {}).get("3d"), ".3f"), att, attm, drift,
                      _num(s.get("filter_step_us")), _num(s.get("filter_propagate_us")),
                      _num(s.get("consistency", {}).get("nees_mean"))])
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -78,8 +77,8 @@ def table(runs):
     return lines
 
 
-def _num(v):
-    return "-" if v is None else f"{v:.2f}"
+def _num(v, fmt=".2f"):
+    return "-" if v is None else format(v, fmt)
 
 
 def _ned(nav, ref):
@@ -125,7 +124,7 @@ def figures(runs, fig_dir):
         err[:, 6:9] = np.radians(err[:, 6:9])
         sig = r.nav[:, 10:19].copy()
         sig[:, 6:9] = np.radians(sig[:, 6:9])
-        outs = [SimpleNamespace(**o) for o in r.scenario["gnss"]["outages"]] if r.scenario["gnss"]["enabled"] else []
+        outs = [(o["start_s"], o["end_s"]) for o in r.scenario["gnss"]["outages"]] if r.scenario["gnss"]["enabled"] else []
         p = fig_dir / f"errors_{r.dir.name}.png"
         plots.errors(p, t, err, sig, outs, f"{r.name}: {r.label} errors with ±3σ (as fig. 7-9, 12-14, 17-19)")
         out.append((f"{r.name}: attitude, velocity and position errors", p))

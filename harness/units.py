@@ -15,3 +15,5 @@ DPH_RTHZ_TO_RADPS_RTHZ = DPH_TO_RADPS       # deg/h/sqrt(Hz) -> rad/s/sqrt(Hz)
 DPRTH_TO_RADPS_RTHZ = DEG_TO_RAD / 60.0     # deg/sqrt(h) -> rad/s/sqrt(Hz) (= rad/sqrt(s))
 MPS_RTH_TO_MPS2_RTHZ = 1.0 / 60.0           # m/s/sqrt(h) -> m/s^2/sqrt(Hz)
 ARCSEC_TO_RAD = DEG_TO_RAD / 3600.0
+MRAD_TO_RAD = 1e-3
+SQRT_S_PER_SQRT_H = 60.0                     # a random walk per sqrt(h) is 1/60 of it per sqrt(s)

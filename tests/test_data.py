@@ -3,7 +3,8 @@ real car drive with RTK), the file formats, and bad logs."""
 import numpy as np
 import pytest
 
-from harness import config, stepper
+from harness import api, config
+from harness.layout import IMU_F, POS
 from conftest import ROOT, SHARED, assert_one_line_error, harness
 
 FT = 0.3048
@@ -11,15 +12,16 @@ FREE = [("imu.grade", "ideal"), ("filter.model", "none"), ("gnss.enabled", False
 
 
 def test_groves_profile_as_trajectory_truth_closes_with_an_ideal_imu():
-    ov = [("truth.source", "trajectory"), ("truth.file", str(SHARED / "data/groves/Profile_3.csv"))] + FREE
+    ov = [("truth.source", "trajectory"), ("truth.file", str(SHARED / "data/groves/Profile_3.csv")),
+          ("truth.manoeuvres", [])] + FREE
     sc, p = config.load(None, ov, duration_s=1000)
-    r = stepper.run(sc, p)
+    r = api.run_scenario(sc, p)
     assert r.t[-1] == pytest.approx(418.0, abs=0.02)
     # the aircraft at 10 km and 200 m/s, flown by the free INS on the synthesised IMU: under 1 m
     assert np.linalg.norm(r.err[:, 0:3], axis=1).max() < 1.0
     assert np.degrees(np.abs(r.err[:, 6:9]).max()) < 1e-4
     # and the synthesised IMU is physical: level flight at 10 km reads about g
-    assert np.linalg.norm(r.imu[1:100, 3:6], axis=1).mean() == pytest.approx(9.78, abs=0.05)
+    assert np.linalg.norm(r.imu[1:100, IMU_F], axis=1).mean() == pytest.approx(9.78, abs=0.05)
 
 
 def _nesc(tmp_path, case):
@@ -35,13 +37,14 @@ def _nesc(tmp_path, case):
                header="t_s,lat_deg,lon_deg,alt_m,vn_mps,ve_mps,vd_mps,roll_deg,pitch_deg,yaw_deg")
     # the IMU: inertial body rates and aerodynamic force / mass (1 slug: lbf per slug is ft/s^2),
     # read straight from the case's CSV through a column map and unit spec
-    ov = [("truth.source", "recorded"), ("truth.file", str(tf)), ("imu.file", str(f)), ("imu.format", "csv"),
+    ov = [("truth.source", "recorded"), ("truth.manoeuvres", []), ("truth.file", str(tf)), ("imu.file", str(f)),
+          ("imu.format", "csv"),
           ("imu.columns", {"t": "time", "wx": "bodyAngularRateWrtEi_deg_s_Roll",
                            "wy": "bodyAngularRateWrtEi_deg_s_Pitch", "wz": "bodyAngularRateWrtEi_deg_s_Yaw",
                            "fx": "aero_bodyForce_lbf_X", "fy": "aero_bodyForce_lbf_Y", "fz": "aero_bodyForce_lbf_Z"}),
           ("imu.units", {"time": "s", "rate": "deg/s", "accel": "ft/s^2"}), ("imu.sampling", "instant")] + FREE
     sc, p = config.load(None, ov, duration_s=30)
-    return stepper.run(sc, p)
+    return api.run_scenario(sc, p)
 
 
 @pytest.mark.parametrize("case", ["Atmos_06", "Atmos_09", "Atmos_10"])
@@ -59,8 +62,8 @@ def test_nesc_tumbling_brick_attitude_within_1e_3_deg(tmp_path):
 def test_real_car_drive_outage_errors_inside_3_sigma(tmp_path):
     # GIVEN the recorded drive, RTK as reference, GNSS withheld 15 s every 60 s
     sc, p = config.load(ROOT / "scenarios/data/drive-0708.yaml")
-    r = stepper.run(sc, p)
-    assert r.extra["recorded"]["init"].startswith("align")
+    r = api.run_scenario(sc, p)
+    assert r.summary["recorded"]["init"].startswith("align")
     assert r.t[-1] > 480
     ends = []
     for o in sc.gnss.outages:
@@ -178,7 +181,7 @@ def test_zero_velocity_updates_hold_a_vehicle_at_rest(tmp_path):
                      f"gnss: {{enabled: false}}\nfilter: {{model: psi15, init: truth, zupt: {str(z).lower()},"
                      " initial_att_error_deg: [0, 0, 0], initial_sigma: {pos_m: [0.01, 0.01, 0.01], vel_mps: [0.001, 0.001, 0.001]}}\n")
         sc, p = config.load(s)
-        r = stepper.run(sc, p)
+        r = api.run_scenario(sc, p)
         drift[z] = np.hypot(r.err[-1, 0], r.err[-1, 1])
     # WITHOUT them the bias walks the position away (0.5 b t^2 = 17.7 m in 60 s); WITH them it stays
     assert drift[False] == pytest.approx(0.5 * 1e-3 * 9.80665 * 60 ** 2, rel=0.1)

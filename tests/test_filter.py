@@ -9,21 +9,21 @@ from scipy.optimize import curve_fit
 from scipy.spatial.transform import Rotation
 from scipy.stats import chi2
 
-from harness import cli, config, stepper
+from harness import api, cli, config
 from harness.errors import RunError
 from harness.filter import ekf
-from harness.filter.states import MODELS
+from harness.filter.states import MODELS, Idx
 from harness.ins import earth, mechanization
 from harness.sensors import imu as imu_model
 from harness.units import DPH_TO_RADPS, UG_TO_MPS2
 
-BENCH_FREE = [("imu.grade", "ideal"), ("truth.source", "static"), ("truth.rate_hz", 100),
+BENCH_FREE = [("imu.grade", "ideal"), ("truth.source", "static"), ("truth.manoeuvres", []), ("truth.rate_hz", 100),
               ("truth.initial.heading_deg", 0.0), ("filter.model", "none"), ("gnss.enabled", False)]
 
 
 def _run(ov, duration_s=None, seed=None):
     sc, p = config.load(None, ov, duration_s=duration_s, seed=seed)
-    return stepper.run(sc, p)
+    return api.run_scenario(sc, p)
 
 
 # ---------------------------------------------------------------- free INS physics
@@ -104,7 +104,7 @@ SCALES = np.array([1, 1, 1, 0.01, 0.01, 0.01, 1e-5, 1e-5, 1e-5, 1e-6, 1e-6, 1e-6
 
 def _phi_fd(nav, dth, dv, dt, nx):
     """Transition matrix of one mechanisation step by central differences."""
-    w = np.zeros(mechanization.W_N)
+    w = mechanization.new_work()
     base = nav.copy()
     mechanization.step(base, dth, dv, dt, 0, w)
     Phi = np.zeros((nx, nx))
@@ -115,7 +115,7 @@ def _phi_fd(nav, dth, dv, dt, nx):
             x[j] = sgn * SCALES[j]
             n = _perturb(nav, x[:9])
             # sensor states: what is left of the sensor error, added to the true increments
-            mechanization.step(n, dth * (1 + x[15:18]) + x[9:12] * dt, dv * (1 + x[18:21]) + x[12:15] * dt, dt, 0, w)
+            mechanization.step(n, dth * (1 + x[Idx.SG]) + x[Idx.BG] * dt, dv * (1 + x[Idx.SA]) + x[Idx.BA] * dt, dt, 0, w)
             e = np.concatenate([_error(n, base), x[9:nx]])
             cols.append(e)
         Phi[:, j] = (cols[0] - cols[1]) / (2 * SCALES[j])
@@ -124,7 +124,7 @@ def _phi_fd(nav, dth, dv, dt, nx):
 
 def _phi_model(model, nav, f_b, w_b, dt, nx):
     F = np.zeros((nx, nx))
-    ekf.build_F(F, MODELS[model][0], nav, f_b, w_b, 1e12, 1e12, 0, np.zeros(mechanization.W_N))
+    ekf.build_F(F, MODELS[model][0], nav, f_b, w_b, 1e12, 1e12, 0)
     Ft = F * dt
     return np.eye(nx) + Ft + Ft @ Ft / 2
 
@@ -189,7 +189,7 @@ def test_simplified9_drops_only_the_terms_of_eq_4_to_6():
 def _consistency(args):
     seed, ov = args
     r = _run(ov, seed=seed)
-    c = r.extra["consistency"]
+    c = r.summary["consistency"]
     return c["nees_mean"], c["nis_mean"], float(np.sqrt(np.mean(r.err[:, 0] ** 2 + r.err[:, 1] ** 2)))
 
 
@@ -231,7 +231,7 @@ def test_outage_drift_tactical_vs_mems_and_reacquisition():
     out = {}
     for grade in ("tactical", "commercial_mems"):
         r = _run([("imu.grade", grade), ("ins.compensation", "bias")])
-        o = r.sc.gnss.outages[0]
+        o = r.scenario.gnss.outages[0]
         m = (r.t >= o.start_s) & (r.t <= o.end_s)
         out[grade] = np.hypot(r.err[m, 0], r.err[m, 1]).max()
         # after re-acquisition the position error is back inside 3 sigma within 10 s
@@ -245,7 +245,7 @@ def test_outage_drift_tactical_vs_mems_and_reacquisition():
 
 def test_position_only_updates_are_consistent():
     r = _run([("filter.measurements", "pos")])
-    c = r.extra["consistency"]
+    c = r.summary["consistency"]
     assert c["nis_dof"] == 3
     assert 2.0 < c["nis_mean"] < 4.0 and c["nees_mean"] < 13.0, c
 
@@ -257,14 +257,14 @@ def test_gnss_lever_arm_is_compensated():
     r0 = _run([])
     h, h0 = (np.sqrt(np.mean(np.hypot(x.err[:, 0], x.err[:, 1]) ** 2)) for x in (r, r0))
     assert h < 1.2 * h0
-    assert r.extra["consistency"]["nees_mean"] < 13.0
+    assert r.summary["consistency"]["nees_mean"] < 13.0
 
 
 def test_initialised_from_the_first_fix_and_converges_from_a_heading_error():
     # GIVEN a 5 deg heading error at start, position and velocity from the t = 0 fix
     r = _run([("filter.initial_att_error_deg", [0.0, 0.0, 5.0]), ("filter.initial_sigma.att_deg", [0.1, 0.1, 5.0])],
              duration_s=300)
-    assert r.extra["filter_init"] == "first GNSS fix"
+    assert r.summary["filter_init"] == "first GNSS fix"
     assert abs(np.degrees(r.err[0, 8])) == pytest.approx(5.0, abs=0.05)
     assert 0.5 < np.linalg.norm(r.err[0, 0:3]) < 15.0        # the fix's error, not the truth's
     # THEN heading converges (the turns make it observable) and stays inside 3 sigma
@@ -276,14 +276,14 @@ def test_initialised_from_the_first_fix_and_converges_from_a_heading_error():
 # ---------------------------------------------------------------- robustness
 def test_outliers_are_rejected_and_counted():
     r = _run([("gnss.outliers.every_s", 50.0), ("gnss.outliers.size_m", 500.0)])
-    o = r.sc.gnss.outages[0]
+    o = r.scenario.gnss.outages[0]
     injected = [t for t in np.arange(50.0, 601.0, 50.0) if not (o.start_s <= t <= o.end_s)]
-    assert r.extra["gnss_updates"]["rejected"] == len(injected)
+    assert r.summary["gnss_updates"]["rejected"] == len(injected)
     assert np.sqrt(np.mean(np.hypot(r.err[:, 0], r.err[:, 1]) ** 2)) < 1.5
 
 
 def test_nan_in_the_imu_stream_stops_the_run_naming_the_epoch(monkeypatch, tmp_path, capsys):
-    real = imu_model.ImuErrors.apply
+    real = imu_model.ImuErrorModel.apply
     state = {"k": 0}
 
     def poisoned(self, dth, dv, dw):
@@ -295,7 +295,7 @@ def test_nan_in_the_imu_stream_stops_the_run_naming_the_epoch(monkeypatch, tmp_p
             g[250 - k0 - 1, 1] = np.nan          # epoch 250 is row 249 of the run's increments
         return g, a, p
 
-    monkeypatch.setattr(imu_model.ImuErrors, "apply", poisoned)
+    monkeypatch.setattr(imu_model.ImuErrorModel, "apply", poisoned)
     with pytest.raises(RunError, match=r"epoch 250 \(t = 2.500 s\)"):
         _run([], duration_s=10)
     state["k"] = 0

@@ -5,11 +5,13 @@ import math
 import numpy as np
 import pytest
 
-from harness import config, stepper
+from harness import api, build, config
 from harness.ins import earth
+from harness.ins.frontend import FrontEnd
+from harness.layout import FIX_VEL, IMU_COLS, IMU_W, Fix, Raw, Truth
 from harness.outputs import files
 from harness.sensors.constellation import Constellation
-from harness.sensors.imu import IdealImu, ImuErrors
+from harness.sensors.imu import IdealImu, ImuErrorModel
 from harness.truth import lever
 from harness.units import ARCSEC_TO_RAD, DEG_TO_RAD, DPH_TO_RADPS, G0_MPS2, PPM, UG_TO_MPS2
 from conftest import assert_one_line_error, harness
@@ -19,11 +21,26 @@ W_IN = np.array([0.1, -0.2, 0.3])           # rad/s, a constant-rate table
 F_IN = np.array([1.0, 2.0, -9.8])           # m/s^2
 
 
+class _Imu:
+    """A sensor's true error process and, for compensation, the INS front end calibrated on it."""
+
+    def __init__(self, spec, seed):
+        self.spec = spec
+        self.model = ImuErrorModel(spec, DT, np.random.default_rng(seed))
+        self.ideal, self.turnon_g = self.model.ideal, self.model.turnon_g
+
+    def apply(self, dth, dv, dw):
+        return self.model.apply(dth, dv, dw)
+
+    def compensate(self, mode, g, a):
+        return FrontEnd(self.spec, mode, np.eye(3), DT).apply(g, a)
+
+
 def _errs(seed=1, **terms):
-    """An ImuErrors with every term zero except those given (dotted: gyro.bias_dph=...)."""
+    """An IMU with every term zero except those given (dotted: gyro.bias_dph=...)."""
     ov = [("imu.grade", "ideal")] + [("imu." + k.replace("__", "."), v) for k, v in terms.items()]
     sc, _ = config.load(None, ov)
-    return ImuErrors(sc.imu, 1.0 / DT, np.random.default_rng(seed))
+    return _Imu(build.imu_specs(sc)[0], seed)
 
 
 def _const(n=10, w=W_IN, f=F_IN, dw=(0.0, 0.0, 0.0)):
@@ -112,9 +129,9 @@ def test_quantized_pulses_sum_to_the_true_integral_within_one_pulse():
 def test_noise_units_convert_deg_rth_and_mps_rth():
     a = _errs(gyro__arw_deg_rth=0.5, accel__vrw_mps_rth=0.06)
     b = _errs(gyro__noise_dph_rthz=30.0, accel__noise_ug_rthz=0.06 / 60 / UG_TO_MPS2)
-    np.testing.assert_allclose(a.ng, b.ng, rtol=1e-12)
-    np.testing.assert_allclose(a.na, b.na, rtol=1e-12)
-    assert a.ng[0] == pytest.approx(0.5 * DEG_TO_RAD / 60.0)          # rad/sqrt(s)
+    np.testing.assert_allclose(a.spec.noise_g, b.spec.noise_g, rtol=1e-12)
+    np.testing.assert_allclose(a.spec.noise_a, b.spec.noise_a, rtol=1e-12)
+    assert a.spec.noise_g[0] == pytest.approx(0.5 * DEG_TO_RAD / 60.0)          # rad/sqrt(s)
 
 
 # ---------------------------------------------------------------- random terms: statistics
@@ -187,9 +204,9 @@ def test_ins_closes_on_truth_at_an_imu_away_from_the_cg():
     # GIVEN the default flight (turns, climbs) with the IMU 2 m forward, 0.5 m right, 0.3 m up
     ov = LEVER_FREE + [("imu.lever_arm_m", [2.0, 0.5, -0.3])]
     sc, p = config.load(None, ov, duration_s=300)
-    r = stepper.run(sc, p)
+    r = api.run_scenario(sc, p)
     sc0, p0 = config.load(None, LEVER_FREE, duration_s=300)
-    r0 = stepper.run(sc0, p0)
+    r0 = api.run_scenario(sc0, p0)
     # THEN the INS on the lever-arm IMU closes on the truth at the IMU ...
     assert np.linalg.norm(r.err[:, 0:3], axis=1).max() < 0.3
     # ... which is not the CG's: the truth points differ by the lever arm
@@ -203,29 +220,30 @@ def test_gnss_antenna_lever_arm_and_latency():
     ov = [("imu.grade", "ideal"), ("filter.model", "none"), ("gnss.pos_sigma_m", [0, 0, 0]),
           ("gnss.vel_sigma_mps", [0, 0, 0]), ("gnss.lever_arm_m", [1.0, 0.0, -1.5]), ("gnss.outages", [])]
     sc, p = config.load(None, ov, duration_s=120)
-    r = stepper.run(sc, p)
-    idx = np.searchsorted(r.t, r.gnss[:, 0])
+    r = api.run_scenario(sc, p)
+    g = r.gnss
+    idx = np.searchsorted(r.t, g[:, Fix.T])
     # the IMU is at the CG here, so the antenna truth is the IMU truth moved by the lever arm
-    ant = lever.at_point(r.truth[idx], r.imu[idx, 0:3], [1.0, 0.0, -1.5])
-    d = earth.ned_error_m(np.radians(r.gnss[:, 2]), np.radians(r.gnss[:, 3]), r.gnss[:, 4], ant[:, 0], ant[:, 1], ant[:, 2])
+    ant = lever.at_point(r.truth[idx], r.imu[idx, IMU_W], [1.0, 0.0, -1.5])
+    d = earth.ned_error_m(g[:, Fix.LAT], g[:, Fix.LON], g[:, Fix.H], ant[:, 0], ant[:, 1], ant[:, 2])
     assert np.abs(d).max() < 1e-6
-    assert np.abs(r.gnss[:, 5:8] - ant[:, 3:6]).max() < 0.02       # velocity incl. omega x r (rates ~0.2 rad/s)
+    assert np.abs(g[:, FIX_VEL] - ant[:, 3:6]).max() < 0.02       # velocity incl. omega x r (rates ~0.2 rad/s)
     # latency: the fix at t shows the antenna at t - 0.2 s
     sc, p = config.load(None, ov + [("gnss.latency_s", 0.2)], duration_s=120)
-    rl = stepper.run(sc, p)
-    idx2 = np.searchsorted(rl.t, rl.gnss[:, 0] - 0.2)
-    ant2 = lever.at_point(rl.truth[idx2], rl.imu[idx2, 0:3], [1.0, 0.0, -1.5])
-    d2 = earth.ned_error_m(np.radians(rl.gnss[:, 2]), np.radians(rl.gnss[:, 3]), rl.gnss[:, 4],
-                           ant2[:, 0], ant2[:, 1], ant2[:, 2])
+    rl = api.run_scenario(sc, p)
+    gl = rl.gnss
+    idx2 = np.searchsorted(rl.t, gl[:, Fix.T] - 0.2)
+    ant2 = lever.at_point(rl.truth[idx2], rl.imu[idx2, IMU_W], [1.0, 0.0, -1.5])
+    d2 = earth.ned_error_m(gl[:, Fix.LAT], gl[:, Fix.LON], gl[:, Fix.H], ant2[:, 0], ant2[:, 1], ant2[:, 2])
     assert np.abs(d2).max() < 1e-6
 
 
 # ---------------------------------------------------------------- Allan variance over seeds
 def _static(grade, hours, seed, extra=()):
-    ov = [("imu.grade", grade), ("truth.source", "static"), ("truth.rate_hz", 100),
+    ov = [("imu.grade", grade), ("truth.source", "static"), ("truth.manoeuvres", []), ("truth.rate_hz", 100),
           ("filter.model", "none"), ("gnss.enabled", False), ("gnss.outages", []), *extra]
     sc, p = config.load(None, ov, duration_s=hours * 3600, seed=seed)
-    return stepper.run(sc, p)
+    return api.run_scenario(sc, p)
 
 
 def test_allan_recovers_noise_density_and_gauss_markov_sigma(tmp_path):
@@ -234,7 +252,7 @@ def test_allan_recovers_noise_density_and_gauss_markov_sigma(tmp_path):
     for seed in (1, 2, 3):
         r = _static("memsense_accelrate3d", 2.0, seed)
         f = tmp_path / f"imu{seed}.csv"
-        files.write_csv(f, files.IMU_COLS, np.column_stack([r.t, r.imu]), ["%.4f"] + ["%.10e"] * 6)
+        files.write_csv(f, IMU_COLS, np.column_stack([r.t, r.imu]), files.IMU_FMT)
         # WHEN harness allan fits each column
         p = harness("allan", str(f), "--json", str(tmp_path / "a.json"))
         assert p.returncode == 0, p.stderr
@@ -259,7 +277,7 @@ def test_gnss_gauss_markov_errors_have_their_sigma_and_correlation_time():
                                   ("gnss.pos_gm_tau_s", 30.0)])
     g = r.gnss
     t0 = r.truth[0]
-    e = earth.ned_error_m(np.radians(g[:, 2]), np.radians(g[:, 3]), g[:, 4], t0[0], t0[1], t0[2])
+    e = earth.ned_error_m(g[:, Fix.LAT], g[:, Fix.LON], g[:, Fix.H], t0[0], t0[1], t0[2])
     np.testing.assert_allclose(e.std(0), [2.0, 2.0, 4.0], rtol=0.10)
     rho1 = np.array([np.corrcoef(e[1:, i], e[:-1, i])[0, 1] for i in range(3)])
     tau = -1.0 / np.log(rho1)
@@ -272,27 +290,27 @@ def test_pseudoranges_and_least_squares_at_rest():
                                   ("gnss.mode", "pseudorange"), ("gnss.pseudorange.sigma_m", sig)])
     raw = r.gnss_raw
     # pseudorange minus geometric range minus clock bias is the configured noise
-    resid = raw[:, 2] - raw[:, 6] - raw[:, 7]
+    resid = raw[:, Raw.PSEUDORANGE] - raw[:, Raw.RANGE] - raw[:, Raw.CLOCK_BIAS]
     assert abs(resid.mean()) < 0.05
     assert resid.std() == pytest.approx(sig, rel=0.05)
-    assert raw[:, 4].min() >= 10.0                                   # elevation mask
+    assert np.degrees(raw[:, Raw.ELEVATION]).min() >= 10.0 - 1e-9     # elevation mask
     # the geometric range is the constellation's, with transit time and Earth rotation
     import pymap3d
     c = Constellation()
     t0 = r.truth[0]
     rx = np.array(pymap3d.geodetic2ecef(t0[0], t0[1], t0[2], deg=False))
-    first = raw[raw[:, 0] == raw[0, 0]]
-    ps, _, rng = c.at_reception(raw[0, 0], rx)
-    np.testing.assert_allclose(first[:, 6], rng[first[:, 1].astype(int) - 1], rtol=1e-12)
+    first = raw[raw[:, Raw.T] == raw[0, Raw.T]]
+    ps, _, rng = c.at_reception(raw[0, Raw.T], rx)
+    np.testing.assert_allclose(first[:, Raw.RANGE], rng[first[:, Raw.PRN].astype(int) - 1], rtol=1e-12)
     # the least-squares fix at rest is unbiased, its scatter follows the geometry (PDOP)
-    g = r.gnss
-    e = earth.ned_error_m(np.radians(g[:, 2]), np.radians(g[:, 3]), g[:, 4], t0[0], t0[1], t0[2])
+    g = r.gnss[r.gnss[:, Fix.VALID] > 0.5]
+    e = earth.ned_error_m(g[:, Fix.LAT], g[:, Fix.LON], g[:, Fix.H], t0[0], t0[1], t0[2])
     assert np.abs(e.mean(0)).max() < 0.1, e.mean(0)
-    pdop = r.extra["gnss"]["mean_pdop"]
-    assert 1.0 < pdop < 10.0 and r.extra["gnss"]["mean_sats"] >= 5
+    pdop = r.summary["gnss"]["mean_pdop"]
+    assert 1.0 < pdop < 10.0 and r.summary["gnss"]["mean_sats"] >= 5
     assert np.sqrt(np.mean(np.sum(e ** 2, 1))) == pytest.approx(sig * pdop, rel=0.25)
     # receiver velocity at rest is zero to the rate noise
-    assert np.abs(g[:, 5:8]).mean() < 0.2
+    assert np.abs(g[:, FIX_VEL]).mean() < 0.2
 
 
 def test_constellation_orbits_are_keplerian():
@@ -361,8 +379,8 @@ def test_ideal_imu_unchanged_by_the_error_model():
 def test_increments_from_truth_include_imu_lever_arm():
     # a body spinning at a constant 1 rad/s about z with the IMU 0.5 m forward of the CG
     n, dt = 4, 0.005
-    rows = np.zeros((4 * n + 1, 16))
-    rows[:, 12] = 1.0
+    rows = np.zeros((4 * n + 1, Truth.N))
+    rows[:, Truth.WZ] = 1.0
     ideal = IdealImu(n, dt, (0.5, 0.0, 0.0))
     _, dv, dw = ideal.increments(rows)
     np.testing.assert_allclose(dv[:, 0], -1.0 * 0.5 * n * dt, rtol=1e-12)     # centripetal, -w^2 r

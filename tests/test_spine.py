@@ -5,10 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from harness import config, stepper
+from harness import api, build, config
 from harness.ins import earth
-from harness.truth.jsbsim import JsbsimTruth
-from harness.truth.record import T
+from harness.layout import TRUTH_F, Truth
 from conftest import ROOT, assert_one_line_error, harness
 
 FREE_IDEAL = [("imu.grade", "ideal"), ("filter.model", "none"), ("gnss.enabled", False)]
@@ -16,7 +15,7 @@ FREE_IDEAL = [("imu.grade", "ideal"), ("filter.model", "none"), ("gnss.enabled",
 
 def _closure(overrides, duration=None):
     sc, p = config.load(ROOT / "scenarios" / "default.yaml", FREE_IDEAL + overrides, duration_s=duration)
-    r = stepper.run(sc, p)
+    r = api.run_scenario(sc, p)
     return (float(np.linalg.norm(r.err[:, 0:3], axis=1).max()),
             float(np.degrees(np.abs(r.err[:, 6:9]).max())), r)
 
@@ -34,7 +33,8 @@ def test_free_ins_on_ideal_imu_closes_on_default_flight():
 @pytest.mark.parametrize("script,rate", [("c1723.xml", 120), ("737_cruise.xml", 120), ("ball.xml", 100)])
 def test_free_ins_closes_on_bundled_scripts(script, rate):
     # GIVEN a bundled JSBSim script replayed as it is (three aircraft: c172x, 737, ball)
-    pos_max, att_max, r = _closure([("truth.script", script), ("imu.rate_hz", rate)], duration=300)
+    pos_max, att_max, r = _closure([("truth.script", script), ("truth.manoeuvres", []), ("imu.rate_hz", rate)],
+                                   duration=300)
     assert r.t[-1] > 60
     assert pos_max < 0.5, pos_max
     assert att_max < 0.01, att_max
@@ -42,7 +42,7 @@ def test_free_ins_closes_on_bundled_scripts(script, rate):
 
 def _fly(manoeuvres, seconds):
     sc, p = config.load(ROOT / "scenarios" / "default.yaml", [("truth.manoeuvres", manoeuvres)])
-    tr = JsbsimTruth(sc, p)
+    tr = build.truth_source(sc, p)
     tr.initial_row()
     rows, _ = tr.advance(int(seconds * tr.rate_hz))
     return rows
@@ -50,8 +50,8 @@ def _fly(manoeuvres, seconds):
 
 def test_specific_force_equals_gravity_in_level_flight():
     rows = _fly([{"type": "hold", "duration_s": 100}], 20)
-    f = np.linalg.norm(rows[:, T.F], axis=1)
-    g = np.array([np.linalg.norm(earth.gravity_n_py(la, h)) for la, h in zip(rows[:, T.LAT], rows[:, T.H])])
+    f = np.linalg.norm(rows[:, TRUTH_F], axis=1)
+    g = np.array([np.linalg.norm(earth.gravity_n_py(la, h)) for la, h in zip(rows[:, Truth.LAT], rows[:, Truth.H])])
     # straight and level: the accelerometers carry the aircraft's weight only
     assert np.mean(f / g) == pytest.approx(1.0, rel=1e-3)
 
@@ -59,17 +59,18 @@ def test_specific_force_equals_gravity_in_level_flight():
 def test_specific_force_in_level_turn_is_g_over_cos_bank():
     rows = _fly([{"type": "turn", "heading_deg": 89, "bank_deg": 30, "direction": "right"}], 40)
     steady = rows[int(20 * 200):]                   # well after roll-in
-    bank = np.abs(steady[:, T.ROLL])
+    bank = np.abs(steady[:, Truth.ROLL])
     assert np.all(np.abs(np.degrees(bank) - 30.0) < 3.0)
-    f = np.linalg.norm(steady[:, T.F], axis=1)
-    g = np.array([np.linalg.norm(earth.gravity_n_py(la, h)) for la, h in zip(steady[:, T.LAT], steady[:, T.H])])
+    f = np.linalg.norm(steady[:, TRUTH_F], axis=1)
+    g = np.array([np.linalg.norm(earth.gravity_n_py(la, h)) for la, h in zip(steady[:, Truth.LAT], steady[:, Truth.H])])
     assert np.mean(f / (g / np.cos(bank))) == pytest.approx(1.0, rel=5e-3)
 
 
 def test_static_bench_reads_earth_rate_and_minus_gravity():
     sc, p = config.load(ROOT / "scenarios" / "default.yaml",
-                        FREE_IDEAL + [("truth.source", "static"), ("truth.initial.heading_deg", 30.0)], duration_s=60)
-    r = stepper.run(sc, p)
+                        FREE_IDEAL + [("truth.source", "static"), ("truth.manoeuvres", []),
+                                      ("truth.initial.heading_deg", 30.0)], duration_s=60)
+    r = api.run_scenario(sc, p)
     w = np.linalg.norm(r.imu[:, 0:3], axis=1)
     f = np.linalg.norm(r.imu[:, 3:6], axis=1)
     g = np.linalg.norm(earth.gravity_n_py(math.radians(45.5), 1000.0))

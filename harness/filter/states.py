@@ -1,17 +1,92 @@
-"""Error-state layouts by name, one place per model.
+"""Error-state and kernel layouts by name, one place for every model.
 
 Navigation errors are estimate minus truth: dr position (NED metres), dv velocity (NED), psi
 attitude with C_b_n(est) = (I - [psi x]) C_b_n(true). Sensor states are what is left of each
 sensor error after the current estimate is removed (truth minus estimate), so the feedback adds
 them to the estimate: bg/ba gyro/accelerometer biases (body, SI), sg/sa scale-factor errors
-(dimensionless).
+(dimensionless). Each block is three states; ``Err`` gives its first index, ``Idx`` its slice.
 """
+from enum import IntEnum
+
+
+class Err(IntEnum):
+    DR = 0
+    DV = 3
+    PSI = 6
+    BG = 9
+    BA = 12
+    SG = 15
+    SA = 18
 
 
 class Idx:
-    DR = slice(0, 3); DV = slice(3, 6); PSI = slice(6, 9)
-    BG = slice(9, 12); BA = slice(12, 15)
-    SG = slice(15, 18); SA = slice(18, 21)
+    DR = slice(Err.DR, Err.DR + 3)
+    DV = slice(Err.DV, Err.DV + 3)
+    PSI = slice(Err.PSI, Err.PSI + 3)
+    BG = slice(Err.BG, Err.BG + 3)
+    BA = slice(Err.BA, Err.BA + 3)
+    SG = slice(Err.SG, Err.SG + 3)
+    SA = slice(Err.SA, Err.SA + 3)
+    NAV = slice(Err.DR, Err.PSI + 3)      # the 9 navigation states graded by NEES
 
 
-MODELS = {"simplified9": (0, 9), "psi9": (1, 9), "psi15": (2, 15), "psi21": (3, 21)}
+class Model(IntEnum):
+    SIMPLIFIED9 = 0      # the paper's eq. 4-6
+    PSI9 = 1             # eq. 3, the full psi-angle model
+    PSI15 = 2            # + gyro and accelerometer biases
+    PSI21 = 3            # + scale factors
+
+
+MODELS = {"simplified9": (Model.SIMPLIFIED9, 9), "psi9": (Model.PSI9, 9), "psi15": (Model.PSI15, 15),
+          "psi21": (Model.PSI21, 21)}
+
+
+class Est(IntEnum):
+    """The estimated sensor errors removed from the increments before the INS (``xb``)."""
+    BG = 0
+    BA = 3
+    SG = 6
+    SA = 9
+    N = 12
+
+
+class Q(IntEnum):
+    """White-noise densities driving the model (``qc``): gyro and accelerometer noise, then the
+    random walks of the bias and scale-factor states."""
+    G = 0
+    A = 3
+    BG = 6
+    BA = 9
+    SG = 12
+    SA = 15
+    N = 18
+
+
+class Unmod(IntEnum):
+    """Squared 1-sigma coefficients of errors without a state (``un``, (3, 3, 3))."""
+    G_RATE = 0           # gyro, per (rad/s)^2 of rate (misalignment, scale factor)
+    G_FORCE = 1          # gyro, per (m/s^2)^2 of specific force (g-sensitivity)
+    A_FORCE = 2          # accelerometer, per (m/s^2)^2 (misalignment, scale factor)
+    N = 3
+
+
+class Acc(IntEnum):
+    """Sums over the intervals since the last propagation (``acc``)."""
+    F = 0                # specific-force increments
+    W = 3                # angle increments
+    COUNT = 6
+    N = 8
+
+
+class Stat(IntEnum):
+    """Update counters (``stats``): NIS sum and counts of the accepted, rejected, forced updates."""
+    NIS_SUM = 0
+    USED = 1
+    REJECTED = 2
+    IN_A_ROW = 3         # rejections in a row
+    MAX_IN_A_ROW = 4     # ... after which the next one is taken (filter.gate_max_rejections)
+    FORCED = 5
+    N = 6
+
+
+MAX_ROWS = 6             # measurement rows stacked into one update

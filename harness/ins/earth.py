@@ -37,8 +37,8 @@ def radii(lat):
 
 
 @njit(cache=True)
-def gravity_n(lat, h, model, out):
-    """Gravity (gravitation plus centrifugal) in local NED, m/s^2, written into ``out[3]``."""
+def gravity_n(lat, h, model):
+    """Gravity (gravitation plus centrifugal) in local NED, m/s^2, as (north, east, down)."""
     s = math.sin(lat)
     c = math.cos(lat)
     if model == GRAVITY_SOMIGLIANA:
@@ -46,10 +46,8 @@ def gravity_n(lat, h, model, out):
         g0 = 9.7803253359 * (1.0 + 0.001931853 * s * s) / math.sqrt(1.0 - E2 * s * s)
         f = 1.0 / 298.257223563
         m = OMEGA_IE ** 2 * A * A * B / GM
-        out[0] = -8.08e-9 * h * math.sin(2.0 * lat)
-        out[1] = 0.0
-        out[2] = g0 * (1.0 - 2.0 / A * (1.0 + f + m - 2.0 * f * s * s) * h + 3.0 * h * h / (A * A))
-        return
+        return (-8.08e-9 * h * math.sin(2.0 * lat), 0.0,
+                g0 * (1.0 - 2.0 / A * (1.0 + f + m - 2.0 * f * s * s) * h + 3.0 * h * h / (A * A)))
     r_n, r_e = radii(lat)
     x = (r_e + h) * c                      # ECEF at longitude 0 (gravity is axisymmetric)
     z = (r_e * (1.0 - E2) + h) * s
@@ -60,16 +58,20 @@ def gravity_n(lat, h, model, out):
     gm_r2 = GM / r2
     gx = -gm_r2 * (1.0 + pre * (1.0 - 5.0 * sin_gc * sin_gc)) * x / r + OMEGA_IE * OMEGA_IE * x
     gz = -gm_r2 * (1.0 + pre * (3.0 - 5.0 * sin_gc * sin_gc)) * z / r
-    out[0] = -s * gx + c * gz
-    out[1] = 0.0
-    out[2] = -c * gx - s * gz
+    return -s * gx + c * gz, 0.0, -c * gx - s * gz
+
+
+@njit(cache=True)
+def transport_rates(lat, h, vn, ve):
+    """Earth rate omega_ie_n and transport rate omega_en_n (rad/s, NED) as two 3-tuples."""
+    r_n, r_e = radii(lat)
+    return ((OMEGA_IE * math.cos(lat), 0.0, -OMEGA_IE * math.sin(lat)),
+            (ve / (r_e + h), -vn / (r_n + h), -ve * math.tan(lat) / (r_e + h)))
 
 
 def gravity_n_py(lat, h, model=GRAVITY_J2):
     """Gravity in NED (m/s^2) as a new array: for tests and set-up, not the hot path."""
-    out = np.zeros(3)
-    gravity_n(lat, h, model, out)
-    return out
+    return np.array(gravity_n(lat, h, model))
 
 
 def ned_error_m(lat, lon, h, lat_ref, lon_ref, h_ref):

@@ -1,4 +1,8 @@
-"""CSV and JSON writers, and the atomic output folder.
+"""CSV and JSON writers, the file layouts of a run folder, and the atomic output folder.
+
+Each CSV of the interface (../shared/interface.md) is written block by block as the run goes
+(``CsvWriter``), from SI rows converted by its layout below: the column names are layout.py's,
+the formats here. A value that is not known (NaN) is written as an empty field.
 
 A run writes into a temporary sibling folder and renames it into place at the end, so an
 existing output folder is replaced whole or left as it was, never half-written.
@@ -14,29 +18,104 @@ from pathlib import Path
 
 import numpy as np
 
-TRUTH_COLS = ["t_s", "lat_deg", "lon_deg", "alt_m", "vn_mps", "ve_mps", "vd_mps", "roll_deg", "pitch_deg", "yaw_deg"]
-NAV_FMT = ["%.4f", "%.10f", "%.10f", "%.4f", "%.5f", "%.5f", "%.5f", "%.6f", "%.6f", "%.6f"]
-IMU_COLS = ["t_s", "wx_radps", "wy_radps", "wz_radps", "fx_mps2", "fy_mps2", "fz_mps2"]
-PULSE_COLS = ["t_s", "gx_pulses", "gy_pulses", "gz_pulses", "ax_pulses", "ay_pulses", "az_pulses"]
-GNSS_RAW_COLS = ["t_s", "prn", "pseudorange_m", "pseudorange_rate_mps", "elevation_deg", "azimuth_deg",
-                 "range_m", "clock_bias_m"]
-GNSS_COLS = ["t_s", "valid", "lat_deg", "lon_deg", "alt_m", "vn_mps", "ve_mps", "vd_mps"]
-SIG_COLS = ["sig_pn_m", "sig_pe_m", "sig_pd_m", "sig_vn_mps", "sig_ve_mps", "sig_vd_mps",
-            "sig_roll_deg", "sig_pitch_deg", "sig_yaw_deg"]
-ERR_COLS = ["t_s", "err_n_m", "err_e_m", "err_d_m", "err_vn_mps", "err_ve_mps", "err_vd_mps",
-            "err_roll_deg", "err_pitch_deg", "err_yaw_deg"]
+from harness.layout import (ATT, GNSS_COLS, GNSS_RAW_COLS, IMU_COLS, NAV_COLS, PULSE_COLS, TRUTH_COLS, ERR_COLS,
+                            FIX_VEL, Fix, Nav9, Raw)
+from harness.units import RAD_TO_DEG
+
+NAV_FMT = ("%.4f", "%.10f", "%.10f", "%.4f", "%.5f", "%.5f", "%.5f", "%.6f", "%.6f", "%.6f")
+SIG_FMT = ("%.5g",) * 9
+IMU_FMT = ("%.4f",) + ("%.10e",) * 6
+ERR_FMT = ("%.4f",) + ("%.6f",) * 6 + ("%.7f",) * 3
+GNSS_FMT = ("%.4f", "%d", "%.10f", "%.10f", "%.4f", "%.5f", "%.5f", "%.5f")
+PULSE_FMT = ("%.4f",) + ("%d",) * 6
+RAW_FMT = ("%.4f", "%d", "%.4f", "%.5f", "%.4f", "%.4f", "%.4f", "%.4f")
+FLUSH_ROWS = 4096
+
+
+# ---------------------------------------------------------------- SI rows -> file rows
+def deg_nav(t, nav):
+    """truth.csv / the first columns of nav.csv: t, then a Nav9 row in degrees."""
+    out = np.empty((nav.shape[0], len(TRUTH_COLS)))
+    out[:, 0] = t
+    out[:, 1:3] = nav[:, Nav9.LAT:Nav9.LON + 1] * RAD_TO_DEG
+    out[:, 3:7] = nav[:, Nav9.H:Nav9.VD + 1]
+    out[:, 7:10] = nav[:, ATT] * RAD_TO_DEG
+    return out
+
+
+def nav_rows(t, nav, sig):
+    s = sig.copy()
+    s[:, ATT] *= RAD_TO_DEG
+    return np.column_stack([deg_nav(t, nav), s])
+
+
+def err_rows(t, err):
+    e = err.copy()
+    e[:, ATT] *= RAD_TO_DEG
+    return np.column_stack([t, e])
+
+
+def gnss_rows(fixes):
+    """gnss.csv: t, valid, lat, lon (deg), h, NED velocity; the values empty where not valid."""
+    g = np.empty((fixes.shape[0], len(GNSS_COLS)))
+    g[:, 0], g[:, 1] = fixes[:, Fix.T], fixes[:, Fix.VALID]
+    g[:, 2:4] = fixes[:, Fix.LAT:Fix.LON + 1] * RAD_TO_DEG
+    g[:, 4] = fixes[:, Fix.H]
+    g[:, 5:8] = fixes[:, FIX_VEL]
+    g[g[:, 1] < 0.5, 2:] = np.nan
+    return g
+
+
+def raw_rows(raw):
+    r = raw.copy()
+    r[:, Raw.ELEVATION] *= RAD_TO_DEG
+    r[:, Raw.AZIMUTH] *= RAD_TO_DEG
+    return r
+
+
+FILES = {  # name: (columns, formats)
+    "truth.csv": (TRUTH_COLS, NAV_FMT), "imu.csv": (IMU_COLS, IMU_FMT), "nav.csv": (NAV_COLS, NAV_FMT + SIG_FMT),
+    "errors.csv": (ERR_COLS, ERR_FMT), "gnss.csv": (GNSS_COLS, GNSS_FMT), "imu_pulses.csv": (PULSE_COLS, PULSE_FMT),
+    "gnss_raw.csv": (GNSS_RAW_COLS, RAW_FMT),
+}
+
+
+class CsvWriter:
+    """A CSV file written in blocks: ``write(rows)`` buffers, every FLUSH_ROWS rows are
+    formatted at once (several times faster than savetxt); NaN becomes an empty field."""
+
+    def __init__(self, path, columns, fmt):
+        self.fh = open(path, "w", newline="")
+        self.fh.write(",".join(columns) + "\n")
+        self.line = ",".join(fmt) + "\n"
+        self.buf, self.n = [], 0
+
+    def write(self, rows):
+        if len(rows):
+            self.buf.append(np.asarray(rows, float))
+            self.n += len(rows)
+            if self.n >= FLUSH_ROWS:
+                self.flush()
+
+    def flush(self):
+        if not self.buf:
+            return
+        data = np.vstack(self.buf) if len(self.buf) > 1 else self.buf[0]
+        self.buf, self.n = [], 0
+        text = (self.line * data.shape[0]) % tuple(data.ravel())
+        # NaN prints as "nan" (never in the time column, which comes first, nor in a "%d" one)
+        self.fh.write(text.replace(",nan", ",") if "nan" in text else text)
+
+    def close(self):
+        self.flush()
+        self.fh.close()
 
 
 def write_csv(path, columns, data, fmt):
-    """Write ``data`` (2-D array) with a header line; ``fmt`` is one printf format per column."""
-    data = np.asarray(data, float)
-    line = ",".join(fmt) + "\n"
-    with open(path, "w", newline="") as fh:
-        fh.write(",".join(columns) + "\n")
-        # formatting a block at a time keeps memory small and is several times faster than savetxt
-        for i in range(0, data.shape[0], 4096):
-            block = data[i:i + 4096]
-            fh.write((line * block.shape[0]) % tuple(block.ravel()))
+    """A whole CSV at once (``data``: 2-D array)."""
+    w = CsvWriter(path, columns, fmt)
+    w.write(data)
+    w.close()
 
 
 def write_json(path, obj):

@@ -22,9 +22,12 @@ import numpy as np
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
-from harness.config import check_url  # noqa: E402
 from harness.errors import UserError  # noqa: E402
+from harness.layout import Fix  # noqa: E402
+from harness.outputs.sinks import Sink  # noqa: E402
 from harness.pacing import Pacer  # noqa: E402
+from harness.specs import MavlinkSpec  # noqa: E402
+from harness.urls import check_url  # noqa: E402
 from harness.units import RAD_TO_DEG  # noqa: E402
 
 mav = mavutil.mavlink
@@ -92,7 +95,7 @@ class Encoder:
         self.sink.write(buf)
 
 
-class _Sink:
+class _Wire:
     """Where packets go: the connection and the tlog."""
 
     def __init__(self, conn, tlog):
@@ -119,62 +122,86 @@ def _isa_pressure_hpa(h_m):
     return 1013.25 * (1.0 - 2.25577e-5 * h_m) ** 5.25588
 
 
-class MavlinkStream:
-    """Streams a run chunk by chunk as the stepper produces it."""
+class MavlinkSink(Sink):
+    """Streams a run as it goes (a sink of the loop): every message due at each epoch of a
+    report, to the connection and the tlog. Epochs where the estimate is not known yet (a
+    navigator still aligning) send nothing for system 1; epochs without truth nothing for
+    system 2."""
 
-    def __init__(self, sc, url, tlog_path, realtime, names):
-        m = sc.mavlink
-        self.conn = open_connection(url, "mavlink.url" if url == sc.mavlink.url else "--mavlink") if url else None
-        self.tlog = open(tlog_path, "wb") if tlog_path else None
-        self.sink = _Sink(self.conn, self.tlog)
+    def __init__(self, spec: MavlinkSpec, imu_rate_hz, gnss_rate_hz, dt):
+        self.spec = spec
+        self.dt = dt
+        self.conn = open_connection(spec.url, spec.where) if spec.url else None
+        self.tlog = open(spec.tlog, "wb") if spec.tlog else None
+        self.sink = _Wire(self.conn, self.tlog)
         self.est = Encoder(self.sink, 1)
-        self.tru = Encoder(self.sink, 2) if m.truth else None
+        self.tru = Encoder(self.sink, 2) if spec.truth else None
         self.rates = dict(DEFAULT_RATES)
-        self.rates["GPS_RAW_INT"] = sc.gnss.rate_hz if sc.gnss.enabled else 0.0
-        if m.hil:
-            self.rates["HIL_SENSOR"] = sc.imu.rate_hz
+        self.rates["GPS_RAW_INT"] = gnss_rate_hz
+        if spec.hil:
+            self.rates["HIL_SENSOR"] = imu_rate_hz
             self.rates["HIL_GPS"] = self.rates["GPS_RAW_INT"]
-        self.rates.update(m.rates or {})
-        self.pacer = Pacer(realtime)
+        self.rates.update(spec.rates or {})
+        self.pacer = Pacer(spec.realtime)
         self.origin = None
-        self.params = [("HRN_SEED", float(sc.seed)), ("HRN_DURATION", float(sc.duration_s)),
-                       ("HRN_IMU_RATE", float(sc.imu.rate_hz)), ("HRN_GNSS_RATE", float(sc.gnss.rate_hz)),
-                       ("HRN_IMU_GRADE", float(names["grades"].index(sc.imu.grade))),
-                       ("HRN_FILTER", float(names["models"].index(sc.filter.model)))]
+        self.params = list(spec.params)
         self.last = None
         self.answers = {"param_list": 0, "param_read": 0, "commands": 0}
+        self.closed = False
 
-    # ------------------------------------------------------------ per chunk
-    def chunk(self, t, k0, k1, nav, sig, imu, truth, fixes):
-        """Send everything due at epochs k0+1..k1 (rows 0.. of the chunk arrays ``nav``/``truth``:
-        lat, lon, h, v, Euler, rad; ``sig``: 9 sigmas, SI or NaN; ``imu``: measured rates and
-        specific forces); ``fixes``: {epoch: (valid, lat, lon, h, vn, ve, vd, sats, hdop, vdop,
-        sig_h, sig_v)}."""
+    # ------------------------------------------------------------ per report
+    def write(self, rep):
+        """Send everything due at the report's epochs (nav/truth: Nav9 rows, rad; sig: 9
+        sigmas, SI or NaN; imu: measured rates and specific forces)."""
+        if rep.k0 < 0:
+            return                          # epoch 0: nothing is due yet
+        nav, sig, imu, truth = rep.nav, rep.sig, rep.imu, rep.truth
+        te = rep.t
+        dt = self.dt
         if self.origin is None:
-            self.origin = nav[0].tolist()
-        dt = t[1] - t[0]
-        te = t[k0 + 1:k1 + 1]
+            ok = np.flatnonzero(np.isfinite(nav).all(axis=1))
+            if ok.size:
+                self.origin = nav[ok[0]].tolist()
         periodic = [(n, r) for n, r in self.rates.items() if r > 0 and n not in ("GPS_RAW_INT", "HIL_GPS")]
         due = np.zeros((len(periodic), te.size), bool)
         for i, (_, r) in enumerate(periodic):
             due[i] = np.floor(te * r + 1e-6) > np.floor((te - dt) * r + 1e-6)
         gps = [n for n in ("GPS_RAW_INT", "HIL_GPS") if self.rates.get(n, 0) > 0]
-        for j in np.flatnonzero(due.any(axis=0) | np.isin(np.arange(k0 + 1, k1 + 1), list(fixes))):
-            e = k0 + 1 + j
+        est_ok = np.isfinite(nav).all(axis=1)
+        tru_ok = np.isfinite(truth).all(axis=1)
+        for j in np.flatnonzero(due.any(axis=0) | (rep.fix_at >= 0)):
             tj = float(te[j])
             self.sink.set_time(int(round(tj * 1e6)))
-            x, sg, w, tr = nav[j].tolist(), sig[j].tolist(), imu[j].tolist(), truth[j].tolist()
-            names = [periodic[i][0] for i in np.flatnonzero(due[:, j])] + (gps if e in fixes else [])
-            fix = fixes.get(e)
+            fix = self._fix(rep.fixes[rep.fix_at[j]]) if rep.fix_at[j] >= 0 else None
+            names = [periodic[i][0] for i in np.flatnonzero(due[:, j])] + (gps if fix is not None else [])
+            w = imu[j].tolist()
+            x = nav[j].tolist() if est_ok[j] else None
+            tr = truth[j].tolist() if tru_ok[j] else None
+            sg = sig[j].tolist()
+            # the sensors' surroundings (static pressure, the field's direction): truth, else the estimate
+            env = tr if tr is not None else x
             for n in names:
                 self.pacer.wait(tj)
-                self._send(self.est, n, tj, x, sg, w, fix, tr)
-                if self.tru is not None and n not in ("HIL_SENSOR", "HIL_GPS", "DEBUG_VECT", "ESTIMATOR_STATUS"):
+                if x is not None:
+                    self._send(self.est, n, tj, x, sg, w, fix, env)
+                if self.tru is not None and tr is not None and n not in ("HIL_SENSOR", "HIL_GPS", "DEBUG_VECT",
+                                                                        "ESTIMATOR_STATUS"):
                     self._send(self.tru, n, tj, tr, None, w, fix, tr)
-            self.last = (tj, x, sg, w, tr)
+            if x is not None:
+                self.last = (tj, x, sg, w, env)
         self.poll()
 
+    @staticmethod
+    def _fix(row):
+        """The MAVLink view of a fix: (valid, lat, lon, h, vn, ve, vd, sats, hdop, vdop, sig_h, sig_v)."""
+        if row[Fix.VALID] < 0.5:
+            return (0.0,) + (0.0,) * 11
+        return (1.0, *row[Fix.LAT:Fix.VD + 1].tolist(), row[Fix.SATS], row[Fix.HDOP], row[Fix.VDOP],
+                float(np.sqrt(row[Fix.R_PN] + row[Fix.R_PE])), float(np.sqrt(row[Fix.R_PD])))
+
     def _send(self, m, name, t, x, sig, w, fix, truth):
+        """One message from the state x (Nav9 list), sigmas, measured IMU w, the fix, and
+        ``truth`` (Nav9 list) for what a sensor senses of its surroundings."""
         ms, us = int(t * 1000), int(round(t * 1e6))
         lat, lon, h, vn, ve, vd, roll, pitch, yaw = x
         if name == "ATTITUDE":
@@ -240,10 +267,11 @@ class MavlinkStream:
         if valid < 0.5:
             return (0, 0, 0, 0, 65535, 65535, 65535, 65535, 0, 0, 0, 0, 0, 0, 0)
         cog = int(round((math.degrees(math.atan2(ve, vn)) % 360) * 100)) % 36000
+        dop = lambda d: int(min(d * 100, 65534)) if math.isfinite(d) else 65535       # noqa: E731 (65535: unknown)
         return (mav.GPS_FIX_TYPE_3D_FIX, int(round(lat * RAD_TO_DEG * 1e7)), int(round(lon * RAD_TO_DEG * 1e7)),
-                int(round(h * 1000)), int(min(hdop * 100, 65534)), int(min(vdop * 100, 65534)),
-                int(round(math.hypot(vn, ve) * 100)), cog, int(sats), int(round(h * 1000)), int(sh * 1000),
-                int(sv * 1000), 0, 0, 0)
+                int(round(h * 1000)), dop(hdop), dop(vdop),
+                int(round(math.hypot(vn, ve) * 100)), cog, int(sats) if math.isfinite(sats) else 255,
+                int(round(h * 1000)), int(sh * 1000), int(sv * 1000), 0, 0, 0)
 
     # ------------------------------------------------------------ what a ground station asks
     def poll(self):
@@ -304,8 +332,10 @@ class MavlinkStream:
                 res = mav.MAV_RESULT_ACCEPTED
         self.est.send("COMMAND_ACK", (msg.command, res, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
 
-    def close(self):
-        """Stop; returns the figures for summary.json."""
+    def _shut(self):
+        if self.closed:
+            return
+        self.closed = True
         if self.tlog is not None:
             self.tlog.close()
         if self.conn is not None:
@@ -313,10 +343,17 @@ class MavlinkStream:
                 self.conn.close()
             except OSError:
                 pass
+
+    def finish(self):
+        """Stop; returns the figures for summary.json."""
+        self._shut()
         p = self.pacer
-        return {"messages_sent": self.sink.count, "realtime_x": p.x,
-                "late_max_s": round(p.late_max, 4), "late_mean_s": round(p.late_sum / max(p.n, 1), 6),
-                "answers": self.answers}
+        return {"mavlink": {"messages_sent": self.sink.count, "realtime_x": p.x,
+                            "late_max_s": round(p.late_max, 4), "late_mean_s": round(p.late_sum / max(p.n, 1), 6),
+                            "answers": self.answers}}
+
+    def close(self, summary):
+        self._shut()
 
 
 def _radii(lat):

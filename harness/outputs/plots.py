@@ -13,8 +13,9 @@ from harness.units import RAD_TO_DEG  # noqa: E402
 
 
 def _shade(ax, outages):
-    for o in outages:
-        ax.axvspan(o.start_s, o.end_s, color="0.85", zorder=0, label=None)
+    """Grey spans over the GNSS outages, given as (start, end) pairs in seconds."""
+    for start, end in outages:
+        ax.axvspan(start, end, color="0.85", zorder=0, label=None)
 
 
 NAMES9 = ("north [m]", "east [m]", "down [m]", "v north [m/s]", "v east [m/s]", "v down [m/s]",

@@ -84,15 +84,15 @@ class Constellation:
         return pr, vr, rng
 
 
-def geometry(const, t_gps, r_rx_ecef, lat, lon, mask_deg):
-    """Satellites above the mask and their HDOP, VDOP for a receiver (ECEF position, geodetic
-    lat/lon in rad): what a receiver reports with its fix."""
+def geometry(const, t_gps, r_rx_ecef, lat, lon, mask):
+    """Satellites above the elevation mask (rad) and their HDOP, VDOP for a receiver (ECEF
+    position, geodetic lat/lon in rad): what a receiver reports with its fix."""
     pos, _ = const.state_ecef(t_gps)
     d = pos - r_rx_ecef
     u = d / np.linalg.norm(d, axis=1)[:, None]
     u_ned = u @ c_e_n(lat, lon).T
-    el = np.degrees(np.arcsin(-u_ned[:, 2]))
-    vis = u_ned[el >= mask_deg]
+    el = np.arcsin(-u_ned[:, 2])
+    vis = u_ned[el >= mask]
     if vis.shape[0] < 4:
         return int(vis.shape[0]), 99.99, 99.99
     G = np.linalg.inv(np.column_stack([-vis, np.ones(vis.shape[0])]).T @ np.column_stack([-vis, np.ones(vis.shape[0])]))

@@ -1,10 +1,11 @@
 """GNSS receivers: a position/velocity solution model, and raw pseudoranges with a least-squares
-solution. Both take the truth at the antenna at the time of measurement (the stepper applies the
-lever arm and the latency) and return one fix:
+solution. Both take the truth at the antenna at the time of measurement (the feed applies the
+lever arm and the latency) and return one fix, a ``layout.Fix`` row:
 
-    (valid, lat, lon, h, vN, vE, vD, R_pN, R_pE, R_pD, R_vN, R_vE, R_vD)   rad, m, m/s, m^2, (m/s)^2
+    t, valid, lat, lon, h, vN, vE, vD, R_pN, R_pE, R_pD, R_vN, R_vE, R_vD, sats, HDOP, VDOP
 
-where R is the variance the receiver reports for each axis (what a filter would be told).
+(rad, m, m/s, m^2, (m/s)^2), where R is the variance the receiver reports for each axis (what a
+filter is told), and the satellite geometry is filled when ``GnssSpec.geometry`` asks for it.
 """
 from __future__ import annotations
 
@@ -12,52 +13,82 @@ import numpy as np
 import pymap3d
 
 from harness.ins import earth
+from harness.layout import FIX_POS, FIX_R, FIX_R_POS, FIX_R_VEL, FIX_VEL, Fix, Nav9, Raw
 from harness.sensors.constellation import Constellation, geometry
-
-FIX_N = 13
-
-
-def in_outage(cfg, t):
-    return any(o.start_s <= t <= o.end_s for o in cfg.outages)
+from harness.specs import GnssSpec
 
 
-def _offset_geodetic(truth9, d_ned):
-    r_n, r_e = earth.radii_vec(truth9[0])
-    return (truth9[0] + d_ned[0] / (r_n + truth9[2]),
-            truth9[1] + d_ned[1] / ((r_e + truth9[2]) * np.cos(truth9[0])),
-            truth9[2] - d_ned[2])
+# the PV receiver's error vector: position N, E, D then velocity; its draws: white then Gauss-Markov
+PV_POS, PV_VEL = slice(0, 3), slice(3, 6)
+PV_WHITE, PV_GM = slice(0, 6), slice(6, 12)
+# the least-squares state: ECEF position then the clock bias as a range
+LS_POS, LS_CLOCK = slice(0, 3), 3
 
 
-class GnssPv:
-    """A receiver's PV solution: truth plus white and first-order Gauss-Markov errors per N, E, D."""
+def in_outage(outages, t):
+    return any(start <= t <= end for start, end in outages)
 
-    def __init__(self, cfg, rng):
-        self.cfg = cfg
+
+def offset_geodetic(lat, lon, h, d_ned):
+    """(lat, lon, h) moved by d_ned (north, east, down metres)."""
+    r_n, r_e = earth.radii_vec(lat)
+    return lat + d_ned[0] / (r_n + h), lon + d_ned[1] / ((r_e + h) * np.cos(lat)), h - d_ned[2]
+
+
+def invalid_fix(t):
+    row = np.full(Fix.N, np.nan)
+    row[Fix.T], row[Fix.VALID] = t, 0.0
+    return row
+
+
+class _Receiver:
+    def __init__(self, spec: GnssSpec, rng):
+        self.spec = spec
         self.rng = rng
-        self.dt = 1.0 / cfg.rate_hz
-        self.sig_w = np.concatenate([cfg.pos_sigma_m, cfg.vel_sigma_mps]).astype(float)
-        self.sig_gm = np.concatenate([cfg.pos_gm_sigma_m, cfg.vel_gm_sigma_mps]).astype(float)
-        tau = np.repeat([cfg.pos_gm_tau_s, cfg.vel_gm_tau_s], 3)
-        self.phi = np.exp(-self.dt / tau)
-        self.gm = rng.standard_normal(6) * self.sig_gm          # stationary start
-        self.R = np.maximum(self.sig_w ** 2 + self.sig_gm ** 2, 1e-6)
-        self.summary = {"mode": "pv"}
+        self.dt = 1.0 / spec.rate_hz
+        self.const = Constellation() if (spec.geometry or spec.mode == "pseudorange") else None
 
-    def measure(self, t, truth9):
-        z = self.rng.standard_normal(12)
-        self.gm = self.phi * self.gm + self.sig_gm * np.sqrt(1.0 - self.phi ** 2) * z[6:]
-        e = self.sig_w * z[:6] + self.gm
-        valid = not in_outage(self.cfg, t)
-        return np.array([1.0 if valid else 0.0, *_offset_geodetic(truth9, e[:3]), *(truth9[3:6] + e[3:6]), *self.R])
+    def _geometry(self, row, t, truth9):
+        if self.spec.geometry and row[Fix.VALID] > 0.5:
+            r = np.array(pymap3d.geodetic2ecef(truth9[Nav9.LAT], truth9[Nav9.LON], truth9[Nav9.H], deg=False))
+            row[Fix.SATS], row[Fix.HDOP], row[Fix.VDOP] = geometry(
+                self.const, self.spec.pseudorange.gps_time + t, r, truth9[Nav9.LAT], truth9[Nav9.LON],
+                self.spec.pseudorange.elevation_mask)
+        return row
 
     def raw_rows(self):
         return None
 
-    def finish_summary(self):
-        return self.summary
+    def summary(self):
+        return {"mode": self.spec.mode}
 
 
-class GnssPseudorange:
+class GnssPv(_Receiver):
+    """A receiver's PV solution: truth plus white and first-order Gauss-Markov errors per N, E, D."""
+
+    def __init__(self, spec, rng):
+        super().__init__(spec, rng)
+        self.sig_w = np.concatenate([spec.pos_sigma, spec.vel_sigma]).astype(float)
+        self.sig_gm = np.concatenate([spec.pos_gm_sigma, spec.vel_gm_sigma]).astype(float)
+        tau = np.repeat([spec.pos_gm_tau, spec.vel_gm_tau], 3)
+        self.phi = np.exp(-self.dt / tau)
+        self.gm = rng.standard_normal(6) * self.sig_gm          # stationary start
+        self.R = np.maximum(self.sig_w ** 2 + self.sig_gm ** 2, 1e-6)
+
+    def measure(self, t, truth9):
+        z = self.rng.standard_normal(12)
+        self.gm = self.phi * self.gm + self.sig_gm * np.sqrt(1.0 - self.phi ** 2) * z[PV_GM]
+        e = self.sig_w * z[PV_WHITE] + self.gm
+        row = np.full(Fix.N, np.nan)
+        row[Fix.T] = t
+        row[Fix.VALID] = 0.0 if in_outage(self.spec.outages, t) else 1.0
+        row[FIX_POS] = offset_geodetic(truth9[Nav9.LAT], truth9[Nav9.LON], truth9[Nav9.H], e[PV_POS])
+        row[FIX_VEL] = truth9[Nav9.VN:Nav9.VD + 1] + e[PV_VEL]
+        row[FIX_R] = self.R
+        return self._geometry(row, t, truth9)
+
+
+class GnssPseudorange(_Receiver):
     """Pseudorange and pseudorange-rate per visible satellite, then an iterative least-squares
     position, velocity, clock bias and drift solution; its error follows the geometry (DOP).
 
@@ -66,60 +97,64 @@ class GnssPseudorange:
     ionosphere or troposphere errors: the receiver sees only its own clock and noise.
     """
 
-    def __init__(self, cfg, rng):
-        self.cfg = cfg
-        self.p = cfg.pseudorange
-        self.rng = rng
-        self.dt = 1.0 / cfg.rate_hz
-        self.const = Constellation()
-        self.clock = np.array([self.p.clock_bias_m, self.p.clock_drift_mps], float)
+    def __init__(self, spec, rng):
+        super().__init__(spec, rng)
+        self.p = spec.pseudorange
+        self.clock = np.array([self.p.clock_bias, self.p.clock_drift], float)
         self.x_est = np.zeros(4)           # last solution: ECEF position and clock bias
         self.rows = []
-        self.n_sats, self.pdop = [], []
+        self.n_fixes, self.sum_sats, self.sum_pdop = 0, 0.0, 0.0
         self.started = False
-        self.summary = {"mode": "pseudorange"}
 
     def _advance_clock(self):
         if self.started:
             z = self.rng.standard_normal(2)
-            self.clock[0] += self.clock[1] * self.dt + self.p.clock_bias_noise_m_rths * np.sqrt(self.dt) * z[0]
-            self.clock[1] += self.p.clock_drift_noise_mps_rths * np.sqrt(self.dt) * z[1]
+            self.clock[0] += self.clock[1] * self.dt + self.p.clock_bias_noise * np.sqrt(self.dt) * z[0]
+            self.clock[1] += self.p.clock_drift_noise * np.sqrt(self.dt) * z[1]
         self.started = True
 
     def measure(self, t, truth9):
         self._advance_clock()
-        lat, lon, h = truth9[0:3]
+        lat, lon, h = truth9[Nav9.LAT], truth9[Nav9.LON], truth9[Nav9.H]
         r = np.array(pymap3d.geodetic2ecef(lat, lon, h, deg=False))
         Cen = earth.c_e_n(lat, lon)
-        v = Cen.T @ truth9[3:6]
-        t_gps = self.p.gps_time_s + t
+        v = Cen.T @ truth9[Nav9.VN:Nav9.VD + 1]
+        t_gps = self.p.gps_time + t
         ps, vs, rng_geo = self.const.at_reception(t_gps, r)
-        az, el, _ = pymap3d.ecef2aer(ps[:, 0], ps[:, 1], ps[:, 2], lat, lon, h, deg=True)
-        vis = el >= self.p.elevation_mask_deg
-        nan_fix = np.array([0.0] + [np.nan] * (FIX_N - 1))
-        if in_outage(self.cfg, t):
-            return nan_fix
+        az, el, _ = pymap3d.ecef2aer(ps[:, 0], ps[:, 1], ps[:, 2], lat, lon, h, deg=False)
+        vis = el >= self.p.elevation_mask
+        if in_outage(self.spec.outages, t):
+            return invalid_fix(t)
         ps, vs, rng_geo, az, el = ps[vis], vs[vis], rng_geo[vis], az[vis], el[vis]
         u = (ps - r) / rng_geo[:, None]
         k = ps.shape[0]
         z = self.rng.standard_normal((2, k))
-        pr = rng_geo + self.clock[0] + self.p.sigma_m * z[0]
-        prr = np.einsum("ij,ij->i", vs - v, u) + self.clock[1] + self.p.rate_sigma_mps * z[1]
-        self.rows.append(np.column_stack([np.full(k, t), self.const.prn[vis], pr, prr, el, az, rng_geo,
-                                          np.full(k, self.clock[0])]))
+        pr = rng_geo + self.clock[0] + self.p.sigma * z[0]
+        prr = np.einsum("ij,ij->i", vs - v, u) + self.clock[1] + self.p.rate_sigma * z[1]
+        raw = np.empty((k, Raw.N))
+        raw[:, Raw.T], raw[:, Raw.PRN] = t, self.const.prn[vis]
+        raw[:, Raw.PSEUDORANGE], raw[:, Raw.PSEUDORANGE_RATE] = pr, prr
+        raw[:, Raw.ELEVATION], raw[:, Raw.AZIMUTH] = el, az
+        raw[:, Raw.RANGE], raw[:, Raw.CLOCK_BIAS] = rng_geo, self.clock[0]
+        self.rows.append(raw)
         if k < 4:
-            return nan_fix
+            return invalid_fix(t)
         sol = self.solve(t_gps, pr, prr, vis)
         if sol is None:
-            return nan_fix
+            return invalid_fix(t)
         r_est, b_est, v_est, Pp, Pv, pdop = sol
-        self.n_sats.append(k)
-        self.pdop.append(pdop)
+        self.n_fixes += 1
+        self.sum_sats += k
+        self.sum_pdop += pdop
         la, lo, hh = pymap3d.ecef2geodetic(*r_est, deg=False)
         Cn = earth.c_e_n(la, lo)
-        Rp = np.diag(Cn @ Pp @ Cn.T)
-        Rv = np.diag(Cn @ Pv @ Cn.T)
-        return np.array([1.0, la, lo, hh, *(Cn @ v_est), *Rp, *Rv])
+        row = np.full(Fix.N, np.nan)
+        row[Fix.T], row[Fix.VALID] = t, 1.0
+        row[FIX_POS] = la, lo, hh
+        row[FIX_VEL] = Cn @ v_est
+        row[FIX_R_POS] = np.diag(Cn @ Pp @ Cn.T)
+        row[FIX_R_VEL] = np.diag(Cn @ Pv @ Cn.T)
+        return self._geometry(row, t, truth9)
 
     def solve(self, t_gps, pr, prr, vis):
         """Gauss-Newton on position and clock bias, then linear least squares on velocity and
@@ -127,48 +162,61 @@ class GnssPseudorange:
         x = self.x_est.copy()
         sel = np.flatnonzero(vis)
         for _ in range(12):
-            ps, vs, rng = self.const.at_reception(t_gps, x[:3])
+            ps, vs, rng = self.const.at_reception(t_gps, x[LS_POS])
             ps, vs, rng = ps[sel], vs[sel], rng[sel]
-            u = (ps - x[:3]) / rng[:, None]
+            u = (ps - x[LS_POS]) / rng[:, None]
             H = np.column_stack([-u, np.ones(len(sel))])
-            dz = pr - (rng + x[3])
+            dz = pr - (rng + x[LS_CLOCK])
             dx, *_ = np.linalg.lstsq(H, dz, rcond=None)
             x += dx
             if np.linalg.norm(dx) < 1e-4:
                 break
         else:
             return None
-        ps, vs, rng = self.const.at_reception(t_gps, x[:3])
+        ps, vs, rng = self.const.at_reception(t_gps, x[LS_POS])
         ps, vs, rng = ps[sel], vs[sel], rng[sel]
-        u = (ps - x[:3]) / rng[:, None]
+        u = (ps - x[LS_POS]) / rng[:, None]
         H = np.column_stack([-u, np.ones(len(sel))])
         G = np.linalg.inv(H.T @ H)
         y = prr - np.einsum("ij,ij->i", vs, u)
         xv = G @ H.T @ y
         self.x_est = x
-        s2p = max(self.p.sigma_m, 1e-3) ** 2
-        s2v = max(self.p.rate_sigma_mps, 1e-4) ** 2
-        return x[:3], x[3], xv[:3], s2p * G[:3, :3], s2v * G[:3, :3], float(np.sqrt(np.trace(G[:3, :3])))
+        s2p = max(self.p.sigma, 1e-3) ** 2
+        s2v = max(self.p.rate_sigma, 1e-4) ** 2
+        Gp = G[LS_POS, LS_POS]
+        return x[LS_POS], x[LS_CLOCK], xv[LS_POS], s2p * Gp, s2v * Gp, float(np.sqrt(np.trace(Gp)))
 
     def raw_rows(self):
-        """gnss_raw.csv rows: t_s, prn, pseudorange_m, pseudorange_rate_mps, elevation_deg,
-        azimuth_deg, then the truth behind them: range_m (geometric), clock_bias_m."""
-        return np.vstack(self.rows) if self.rows else np.empty((0, 8))
+        """The gnss_raw.csv rows measured since the last call (layout.Raw), then forgotten."""
+        out = np.vstack(self.rows) if self.rows else np.empty((0, Raw.N))
+        self.rows = []
+        return out
 
-    def finish_summary(self):
-        if self.n_sats:
-            self.summary.update(mean_sats=float(np.mean(self.n_sats)), mean_pdop=float(np.mean(self.pdop)))
-        return self.summary
-
-
-def fix_geometry(cfg, receiver, t, truth9):
-    """(satellites, HDOP, VDOP) at a fix, from the nominal constellation (for MAVLink's GPS_RAW_INT)."""
-    const = getattr(receiver, "const", None)
-    if const is None:
-        const = receiver.const = Constellation()
-    r = np.array(pymap3d.geodetic2ecef(truth9[0], truth9[1], truth9[2], deg=False))
-    return geometry(const, cfg.pseudorange.gps_time_s + t, r, truth9[0], truth9[1], cfg.pseudorange.elevation_mask_deg)
+    def summary(self):
+        s = {"mode": "pseudorange"}
+        if self.n_fixes:
+            s.update(mean_sats=self.sum_sats / self.n_fixes, mean_pdop=self.sum_pdop / self.n_fixes)
+        return s
 
 
-def make_receiver(cfg, rng):
-    return GnssPseudorange(cfg, rng) if cfg.mode == "pseudorange" else GnssPv(cfg, rng)
+def make_receiver(spec, rng):
+    return GnssPseudorange(spec, rng) if spec.mode == "pseudorange" else GnssPv(spec, rng)
+
+
+class Outliers:
+    """Fault injection: the first fix at or after each multiple of ``every`` seconds jumps
+    ``size`` metres north, when it is valid (a multiple that falls on an invalid fix passes)."""
+
+    def __init__(self, every, size):
+        self.every, self.size = every, size
+        self.next = every
+
+    def apply(self, row):
+        if self.every <= 0 or row[Fix.T] < self.next - 1e-9:
+            return row
+        if row[Fix.VALID] > 0.5:
+            r_n, _ = earth.radii_vec(row[Fix.LAT])
+            row[Fix.LAT] += self.size / (r_n + row[Fix.H])
+        while self.next <= row[Fix.T] + 1e-9:
+            self.next += self.every
+        return row

@@ -10,6 +10,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
+from harness.specs import ImuSpec
+from harness.units import ARCSEC_TO_RAD, DEG_TO_RAD, DPH_TO_RADPS, DPRTH_TO_RADPS_RTHZ, G0_MPS2, MPS_RTH_TO_MPS2_RTHZ, \
+    MRAD_TO_RAD, PPM, SQRT_S_PER_SQRT_H, UG_TO_MPS2
+
 DEFAULTS_NOTE = """\
 Chosen from the usual figures for each class (Groves, Principles of GNSS, Inertial and
 Multisensor Integrated Navigation Systems, 2nd ed., sec. 4.4 and table 4.1):
@@ -150,3 +156,62 @@ def table():
             "entry of a 3x3 term.", "defaults for terms the tables do not give:"]
     out += ["  " + ln for ln in DEFAULTS_NOTE.splitlines()]
     return "\n".join(out)
+
+
+# ---------------------------------------------------------------- to SI
+GYRO_TERMS = ("bias_dph", "bias_turnon_dph", "bias_instability_dph", "bias_corr_time_s", "rrw_dph_rth",
+              "noise_dph_rthz", "scale_factor_ppm", "scale_factor_asym_ppm", "misalignment_mrad",
+              "g_sensitivity_dph_per_g", "pulse_weight_arcsec")
+ACCEL_TERMS = ("bias_ug", "bias_turnon_ug", "bias_instability_ug", "bias_corr_time_s", "rrw_ug_rth",
+               "noise_ug_rthz", "scale_factor_ppm", "scale_factor_asym_ppm", "misalignment_mrad",
+               "size_effect_m", "aniso_ug_per_dps2", "pulse_weight_mps")
+
+
+def resolve(grade, gyro=None, accel=None):
+    """Every error term in datasheet units: the given value where not None, else the grade's."""
+    g = GRADES[grade]
+    gyro, accel = gyro or {}, accel or {}
+    gy = {k: gyro[k] if gyro.get(k) is not None else g.gyro[k] for k in GYRO_TERMS}
+    ac = {k: accel[k] if accel.get(k) is not None else g.accel[k] for k in ACCEL_TERMS}
+    return gy, ac
+
+
+def _v3(x):
+    return np.broadcast_to(np.asarray(x, float), (3,)).copy()
+
+
+def imu_spec(grade, gyro=None, accel=None, calibration_residual=0.0):
+    """An ImuSpec (SI) from a grade and overrides in datasheet units (the scenario's names;
+    ``arw_deg_rth`` and ``vrw_mps_rth`` are the alternative noise units)."""
+    gyro, accel = dict(gyro or {}), dict(accel or {})
+    if gyro.get("arw_deg_rth") is not None:        # 1 deg/sqrt(h) = 60 deg/h/sqrt(Hz)
+        gyro["noise_dph_rthz"] = np.asarray(gyro["arw_deg_rth"], float) * DPRTH_TO_RADPS_RTHZ / DPH_TO_RADPS
+    if accel.get("vrw_mps_rth") is not None:       # 1 m/s/sqrt(h) = 1/60 m/s^2/sqrt(Hz)
+        accel["noise_ug_rthz"] = np.asarray(accel["vrw_mps_rth"], float) * MPS_RTH_TO_MPS2_RTHZ / UG_TO_MPS2
+    gy, ac = resolve(grade, gyro, accel)
+    return ImuSpec(
+        grade=grade,
+        bias_g=_v3(gy["bias_dph"]) * DPH_TO_RADPS,
+        turnon_sigma_g=_v3(gy["bias_turnon_dph"]) * DPH_TO_RADPS,
+        gm_sigma_g=_v3(gy["bias_instability_dph"]) * DPH_TO_RADPS,
+        gm_tau_g=float(gy["bias_corr_time_s"]),
+        rrw_g=_v3(gy["rrw_dph_rth"]) * DPH_TO_RADPS / SQRT_S_PER_SQRT_H,
+        noise_g=_v3(gy["noise_dph_rthz"]) * DPH_TO_RADPS,
+        sf_g=_v3(gy["scale_factor_ppm"]) * PPM,
+        sf_asym_g=_v3(gy["scale_factor_asym_ppm"]) * PPM,
+        M_g=np.asarray(gy["misalignment_mrad"], float) * MRAD_TO_RAD,
+        G_g=np.asarray(gy["g_sensitivity_dph_per_g"], float) * DPH_TO_RADPS / G0_MPS2,
+        pulse_g=float(gy["pulse_weight_arcsec"]) * ARCSEC_TO_RAD,
+        bias_a=_v3(ac["bias_ug"]) * UG_TO_MPS2,
+        turnon_sigma_a=_v3(ac["bias_turnon_ug"]) * UG_TO_MPS2,
+        gm_sigma_a=_v3(ac["bias_instability_ug"]) * UG_TO_MPS2,
+        gm_tau_a=float(ac["bias_corr_time_s"]),
+        rrw_a=_v3(ac["rrw_ug_rth"]) * UG_TO_MPS2 / SQRT_S_PER_SQRT_H,
+        noise_a=_v3(ac["noise_ug_rthz"]) * UG_TO_MPS2,
+        sf_a=_v3(ac["scale_factor_ppm"]) * PPM,
+        sf_asym_a=_v3(ac["scale_factor_asym_ppm"]) * PPM,
+        M_a=np.asarray(ac["misalignment_mrad"], float) * MRAD_TO_RAD,
+        r_size=np.asarray(ac["size_effect_m"], float),
+        k_aniso=_v3(ac["aniso_ug_per_dps2"]) * UG_TO_MPS2 / DEG_TO_RAD ** 2,
+        pulse_a=float(ac["pulse_weight_mps"]),
+        calibration_residual=float(calibration_residual))

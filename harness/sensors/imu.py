@@ -13,14 +13,13 @@ Ideal increments over one IMU interval of N truth steps:
 from __future__ import annotations
 
 import math
+from enum import IntEnum
 
 import numpy as np
 from numba import njit
 
-from harness.sensors.grades import GRADES
-from harness.truth.record import T
-from harness.units import ARCSEC_TO_RAD, DEG_TO_RAD, DPH_TO_RADPS, DPRTH_TO_RADPS_RTHZ, G0_MPS2, \
-    MPS_RTH_TO_MPS2_RTHZ, PPM, UG_TO_MPS2
+from harness.layout import Imu6, TRUTH_F, TRUTH_W
+from harness.specs import ImuSpec
 
 
 class IdealImu:
@@ -37,7 +36,7 @@ class IdealImu:
 
         Parameters
         ----------
-        rows : (K*N + 1, T.N) truth rows from the start of the first interval to the end of the last.
+        rows : (K*N + 1, Truth.N) truth rows from the start of the first interval to the end of the last.
 
         Returns
         -------
@@ -50,9 +49,9 @@ class IdealImu:
         """
         n = self.n
         k = (rows.shape[0] - 1) // n
-        W = rows[:k * n + 1, T.W]
+        W = rows[:k * n + 1, TRUTH_W]
         a = W[:k * n].reshape(k, n, 3) * self.dt
-        f = rows[:k * n, T.F]
+        f = rows[:k * n, TRUTH_F]
         if np.any(self.r):
             wr = np.cross(W, self.r)
             f = f + (wr[1:] - wr[:-1]) / self.dt + np.cross(W[:-1], wr[:-1])
@@ -102,163 +101,85 @@ coefficient on the product of the two rates about the other axes, n: white noise
 (rate samples of standard deviation N / sqrt(dt)).
 """
 
-_TERMS_G = ("bias_dph", "bias_turnon_dph", "bias_instability_dph", "bias_corr_time_s", "rrw_dph_rth",
-            "noise_dph_rthz", "scale_factor_ppm", "scale_factor_asym_ppm", "misalignment_mrad",
-            "g_sensitivity_dph_per_g", "pulse_weight_arcsec")
-_TERMS_A = ("bias_ug", "bias_turnon_ug", "bias_instability_ug", "bias_corr_time_s", "rrw_ug_rth",
-            "noise_ug_rthz", "scale_factor_ppm", "scale_factor_asym_ppm", "misalignment_mrad",
-            "size_effect_m", "aniso_ug_per_dps2", "pulse_weight_mps")
+
+class State(IntEnum):
+    """The error process's state: Gauss-Markov and rate-random-walk biases, quantizer residuals."""
+    GM_G = 0
+    GM_A = 3
+    RRW_G = 6
+    RRW_A = 9
+    RESID = 12       # carried quantization residual per output, in Imu6 order (12 .. 17)
+    N = 18
 
 
-def resolve_terms(imu_cfg):
-    """Every error term in datasheet units: the scenario's value where given, else the grade's."""
-    g = GRADES[imu_cfg.grade]
-    gy = {k: getattr(imu_cfg.gyro, k) if getattr(imu_cfg.gyro, k) is not None else g.gyro[k] for k in _TERMS_G}
-    ac = {k: getattr(imu_cfg.accel, k) if getattr(imu_cfg.accel, k) is not None else g.accel[k] for k in _TERMS_A}
-    if imu_cfg.gyro.arw_deg_rth is not None:       # 1 deg/sqrt(h) = 60 deg/h/sqrt(Hz)
-        gy["noise_dph_rthz"] = np.asarray(imu_cfg.gyro.arw_deg_rth, float) * DPRTH_TO_RADPS_RTHZ / DPH_TO_RADPS
-    if imu_cfg.accel.vrw_mps_rth is not None:      # 1 m/s/sqrt(h) = 1/60 m/s^2/sqrt(Hz)
-        ac["noise_ug_rthz"] = np.asarray(imu_cfg.accel.vrw_mps_rth, float) * MPS_RTH_TO_MPS2_RTHZ / UG_TO_MPS2
-    return gy, ac
+class Draw(IntEnum):
+    """Standard-normal draws per interval, and the matching per-step standard deviations."""
+    NOISE_G = 0
+    NOISE_A = 3
+    GM_G = 6
+    GM_A = 9
+    RRW_G = 12
+    RRW_A = 15
+    N = 18
 
 
-def _v3(x):
-    return np.broadcast_to(np.asarray(x, float), (3,)).copy()
+IMU6_N = int(Imu6.N)            # numba allocates with plain ints
 
 
-class ImuErrors:
-    """The error model with every term resolved to SI; ``apply`` turns ideal into measured."""
+class ImuErrorModel:
+    """A sensor's true error process (simulation): ``apply`` turns ideal increments into the
+    measured ones. Random terms are drawn from ``rng``: the turn-on biases once, the
+    Gauss-Markov states from their stationary law, then per interval."""
 
-    def __init__(self, imu_cfg, rate_hz, rng):
-        gy, ac = resolve_terms(imu_cfg)
-        self.terms = {"gyro": gy, "accel": ac}
-        self.dt = dt = 1.0 / rate_hz
+    def __init__(self, spec: ImuSpec, dt, rng):
+        self.spec = spec
+        self.dt = dt
         self.rng = rng
-        # gyro, SI
-        self.bg = _v3(gy["bias_dph"]) * DPH_TO_RADPS
-        self.turnon_sigma_g = _v3(gy["bias_turnon_dph"]) * DPH_TO_RADPS
-        self.gm_sigma_g = _v3(gy["bias_instability_dph"]) * DPH_TO_RADPS
-        self.tau_g = float(gy["bias_corr_time_s"])
-        self.rrw_g = _v3(gy["rrw_dph_rth"]) * DPH_TO_RADPS / 60.0            # rad/s/sqrt(s)
-        self.ng = _v3(gy["noise_dph_rthz"]) * DPH_TO_RADPS                   # rad/s/sqrt(Hz)
-        self.sg = _v3(gy["scale_factor_ppm"]) * PPM
-        self.sg_asym = _v3(gy["scale_factor_asym_ppm"]) * PPM
-        self.Mg = np.asarray(gy["misalignment_mrad"], float) * 1e-3
-        self.Gg = np.asarray(gy["g_sensitivity_dph_per_g"], float) * DPH_TO_RADPS / G0_MPS2   # rad/s per m/s^2
-        self.wq_g = float(gy["pulse_weight_arcsec"]) * ARCSEC_TO_RAD
-        # accelerometers, SI
-        self.ba = _v3(ac["bias_ug"]) * UG_TO_MPS2
-        self.turnon_sigma_a = _v3(ac["bias_turnon_ug"]) * UG_TO_MPS2
-        self.gm_sigma_a = _v3(ac["bias_instability_ug"]) * UG_TO_MPS2
-        self.tau_a = float(ac["bias_corr_time_s"])
-        self.rrw_a = _v3(ac["rrw_ug_rth"]) * UG_TO_MPS2 / 60.0               # m/s^2/sqrt(s)
-        self.na = _v3(ac["noise_ug_rthz"]) * UG_TO_MPS2
-        self.sa = _v3(ac["scale_factor_ppm"]) * PPM
-        self.sa_asym = _v3(ac["scale_factor_asym_ppm"]) * PPM
-        self.Ma = np.asarray(ac["misalignment_mrad"], float) * 1e-3
-        self.r_size = np.asarray(ac["size_effect_m"], float)
-        self.k_aniso = _v3(ac["aniso_ug_per_dps2"]) * UG_TO_MPS2 / DEG_TO_RAD ** 2   # m/s^2 per (rad/s)^2
-        self.wq_a = float(ac["pulse_weight_mps"])
-        self.quantized = self.wq_g > 0 or self.wq_a > 0
         # per-run random draws: turn-on biases, the Gauss-Markov states from their stationary law
-        self.turnon_g = rng.standard_normal(3) * self.turnon_sigma_g
-        self.turnon_a = rng.standard_normal(3) * self.turnon_sigma_a
-        self.state = np.zeros(18)       # gm_g, gm_a, rrw_g, rrw_a, quantizer residual g, a
-        self.state[0:3] = rng.standard_normal(3) * self.gm_sigma_g
-        self.state[3:6] = rng.standard_normal(3) * self.gm_sigma_a
-        phig, phia = np.exp(-dt / self.tau_g), np.exp(-dt / self.tau_a)
-        # per-step standard deviations of the random inputs, in the order of the draws
-        self.sd = np.concatenate([self.ng / np.sqrt(dt), self.na / np.sqrt(dt),
-                                  self.gm_sigma_g * np.sqrt(1 - phig ** 2), self.gm_sigma_a * np.sqrt(1 - phia ** 2),
-                                  self.rrw_g * np.sqrt(dt), self.rrw_a * np.sqrt(dt)])
-        self.phi = np.array([phig, phia])
-        self.Ag = np.eye(3) + self.Mg
-        self.Aa = np.eye(3) + self.Ma
-        self.b_const = np.concatenate([self.bg + self.turnon_g, self.ba + self.turnon_a])
-        self.sf = np.concatenate([self.sg, self.sa])
-        self.sf_asym = np.concatenate([self.sg_asym, self.sa_asym])
-        self.ideal = not any(np.any(x) for x in (
-            self.bg, self.ba, self.turnon_sigma_g, self.turnon_sigma_a, self.gm_sigma_g, self.gm_sigma_a,
-            self.rrw_g, self.rrw_a, self.ng, self.na, self.sg, self.sa, self.sg_asym, self.sa_asym, self.Mg,
-            self.Ma, self.Gg, self.r_size, self.k_aniso)) and not self.quantized
+        self.turnon_g = turnon_g = rng.standard_normal(3) * spec.turnon_sigma_g
+        self.turnon_a = turnon_a = rng.standard_normal(3) * spec.turnon_sigma_a
+        self.state = np.zeros(State.N)
+        self.state[State.GM_G:State.GM_G + 3] = rng.standard_normal(3) * spec.gm_sigma_g
+        self.state[State.GM_A:State.GM_A + 3] = rng.standard_normal(3) * spec.gm_sigma_a
+        self.phi_g, self.phi_a = np.exp(-dt / spec.gm_tau_g), np.exp(-dt / spec.gm_tau_a)
+        self.sd = np.empty(Draw.N)      # per-step standard deviations, in Draw's order
+        self.sd[Draw.NOISE_G:Draw.NOISE_G + 3] = spec.noise_g / np.sqrt(dt)
+        self.sd[Draw.NOISE_A:Draw.NOISE_A + 3] = spec.noise_a / np.sqrt(dt)
+        self.sd[Draw.GM_G:Draw.GM_G + 3] = spec.gm_sigma_g * np.sqrt(1 - self.phi_g ** 2)
+        self.sd[Draw.GM_A:Draw.GM_A + 3] = spec.gm_sigma_a * np.sqrt(1 - self.phi_a ** 2)
+        self.sd[Draw.RRW_G:Draw.RRW_G + 3] = spec.rrw_g * np.sqrt(dt)
+        self.sd[Draw.RRW_A:Draw.RRW_A + 3] = spec.rrw_a * np.sqrt(dt)
+        self.A_g = np.eye(3) + spec.M_g
+        self.A_a = np.eye(3) + spec.M_a
+        self.b_const = np.concatenate([spec.bias_g + turnon_g, spec.bias_a + turnon_a])   # Imu6 order
+        self.sf = np.concatenate([spec.sf_g, spec.sf_a])
+        self.sf_asym = np.concatenate([spec.sf_asym_g, spec.sf_asym_a])
+        self.ideal = spec.ideal
+        self.quantized = spec.quantized
         self.random = bool(np.any(self.sd))
-        self.set_calibration(float(imu_cfg.calibration_residual_fraction))
-
-    def set_calibration(self, residual_fraction):
-        """Calibration coefficients: the true deterministic terms, each short by the fraction."""
-        self.cal_fraction = residual_fraction
-        keep = 1.0 - residual_fraction
-        self.cal_b = keep * np.concatenate([self.bg, self.ba])
-        self.cal_sf = keep * self.sf
-        self.cal_sf_asym = keep * self.sf_asym
-        self.cal_Ainv = np.stack([np.linalg.inv(np.eye(3) + keep * self.Mg), np.linalg.inv(np.eye(3) + keep * self.Ma)])
 
     def apply(self, dtheta, dv, dw):
         """Measured increments (new arrays) and pulse counts (or None) from ideal increments."""
         if self.ideal:
             return dtheta, dv, None
         k = dtheta.shape[0]
-        z = self.rng.standard_normal((k, 18)) if self.random else np.zeros((k, 18))
-        out = np.empty((k, 6))
-        pulses = np.zeros((k, 6), np.int64)
-        _apply_kernel(dtheta, dv, dw, self.dt, z, self.sd, self.phi, self.state, self.Ag, self.Aa, self.b_const,
-                      self.Gg, self.sf, self.sf_asym, self.r_size, self.k_aniso, self.wq_g, self.wq_a, out, pulses)
-        return out[:, 0:3], out[:, 3:6], (pulses if self.quantized else None)
-
-    def compensate(self, mode, dtheta, dv):
-        """Remove the deterministic errors before the INS (ins.compensation), with the calibration
-        coefficients: ``bias`` subtracts the biases as the output shows them, (1 + s) b; ``full``
-        inverts the scale factors (with asymmetry) and the misalignments as well."""
-        if mode == "none" or self.ideal:
-            return dtheta, dv
-        dt = self.dt
-        y = np.concatenate([dtheta, dv], axis=1) / dt
-        if mode == "bias":
-            y = y - (1.0 + self.cal_sf) * self.cal_b
-        else:
-            u = y / (1.0 + self.cal_sf + self.cal_sf_asym * np.sign(y)) - self.cal_b
-            y = np.concatenate([u[:, 0:3] @ self.cal_Ainv[0].T, u[:, 3:6] @ self.cal_Ainv[1].T], axis=1)
-        return y[:, 0:3] * dt, y[:, 3:6] * dt
-
-    def residual_sigmas(self, mode):
-        """What is left for a filter to estimate after ``compensate``: 1-sigma bias (gyro, accel,
-        SI) and scale factor (gyro, accel) per axis."""
-        frac = 1.0 if mode == "none" else self.cal_fraction
-        sbg = np.sqrt((frac * self.bg) ** 2 + self.turnon_sigma_g ** 2 + self.gm_sigma_g ** 2)
-        sba = np.sqrt((frac * self.ba) ** 2 + self.turnon_sigma_a ** 2 + self.gm_sigma_a ** 2)
-        fsf = 1.0 if mode != "full" else frac
-        ssg = fsf * (np.abs(self.sg) + np.abs(self.sg_asym))
-        ssa = fsf * (np.abs(self.sa) + np.abs(self.sa_asym))
-        return sbg, sba, ssg, ssa
-
-    def unmodelled(self, mode, sf_states):
-        """Squared 1-sigma coefficients of the deterministic errors a filter has no state for:
-        (3, 3, 3) = gyro per rate^2, gyro per specific force^2 (g-sensitivity), accel per
-        specific force^2; scale factors left out when the filter estimates them."""
-        frac = 1.0 if mode == "none" else self.cal_fraction
-        fsf = 0.0 if sf_states else (1.0 if mode != "full" else frac)
-        fm = 1.0 if mode != "full" else frac
-        out = np.zeros((3, 3, 3))
-        out[0] = (fm * self.Mg) ** 2 + np.diag((fsf * (np.abs(self.sg) + np.abs(self.sg_asym))) ** 2)
-        out[1] = self.Gg ** 2
-        out[2] = (fm * self.Ma) ** 2 + np.diag((fsf * (np.abs(self.sa) + np.abs(self.sa_asym))) ** 2)
-        return out
-
-    def white_psd(self):
-        """White rate and specific-force noise PSD (SI^2/Hz), quantization noise included
-        (a uniform error of W/sqrt(12) per increment)."""
-        qg = self.ng ** 2 + (self.wq_g ** 2 / 12.0) / self.dt
-        qa = self.na ** 2 + (self.wq_a ** 2 / 12.0) / self.dt
-        return qg, qa
+        z = self.rng.standard_normal((k, Draw.N)) if self.random else np.zeros((k, Draw.N))
+        out = np.empty((k, Imu6.N))
+        pulses = np.zeros((k, Imu6.N), np.int64)
+        s = self.spec
+        _apply_kernel(dtheta, dv, dw, self.dt, z, self.sd, self.phi_g, self.phi_a, self.state, self.A_g, self.A_a,
+                      self.b_const, s.G_g, self.sf, self.sf_asym, s.r_size, s.k_aniso, s.pulse_g, s.pulse_a,
+                      out, pulses)
+        return out[:, Imu6.WX:Imu6.WZ + 1], out[:, Imu6.FX:Imu6.FZ + 1], (pulses if self.quantized else None)
 
 
 @njit(cache=True)
-def _apply_kernel(dth, dv, dw, dt, z, sd, phi, st, Ag, Aa, b, Gg, sf, sfa, r_size, k_aniso, wq_g, wq_a,
+def _apply_kernel(dth, dv, dw, dt, z, sd, phi_g, phi_a, st, Ag, Aa, b, Gg, sf, sfa, r_size, k_aniso, wq_g, wq_a,
                   out, pulses):
     w = np.empty(3)
     f = np.empty(3)
     wd = np.empty(3)
-    u = np.empty(6)
+    u = np.empty(IMU6_N)
     for k in range(dth.shape[0]):
         for i in range(3):
             w[i] = dth[k, i] / dt
@@ -266,16 +187,16 @@ def _apply_kernel(dth, dv, dw, dt, z, sd, phi, st, Ag, Aa, b, Gg, sf, sfa, r_siz
             wd[i] = dw[k, i] / dt
         # random bias states: Gauss-Markov, then rate random walk
         for i in range(3):
-            st[i] = phi[0] * st[i] + sd[6 + i] * z[k, 6 + i]
-            st[3 + i] = phi[1] * st[3 + i] + sd[9 + i] * z[k, 9 + i]
-            st[6 + i] += sd[12 + i] * z[k, 12 + i]
-            st[9 + i] += sd[15 + i] * z[k, 15 + i]
+            st[State.GM_G + i] = phi_g * st[State.GM_G + i] + sd[Draw.GM_G + i] * z[k, Draw.GM_G + i]
+            st[State.GM_A + i] = phi_a * st[State.GM_A + i] + sd[Draw.GM_A + i] * z[k, Draw.GM_A + i]
+            st[State.RRW_G + i] += sd[Draw.RRW_G + i] * z[k, Draw.RRW_G + i]
+            st[State.RRW_A + i] += sd[Draw.RRW_A + i] * z[k, Draw.RRW_A + i]
         for i in range(3):
             # gyro: alignment, bias, g-sensitivity, white noise
-            s = b[i] + st[i] + st[6 + i] + sd[i] * z[k, i]
+            s = b[Imu6.WX + i] + st[State.GM_G + i] + st[State.RRW_G + i] + sd[Draw.NOISE_G + i] * z[k, Draw.NOISE_G + i]
             for j in range(3):
                 s += Ag[i, j] * w[j] + Gg[i, j] * f[j]
-            u[i] = s
+            u[Imu6.WX + i] = s
             # accelerometer i at r_i: f + wdot x r + w x (w x r), then its own sensing axis
             rx, ry, rz = r_size[i, 0], r_size[i, 1], r_size[i, 2]
             wrx = w[1] * rz - w[2] * ry
@@ -285,17 +206,17 @@ def _apply_kernel(dth, dv, dw, dt, z, sd, phi, st, Ag, Aa, b, Gg, sf, sfa, r_siz
             fy = f[1] + wd[2] * rx - wd[0] * rz + w[2] * wrx - w[0] * wrz
             fz = f[2] + wd[0] * ry - wd[1] * rx + w[0] * wry - w[1] * wrx
             a = Aa[i, 0] * fx + Aa[i, 1] * fy + Aa[i, 2] * fz
-            a += b[3 + i] + st[3 + i] + st[9 + i] + sd[3 + i] * z[k, 3 + i]
+            a += b[Imu6.FX + i] + st[State.GM_A + i] + st[State.RRW_A + i] + sd[Draw.NOISE_A + i] * z[k, Draw.NOISE_A + i]
             a += k_aniso[i] * w[(i + 1) % 3] * w[(i + 2) % 3]
-            u[3 + i] = a
-        for i in range(6):
+            u[Imu6.FX + i] = a
+        for i in range(IMU6_N):
             sgn = 1.0 if u[i] > 0 else (-1.0 if u[i] < 0 else 0.0)
             y = (1.0 + sf[i] + sfa[i] * sgn) * u[i] * dt
-            wq = wq_g if i < 3 else wq_a
+            wq = wq_g if i < Imu6.FX else wq_a
             if wq > 0:
-                acc = st[12 + i] + y
+                acc = st[State.RESID + i] + y
                 p = math.floor(acc / wq + 0.5)
-                st[12 + i] = acc - p * wq
+                st[State.RESID + i] = acc - p * wq
                 pulses[k, i] = np.int64(p)
                 y = p * wq
             out[k, i] = y

@@ -16,7 +16,8 @@ def _wrap(a):
 
 
 class Guidance:
-    """Walks the manoeuvre list; ``update`` returns (bank_cmd rad, climb_cmd m/s, done flag)."""
+    """Walks the manoeuvre list (specs.Manoeuvre, SI); ``update`` returns (bank_cmd rad,
+    climb_cmd m/s, done flag)."""
 
     def __init__(self, manoeuvres, gains, heading0, alt0):
         self.plan = list(manoeuvres)
@@ -34,12 +35,12 @@ class Guidance:
         self.phase = 0
         if self.i < len(self.plan):
             m = self.plan[self.i]
-            if m.type in ("hold", "climb", "descend"):
-                self.heading_hold = heading if m.type == "hold" else self.heading_hold
-            if m.type == "hold":
+            if m.kind in ("hold", "climb", "descend"):
+                self.heading_hold = heading if m.kind == "hold" else self.heading_hold
+            if m.kind == "hold":
                 self.alt_hold = alt
-            if m.type == "turn":
-                target = m.heading_deg * DEG_TO_RAD
+            if m.kind == "turn":
+                target = m.heading
                 err = _wrap(target - heading)
                 if m.direction == "left" and err > 0:
                     err -= 2 * math.pi
@@ -63,47 +64,47 @@ class Guidance:
                 return self._hold_heading(heading), self._hold_alt(alt), True
             m = self.plan[self.i]
             el = t - self.t_start
-            if m.type == "hold":
-                if el >= m.duration_s:
+            if m.kind == "hold":
+                if el >= m.duration:
                     self._next(t, heading, alt)
                     continue
                 return self._hold_heading(heading), self._hold_alt(alt), False
-            if m.type == "turn":
+            if m.kind == "turn":
                 self.turn_left -= self.turn_sign * _wrap(heading - self.last_heading)
                 self.last_heading = heading
                 if self.turn_left <= 2.0 * DEG_TO_RAD:
-                    self.heading_hold = m.heading_deg * DEG_TO_RAD
+                    self.heading_hold = m.heading
                     self._next(t, heading, alt)
                     continue
                 # roll out proportionally over the last ~ (bank in deg / 2) degrees of heading
-                b = m.bank_deg * DEG_TO_RAD
-                lead = 0.5 * m.bank_deg * DEG_TO_RAD
+                b = m.bank
+                lead = 0.5 * m.bank
                 cmd = b * min(1.0, max(0.2, self.turn_left / lead))
                 return self.turn_sign * cmd, self._hold_alt(alt), False
-            if m.type in ("climb", "descend"):
-                err = m.alt_m - alt
+            if m.kind in ("climb", "descend"):
+                err = m.alt - alt
                 if abs(err) < 2.0:
-                    self.alt_hold = m.alt_m
+                    self.alt_hold = m.alt
                     self._next(t, heading, alt)
                     continue
-                rate = max(-m.rate_mps, min(m.rate_mps, self.g.alt_kp * err))
+                rate = max(-m.rate, min(m.rate, self.g.alt_kp * err))
                 return self._hold_heading(heading), rate, False
-            if m.type == "s_turns":
-                n = int(el // m.half_period_s)
+            if m.kind == "s_turns":
+                n = int(el // m.half_period)
                 if n >= 2 * m.count:
                     self._next(t, heading, alt)
                     continue
                 sign = 1.0 if n % 2 == 0 else -1.0
-                return sign * m.bank_deg * DEG_TO_RAD, self._hold_alt(alt), False
-            if m.type == "roll_doublet":
-                if el >= m.duration_s + 5.0:
+                return sign * m.bank, self._hold_alt(alt), False
+            if m.kind == "roll_doublet":
+                if el >= m.duration + 5.0:
                     self.heading_hold = heading
                     self._next(t, heading, alt)
                     continue
-                half = 0.5 * m.duration_s
-                sign = 1.0 if el < half else (-1.0 if el < m.duration_s else 0.0)
-                return sign * m.bank_deg * DEG_TO_RAD, self._hold_alt(alt), False
-            raise AssertionError(m.type)
+                half = 0.5 * m.duration
+                sign = 1.0 if el < half else (-1.0 if el < m.duration else 0.0)
+                return sign * m.bank, self._hold_alt(alt), False
+            raise AssertionError(m.kind)
 
 
 class Autopilot:

@@ -22,22 +22,25 @@ from pathlib import Path
 
 import numpy as np
 
-from harness.errors import RunError, UserError
+from harness.errors import RunError, ScenarioError
+from harness.layout import TRUTH_F, TRUTH_W, Truth
+from harness.specs import FlightSpec
 from harness.truth import aircraft as aircraft_db
 from harness.truth.autopilot import Autopilot, Guidance
-from harness.truth.record import T, TruthInfo
-from harness.units import FT_TO_M, KTS_TO_MPS, LBF_TO_N, SLUG_TO_KG
+from harness.units import FT_TO_M, KTS_TO_MPS, LBF_TO_N, RAD_TO_DEG, SLUG_TO_KG
 
 os.environ.setdefault("JSBSIM_DEBUG", "0")
 import jsbsim  # noqa: E402
 
-READ = ["position/lat-geod-rad", "position/long-gc-rad", "position/geod-alt-ft",
+# read after every step, in the truth record's order (layout.Truth), then the mass: the raw row
+READ = ["simulation/sim-time-sec", "position/lat-geod-rad", "position/long-gc-rad", "position/geod-alt-ft",
         "velocities/v-north-fps", "velocities/v-east-fps", "velocities/v-down-fps",
         "attitude/phi-rad", "attitude/theta-rad", "attitude/psi-rad",
         "velocities/pi-rad_sec", "velocities/qi-rad_sec", "velocities/ri-rad_sec",
         "forces/fbx-total-lbs", "forces/fby-total-lbs", "forces/fbz-total-lbs",
-        "inertia/mass-slugs", "simulation/sim-time-sec"]
-_SCALE = np.array([1.0, 1.0, FT_TO_M, FT_TO_M, FT_TO_M, FT_TO_M, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0])
+        "inertia/mass-slugs"]
+RAW_MASS = Truth.N                 # the mass column after the record's own
+FT_COLUMNS = [Truth.H, Truth.VN, Truth.VE, Truth.VD]
 LBS_PER_SLUG_TO_MPS2 = LBF_TO_N / SLUG_TO_KG
 
 
@@ -86,26 +89,21 @@ def _script_trims(path):
 
 
 class JsbsimTruth:
-    """Flies a scenario in JSBSim; ``initial_row()`` then ``advance(n)`` give truth rows."""
+    """Flies a FlightSpec in JSBSim; ``initial_row()`` then ``advance(n)`` give truth rows."""
 
-    def __init__(self, sc, scenario_path):
-        self.sc = sc
-        tr = sc.truth
-        sdir = Path(scenario_path).parent
+    def __init__(self, spec: FlightSpec):
+        self.spec = spec
         self.guidance = self.autopilot = None
         self.ap_every = 1
-        if tr.script is not None:
-            spath = resolve_script(tr.script, sdir)
-            if spath is None:
-                raise UserError(f"{scenario_path}: truth.script: file not found: {tr.script!r} "
-                                f"(looked beside the scenario and in jsbsim's scripts/)")
+        if spec.script is not None:
+            spath = spec.script
             self.fdm = new_fdm()
             try:
                 ok = self.fdm.load_script(str(spath))
             except Exception as e:  # JSBSim raises BaseException subclasses on bad XML
-                raise UserError(f"{scenario_path}: truth.script: {spath.name} does not load: {e}") from None
+                raise ScenarioError("truth.script", f"{spath.name} does not load: {e}") from None
             if not ok:
-                raise UserError(f"{scenario_path}: truth.script: {spath.name} does not load as a JSBSim script")
+                raise ScenarioError("truth.script", f"{spath.name} does not load as a JSBSim script")
             self.fdm.run_ic()
             dt = self.fdm.get_delta_t()
             self.rate_hz = 1.0 / dt
@@ -120,49 +118,49 @@ class JsbsimTruth:
                     raise RunError(f"{spath.name}: trim did not complete within 60 s of script time")
             self.t0 = self.fdm["simulation/sim-time-sec"]
             self.script = spath
-            self.info = aircraft_db.find(self.aircraft, root_dir(), sdir)
+            self.info = aircraft_db.find(self.aircraft, root_dir(), spec.search_dir)
             self.description = f"JSBSim script {spath.name}"
         else:
-            info = aircraft_db.find(tr.aircraft, root_dir(), sdir)
+            info = aircraft_db.find(spec.aircraft, root_dir(), spec.search_dir)
             if info is None:
                 names = aircraft_db.bundled_aircraft(root_dir())
-                raise UserError(f"{scenario_path}: truth.aircraft: unknown aircraft {tr.aircraft!r}; allowed: "
-                                f"{', '.join(names)} (or a JSBSim folder in aircraft/)")
+                raise ScenarioError("truth.aircraft", f"unknown aircraft {spec.aircraft!r}; allowed: "
+                                    f"{', '.join(names)} (or a JSBSim folder in aircraft/)")
             self.info = info
             self.fdm = new_fdm(info.model_dir)
-            if not self.fdm.load_model(tr.aircraft):
-                raise UserError(f"{scenario_path}: truth.aircraft: JSBSim could not load {tr.aircraft!r}")
-            self.rate_hz = tr.rate_hz
-            self.fdm.set_dt(1.0 / tr.rate_hz)
-            ini = tr.initial
+            if not self.fdm.load_model(spec.aircraft):
+                raise ScenarioError("truth.aircraft", f"JSBSim could not load {spec.aircraft!r}")
+            self.rate_hz = spec.rate_hz
+            self.fdm.set_dt(1.0 / spec.rate_hz)
             f = self.fdm
-            f["ic/lat-geod-deg"] = ini.lat_deg
-            f["ic/long-gc-deg"] = ini.lon_deg
-            f["ic/psi-true-deg"] = ini.heading_deg
-            f["ic/vc-kts"] = ini.speed_kts
+            # JSBSim's initial conditions take degrees, feet and knots
+            f["ic/lat-geod-deg"] = spec.lat * RAD_TO_DEG
+            f["ic/long-gc-deg"] = spec.lon * RAD_TO_DEG
+            f["ic/psi-true-deg"] = spec.heading * RAD_TO_DEG
+            f["ic/vc-kts"] = spec.speed / KTS_TO_MPS
             f["ic/gamma-deg"] = 0.0
             # ic/geod-alt-ft does not take; h-sl-ft does, so correct it to the ellipsoidal height
-            h_sl_ft = ini.alt_m / FT_TO_M
+            h_sl_ft = spec.alt / FT_TO_M
             for _ in range(2):
                 f["ic/h-sl-ft"] = h_sl_ft
                 f.run_ic()
-                h_sl_ft += ini.alt_m / FT_TO_M - f["position/geod-alt-ft"]
+                h_sl_ft += spec.alt / FT_TO_M - f["position/geod-alt-ft"]
             f["propulsion/set-running"] = -1
             try:
                 f["simulation/do_simple_trim"] = 1
             except Exception as e:  # jsbsim.TrimFailureError
-                raise UserError(f"{scenario_path}: truth.initial: {tr.aircraft} does not trim at "
-                                f"{ini.alt_m:g} m, {ini.speed_kts:g} kts ({type(e).__name__})") from None
+                raise ScenarioError("truth.initial", f"{spec.aircraft} does not trim at {spec.alt:g} m, "
+                                    f"{spec.speed / KTS_TO_MPS:g} kts ({type(e).__name__})") from None
             self.t0 = f["simulation/sim-time-sec"]
-            self.aircraft = tr.aircraft
+            self.aircraft = spec.aircraft
             self.script = None
             g = info.gains
-            self.ap_every = max(1, int(round(tr.rate_hz / tr.autopilot_hz)))
-            self.guidance = Guidance(tr.manoeuvres, g, f["attitude/psi-rad"], f["position/geod-alt-ft"] * FT_TO_M)
-            self.autopilot = Autopilot(g, self.ap_every / tr.rate_hz, f["attitude/theta-rad"],
+            self.ap_every = max(1, int(round(spec.rate_hz / spec.autopilot_hz)))
+            self.guidance = Guidance(spec.manoeuvres, g, f["attitude/psi-rad"], f["position/geod-alt-ft"] * FT_TO_M)
+            self.autopilot = Autopilot(g, self.ap_every / spec.rate_hz, f["attitude/theta-rad"],
                                        f["fcs/elevator-cmd-norm"], f["fcs/throttle-cmd-norm"],
                                        f["velocities/vc-kts"] * KTS_TO_MPS)
-            self.description = f"JSBSim {tr.aircraft}, {len(tr.manoeuvres)} manoeuvres"
+            self.description = f"JSBSim {spec.aircraft}, {len(spec.manoeuvres)} manoeuvres"
         # IMU and GNSS antenna positions from the CG (body axes, m): the aircraft's harness.yaml
         self.lever_arms = ((self.info.imu_lever_arm_m, self.info.gnss_lever_arm_m) if self.info is not None
                            else ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
@@ -176,12 +174,8 @@ class JsbsimTruth:
         self._prev = None           # previous raw row (omega, f) for the AB2 effective force
         self.dt = 1.0 / self.rate_hz
 
-    def info_record(self, duration_s):
-        return TruthInfo(rate_hz=self.rate_hz, duration_s=duration_s, aircraft=self.aircraft,
-                         description=self.description)
-
     def _raw_block(self, n, first=False):
-        """n JSBSim steps; raw rows in READ's order (sim time last, t0 not yet removed)."""
+        """n JSBSim steps; raw rows in READ's order (JSBSim's units, t0 not yet removed)."""
         raw = np.empty((n, len(READ)))
         run = self.fdm.run
         get = self._get
@@ -194,31 +188,23 @@ class JsbsimTruth:
                     self._fly()
                 if not run():
                     self._step = step
-                    return self._order(raw[:i]), True
+                    return raw[:i], True
                 step += 1
             raw[i] = [f() for f in get]
         self._step = step
-        return self._order(raw), False
-
-    def _order(self, raw):
-        """READ's order -> t, the 15 state and force values, mass (the record's layout + mass)."""
-        out = np.empty((raw.shape[0], T.N + 1))
-        out[:, 0] = raw[:, 16] - self.t0
-        out[:, 1:16] = raw[:, 0:15]
-        out[:, 16] = raw[:, 15]
-        return out
+        return raw, False
 
     def _fly(self):
         g = self._get
-        phi, theta, psi = g[6](), g[7](), g[8]()
-        alt = g[2]() * FT_TO_M
-        t = g[16]() - self.t0
+        phi, theta, psi = g[Truth.ROLL](), g[Truth.PITCH](), g[Truth.YAW]()
+        alt = g[Truth.H]() * FT_TO_M
+        t = g[Truth.T]() - self.t0
         if self._ap_nodes[5].get_double_value() < 5.0:     # CG within 5 ft of the terrain
             raise RunError(f"the aircraft hit the ground at t = {t:.2f} s (flight plan below terrain?)")
         bank_cmd, climb_cmd, _ = self.guidance.update(t, psi, alt, phi)
         n = self._ap_nodes
-        ail, elev, rud, thr = self.autopilot.update(bank_cmd, climb_cmd, phi, theta, g[9](), g[10](), g[11](),
-                                                    -g[5]() * FT_TO_M, n[4].get_double_value() * KTS_TO_MPS)
+        ail, elev, rud, thr = self.autopilot.update(bank_cmd, climb_cmd, phi, theta, g[Truth.WX](), g[Truth.WY](),
+                                                    g[Truth.WZ](), -g[Truth.VD]() * FT_TO_M, n[4].get_double_value() * KTS_TO_MPS)
         n[0].set_double_value(ail)
         n[1].set_double_value(elev)
         n[2].set_double_value(rud)
@@ -226,17 +212,18 @@ class JsbsimTruth:
 
     def _convert(self, raw):
         if raw.shape[0] == 0:
-            return np.empty((0, T.N))
-        out = raw[:, :T.N].copy()
-        out[:, 1:13] *= _SCALE
-        out[:, T.F] = raw[:, 13:16] / raw[:, 16:17] * LBS_PER_SLUG_TO_MPS2
-        if not np.all(np.isfinite(out)) or np.any(out[:, T.H] < -500.0):
-            bad = np.argmax(~np.all(np.isfinite(out), axis=1) | (out[:, T.H] < -500.0))
-            raise RunError(f"JSBSim truth left the envelope at t = {out[bad, T.T]:.2f} s "
-                           f"(height {out[bad, T.H]:.0f} m)")
+            return np.empty((0, Truth.N))
+        out = raw[:, :Truth.N].copy()
+        out[:, Truth.T] -= self.t0
+        out[:, FT_COLUMNS] *= FT_TO_M
+        out[:, TRUTH_F] = raw[:, TRUTH_F] / raw[:, RAW_MASS:RAW_MASS + 1] * LBS_PER_SLUG_TO_MPS2
+        if not np.all(np.isfinite(out)) or np.any(out[:, Truth.H] < -500.0):
+            bad = np.argmax(~np.all(np.isfinite(out), axis=1) | (out[:, Truth.H] < -500.0))
+            raise RunError(f"JSBSim truth left the envelope at t = {out[bad, Truth.T]:.2f} s "
+                           f"(height {out[bad, Truth.H]:.0f} m)")
         # effective specific force over [t_k, t_k+1]: AB2 on the inertial acceleration
-        f = out[:, T.F].copy()
-        w = out[:, T.W]
+        f = out[:, TRUTH_F].copy()
+        w = out[:, TRUTH_W]
         prev_f = np.empty_like(f)
         prev_w = np.empty_like(w)
         if self._prev is None:
@@ -247,7 +234,7 @@ class JsbsimTruth:
         rot = np.cross(prev_w * self.dt, prev_f)         # f_{k-1} resolved in b_k: f - (w dt) x f
         f_eff = 1.5 * f - 0.5 * (prev_f - rot)          # resolved in b_k
         # a rate-integrating sensor sees it in the body axes of mid-interval, b_k+1/2
-        out[:, T.F] = f_eff - np.cross(0.5 * w * self.dt, f_eff)
+        out[:, TRUTH_F] = f_eff - np.cross(0.5 * w * self.dt, f_eff)
         # rectangular Euler on the quaternion, then normalisation, turns the body by
         # 2 atan(|w| dt / 2) about w in one step: give the rate that turns it by exactly that
         wn = np.linalg.norm(w, axis=1)
@@ -255,7 +242,7 @@ class JsbsimTruth:
         scale = np.ones_like(wn)
         big = x > 1e-9
         scale[big] = 2.0 * np.arctan(0.5 * x[big]) / x[big]
-        out[:, T.W] = w * scale[:, None]
+        out[:, TRUTH_W] = w * scale[:, None]
         self._prev = (w[-1].copy(), f[-1].copy())
         return out
 

@@ -9,10 +9,11 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from harness.ins import earth
+from harness.layout import VEL, Nav9
 
 
 def at_point(truth9, w_ib, r_b):
-    """Truth rows (K, 9: lat, lon, h, vN, vE, vD, roll, pitch, yaw) at ``r_b`` (new array).
+    """Truth rows (K, Nav9) at ``r_b`` (new array; the same array when r_b is zero).
 
     ``w_ib`` (K, 3) is the body rate w.r.t. inertial space in body axes at the same epochs.
     """
@@ -20,16 +21,16 @@ def at_point(truth9, w_ib, r_b):
     if not np.any(r_b):
         return truth9
     out = truth9.copy()
-    lat, h = truth9[:, 0], truth9[:, 2]
-    C = Rotation.from_euler("ZYX", truth9[:, [8, 7, 6]]).as_matrix()      # C_b_n
+    lat, h = truth9[:, Nav9.LAT], truth9[:, Nav9.H]
+    C = Rotation.from_euler("ZYX", truth9[:, [Nav9.YAW, Nav9.PITCH, Nav9.ROLL]]).as_matrix()      # C_b_n
     d = C @ r_b
     r_n, r_e = earth.radii_vec(lat)
-    out[:, 0] = lat + d[:, 0] / (r_n + h)
-    out[:, 1] = truth9[:, 1] + d[:, 1] / ((r_e + h) * np.cos(lat))
-    out[:, 2] = h - d[:, 2]
-    vn, ve = truth9[:, 3], truth9[:, 4]
+    out[:, Nav9.LAT] = lat + d[:, 0] / (r_n + h)
+    out[:, Nav9.LON] = truth9[:, Nav9.LON] + d[:, 1] / ((r_e + h) * np.cos(lat))
+    out[:, Nav9.H] = h - d[:, 2]
+    vn, ve = truth9[:, Nav9.VN], truth9[:, Nav9.VE]
     w_in = np.stack([earth.OMEGA_IE * np.cos(lat) + ve / (r_e + h), -vn / (r_n + h),
                      -earth.OMEGA_IE * np.sin(lat) - ve * np.tan(lat) / (r_e + h)], axis=1)
     w_nb = w_ib - np.einsum("kji,kj->ki", C, w_in)
-    out[:, 3:6] = truth9[:, 3:6] + np.einsum("kij,kj->ki", C, np.cross(w_nb, r_b))
+    out[:, VEL] = truth9[:, VEL] + np.einsum("kij,kj->ki", C, np.cross(w_nb, r_b))
     return out

@@ -1,5 +1,6 @@
 """Truth recorded once and replayed: a Monte Carlo campaign flies a deterministic flight once and
-shares its truth rows with every run (the runs differ only in their sensor and filter seeds)."""
+shares its truth rows with every run (the runs differ only in their sensor and filter seeds);
+trajectory files become truth the same way (truth/trajectory.py)."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -9,35 +10,31 @@ import numpy as np
 
 @dataclass
 class RecordedTruth:
-    """Every truth row of a flight (T columns), with what the stepper asks a truth source."""
+    """Every truth row of a flight (layout.Truth), with what a truth source says of itself."""
     rows: np.ndarray
     rate_hz: float
     lever_arms: tuple
     description: str
     aircraft: str
     script: object
-    ended: bool          # the flight (a script) ended before duration_s
+    ended: bool          # the flight (a script) ended before the duration asked
 
 
-def record(sc, path):
-    """Fly the scenario's truth once for its whole duration."""
-    from harness.stepper import make_truth
-    truth = make_truth(sc, path)
-    n_total = int(np.ceil(sc.duration_s * truth.rate_hz - 1e-6)) + 1
-    # the stepper's own block size, so that the rows are bit for bit those of a direct run
-    block = max(1, int(round(truth.rate_hz / sc.imu.rate_hz))) * max(1, int(round(sc.imu.rate_hz)))
-    blocks = [truth.initial_row()]
+def record(source, duration_s, block):
+    """Fly a truth source once for ``duration_s``, in blocks of ``block`` steps (the feed's own
+    block size, so that the rows are bit for bit those of a direct run)."""
+    n_total = int(np.ceil(duration_s * source.rate_hz - 1e-6)) + 1
+    blocks = [source.initial_row()]
     ended = False
     done = 0
     while done < n_total and not ended:
-        rows, ended = truth.advance(min(block, n_total - done))
+        rows, ended = source.advance(min(block, n_total - done))
         blocks.append(rows)
         done += rows.shape[0]
         if rows.shape[0] == 0:
             break
-    return RecordedTruth(np.vstack(blocks), truth.rate_hz, truth.lever_arms,
-                         truth.info_record(sc.duration_s).description, truth.aircraft,
-                         getattr(truth, "script", None), ended)
+    return RecordedTruth(np.vstack(blocks), source.rate_hz, source.lever_arms, source.description,
+                         source.aircraft, getattr(source, "script", None), ended)
 
 
 class ReplayTruth:
@@ -49,11 +46,8 @@ class ReplayTruth:
         self.lever_arms = rec.lever_arms
         self.aircraft = rec.aircraft
         self.script = rec.script
+        self.description = rec.description
         self._i = 1
-
-    def info_record(self, duration_s):
-        from harness.truth.record import TruthInfo
-        return TruthInfo(self.rate_hz, duration_s, self.aircraft, self.rec.description)
 
     def initial_row(self):
         return self.rec.rows[0:1].copy()

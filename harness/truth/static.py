@@ -10,39 +10,36 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from harness.ins import earth
-from harness.truth.record import T, TruthInfo
-from harness.units import DEG_TO_RAD
+from harness.layout import TRUTH_F, TRUTH_W, Truth
+from harness.specs import BenchSpec
 
 
 class StaticTruth:
-    def __init__(self, sc, scenario_path):
-        ini = sc.truth.initial
-        self.rate_hz = sc.truth.rate_hz
+    def __init__(self, spec: BenchSpec):
+        self.rate_hz = spec.rate_hz
         self.dt = 1.0 / self.rate_hz
-        lat, lon, h = ini.lat_deg * DEG_TO_RAD, ini.lon_deg * DEG_TO_RAD, ini.alt_m
-        yaw = ini.heading_deg * DEG_TO_RAD
+        lat, lon, h = spec.lat, spec.lon, spec.alt
+        yaw = spec.heading
         C_b_n = Rotation.from_euler("ZYX", [yaw, 0.0, 0.0]).as_matrix()
         w_ie_n = np.array([earth.OMEGA_IE * np.cos(lat), 0.0, -earth.OMEGA_IE * np.sin(lat)])
-        g_n = earth.gravity_n_py(lat, h, earth.GRAVITY_MODELS[sc.ins.gravity_model])
-        row = np.zeros(T.N)
-        row[T.LAT], row[T.LON], row[T.H] = lat, lon, h
-        row[T.YAW] = (yaw + np.pi) % (2 * np.pi) - np.pi
-        row[T.W] = C_b_n.T @ w_ie_n
-        row[T.F] = -(C_b_n.T @ g_n)
+        g_n = earth.gravity_n_py(lat, h, spec.gravity_model)
+        row = np.zeros(Truth.N)
+        row[Truth.LAT], row[Truth.LON], row[Truth.H] = lat, lon, h
+        row[Truth.YAW] = (yaw + np.pi) % (2 * np.pi) - np.pi
+        row[TRUTH_W] = C_b_n.T @ w_ie_n
+        row[TRUTH_F] = -(C_b_n.T @ g_n)
         self.row = row
         self._step = 0
         self.aircraft = "bench"
         self.lever_arms = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
         self.script = None
-
-    def info_record(self, duration_s):
-        return TruthInfo(self.rate_hz, duration_s, "bench", "static, at rest on the Earth")
+        self.description = "static, at rest on the Earth"
 
     def initial_row(self):
         return self.row[None, :].copy()
 
     def advance(self, n):
         rows = np.repeat(self.row[None, :], n, axis=0)
-        rows[:, T.T] = (self._step + 1 + np.arange(n)) * self.dt
+        rows[:, Truth.T] = (self._step + 1 + np.arange(n)) * self.dt
         self._step += n
         return rows, False

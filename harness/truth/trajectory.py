@@ -24,11 +24,15 @@ from scipy.spatial.transform import Rotation
 
 from harness.errors import UserError
 from harness.ins import earth
-from harness.truth.record import T
+from harness.layout import TRUTH_COLS, TRUTH_F, TRUTH_NAV9, TRUTH_W, Truth
+from harness.specs import TrajectorySpec
 from harness.truth.replay import RecordedTruth
 from harness.units import DEG_TO_RAD
 
-TRUTH_HEADER = ("t_s", "lat_deg", "lon_deg", "alt_m", "vn_mps", "ve_mps", "vd_mps", "roll_deg", "pitch_deg", "yaw_deg")
+TRUTH_HEADER = TRUTH_COLS
+# a trajectory array's columns: t, then the Nav9 row (degrees become radians on reading)
+TRAJ_T, TRAJ_LAT, TRAJ_LON, TRAJ_H, TRAJ_V, TRAJ_ROLL, TRAJ_PITCH, TRAJ_YAW = 0, 1, 2, 3, slice(4, 7), 7, 8, 9
+TRAJ_DEG = [TRAJ_LAT, TRAJ_LON, TRAJ_ROLL, TRAJ_PITCH, TRAJ_YAW]
 
 
 def read(path, where="truth.file"):
@@ -63,17 +67,17 @@ def read(path, where="truth.file"):
         i = int(np.argmax(np.abs(dt - step) > 1e-3 * step)) + 1
         raise UserError(f"{path}: epochs are not evenly spaced ({dt[i - 1]:g} s after t = {a[i - 1, 0]:g} s, the "
                         f"rest {step:g} s); resample it to one rate")
-    a[:, [1, 2, 7, 8, 9]] *= DEG_TO_RAD
-    a[:, 0] -= a[0, 0]
+    a[:, TRAJ_DEG] *= DEG_TO_RAD
+    a[:, TRAJ_T] -= a[0, TRAJ_T]
     return a
 
 
 def inverse_kinematics(traj, gravity_model=earth.GRAVITY_J2):
-    """Truth rows (N, T.N) whose rates and specific forces carry the INS along ``traj``."""
+    """Truth rows (N, Truth.N) whose rates and specific forces carry the INS along ``traj``."""
     n = traj.shape[0]
-    dt = float(np.median(np.diff(traj[:, 0])))
-    lat, h, v = traj[:, 1], traj[:, 3], traj[:, 4:7]
-    C = Rotation.from_euler("ZYX", traj[:, [9, 8, 7]]).as_matrix()
+    dt = float(np.median(np.diff(traj[:, TRAJ_T])))
+    lat, h, v = traj[:, TRAJ_LAT], traj[:, TRAJ_H], traj[:, TRAJ_V]
+    C = Rotation.from_euler("ZYX", traj[:, [TRAJ_YAW, TRAJ_PITCH, TRAJ_ROLL]]).as_matrix()
     lat_m, h_m = 0.5 * (lat[:-1] + lat[1:]), 0.5 * (h[:-1] + h[1:])
     v_m = 0.5 * (v[:-1] + v[1:])
     r_n, r_e = earth.radii_vec(lat_m)
@@ -94,12 +98,12 @@ def inverse_kinematics(traj, gravity_model=earth.GRAVITY_J2):
     x = dvn + np.cross(half, dvn) + np.cross(half, np.cross(half, dvn))
     s = np.einsum("kji,kj->ki", C[:-1], x)
     u = _unscull(theta, s)
-    rows = np.zeros((n, T.N))
-    rows[:, T.T] = traj[:, 0]
-    rows[:, T.NAV9] = traj[:, 1:10]
-    rows[:-1, T.W] = alpha / dt
-    rows[:-1, T.F] = u / dt
-    rows[-1, T.W], rows[-1, T.F] = rows[-2, T.W], rows[-2, T.F]
+    rows = np.zeros((n, Truth.N))
+    rows[:, Truth.T] = traj[:, TRAJ_T]
+    rows[:, TRUTH_NAV9] = traj[:, TRAJ_LAT:TRAJ_YAW + 1]
+    rows[:-1, TRUTH_W] = alpha / dt
+    rows[:-1, TRUTH_F] = u / dt
+    rows[-1, TRUTH_W], rows[-1, TRUTH_F] = rows[-2, TRUTH_W], rows[-2, TRUTH_F]
     return rows, 1.0 / dt
 
 
@@ -130,13 +134,10 @@ def _unscull(theta, s):
     return u
 
 
-def load(sc, scenario_path):
+def load(spec: TrajectorySpec):
     """The trajectory source as recorded truth (replayed by truth/replay.py)."""
-    from pathlib import Path
-    f = Path(sc.truth.file)
-    if not f.is_absolute():
-        f = Path(scenario_path).parent / f
-    traj = read(f, f"{scenario_path}: truth.file")
-    rows, rate = inverse_kinematics(traj, earth.GRAVITY_MODELS[sc.ins.gravity_model])
+    traj = read(spec.file, "truth.file")
+    rows, rate = inverse_kinematics(traj, spec.gravity_model)
     return RecordedTruth(rows, rate, ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0)),
-                         f"trajectory {f.name} ({traj[-1, 0]:.0f} s at {rate:g} Hz)", "trajectory", None, True)
+                         f"trajectory {spec.file.name} ({traj[-1, TRAJ_T]:.0f} s at {rate:g} Hz)", "trajectory",
+                         None, True)

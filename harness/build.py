@@ -1,0 +1,310 @@
+"""From a validated scenario to the parts of a run: the scenario turned into SI option records
+once (specs.py), then the feed, the navigator and the sinks, each given only its own records.
+
+The only module that knows both the scenario schema and the components; errors a component
+raises about a scenario key (errors.ScenarioError) get the scenario file's name here.
+"""
+from __future__ import annotations
+
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from harness import config
+from harness.errors import ScenarioError, UserError
+from harness.ins import earth
+from harness.ins.frontend import FrontEnd
+from harness.specs import (BenchSpec, FilterSpec, FlightSpec, GnssLogSpec, GnssSpec, ImuLogSpec, InsSpec, Manoeuvre,
+                           MavlinkSpec, PseudorangeSpec, TrajectorySpec)
+from harness.units import DEG_TO_RAD, DPH_TO_RADPS, FT_TO_M, G0_MPS2, KTS_TO_MPS
+
+RNG_IMU, RNG_GNSS, RNG_FILTER = 1, 2, 3          # the run's random streams: default_rng([seed, n])
+RATE = {"rad/s": 1.0, "deg/s": DEG_TO_RAD, "deg/h": DPH_TO_RADPS}             # imu.units: file -> SI
+ACCEL = {"m/s^2": 1.0, "g": G0_MPS2, "mg": 1e-3 * G0_MPS2, "ft/s^2": FT_TO_M}
+TIME = {"s": 1.0, "ms": 1e-3, "us": 1e-6}
+
+
+@dataclass
+class RunOptions:
+    """How a run is carried out (the command line's options, the API's arguments)."""
+    folder: Optional[Path] = None          # where the output files go (a temporary folder), or None
+    plots: bool = True
+    quiet: bool = True
+    mavlink: Optional[str] = None          # URL; overrides mavlink.url
+    tlog: Optional[Path] = None
+    realtime: Optional[float] = None       # None: unpaced, or 1 when streaming
+    keep: bool = True                      # keep every series in memory (the API's result)
+    series_every_s: Optional[float] = None   # Monte Carlo: decimated series
+    truth: object = None                   # a campaign's shared flight (truth/replay.RecordedTruth)
+    navigator: Optional[type] = None       # a plug-in class given directly (the API)
+
+
+@dataclass
+class Parts:
+    scenario: object                       # the resolved Scenario (as run)
+    feed: object
+    navigator: object
+    sinks: list
+    header: dict
+    outages: tuple
+    collector: object = None
+    series: object = None
+    extra: dict = field(default_factory=dict)
+
+
+@contextmanager
+def named(path):
+    """Give a component's ScenarioError the scenario file's name."""
+    try:
+        yield
+    except ScenarioError as e:
+        raise UserError(f"{path}: {e}") from None
+
+
+def _file(path, key, name):
+    p = Path(name)
+    p = p if p.is_absolute() else Path(path).parent / p
+    if not p.is_file():
+        raise UserError(f"{path}: {key}: file not found: {name}")
+    return p
+
+
+def _v(x):
+    return np.asarray(x, float)
+
+
+def mounting(rpys):
+    """IMU -> body rotation from a list of (roll, pitch, yaw) rotations (deg) applied in turn."""
+    C = np.eye(3)
+    for r in rpys:
+        C = Rotation.from_euler("ZYX", [r[2], r[1], r[0]], degrees=True).as_matrix() @ C
+    return C
+
+
+# ---------------------------------------------------------------- specs
+def imu_specs(sc):
+    """(the sensor's true terms, what the filter believes), as ImuSpecs."""
+    from harness.sensors.grades import imu_spec
+    gy = sc.imu.gyro.model_dump()
+    ac = sc.imu.accel.model_dump()
+    true = imu_spec(sc.imu.grade, gy, ac, sc.imu.calibration_residual_fraction)
+    b = sc.filter.imu
+    if not b.model_fields_set:
+        return true, true
+    over_g = {k: v for k, v in b.gyro.model_dump().items() if v is not None}
+    over_a = {k: v for k, v in b.accel.model_dump().items() if v is not None}
+    if b.grade is not None:           # the filter believes another part: that grade's terms, then its own
+        gy, ac = over_g, over_a
+    else:
+        gy, ac = {**gy, **over_g}, {**ac, **over_a}
+    for noise, alt, d in (("noise_dph_rthz", "arw_deg_rth", gy), ("noise_ug_rthz", "vrw_mps_rth", ac)):
+        if noise in (over_g if d is gy else over_a):
+            d.pop(alt, None)          # the belief's own noise figure wins over the sensor's other unit
+    resid = b.calibration_residual_fraction
+    return true, imu_spec(b.grade or sc.imu.grade, gy, ac,
+                          sc.imu.calibration_residual_fraction if resid is None else resid)
+
+
+def gnss_spec(sc, geometry):
+    g = sc.gnss
+    p = g.pseudorange
+    return GnssSpec(mode=g.mode, rate_hz=g.rate_hz, outages=tuple((o.start_s, o.end_s) for o in g.outages),
+                    pos_sigma=_v(g.pos_sigma_m), vel_sigma=_v(g.vel_sigma_mps), pos_gm_sigma=_v(g.pos_gm_sigma_m),
+                    pos_gm_tau=g.pos_gm_tau_s, vel_gm_sigma=_v(g.vel_gm_sigma_mps), vel_gm_tau=g.vel_gm_tau_s,
+                    latency=g.latency_s,
+                    pseudorange=PseudorangeSpec(sigma=p.sigma_m, rate_sigma=p.rate_sigma_mps,
+                                                elevation_mask=p.elevation_mask_deg * DEG_TO_RAD,
+                                                clock_bias=p.clock_bias_m, clock_drift=p.clock_drift_mps,
+                                                clock_bias_noise=p.clock_bias_noise_m_rths,
+                                                clock_drift_noise=p.clock_drift_noise_mps_rths, gps_time=p.gps_time_s),
+                    outlier_every=g.outliers.every_s, outlier_size=g.outliers.size_m, geometry=geometry)
+
+
+def filter_spec(sc, path):
+    f = sc.filter
+    s = f.initial_sigma
+    return FilterSpec(model=f.model, init=f.init, align_speed=f.align_speed_mps, zupt=f.zupt,
+                      initial_sigma_pos=None if s.pos_m is None else _v(s.pos_m),
+                      initial_sigma_vel=None if s.vel_mps is None else _v(s.vel_mps),
+                      initial_sigma_att=_v(s.att_deg) * DEG_TO_RAD,
+                      initial_att_error=None if f.initial_att_error_deg is None else _v(f.initial_att_error_deg) * DEG_TO_RAD,
+                      use_velocity=f.measurements == "pos_vel", gate_max_rejections=f.gate_max_rejections,
+                      propagation_hz=f.propagation_hz, q_scale=f.q_scale, unmodelled_tau=f.unmodelled_tau_s,
+                      bias_tau=f.bias_tau_s, plugin=f.plugin, plugin_options=dict(f.plugin_options),
+                      plugin_dir=Path(path).parent)
+
+
+def manoeuvres(items):
+    out = []
+    for m in items:
+        d = {"kind": m.type}
+        for src, dst, k in (("duration_s", "duration", 1.0), ("heading_deg", "heading", DEG_TO_RAD),
+                            ("bank_deg", "bank", DEG_TO_RAD), ("alt_m", "alt", 1.0), ("rate_mps", "rate", 1.0),
+                            ("half_period_s", "half_period", 1.0)):
+            if hasattr(m, src):
+                d[dst] = getattr(m, src) * k
+        for name in ("direction", "count"):
+            if hasattr(m, name):
+                d[name] = getattr(m, name)
+        out.append(Manoeuvre(**d))
+    return tuple(out)
+
+
+def truth_source(sc, path):
+    """A simulated source's truth: JSBSim (flown or a script), a bench, or a trajectory file."""
+    tr = sc.truth
+    gravity = earth.GRAVITY_MODELS[sc.ins.gravity_model]
+    if tr.source == "trajectory":
+        from harness.truth import trajectory
+        from harness.truth.replay import ReplayTruth
+        return ReplayTruth(trajectory.load(TrajectorySpec(file=_file(path, "truth.file", tr.file), gravity_model=gravity)))
+    ini = tr.initial
+    if tr.source == "static":
+        from harness.truth.static import StaticTruth
+        return StaticTruth(BenchSpec(rate_hz=tr.rate_hz, lat=ini.lat_deg * DEG_TO_RAD, lon=ini.lon_deg * DEG_TO_RAD,
+                                     alt=ini.alt_m, heading=ini.heading_deg * DEG_TO_RAD, gravity_model=gravity))
+    from harness.truth.jsbsim import JsbsimTruth, resolve_script
+    script = None
+    if tr.script is not None:
+        script = resolve_script(tr.script, Path(path).parent)
+        if script is None:
+            raise UserError(f"{path}: truth.script: file not found: {tr.script!r} (looked beside the scenario and in "
+                            "jsbsim's scripts/)")
+    return JsbsimTruth(FlightSpec(aircraft=tr.aircraft, script=script, rate_hz=tr.rate_hz, lat=ini.lat_deg * DEG_TO_RAD,
+                                  lon=ini.lon_deg * DEG_TO_RAD, alt=ini.alt_m, heading=ini.heading_deg * DEG_TO_RAD,
+                                  speed=ini.speed_kts * KTS_TO_MPS, manoeuvres=manoeuvres(tr.manoeuvres),
+                                  autopilot_hz=tr.autopilot_hz, search_dir=Path(path).parent))
+
+
+def recorded_feed(sc, path, chunk_s):
+    from harness.feeds.recorded import RecordedFeed
+    imu, g = sc.imu, sc.gnss
+    u = imu.units
+    log = ImuLogSpec(file=_file(path, "imu.file", imu.file), format=imu.format, sampling=imu.sampling,
+                     columns=imu.columns, time_scale=TIME[u.time], rate_scale=RATE[u.rate], accel_scale=ACCEL[u.accel],
+                     time_offset=imu.time_offset_s, rate_hz=imu.rate_hz if "rate_hz" in imu.model_fields_set else None)
+    glog = None
+    if g.enabled:
+        from harness.logs import gnss_format
+        gfile = _file(path, "gnss.file", g.file)
+        fmt = gnss_format(gfile)
+        k = config.changed(g, "pos_sigma_m", "vel_sigma_mps")
+        if k and fmt != "csv":
+            how = "RTKLIB .pos: scale them with gnss.quality_scale" if fmt == "pos" else "KF-GINS"
+            raise UserError(f"{path}: gnss.{k}: the file gives its own sigmas ({how}); only used with gnss.csv's format")
+        if config.changed(g, "quality_scale") and fmt != "pos":
+            raise UserError(f"{path}: gnss.quality_scale: only used with an RTKLIB .pos file")
+        glog = GnssLogSpec(file=gfile, quality_scale=dict(g.quality_scale), min_sigma=g.min_sigma_m,
+                           min_vel_sigma=g.min_vel_sigma_mps, pos_sigma=_v(g.pos_sigma_m), vel_sigma=_v(g.vel_sigma_mps),
+                           outages=tuple((o.start_s, o.end_s) for o in g.outages), outlier_every=g.outliers.every_s,
+                           outlier_size=g.outliers.size_m)
+    ref = _file(path, "truth.file", sc.truth.file) if sc.truth.file else None
+    start = {"align": "moving_fix", "gnss": "first_fix", "truth": "reference"}[sc.filter.init]
+    desc = f"recorded {Path(imu.file).name}" + (f" against {Path(sc.truth.file).name}" if sc.truth.file else "")
+    return RecordedFeed(log, glog, ref, duration=sc.duration_s, start=start, align_speed=sc.filter.align_speed_mps,
+                        chunk_s=chunk_s, description=desc)
+
+
+# ---------------------------------------------------------------- the parts
+def parts(sc, path, opts: RunOptions):
+    """The feed, the navigator and the sinks of one run."""
+    with named(path):
+        return _parts(config.resolve(sc), path, opts)
+
+
+def _parts(sc, path, opts):
+    from harness.feeds.simulated import SimulatedFeed, imu_interval
+    from harness.filter.navigator import EkfNavigator, FreeInertial
+    from harness.outputs import sinks as S
+    url = opts.mavlink or sc.mavlink.url
+    tlog = None
+    if url or opts.tlog:
+        tlog = (Path(opts.folder) / "run.tlog") if opts.folder is not None else opts.tlog
+    realtime = opts.realtime if opts.realtime is not None else (1.0 if url else 0.0)
+    paced = realtime > 0
+    chunk_s = 0.1 if paced else 1.0
+    imu_true, belief = imu_specs(sc)
+    m_imu = mounting(sc.imu.mounting_rpy_deg)
+    ins = InsSpec(gravity_model=earth.GRAVITY_MODELS[sc.ins.gravity_model], compensation=sc.ins.compensation,
+                  mounting=m_imu)
+    fspec = filter_spec(sc, path)
+    recorded = sc.truth.source == "recorded"
+    if recorded:
+        feed = recorded_feed(sc, path, chunk_s)
+        lever_imu = _v(sc.imu.lever_arm_m or (0.0, 0.0, 0.0))
+        lever_ant = _v(sc.gnss.lever_arm_m or (0.0, 0.0, 0.0))
+    else:
+        from harness.sensors.gnss import make_receiver
+        from harness.sensors.imu import ImuErrorModel
+        from harness.truth.replay import ReplayTruth
+        source = ReplayTruth(opts.truth) if opts.truth is not None else truth_source(sc, path)
+        n_per, dt = imu_interval(source, sc.imu.rate_hz)
+        lever_imu = _v(sc.imu.lever_arm_m if sc.imu.lever_arm_m is not None else source.lever_arms[0])
+        lever_ant = _v(sc.gnss.lever_arm_m if sc.gnss.lever_arm_m is not None else source.lever_arms[1])
+        gspec = gnss_spec(sc, geometry=bool(url or tlog))
+        receiver = make_receiver(gspec, np.random.default_rng([sc.seed, RNG_GNSS])) if sc.gnss.enabled else None
+        errors = ImuErrorModel(imu_true, dt, np.random.default_rng([sc.seed, RNG_IMU]))
+        feed = SimulatedFeed(source, errors, receiver, gspec, n_per=n_per, duration=sc.duration_s, r_imu=lever_imu,
+                             r_ant=lever_ant, mounting=m_imu, chunk_epochs=max(1, int(round(chunk_s / dt))),
+                             want_fix0=sc.filter.init in ("gnss", "align") and sc.gnss.enabled)
+    dt = feed.dt
+    frontend = FrontEnd(imu_true, sc.ins.compensation, m_imu, dt)
+    rng = np.random.default_rng([sc.seed, RNG_FILTER])
+    lever = lever_ant - lever_imu
+    model = sc.filter.model
+    if model == "none":
+        nav = FreeInertial(fspec, ins, frontend, dt, lever, rng)
+    elif model == "plugin" or opts.navigator is not None:
+        from harness.filter.plugin import PluginNavigator, load_class
+        cls = opts.navigator or load_class(fspec.plugin, fspec.plugin_dir)
+        name = fspec.plugin or f"{cls.__module__}:{cls.__qualname__}"
+        nav = PluginNavigator(fspec, ins, frontend, dt, lever, rng, belief, cls, name)
+    else:
+        nav = EkfNavigator(fspec, ins, frontend, dt, lever, rng, belief)
+    outages = tuple((o.start_s, o.end_s) for o in sc.gnss.outages) if sc.gnss.enabled else ()
+    sinks, collector, series = [], None, None
+    if not opts.quiet:
+        sinks.append(S.Progress(feed.n_epochs * dt, sc.name))
+    if opts.folder is not None:
+        pulses = (not recorded) and imu_true.quantized
+        raw = (not recorded) and sc.gnss.enabled and sc.gnss.mode == "pseudorange"
+        sinks.append(S.RunFiles(opts.folder, config.dump_resolved(sc), pulses=pulses, raw=raw))
+        if opts.plots:
+            title = f"{sc.name}: {feed.description}, IMU {sc.imu.grade}, filter {sc.filter.model}"
+            sinks.append(S.Plots(Path(opts.folder) / "plots", title, outages, feed.n_epochs))
+    if url or tlog:
+        from harness.outputs.mavlink import MavlinkSink
+        # GPS_RAW_INT goes out with each fix; its "rate" only switches it on or off
+        gnss_rate = (sc.gnss.rate_hz if not recorded else 1.0) if sc.gnss.enabled else 0.0
+        mspec = MavlinkSpec(url=url, tlog=tlog, realtime=realtime, truth=sc.mavlink.truth, hil=sc.mavlink.hil,
+                            rates=dict(sc.mavlink.rates or {}), params=mavlink_params(sc),
+                            where="mavlink.url" if url == sc.mavlink.url and not opts.mavlink else "--mavlink")
+        sinks.append(MavlinkSink(mspec, 1.0 / dt, gnss_rate, dt))
+    elif paced:
+        sinks.append(S.Pacing(realtime))
+    if opts.keep:
+        collector = S.Collector()
+        sinks.append(collector)
+    if opts.series_every_s:
+        series = S.Series(int(round(opts.series_every_s / dt)))
+        sinks.append(series)
+    header = {"schema": SCHEMA, "scenario": sc.name, "seed": sc.seed, "duration_s": None,
+              "imu_rate_hz": sc.imu.rate_hz, "gnss_rate_hz": sc.gnss.rate_hz if sc.gnss.enabled else 0,
+              "filter_model": sc.filter.model, "wall_s": None, "speed_x_realtime": None, "truth": feed.description}
+    return Parts(scenario=sc, feed=feed, navigator=nav, sinks=sinks, header=header, outages=outages,
+                 collector=collector, series=series)
+
+
+SCHEMA = 1
+
+
+def mavlink_params(sc):
+    """The read-only parameters a ground station reads (PARAM_VALUE)."""
+    return (("HRN_SEED", float(sc.seed)), ("HRN_DURATION", float(sc.duration_s)),
+            ("HRN_IMU_RATE", float(sc.imu.rate_hz)), ("HRN_GNSS_RATE", float(sc.gnss.rate_hz)),
+            ("HRN_IMU_GRADE", float(config.GRADES.index(sc.imu.grade))),
+            ("HRN_FILTER", float(config.FILTER_MODELS.index(sc.filter.model))))

@@ -1,0 +1,50 @@
+"""Feeds: where a run's data come from, as chunks (the records below).
+
+A feed is simulated (a truth source, then the sensor models: feeds/simulated.py) or recorded
+(log readers: feeds/recorded.py); both yield the same chunks, so everything downstream (the
+navigator, the sinks) works the same for both. A feed has ``dt`` (the IMU interval),
+``n_epochs`` (how many it expects after epoch 0), ``description``, ``initial()``, ``chunks()``
+and ``summary()`` (its figures for summary.json).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+
+@dataclass
+class Initial:
+    """Epoch 0 of a run."""
+    truth: np.ndarray                  # (Nav9,) truth at the IMU; NaN where there is no reference
+    w: np.ndarray                      # (3,) the IMU's row 0, IMU axes: body rate, rad/s ...
+    f: np.ndarray                      # (3,) ... and specific force, m/s^2
+    fix: Optional[np.ndarray] = None   # (Fix.N,) a fix at t = 0, when the navigator starts from one
+    preroll_w: Optional[np.ndarray] = None   # (n, 3) IMU samples before epoch 0 (recorded logs),
+    preroll_f: Optional[np.ndarray] = None   # IMU axes, for levelling
+
+
+@dataclass
+class Chunk:
+    """IMU epochs k0+1 .. k0+c of a run, each at the end of its interval."""
+    k0: int
+    t: np.ndarray                      # (c,) s
+    dtheta: np.ndarray                 # (c, 3) measured increments, IMU axes, rad ...
+    dv: np.ndarray                     # (c, 3) ... and m/s, as the sensor outputs them
+    truth: np.ndarray                  # (c, Nav9) truth at the IMU; NaN where there is no reference
+    fixes: np.ndarray                  # (m, Fix.N) the GNSS fixes of the chunk, in time order
+    fix_at: np.ndarray                 # (c,) int64: the row of ``fixes`` due at the end of interval j, or -1
+    pulses: Optional[np.ndarray] = None    # (c, Imu6.N) integer pulse counts (a quantized IMU)
+    raw: Optional[np.ndarray] = None       # (r, Raw.N) pseudoranges measured in the chunk
+
+    @property
+    def size(self):
+        return self.t.size
+
+
+def place_fixes(fixes, fix_epochs, c):
+    """``fix_at`` for a chunk of c epochs from the fixes' epoch indices within it (-1 elsewhere)."""
+    at = np.full(c, -1, np.int64)
+    at[np.asarray(fix_epochs, np.int64)] = np.arange(len(fix_epochs))
+    return at

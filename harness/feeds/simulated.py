@@ -1,0 +1,156 @@
+"""A simulated feed: a truth source, then the sensor models, chunk by chunk.
+
+Per chunk of IMU epochs: the truth source steps (JSBSim, a bench, replayed rows), the ideal IMU
+turns its steps into increments at the IMU (sensors/imu.py), they are turned into the IMU's own
+axes (``imu.mounting_rpy_deg``) and the sensor's true error process is applied; the receiver
+measures the truth at the antenna at each fix's time minus its latency (truth/lever.py, linear
+interpolation between IMU epochs). Only a short history of truth is kept (the latency's), so
+memory does not grow with the flight.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from harness.errors import RunError, ScenarioError
+from harness.feeds import Chunk, Initial, place_fixes
+from harness.layout import ATT, Fix, TRUTH_NAV9, TRUTH_W, Truth
+from harness.sensors.gnss import Outliers
+from harness.sensors.imu import IdealImu
+from harness.specs import divisors
+from harness.truth import lever
+
+
+def _wrap(a):
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+def imu_interval(source, imu_rate_hz):
+    """(truth steps per IMU interval, the interval in s): the IMU rate must divide the truth's."""
+    ratio = source.rate_hz / imu_rate_hz
+    n_per = int(round(ratio))
+    if abs(ratio - n_per) > 1e-3 * ratio or n_per < 1:   # scripts give dt = 0.008333 s
+        raise ScenarioError("imu.rate_hz", f"{imu_rate_hz:g} Hz must divide the truth rate ({source.rate_hz:g} Hz from "
+                            f"{'the script' if source.script else 'truth.rate_hz'}); allowed: {divisors(source.rate_hz)}")
+    return n_per, n_per / source.rate_hz
+
+
+class SimulatedFeed:
+    """Chunks from a truth source through the IMU error model and a GNSS receiver.
+
+    Parameters
+    ----------
+    source : a truth source (truth/); ``n_per`` of its steps make one IMU interval (imu_interval).
+    errors : sensors.imu.ImuErrorModel, the sensor's true error process.
+    receiver : a GNSS receiver (sensors/gnss.py) or None; ``gnss`` its GnssSpec.
+    r_imu, r_ant : IMU and antenna from the CG, body axes, m.
+    mounting : (3, 3) IMU axes -> body axes.
+    duration : s; ``chunk_epochs`` IMU epochs per chunk.
+    want_fix0 : measure a fix at t = 0 for the navigator to start from.
+    """
+
+    def __init__(self, source, errors, receiver, gnss, *, n_per, duration, r_imu, r_ant, mounting, chunk_epochs,
+                 want_fix0):
+        self.source = source
+        self.errors = errors
+        self.receiver = receiver
+        self.gnss = gnss
+        self.n_per = n_per
+        self.dt = n_per / source.rate_hz
+        self.n_epochs = int(np.floor(duration / self.dt + 1e-9))
+        self.r_imu = np.asarray(r_imu, float)
+        self.r_ant = np.asarray(r_ant, float)
+        self.to_imu = np.asarray(mounting, float)       # x_imu = mounting^T x_body: rows @ mounting
+        self.mounted = not np.array_equal(self.to_imu, np.eye(3))
+        self.chunk = max(1, int(chunk_epochs))
+        self.want_fix0 = want_fix0
+        self.description = source.description
+        self.ideal = IdealImu(n_per, 1.0 / source.rate_hz, self.r_imu)
+        self.gnss_every = int(round(1.0 / (self.dt * gnss.rate_hz))) if receiver is not None else 0
+        self.outliers = Outliers(gnss.outlier_every, gnss.outlier_size) if receiver is not None else None
+        # truth at the CG of the last epochs, for the latency's interpolation
+        self.hist_len = (int(math.ceil(gnss.latency / self.dt)) + 2) if receiver is not None else 1
+        self._last = None
+
+    def _imu_axes(self, x):
+        return x @ self.to_imu if self.mounted else x
+
+    def initial(self):
+        row = self.source.initial_row()[0]
+        self._last = row
+        self._hist = row[None, TRUTH_NAV9].copy(), row[None, TRUTH_W].copy(), 0
+        truth = lever.at_point(row[None, TRUTH_NAV9], row[None, TRUTH_W], self.r_imu)[0].copy()
+        truth[ATT] = _wrap(truth[ATT])
+        fix = None
+        if self.want_fix0 and self.receiver is not None:
+            fix = self.receiver.measure(0.0, lever.at_point(row[None, TRUTH_NAV9], row[None, TRUTH_W], self.r_ant)[0])
+        w, f = self._imu_axes(row[TRUTH_W]), self._imu_axes(row[Truth.FX:Truth.FZ + 1])
+        return Initial(truth=truth, w=np.array(w), f=np.array(f), fix=fix)
+
+    def chunks(self):
+        if self._last is None:
+            self.initial()
+        k, K, n_per = 0, self.n_epochs, self.n_per
+        last = self._last
+        while k < K:
+            c = min(self.chunk, K - k)
+            rows, ended = self.source.advance(c * n_per)
+            allrows = np.vstack([last[None, :], rows])
+            c_eff = (allrows.shape[0] - 1) // n_per
+            if c_eff == 0:
+                break
+            dth, dv, dw = self.ideal.increments(allrows[:c_eff * n_per + 1])
+            if self.mounted:
+                dth, dv, dw = self._imu_axes(dth), self._imu_axes(dv), self._imu_axes(dw)
+            dth, dv, pulses = self.errors.apply(dth, dv, dw)
+            # checked on the measured stream, so a NaN from the sensor model is caught too
+            if not (np.isfinite(dth).all() and np.isfinite(dv).all()):
+                bad = k + 1 + int(np.argmax(~(np.isfinite(dth).all(1) & np.isfinite(dv).all(1))))
+                raise RunError(f"non-finite IMU sample at epoch {bad} (t = {bad * self.dt:.3f} s)")
+            ends = allrows[n_per:c_eff * n_per + 1:n_per]
+            truth_cg, w_ib = ends[:, TRUTH_NAV9], ends[:, TRUTH_W]
+            truth = lever.at_point(truth_cg, w_ib, self.r_imu)
+            truth = truth.copy() if truth is truth_cg else truth
+            truth[:, ATT] = _wrap(truth[:, ATT])
+            t = (k + 1 + np.arange(c_eff)) * self.dt
+            fixes, fix_epochs, raw = self._fixes(k, c_eff, t, truth_cg, w_ib)
+            yield Chunk(k0=k, t=t, dtheta=dth, dv=dv, truth=truth, fixes=fixes,
+                        fix_at=place_fixes(fixes, fix_epochs, c_eff), pulses=pulses, raw=raw)
+            last = allrows[c_eff * n_per]
+            k += c_eff
+            if ended:
+                break
+
+    def _fixes(self, k, c, t, truth_cg, w_ib):
+        """The fixes due at epochs k+1 .. k+c: truth at the antenna at (t - latency), by linear
+        interpolation between IMU epochs, through the receiver model."""
+        h_truth, h_w, h0 = self._hist
+        ext_truth = np.vstack([h_truth, truth_cg])
+        ext_w = np.vstack([h_w, w_ib])
+        keep = max(0, ext_truth.shape[0] - self.hist_len)
+        self._hist = ext_truth[keep:], ext_w[keep:], h0 + keep
+        if self.receiver is None:
+            return np.empty((0, Fix.N)), [], None
+        rows, epochs = [], []
+        for j in range(c):
+            e = k + 1 + j
+            if e % self.gnss_every:
+                continue
+            x = max(e - self.gnss.latency / self.dt, 0.0)
+            i0 = min(int(np.floor(x)), e)
+            i1 = min(i0 + 1, e)
+            a = x - i0
+            ant = lever.at_point(ext_truth[[i0 - h0, i1 - h0]], ext_w[[i0 - h0, i1 - h0]], self.r_ant)
+            d = ant[1] - ant[0]
+            d[ATT] = _wrap(d[ATT])
+            row = self.receiver.measure(t[j], ant[0] + a * d)
+            rows.append(self.outliers.apply(row))
+            epochs.append(j)
+        fixes = np.array(rows) if rows else np.empty((0, Fix.N))
+        raw = self.receiver.raw_rows()
+        return fixes, epochs, raw
+
+    def summary(self):
+        return {"gnss": self.receiver.summary()} if self.receiver is not None else {}
+

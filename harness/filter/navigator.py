@@ -1,0 +1,286 @@
+"""Navigators: what turns a feed's chunks into an estimate. The free INS and the INS/GNSS EKF
+here; a user's own through filter/plugin.py. A navigator never opens a file and never reads a
+scenario key: it gets its spec records and the chunks.
+
+Every navigator starts the same way (``filter.init``):
+- ``truth``: from the truth at epoch 0 plus errors drawn from ``initial_sigma`` (a filter; the
+  free INS starts from the truth itself), or the set ``initial_att_error_deg``;
+- ``gnss``: position and velocity from the first valid fix (moved from the antenna to the
+  IMU), attitude from the truth plus a drawn or set error;
+- ``align``: no truth at all: roll and pitch levelled from the accelerometers (at rest if the
+  vehicle stands, else over the last second), heading from the GNSS course of the first fix
+  faster than ``align_speed_mps``, position and velocity from that fix.
+Until it has started (no valid fix yet, not moving yet) a navigator reports NaN.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from harness.errors import ScenarioError
+from harness.filter import ekf
+from harness.filter.align import Aligner, RestDetector
+from harness.filter.states import MODELS, Acc, Est, Idx, Stat
+from harness.filter.tuning import tuning
+from harness.ins import earth, mechanization
+from harness.layout import ATT, FIX_R_POS, FIX_R_VEL, FIX_VEL, POS, VEL, Fix, Innov, Nav9
+from harness.units import DPH_TO_RADPS, UG_TO_MPS2
+
+# initial 1-sigma position and velocity errors when the filter starts from truth plus an error
+TRUTH_INIT_SIGMA_POS = np.array([2.0, 2.0, 3.0])
+TRUTH_INIT_SIGMA_VEL = np.array([0.1, 0.1, 0.1])
+GATE_PROB = 0.9999
+ZUPT_SIGMA_MPS = 0.02          # zero-velocity update: 1-sigma of "at rest"
+ZUPT_HZ = 10.0
+_PROPAGATE_US = {}             # model -> microseconds per propagation, measured once per process
+
+
+@dataclass
+class Estimate:
+    """A navigator's report for the epochs of a chunk."""
+    nav: np.ndarray                    # (c, Nav9) SI; NaN rows before the start
+    P9: Optional[np.ndarray] = None    # (c, 9, 9) covariance of dr (NED m), dv (NED m/s), psi (rad)
+    innov: Optional[np.ndarray] = None   # (m, layout.Innov) one row per fix of the chunk
+
+
+def C_from_euler(roll, pitch, yaw):
+    return Rotation.from_euler("ZYX", [yaw, pitch, roll]).as_matrix()
+
+
+def chi2_gate(dof, prob=GATE_PROB):
+    from scipy.stats import chi2
+    return float(chi2.ppf(prob, dof))
+
+
+class Navigator:
+    """The parts every built-in navigator shares: the INS front end, the start, ZUPT detection
+    and CPU timing of the navigation itself (after the first chunk, which warms it up)."""
+
+    uses_draws = False
+
+    def __init__(self, spec, ins, frontend, dt, lever, rng):
+        self.spec, self.ins, self.frontend, self.dt = spec, ins, frontend, dt
+        self.lever = np.asarray(lever, float)      # antenna from the IMU, body axes, m
+        self.rng = rng
+        self.gravity = ins.gravity_model
+        self.started = False
+        self.aligner = None
+        self.init_desc = None
+        self.cpu = 0.0
+        self.steps = 0
+        self.chunks_seen = 0
+
+    # ------------------------------------------------------------ the start
+    def start(self, init):
+        self.w0 = self.frontend.to_body(init.w)
+        self.f0 = self.frontend.to_body(init.f)
+        mode = self.spec.init
+        if mode == "align":
+            pw = pf = None
+            if init.preroll_f is not None and len(init.preroll_f):
+                pw, pf = self.frontend.apply(init.preroll_w * self.dt, init.preroll_f * self.dt)
+                pw, pf = pw / self.dt, pf / self.dt
+            self.aligner = Aligner(self.dt, self.spec.align_speed, preroll_w=pw, preroll_f=pf)
+        if mode == "truth":
+            if not np.isfinite(init.truth).all():
+                raise ScenarioError("filter.init", "'truth' needs a full reference state (with attitude) at the "
+                                    "first epoch; allowed here: align")
+            self._begin(None, init.truth, self.w0)
+        elif init.fix is not None and self._ready(init.fix):
+            self._begin(init.fix, init.truth, self.w0)
+        return self._report_start()
+
+    def _ready(self, fix):
+        return self.aligner.ready(fix) if self.aligner is not None else fix[Fix.VALID] > 0.5
+
+    def _begin(self, fix, truth9, w_b):
+        """Set the initial state from a fix and/or the truth at this epoch."""
+        fs = self.spec
+        sa = fs.initial_sigma_att
+        if self.aligner is not None:
+            C_est = C_from_euler(*self.aligner.attitude(fix))
+            self.init_desc = "align: levelled, heading from the GNSS course"
+        else:
+            if not np.isfinite(truth9[ATT]).all():
+                raise ScenarioError("filter.init", f"'{fs.init}' takes the attitude from truth, which has none here; "
+                                    "allowed: align")
+            if fs.initial_att_error is not None:
+                e_att = fs.initial_att_error
+            elif self.uses_draws:
+                e_att = self.rng.standard_normal(3) * sa
+            else:
+                e_att = np.zeros(3)
+            C_est = Rotation.from_rotvec(-e_att).as_matrix() @ C_from_euler(*truth9[ATT])   # (I - [psi]) C_true
+        if fix is not None:
+            sp = fs.initial_sigma_pos if fs.initial_sigma_pos is not None else np.sqrt(fix[FIX_R_POS])
+            sv = fs.initial_sigma_vel if fs.initial_sigma_vel is not None else np.sqrt(fix[FIX_R_VEL])
+            lat0, h0 = fix[Fix.LAT], fix[Fix.H]
+            r_n, r_e = earth.radii_vec(lat0)
+            dn, de, dd = C_est @ self.lever      # the fix is at the antenna: move it to the IMU
+            lat, lon, h = lat0 - dn / (r_n + h0), fix[Fix.LON] - de / ((r_e + h0) * np.cos(lat0)), h0 + dd
+            vel = fix[FIX_VEL] - C_est @ np.cross(w_b, self.lever)
+            self.init_desc = self.init_desc or "first GNSS fix"
+        else:
+            sp = fs.initial_sigma_pos if fs.initial_sigma_pos is not None else TRUTH_INIT_SIGMA_POS
+            sv = fs.initial_sigma_vel if fs.initial_sigma_vel is not None else TRUTH_INIT_SIGMA_VEL
+            lat0, h0 = truth9[Nav9.LAT], truth9[Nav9.H]
+            r_n, r_e = earth.radii_vec(lat0)
+            e0 = self.rng.standard_normal(6) * np.concatenate([sp, sv]) if self.uses_draws else np.zeros(6)
+            dn, de, dd = e0[POS]                 # drawn position (NED) then velocity errors
+            lat, lon, h = lat0 + dn / (r_n + h0), truth9[Nav9.LON] + de / ((r_e + h0) * np.cos(lat0)), h0 - dd
+            vel = truth9[Nav9.VN:Nav9.VD + 1] + e0[VEL]
+            self.init_desc = "truth plus drawn error" if self.uses_draws else "truth"
+        self.nav = mechanization.new_nav(lat, lon, h, vel, C_est)
+        self.started = True
+        self.on_start(sp, sv, sa)
+
+    def on_start(self, sp, sv, sa):
+        """Hook: a filter sets its covariance here."""
+
+    def _report_start(self):
+        nav = np.full((1, Nav9.N), np.nan)
+        P9 = np.full((1, 9, 9), np.nan) if self.has_covariance else None
+        if self.started:
+            self._write_start(nav, P9, 0)
+        return Estimate(nav=nav, P9=P9)
+
+    has_covariance = False
+
+    def _write_start(self, nav, P9, j):
+        mechanization.write_nav_row(self.nav, nav, j)
+
+    # ------------------------------------------------------------ per chunk
+    def step(self, chunk):
+        """The estimate at the chunk's epochs."""
+        dth, dv = self.frontend.apply(chunk.dtheta, chunk.dv)
+        c = chunk.size
+        nav = np.full((c, Nav9.N), np.nan)
+        P9 = np.full((c, 9, 9), np.nan) if self.has_covariance else None
+        innov = self._innov_rows(chunk)
+        lo = 0
+        if not self.started:
+            j = self._start_in(chunk, dth, dv)
+            if j is None:
+                return Estimate(nav=nav, P9=P9, innov=innov)
+            self._write_start(nav, P9, j)
+            lo = j + 1
+        if lo < c:
+            t0 = time.process_time()
+            self._navigate(chunk, np.ascontiguousarray(dth[lo:]), np.ascontiguousarray(dv[lo:]), lo, nav, P9, innov)
+            if self.chunks_seen:              # the first chunk warms the kernels up
+                self.cpu += time.process_time() - t0
+                self.steps += c - lo
+            self.chunks_seen += 1
+        return Estimate(nav=nav, P9=P9, innov=innov)
+
+    def _start_in(self, chunk, dth, dv):
+        """Start at the first fix of the chunk the navigator can start from; returns its epoch
+        (index in the chunk) or None. The aligner sees every sample up to there."""
+        done = 0
+        for j in np.flatnonzero(chunk.fix_at >= 0):
+            if self.aligner is not None:
+                self.aligner.add(dth[done:j + 1] / self.dt, dv[done:j + 1] / self.dt)
+                done = j + 1
+            fix = chunk.fixes[chunk.fix_at[j]]
+            if self._ready(fix):
+                self._begin(fix, chunk.truth[j], dth[j] / self.dt)
+                return int(j)
+        if self.aligner is not None:
+            self.aligner.add(dth[done:] / self.dt, dv[done:] / self.dt)
+        return None
+
+    @staticmethod
+    def _innov_rows(chunk):
+        innov = np.full((len(chunk.fixes), Innov.N), np.nan)
+        if len(chunk.fixes):
+            innov[:, Innov.T] = chunk.fixes[:, Fix.T]
+            innov[:, Innov.USED] = innov[:, Innov.FORCED] = 0.0
+        return innov
+
+    def summary(self):
+        return {}
+
+    def step_us(self):
+        return round(1e6 * self.cpu / self.steps, 3) if self.steps else None
+
+
+class FreeInertial(Navigator):
+    """The strapdown INS alone."""
+
+    def _navigate(self, chunk, dth, dv, lo, nav, P9, innov):
+        mechanization.run_free(self.nav, dth, dv, self.dt, self.gravity, nav[lo:])
+
+
+class EkfNavigator(Navigator):
+    """The closed-loop INS/GNSS error-state EKF (filter/ekf.py), loosely coupled."""
+
+    uses_draws = True
+    has_covariance = True
+
+    def __init__(self, spec, ins, frontend, dt, lever, rng, belief):
+        super().__init__(spec, ins, frontend, dt, lever, rng)
+        self.model, self.nx = MODELS[spec.model]
+        self.tune = tuning(belief, ins.compensation, self.model, dt, spec.q_scale, spec.bias_tau)
+        prop_hz = spec.propagation_hz or 1.0 / dt
+        self.prop_every = max(1, int(round(1.0 / (dt * prop_hz))))
+        self.use_vel = spec.use_velocity
+        self.gate = chi2_gate(6 if self.use_vel else 3)
+        self.stats = np.zeros(Stat.N)
+        self.stats[Stat.MAX_IN_A_ROW] = float(spec.gate_max_rejections)
+        self.zstats = np.zeros(Stat.N)             # the same for zero-velocity updates (never gated)
+        self.zstats[Stat.MAX_IN_A_ROW] = 1e30
+        self.acc = np.zeros(Acc.N)
+        self.xb = np.zeros(Est.N)
+        self.rest = RestDetector(dt) if spec.zupt else None
+        self.zupt_every = max(1, int(round(1.0 / (ZUPT_HZ * dt))))
+
+    def on_start(self, sp, sv, sa):
+        self.P = np.diag(np.concatenate([sp, sv, sa, self.tune.sensor_sigma])[:self.nx] ** 2)
+        self.f_lp = self.f0.copy()
+
+    def _write_start(self, nav, P9, j):
+        mechanization.write_nav_row(self.nav, nav, j)
+        P9[j] = self.P[Idx.NAV, Idx.NAV]
+
+    def step(self, chunk):
+        self._zupt = np.zeros(chunk.size, np.bool_)
+        if self.rest is not None:
+            dth, dv = self.frontend.apply(chunk.dtheta, chunk.dv)
+            rest = self.rest.flags(dth / self.dt, dv / self.dt)
+            self._zupt = rest & ((chunk.k0 + np.arange(chunk.size)) % self.zupt_every == 0)
+        return super().step(chunk)
+
+    def _navigate(self, chunk, dth, dv, lo, nav, P9, innov):
+        ekf.run_chunk(self.nav, self.xb, self.P, dth, dv, self.dt, self.gravity, self.model, self.nx,
+                      self.prop_every, self.tune.tau_g, self.tune.tau_a, self.tune.qc, self.tune.un,
+                      self.spec.unmodelled_tau, chunk.fix_at[lo:],
+                      chunk.fixes if len(chunk.fixes) else np.zeros((1, Fix.N)), self.use_vel, self.lever,
+                      self.gate, self.stats, self._zupt[lo:], ZUPT_SIGMA_MPS ** 2, self.zstats, self.acc, self.f_lp,
+                      nav[lo:], P9[lo:], innov if len(innov) else np.zeros((1, Innov.N)))
+
+    def propagate_us(self, n=10000):
+        """CPU time of one covariance propagation (F, Phi, Q, P) of this model, by a timed loop
+        in the same kernels (best of five): the paper's processing-load figure. A property of
+        the model and the machine, so measured once per process (a campaign's runs share it)."""
+        if self.model in _PROPAGATE_US:
+            return _PROPAGATE_US[self.model]
+        nav = self.nav if self.started else mechanization.new_nav(0.8, 0.0, 1000.0, np.zeros(3), np.eye(3))
+        ekf.bench_propagation(nav, self.model, self.nx, self.tune.qc, 10)
+        best = float("inf")
+        for _ in range(5):
+            c0 = time.perf_counter()
+            ekf.bench_propagation(nav, self.model, self.nx, self.tune.qc, n)
+            best = min(best, time.perf_counter() - c0)
+        _PROPAGATE_US[self.model] = round(1e6 * best / n, 3)
+        return _PROPAGATE_US[self.model]
+
+    def summary(self):
+        return {"filter_init": self.init_desc, "zupt_updates": int(self.zstats[Stat.USED]),
+                "filter_step_us": self.step_us(), "filter_propagate_us": self.propagate_us(),
+                "estimated_bias": {"gyro_dph": (self.xb[Est.BG:Est.BG + 3] / DPH_TO_RADPS).tolist(),
+                                   "accel_ug": (self.xb[Est.BA:Est.BA + 3] / UG_TO_MPS2).tolist()}}
+

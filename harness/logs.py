@@ -1,0 +1,292 @@
+"""Readers of recorded logs: IMU logs, GNSS solution files and references, on their own time base.
+
+IMU logs (``ImuLogSpec.format``): ``imu_csv`` (imu.csv's columns: rows are interval means),
+``csv`` (any CSV with ``imu.columns`` naming or numbering the t, wx..fz columns and
+``imu.units``), ``rtklibexplorer`` (ax, ay, az in g, gx, gy, gz in deg/s, IMU milliseconds; GPS
+time from the ``.tag`` file beside it) and ``kf_gins`` (KF-GINS/i2Nav increments: GPS seconds of
+week, dtheta rad, dv m/s, no header). Samples are interval means (``sampling: mean``) or
+instantaneous (``instant``, turned into interval means by the trapezoid rule); gaps are filled
+by interpolation with a warning on stderr. The IMU's axes are kept (the INS front end rotates
+them into body axes, ins/frontend.py).
+
+GNSS files: gnss.csv's format, an RTKLIB ``.pos`` solution (its sigmas scaled by the quality
+scale for Q = fixed, float, single, floored), or KF-GINS GNSS (t, lat, lon, h, std N, E, U).
+References: truth.csv's format, Groves' profile format, an RTKLIB ``.pos`` (its fixed epochs; no
+attitude) or a KF-GINS ``.nav``.
+"""
+from __future__ import annotations
+
+import re
+import struct
+import sys
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+
+from harness.errors import UserError
+from harness.layout import FIX_R_POS, FIX_R_VEL, Fix, Nav9
+from harness.specs import GnssLogSpec, ImuLogSpec
+from harness.units import DEG_TO_RAD, G0_MPS2
+
+GPS_EPOCH = datetime(1980, 1, 6, tzinfo=timezone.utc)
+UNIX_TO_GPS_S = 315964800.0
+IMU_KEYS = ("t", "wx", "wy", "wz", "fx", "fy", "fz")
+IMU_CSV_COLS = ("t_s", "wx_radps", "wy_radps", "wz_radps", "fx_mps2", "fy_mps2", "fz_mps2")
+GNSS_CSV_COLS = ("t_s", "valid", "lat_deg", "lon_deg", "alt_m", "vn_mps", "ve_mps", "vd_mps")
+# a log array's columns: t, then body rate, then specific force
+LOG_T, LOG_W, LOG_F = 0, slice(1, 4), slice(4, 7)
+# a reference array's columns: t, then the Nav9 row
+REF_T, REF_NAV = 0, slice(1, 10)
+
+
+def default_sampling(fmt):
+    """What a format's rows are when the scenario does not say: the device's own output."""
+    return "instant" if fmt == "rtklibexplorer" else "mean"
+
+
+# ---------------------------------------------------------------- IMU logs
+def read_imu(spec: ImuLogSpec):
+    """(t (s), w (rad/s), f (m/s^2)) in the log's axes, with the time offset, checked."""
+    f = spec.file
+    fmt = spec.format
+    if fmt == "rtklibexplorer":
+        t, w, a = _read_rtklibexplorer(f)
+    elif fmt == "kf_gins":
+        d = _loadtxt(f, None, 7, "KF-GINS IMU (t, dtheta x3 rad, dv x3 m/s)")
+        dt = np.diff(d[:, 0], prepend=d[0, 0] - np.median(np.diff(d[:, 0])))
+        t, w, a = d[:, 0], d[:, 1:4] / dt[:, None], d[:, 4:7] / dt[:, None]
+    else:
+        header = f.open().readline().strip().split(",")
+        if fmt == "imu_csv":
+            miss = [c for c in IMU_CSV_COLS if c not in header]
+            if miss:
+                raise UserError(f"{f}: missing column(s) {', '.join(miss)} (imu.csv's format); or set imu.format")
+            cols = [header.index(c) for c in IMU_CSV_COLS]
+        else:
+            m = spec.columns
+            miss = [k for k in IMU_KEYS if k not in m]
+            if miss:
+                raise UserError(f"imu.columns: missing {', '.join(miss)}")
+            cols = []
+            for k in IMU_KEYS:
+                c = m[k]
+                if isinstance(c, int):
+                    cols.append(c)
+                elif c in header:
+                    cols.append(header.index(c))
+                else:
+                    raise UserError(f"imu.columns.{k}: no column {c!r} in {f.name}; it has: {', '.join(header[:12])}")
+        skip = 0 if all(_isnum(h) for h in header) else 1
+        d = _loadtxt(f, cols, 7, "IMU", skip)
+        t, w, a = d[:, LOG_T] * spec.time_scale, d[:, LOG_W] * spec.rate_scale, d[:, LOG_F] * spec.accel_scale
+        if fmt == "imu_csv":
+            t, w, a = t[1:], w[1:], a[1:]          # row 0 is the initial truth, not a sample
+    t = t + spec.time_offset
+    d = np.diff(t)
+    if np.any(d <= 0):
+        i = int(np.argmax(d <= 0)) + 1
+        raise UserError(f"{f}: time stamps not increasing at sample {i} (t = {t[i]:.6f} s after {t[i - 1]:.6f} s)")
+    return t, w, a
+
+
+def _isnum(s):
+    try:
+        float(s)
+        return True
+    except ValueError:
+        return False
+
+
+def _delimiter(f):
+    with open(f) as fh:
+        for ln in fh:
+            if ln.strip() and not ln.startswith(("%", "#")):
+                return "," if "," in ln else None
+    return None
+
+
+def _loadtxt(f, cols, n, what, skip=0):
+    try:
+        d = np.loadtxt(f, delimiter=_delimiter(f), skiprows=skip, usecols=cols, ndmin=2, comments=("#", "%"))
+    except (ValueError, IndexError) as e:
+        raise UserError(f"{f}: not a {what} file: {str(e).splitlines()[0]}") from None
+    if d.shape[1] < n:
+        raise UserError(f"{f}: {d.shape[1]} columns, {what} needs {n}")
+    return d
+
+
+def _read_rtklibexplorer(f):
+    """ax, ay, az (g), gx, gy, gz (deg/s), IMU ms; GPS time from the RTKLIB time-tag file: each
+    tag record gives the logger tick (ms) at which a file position arrived; the IMU clock is
+    fitted to the earliest arrivals (offset and rate)."""
+    tag = Path(str(f) + ".tag")
+    if not tag.is_file():
+        raise UserError(f"{f}: rtklibexplorer format needs its time-tag file {tag.name} beside it")
+    raw = f.read_bytes()
+    rows, ends = [], []
+    pos = 0
+    for line in raw.split(b"\n"):
+        pos += len(line) + 1
+        parts = line.strip().split(b",")
+        if len(parts) == 7 and all(parts):
+            try:
+                rows.append([float(x) for x in parts])
+                ends.append(pos)
+            except ValueError:
+                pass
+    d = np.array(rows)
+    ends = np.array(ends)
+    tb = tag.read_bytes()
+    tick0, sec = struct.unpack("<II", tb[60:68])
+    frac, = struct.unpack("<d", tb[68:76])
+    rec = np.frombuffer(tb[76:76 + (len(tb) - 76) // 8 * 8], dtype="<u4").reshape(-1, 2)
+    t_tag = sec - UNIX_TO_GPS_S + frac + rec[:, 0] * 1e-3        # GPS seconds of each record
+    i = np.searchsorted(rec[:, 1], ends)                          # first record holding each row's end
+    ok = i < rec.shape[0]
+    arrive = t_tag[np.minimum(i, rec.shape[0] - 1)]
+    ms = d[:, 6]
+    # arrival = offset + ms / 1000 + latency, latency >= 0: both clocks count milliseconds, so
+    # the offset is the low edge of (arrival - ms / 1000). The tags index the logged stream,
+    # whose bytes drift from the CSV's over the file (2 % by the end here), so only the first
+    # 20 s are used, and the smallest latency seen there
+    y = (arrive - ms * 1e-3)[ok & (ms - ms[0] < 20000)]
+    t = y.min() + ms * 1e-3
+    return t, d[:, 3:6] * DEG_TO_RAD, d[:, 0:3] * G0_MPS2
+
+
+def to_uniform(t, w, a, sampling, rate_hint=None):
+    """Interval means on a uniform grid at the log's rate (gaps filled, with a warning):
+    (grid (n + 1,), w (n, 3), f (n, 3), dt); row i is the mean over (grid[i], grid[i + 1]]."""
+    dt = float(np.median(np.diff(t))) if rate_hint is None else 1.0 / rate_hint
+    n = int(np.floor((t[-1] - t[0]) / dt + 1e-6))
+    grid = t[0] + np.arange(n + 1) * dt
+    gaps = np.diff(t) > 1.5 * dt
+    if gaps.any():
+        big = float(np.diff(t).max())
+        print(f"harness: warning: IMU log has {int(gaps.sum())} gap(s) (largest {big:.3f} s); "
+              "filled by interpolation", file=sys.stderr)
+    if sampling == "instant":
+        wi = np.stack([np.interp(grid, t, w[:, i]) for i in range(3)], 1)
+        ai = np.stack([np.interp(grid, t, a[:, i]) for i in range(3)], 1)
+        wm, am = 0.5 * (wi[1:] + wi[:-1]), 0.5 * (ai[1:] + ai[:-1])
+    else:   # a row at t_k is the mean over (t_k - dt, t_k]
+        wm = np.stack([np.interp(grid[1:], t, w[:, i]) for i in range(3)], 1)
+        am = np.stack([np.interp(grid[1:], t, a[:, i]) for i in range(3)], 1)
+    return grid, wm, am, dt
+
+
+# ---------------------------------------------------------------- GNSS and reference files
+def read_pos(f):
+    """RTKLIB .pos: (t GPS s, lat, lon rad, h, Q, ns, sdn, sde, sdu, vn, ve, vd, sdvn, sdve, sdvu)."""
+    rows = []
+    for ln in Path(f).read_text().splitlines():
+        if ln.startswith("%") or not ln.strip():
+            continue
+        p = ln.split()
+        try:
+            ts = datetime.strptime(p[0] + " " + p[1], "%Y/%m/%d %H:%M:%S.%f").replace(tzinfo=timezone.utc)
+            v = [float(x) for x in p[2:]]
+        except (ValueError, IndexError):
+            raise UserError(f"{f}: not an RTKLIB .pos line: {ln[:60]!r}") from None
+        t = (ts - GPS_EPOCH).total_seconds()
+        # after the position: Q, ns, sdn, sde, sdu, sdne, sdeu, sdun, age, ratio, vn, ve, vu, sdvn, sdve, sdvu
+        vel = v[13:16] if len(v) >= 19 else [np.nan] * 3
+        sv = v[16:19] if len(v) >= 19 else [np.nan] * 3
+        rows.append([t, v[0] * DEG_TO_RAD, v[1] * DEG_TO_RAD, v[2], v[3], v[4], v[5], v[6], v[7],
+                     vel[0], vel[1], -vel[2], sv[0], sv[1], sv[2]])
+    if not rows:
+        raise UserError(f"{f}: no solution lines")
+    return np.array(rows)
+
+
+POS_T, POS_LAT, POS_LON, POS_H, POS_Q, POS_NS, POS_SD, POS_V, POS_SDV = 0, 1, 2, 3, 4, 5, slice(6, 9), slice(9, 12), \
+    slice(12, 15)
+POS_FIXED = 1
+
+
+def gnss_format(f):
+    """'pos' (RTKLIB), 'kf_gins' (whitespace, no header) or 'csv' (gnss.csv's format)."""
+    if _is_pos(f):
+        return "pos"
+    return "kf_gins" if _delimiter(f) is None else "csv"
+
+
+def _is_pos(f):
+    with open(f) as fh:
+        return fh.readline().startswith("%") or bool(re.match(r"\d{4}/\d\d/\d\d ", fh.readline()))
+
+
+def read_gnss(spec: GnssLogSpec):
+    """Fixes (n, Fix.N) on the log's time base."""
+    f = spec.file
+    fmt = gnss_format(f)
+    if fmt == "pos":
+        d = read_pos(f)
+        q = d[:, POS_Q]
+        qs = spec.quality_scale
+        scale = np.where(q == 1, qs["fixed"], np.where(q == 2, qs["float"], qs["single"]))
+        sp = np.maximum(d[:, POS_SD] * scale[:, None], spec.min_sigma)
+        sv = np.maximum(np.nan_to_num(d[:, POS_SDV], nan=0.1) * scale[:, None], spec.min_vel_sigma)
+        out = _fixes(d[:, POS_T], np.ones(len(d)), d[:, POS_LAT:POS_H + 1], np.nan_to_num(d[:, POS_V]), sp, sv)
+        out[:, Fix.SATS] = d[:, POS_NS]
+        return out
+    if fmt == "kf_gins":      # KF-GINS / i2Nav GNSS: t, lat, lon (deg), h, std N, E, U (m)
+        d = _loadtxt(f, None, 7, "KF-GINS GNSS (t, lat, lon, h, std N, E, U)")
+        pos = np.column_stack([d[:, 1:3] * DEG_TO_RAD, d[:, 3]])
+        return _fixes(d[:, 0], np.ones(len(d)), pos, np.zeros((len(d), 3)), np.maximum(d[:, 4:7], spec.min_sigma),
+                      np.full((len(d), 3), 1e3))
+    header = f.open().readline().strip().split(",")
+    miss = [c for c in GNSS_CSV_COLS if c not in header]
+    if miss:
+        raise UserError(f"{f}: missing column(s) {', '.join(miss)}; a GNSS file is gnss.csv's format or RTKLIB .pos")
+    d = np.genfromtxt(f, delimiter=",", skip_header=1, usecols=[header.index(c) for c in GNSS_CSV_COLS])
+    d = d[np.isfinite(d[:, 2])]
+    pos = np.column_stack([d[:, 2:4] * DEG_TO_RAD, d[:, 4]])
+    n = len(d)
+    return _fixes(d[:, 0], d[:, 1], pos, d[:, 5:8], np.tile(spec.pos_sigma, (n, 1)), np.tile(spec.vel_sigma, (n, 1)))
+
+
+def _fixes(t, valid, pos, vel, sig_pos, sig_vel):
+    out = np.full((len(t), Fix.N), np.nan)
+    out[:, Fix.T], out[:, Fix.VALID] = t, valid
+    out[:, Fix.LAT:Fix.H + 1], out[:, Fix.VN:Fix.VD + 1] = pos, vel
+    out[:, FIX_R_POS], out[:, FIX_R_VEL] = np.square(sig_pos), np.square(sig_vel)
+    return out
+
+
+def read_reference(f):
+    """Reference (n, 10): t, then the Nav9 row; NaN where the file has no value (attitude)."""
+    if _is_pos(f):
+        d = read_pos(f)
+        d = d[d[:, POS_Q] == POS_FIXED]                           # fixed solutions only
+        return np.column_stack([d[:, POS_T], d[:, POS_LAT:POS_H + 1], d[:, POS_V], np.full((len(d), 3), np.nan)])
+    if _delimiter(f) is None:      # KF-GINS / i2Nav reference .nav: week, sow, lat, lon, h, vN, vE, vD, r, p, y
+        d = _loadtxt(f, None, 11, "KF-GINS .nav (week, sow, lat, lon, h, vN, vE, vD, roll, pitch, yaw)")
+        d = d[:, 1:11].copy()
+        d[:, [REF_T + 1 + Nav9.LAT, REF_T + 1 + Nav9.LON, REF_T + 1 + Nav9.ROLL, REF_T + 1 + Nav9.PITCH,
+              REF_T + 1 + Nav9.YAW]] *= DEG_TO_RAD
+        return d
+    from harness.truth.trajectory import read
+    return read(f, "truth.file")
+
+
+class Reference:
+    """A reference trajectory (``read_reference``'s rows), interpolated at any times: NaN
+    outside it and across its gaps longer than ``max_gap`` seconds; angles unwrapped once."""
+
+    def __init__(self, ref, max_gap=1.0):
+        self.t = ref[:, REF_T]
+        cols = ref[:, REF_NAV].copy()
+        cols[:, Nav9.ROLL:] = np.unwrap(cols[:, Nav9.ROLL:], axis=0)
+        self.cols = cols
+        self.max_gap = max_gap
+
+    def at(self, t):
+        out = np.empty((t.size, Nav9.N))
+        for i in range(Nav9.N):
+            out[:, i] = np.interp(t, self.t, self.cols[:, i], left=np.nan, right=np.nan)
+        j = np.clip(np.searchsorted(self.t, t), 1, len(self.t) - 1)
+        out[(self.t[j] - self.t[j - 1]) > self.max_gap] = np.nan
+        out[:, Nav9.ROLL:] = (out[:, Nav9.ROLL:] + np.pi) % (2 * np.pi) - np.pi
+        return out

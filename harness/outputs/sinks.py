@@ -1,0 +1,206 @@
+"""Sinks: what takes the graded reports of a run, chunk by chunk. None of them computes navigation.
+
+A sink has ``open(first)`` (the report of epoch 0), ``write(report)`` per chunk, ``finish()``
+(returns its own figures for summary.json, or None; called on success) and ``close(summary)``
+(after summary.json's figures are known; ``summary`` is None when the run failed, so that a
+sink can release what it holds). The MAVLink stream is one too (outputs/mavlink.py).
+"""
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from harness.layout import Fix, Imu6, Innov, Nav9
+from harness.outputs import files
+
+
+class Sink:
+    def open(self, first):
+        pass
+
+    def write(self, rep):
+        pass
+
+    def finish(self):
+        return None
+
+    def close(self, summary):
+        pass
+
+
+class RunFiles(Sink):
+    """The run folder's CSV files, written as the run goes, then summary.json and the resolved
+    scenario (../shared/interface.md)."""
+
+    def __init__(self, folder, resolved_yaml, pulses=False, raw=False):
+        self.folder = Path(folder)
+        self.resolved_yaml = resolved_yaml
+        names = ["truth.csv", "imu.csv", "nav.csv", "errors.csv", "gnss.csv"]
+        names += ["imu_pulses.csv"] * pulses + ["gnss_raw.csv"] * raw
+        self.w = {n: files.CsvWriter(self.folder / n, *files.FILES[n]) for n in names}
+
+    def write(self, rep):
+        w = self.w
+        w["truth.csv"].write(files.deg_nav(rep.t, rep.truth))
+        w["imu.csv"].write(np.column_stack([rep.t, rep.imu]))
+        w["nav.csv"].write(files.nav_rows(rep.t, rep.nav, rep.sig))
+        w["errors.csv"].write(files.err_rows(rep.t, rep.err))
+        if len(rep.fixes):
+            w["gnss.csv"].write(files.gnss_rows(rep.fixes))
+        if "imu_pulses.csv" in w:
+            w["imu_pulses.csv"].write(np.column_stack([rep.t, rep.pulses if rep.pulses is not None
+                                                       else np.zeros((rep.size, Imu6.N))]))
+        if "gnss_raw.csv" in w and rep.raw is not None and len(rep.raw):
+            w["gnss_raw.csv"].write(files.raw_rows(rep.raw))
+
+    open = write
+
+    def close(self, summary):
+        for f in self.w.values():
+            f.close()
+        if summary is not None:
+            files.write_json(self.folder / "summary.json", summary)
+            (self.folder / "scenario.resolved.yaml").write_text(self.resolved_yaml)
+
+
+class Collector(Sink):
+    """Keeps every report (the Python API's result): memory grows with the run."""
+
+    def __init__(self):
+        self.reports = []
+
+    def write(self, rep):
+        self.reports.append(rep)
+
+    open = write
+
+    def arrays(self):
+        r = self.reports
+        cat = lambda name: np.concatenate([getattr(x, name) for x in r])          # noqa: E731
+        out = {n: cat(n) for n in ("t", "truth", "imu", "nav", "sig", "err", "nees")}
+        out["fixes"] = np.concatenate([x.fixes for x in r]) if r else np.empty((0, Fix.N))
+        inn = [x.innov for x in r if x.innov is not None]
+        out["innov"] = np.concatenate(inn) if inn else None
+        pul = [x.pulses for x in r if x.pulses is not None]
+        out["pulses"] = np.concatenate(pul) if pul else None
+        raw = [x.raw for x in r if x.raw is not None]
+        out["raw"] = np.concatenate(raw) if raw else None
+        return out
+
+
+class Series(Sink):
+    """Decimated series for a Monte Carlo campaign's envelopes: |error|, sigma and NEES every
+    ``every`` epochs, and every fix's NIS."""
+
+    def __init__(self, every):
+        self.every = max(1, int(every))
+        self.parts = {"t": [], "abs_err": [], "sig": [], "nees": [], "nis_t": [], "nis": []}
+        self.n = 0
+
+    def write(self, rep):
+        idx = (self.n + np.arange(rep.size)) % self.every == 0
+        self.n += rep.size
+        p = self.parts
+        p["t"].append(rep.t[idx])
+        p["abs_err"].append(np.abs(rep.err[idx]).astype(np.float32))
+        p["sig"].append(rep.sig[idx].astype(np.float32))
+        p["nees"].append(rep.nees[idx].astype(np.float32))
+        if rep.innov is not None and len(rep.innov):
+            p["nis_t"].append(rep.innov[:, Innov.T].astype(np.float32))
+            p["nis"].append(rep.innov[:, Innov.NIS].astype(np.float32))
+
+    open = write
+
+    def arrays(self):
+        out = {k: np.concatenate(v) for k, v in self.parts.items() if v}
+        return out
+
+
+MAX_PLOT_POINTS = 100_000
+
+
+class Plots(Sink):
+    """The run's figures (plots/), from series kept at no more than MAX_PLOT_POINTS epochs."""
+
+    def __init__(self, folder, title, outages, n_epochs):
+        self.folder = Path(folder)
+        self.title, self.outages = title, outages
+        self.every = max(1, int(np.ceil((n_epochs + 1) / MAX_PLOT_POINTS)))
+        self.n = 0
+        self.parts = {"t": [], "truth": [], "nav": [], "err": [], "sig": []}
+        self.nis = []
+
+    def write(self, rep):
+        idx = (self.n + np.arange(rep.size)) % self.every == 0
+        self.n += rep.size
+        p = self.parts
+        p["t"].append(rep.t[idx])
+        p["truth"].append(rep.truth[idx, Nav9.LAT:Nav9.H + 1])
+        p["nav"].append(rep.nav[idx, Nav9.LAT:Nav9.H + 1])
+        p["err"].append(rep.err[idx].astype(np.float32))
+        p["sig"].append(rep.sig[idx].astype(np.float32))
+        if rep.innov is not None and len(rep.innov):
+            self.nis.append(rep.innov)
+
+    open = write
+
+    def close(self, summary):
+        if summary is None:
+            return
+        from harness.ins import earth
+        from harness.outputs import plots as pl
+        a = {k: np.concatenate(v) for k, v in self.parts.items()}
+        self.folder.mkdir(exist_ok=True)
+        tr, nv = a["truth"], a["nav"]
+        ok = np.flatnonzero(np.isfinite(tr[:, 0]))              # recorded references can have gaps
+        okn = np.flatnonzero(np.isfinite(nv[:, 0]))
+        origin = tr[ok[0]] if ok.size else (nv[okn[0]] if okn.size else np.zeros(3))
+        tn = earth.ned_error_m(tr[:, 0], tr[:, 1], tr[:, 2], *origin)
+        nn = earth.ned_error_m(nv[:, 0], nv[:, 1], nv[:, 2], *origin)
+        pl.trajectory(self.folder / "trajectory.png", tn, nn, self.title)
+        pl.errors(self.folder / "errors.png", a["t"], a["err"].astype(float), a["sig"].astype(float), self.outages,
+                  self.title)
+        if self.nis:
+            inn = np.concatenate(self.nis)
+            if np.isfinite(inn[:, Innov.NIS]).any():
+                from harness.filter.navigator import chi2_gate
+                dof = int(inn[np.isfinite(inn[:, Innov.DOF]), Innov.DOF][0])
+                pl.innovations(self.folder / "innovations.png", inn[:, Innov.T], inn[:, Innov.NIS], dof,
+                               chi2_gate(dof), self.outages, self.title)
+
+
+class Progress(Sink):
+    """A tqdm bar in simulation seconds with the speed as a multiple of real time (stderr)."""
+
+    def __init__(self, total_s, label):
+        from tqdm import tqdm
+        self.bar = tqdm(total=round(total_s, 3), unit="sim-s", desc=label, file=sys.stderr,
+                        bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} sim-s "
+                                   "[{elapsed}<{remaining}, {postfix}]", leave=False)
+        self.t_wall0 = time.perf_counter()
+        self.t_last = 0.0
+
+    def write(self, rep):
+        t = float(rep.t[-1])
+        el = max(time.perf_counter() - self.t_wall0, 1e-9)
+        self.bar.set_postfix_str(f"{t / el:.0f}x real time", refresh=False)
+        self.bar.update(t - self.t_last)
+        self.t_last = t
+
+    def close(self, summary):
+        self.bar.close()
+
+
+class Pacing(Sink):
+    """--realtime without MAVLink: each chunk waits for its simulation time."""
+
+    def __init__(self, realtime):
+        from harness.pacing import Pacer
+        self.pacer = Pacer(realtime)
+
+    def write(self, rep):
+        self.pacer.wait(float(rep.t[-1]))
+

@@ -1,0 +1,215 @@
+"""Option records in SI: the scenario turned into what each component needs, once (build.py).
+
+A component receives its own record, never the Scenario or the scenario file's path. Vectors
+are numpy arrays (x, y, z or N, E, D); angles in radians, rates in rad/s, noise densities per
+sqrt(Hz), random walks per sqrt(s). Records are frozen; arrays inside them are not written to.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+
+# ---------------------------------------------------------------- sensors
+@dataclass(frozen=True, eq=False)
+class ImuSpec:
+    """One IMU's error terms (Li & Landry eq. 1-2, Savage), SI.
+
+    Used twice, as two objects: the sensor's true error process (simulation) and what the
+    filter believes about it (its tuning, ``filter.imu``); a user can make them differ.
+    """
+    grade: str
+    # gyros: rad/s unless said
+    bias_g: np.ndarray                 # fixed bias
+    turnon_sigma_g: np.ndarray         # 1-sigma, drawn once per run
+    gm_sigma_g: np.ndarray             # in-run first-order Gauss-Markov sigma
+    gm_tau_g: float                    # its correlation time, s
+    rrw_g: np.ndarray                  # rate random walk, rad/s/sqrt(s)
+    noise_g: np.ndarray                # white rate noise density, rad/s/sqrt(Hz)
+    sf_g: np.ndarray                   # scale-factor error (dimensionless)
+    sf_asym_g: np.ndarray              # + for positive inputs, - for negative
+    M_g: np.ndarray                    # (3, 3) misalignment small angles, diagonal 0
+    G_g: np.ndarray                    # (3, 3) g-sensitivity, rad/s per m/s^2
+    pulse_g: float                     # pulse weight, rad (0: not quantized)
+    # accelerometers: m/s^2 unless said
+    bias_a: np.ndarray
+    turnon_sigma_a: np.ndarray
+    gm_sigma_a: np.ndarray
+    gm_tau_a: float
+    rrw_a: np.ndarray                  # m/s^2/sqrt(s)
+    noise_a: np.ndarray                # m/s^2/sqrt(Hz)
+    sf_a: np.ndarray
+    sf_asym_a: np.ndarray
+    M_a: np.ndarray
+    r_size: np.ndarray                 # (3, 3) row i: accelerometer i's position in the IMU, m
+    k_aniso: np.ndarray                # m/s^2 per (rad/s)^2, times the other two axes' rates
+    pulse_a: float                     # m/s
+    calibration_residual: float = 0.0  # what ins.compensation's coefficients miss, fraction
+
+    @property
+    def quantized(self):
+        return self.pulse_g > 0 or self.pulse_a > 0
+
+    @property
+    def ideal(self):
+        terms = (self.bias_g, self.bias_a, self.turnon_sigma_g, self.turnon_sigma_a, self.gm_sigma_g,
+                 self.gm_sigma_a, self.rrw_g, self.rrw_a, self.noise_g, self.noise_a, self.sf_g, self.sf_a,
+                 self.sf_asym_g, self.sf_asym_a, self.M_g, self.M_a, self.G_g, self.r_size, self.k_aniso)
+        return not any(np.any(x) for x in terms) and not self.quantized
+
+
+@dataclass(frozen=True, eq=False)
+class PseudorangeSpec:
+    sigma: float                       # pseudorange white noise, m
+    rate_sigma: float                  # pseudorange-rate white noise, m/s
+    elevation_mask: float              # rad
+    clock_bias: float                  # receiver clock bias at t = 0, as a range, m
+    clock_drift: float                 # m/s
+    clock_bias_noise: float            # random walk, m/sqrt(s)
+    clock_drift_noise: float           # m/s/sqrt(s)
+    gps_time: float                    # GPS time of week at t = 0, s
+
+
+@dataclass(frozen=True, eq=False)
+class GnssSpec:
+    """A simulated receiver: its errors, installation and faults."""
+    mode: str                          # pv | pseudorange
+    rate_hz: float
+    outages: tuple                     # ((start, end), ...) s
+    pos_sigma: np.ndarray              # white, N E D, m
+    vel_sigma: np.ndarray              # m/s
+    pos_gm_sigma: np.ndarray           # first-order Gauss-Markov part
+    pos_gm_tau: float
+    vel_gm_sigma: np.ndarray
+    vel_gm_tau: float
+    latency: float                     # a fix at t carries the antenna's state at t - latency, s
+    pseudorange: PseudorangeSpec
+    outlier_every: float = 0.0         # s; 0: no injected faults
+    outlier_size: float = 0.0          # m north
+    geometry: bool = False             # report satellite count and DOPs with each fix (MAVLink)
+
+
+# ---------------------------------------------------------------- truth sources
+@dataclass(frozen=True)
+class Manoeuvre:
+    """One flight-plan item, SI (see config.py for the vocabulary)."""
+    kind: str                          # hold | turn | climb | descend | s_turns | roll_doublet
+    duration: float = 0.0              # s (hold, roll_doublet)
+    heading: float = 0.0               # rad (turn)
+    bank: float = 0.0                  # rad
+    direction: str = "shortest"        # turn: left | right | shortest
+    alt: float = 0.0                   # m (climb, descend)
+    rate: float = 0.0                  # m/s
+    half_period: float = 0.0           # s (s_turns)
+    count: int = 0
+
+
+@dataclass(frozen=True)
+class FlightSpec:
+    """JSBSim: a bundled or project aircraft flown by the autopilot, or a script replayed."""
+    aircraft: str
+    script: Optional[Path]             # resolved path, or None
+    rate_hz: float
+    lat: float                         # rad
+    lon: float
+    alt: float                         # m above the ellipsoid
+    heading: float                     # rad
+    speed: float                       # calibrated airspeed, m/s
+    manoeuvres: tuple = ()
+    autopilot_hz: float = 50.0
+    search_dir: Optional[Path] = None  # where aircraft/ folders are looked for first
+
+
+@dataclass(frozen=True)
+class BenchSpec:
+    """At rest on the Earth (a lab bench)."""
+    rate_hz: float
+    lat: float
+    lon: float
+    alt: float
+    heading: float
+    gravity_model: int
+
+
+@dataclass(frozen=True)
+class TrajectorySpec:
+    file: Path
+    gravity_model: int
+
+
+# ---------------------------------------------------------------- recorded logs
+@dataclass(frozen=True)
+class ImuLogSpec:
+    file: Path
+    format: str                        # imu_csv | csv | rtklibexplorer | kf_gins
+    sampling: str                      # mean | instant (resolved from the format when not given)
+    columns: Optional[dict]            # csv: t, wx .. fz -> header name or 0-based index
+    time_scale: float = 1.0            # csv: file units -> s, rad/s, m/s^2
+    rate_scale: float = 1.0
+    accel_scale: float = 1.0
+    time_offset: float = 0.0           # s added to the time stamps
+    rate_hz: Optional[float] = None    # the log's nominal rate (None: the median step)
+    where: str = "imu.file"            # how errors name it
+
+
+@dataclass(frozen=True)
+class GnssLogSpec:
+    file: Path
+    quality_scale: dict                # RTKLIB Q -> sigma multiplier
+    min_sigma: float                   # m
+    min_vel_sigma: float               # m/s
+    pos_sigma: np.ndarray              # what gnss.csv-format fixes are told, N E D
+    vel_sigma: np.ndarray
+    outages: tuple
+    outlier_every: float = 0.0
+    outlier_size: float = 0.0
+
+
+# ---------------------------------------------------------------- navigation
+@dataclass(frozen=True, eq=False)
+class InsSpec:
+    gravity_model: int                 # earth.GRAVITY_J2 | earth.GRAVITY_SOMIGLIANA
+    compensation: str                  # none | bias | full
+    mounting: np.ndarray               # (3, 3) IMU axes -> body axes
+
+
+@dataclass(frozen=True, eq=False)
+class FilterSpec:
+    model: str                         # none | simplified9 | psi9 | psi15 | psi21 | plugin
+    init: str                          # gnss | truth | align (resolved)
+    align_speed: float = 3.0           # m/s
+    zupt: bool = False
+    initial_sigma_pos: Optional[np.ndarray] = None      # m (None: the fix's, or the truth default)
+    initial_sigma_vel: Optional[np.ndarray] = None      # m/s
+    initial_sigma_att: np.ndarray = field(default_factory=lambda: np.zeros(3))   # rad
+    initial_att_error: Optional[np.ndarray] = None      # rad, a set error instead of a drawn one
+    use_velocity: bool = True          # GNSS velocity updates beside position
+    gate_max_rejections: int = 5
+    propagation_hz: Optional[float] = None
+    q_scale: float = 1.0
+    unmodelled_tau: float = 10.0       # s
+    bias_tau: Optional[float] = None   # s; None: random walks
+    plugin: Optional[str] = None       # "package.module:Class" or "file.py:Class"
+    plugin_options: dict = field(default_factory=dict)
+    plugin_dir: Optional[Path] = None  # where a plug-in module is looked for first
+
+
+@dataclass(frozen=True)
+class MavlinkSpec:
+    url: Optional[str]
+    tlog: Optional[Path]
+    realtime: float
+    truth: bool = False
+    hil: bool = False
+    rates: dict = field(default_factory=dict)          # Hz per message name
+    params: tuple = ()                                  # (name, value) read-only parameters
+    where: str = "--mavlink"
+
+
+def divisors(rate_hz):
+    """The whole divisors of a rate (10 Hz and up): the IMU rates a truth rate allows."""
+    r = int(round(rate_hz))
+    return ", ".join(str(d) for d in range(1, r + 1) if r % d == 0 and d >= 10) or "1"
