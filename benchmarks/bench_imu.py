@@ -8,9 +8,8 @@ import time
 
 import numpy as np
 
-from harness import config
-from harness.sensors.imu import IdealImu, ImuErrors
-from harness.truth.static import StaticTruth
+from harness import build, config
+from harness.sensors.imu import IdealImu, ImuErrorModel
 
 ALL_TERMS = [
     ("imu.grade", "tactical"),
@@ -20,15 +19,15 @@ ALL_TERMS = [
     ("imu.accel.scale_factor_asym_ppm", [50, 50, 50]),
     ("imu.accel.size_effect_m", [[0.01, 0, 0], [0, 0.01, 0], [0, 0, 0.01]]),
     ("imu.accel.aniso_ug_per_dps2", [1, 1, 1]),
-    ("truth.source", "static"), ("truth.rate_hz", 100),
+    ("truth.source", "static"), ("truth.manoeuvres", []), ("truth.rate_hz", 100),
 ]
 
 
 def main(hours=1.0):
     sc, p = config.load(None, ALL_TERMS)
-    truth = StaticTruth(sc, p)
+    truth = build.truth_source(sc, p)
     ideal = IdealImu(1, 0.01)
-    errs = ImuErrors(sc.imu, 100.0, np.random.default_rng(1))
+    errs = ImuErrorModel(build.imu_specs(sc)[0], 0.01, np.random.default_rng(1))
     errs.apply(*ideal.increments(np.vstack([truth.initial_row(), truth.advance(100)[0]])))   # compile
     n = int(hours * 3600)
     last = truth.initial_row()

@@ -6,27 +6,27 @@ import tempfile
 import time
 from pathlib import Path
 
-from harness import config, stepper
+from harness import api, config
 
 
-def best(sc, p, stream, n=3):
+def best(sc, p, tlog, n=3):
     out = []
     for _ in range(n):
         t0 = time.perf_counter()
-        r = stepper.run(sc, p, stream=stream)
+        r = api.run_scenario(sc, p, tlog=tlog, realtime=0.0, keep_series=False)
         out.append(time.perf_counter() - t0)
     return min(out), r
 
 
 def main():
     sc, p = config.load(None)
-    stepper.run(sc, p, stream=None)                       # compile
+    api.run_scenario(sc, p, keep_series=False)                       # compile
     plain, _ = best(sc, p, None)
     with tempfile.TemporaryDirectory() as d:
         tl = Path(d) / "run.tlog"
-        streamed, r = best(sc, p, {"url": None, "tlog": tl, "realtime": 0.0})
+        streamed, r = best(sc, p, tl)
         size = tl.stat().st_size
-    n = r.extra["mavlink"]["messages_sent"]
+    n = r.summary["mavlink"]["messages_sent"]
     print(f"default scenario, {sc.duration_s:.0f} s: plain {plain:.2f} s, with tlog {streamed:.2f} s "
           f"(+{100 * (streamed / plain - 1):.0f} %; target <= 25 %), {n} messages, "
           f"{1e6 * (streamed - plain) / n:.1f} us per message, tlog {size / 1e6:.1f} MB")

@@ -10,15 +10,13 @@ import tempfile
 import time
 from pathlib import Path
 
-from harness import config, stepper
-from harness.outputs import writer
-from harness.truth import jsbsim as tj
+from harness import api, build, config
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def bare(sc, path):
-    t = tj.JsbsimTruth(sc, path)
+    t = build.truth_source(sc, path)
     t.initial_row()
     n = int(sc.duration_s * t.rate_hz)
     run = t.fdm.run
@@ -29,7 +27,7 @@ def bare(sc, path):
 
 
 def truth_only(sc, path):
-    t = tj.JsbsimTruth(sc, path)
+    t = build.truth_source(sc, path)
     t.initial_row()
     n = int(sc.duration_s * t.rate_hz)
     t0 = time.perf_counter()
@@ -40,12 +38,12 @@ def truth_only(sc, path):
 
 def harness_run(overrides):
     sc, path = config.load(ROOT / "scenarios" / "default.yaml", overrides)
-    stepper.run(sc, path)                         # warm numba's cache outside the timing
-    t0 = time.perf_counter()
-    res = stepper.run(sc, path)
+    api.run_scenario(sc, path, keep_series=False)          # warm numba's cache outside the timing
     with tempfile.TemporaryDirectory() as d:
-        s = writer.write(res, Path(d) / "run", plots=False)
-    return sc.duration_s / (time.perf_counter() - t0), s
+        t0 = time.perf_counter()
+        s = api.run_scenario(sc, path, out=Path(d) / "run", plots=False, keep_series=False).summary
+        wall = time.perf_counter() - t0
+    return sc.duration_s / wall, s
 
 
 def main():

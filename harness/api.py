@@ -103,12 +103,14 @@ def run_scenario(sc, path, *, out=None, plots=True, quiet=True, mavlink=None, tl
         out = Path(out)
         with files.atomic_dir(out) as tmp:
             parts = build.parts(sc, path, build.RunOptions(folder=tmp, tlog=Path(tlog) if tlog else None, **opts))
-            summary = stepper.run(parts, wall0)
+            with build.named(path):
+                summary = stepper.run(parts, wall0)
         if tlog:
             shutil.copyfile(out / "run.tlog", tlog)
     else:
         parts = build.parts(sc, path, build.RunOptions(folder=None, tlog=Path(tlog) if tlog else None, **opts))
-        summary = stepper.run(parts, wall0)
+        with build.named(path):
+            summary = stepper.run(parts, wall0)
     res = Result(summary=summary, scenario=parts.scenario, out_dir=out)
     if parts.collector is not None:
         a = parts.collector.arrays()

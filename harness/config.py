@@ -256,12 +256,17 @@ class Ins(Strict):
     gravity_model: Literal["jsbsim_j2", "somigliana"] = "jsbsim_j2"
 
 
+ATT_SIGMA_DEG = (0.05, 0.05, 0.2)          # truth + a drawn error, or gnss (attitude from truth)
+ALIGN_ATT_SIGMA_DEG = (2.0, 2.0, 5.0)      # levelled in motion (trim sideslip force), heading from the course
+
+
 class InitialSigma(Strict):
     """The filter's initial 1-sigma; position and velocity default to the first fix's own sigmas
-    (init: gnss) or to 2, 2, 3 m and 0.1 m/s (init: truth)."""
+    (init: gnss, align) or to 2, 2, 3 m and 0.1 m/s (init: truth); attitude to ATT_SIGMA_DEG,
+    or ALIGN_ATT_SIGMA_DEG for init: align."""
     pos_m: Optional[NonNegVec3] = None
     vel_mps: Optional[NonNegVec3] = None
-    att_deg: NonNegVec3 = (0.05, 0.05, 0.2)
+    att_deg: Optional[NonNegVec3] = None
 
 
 class ImuBelief(Strict):
@@ -614,8 +619,11 @@ def resolve(sc):
     """The scenario with the defaults that depend on the source filled in (as run)."""
     fmt_sampling = "instant" if sc.imu.format == "rtklibexplorer" else "mean"
     sampling = sc.imu.sampling or (fmt_sampling if sc.truth.source == "recorded" else "mean")
-    return sc.model_copy(update={"filter": sc.filter.model_copy(update={"init": resolve_init(sc)}),
-                                 "imu": sc.imu.model_copy(update={"sampling": sampling})})
+    init = resolve_init(sc)
+    sig = sc.filter.initial_sigma
+    att = sig.att_deg or (ALIGN_ATT_SIGMA_DEG if init == "align" else ATT_SIGMA_DEG)
+    filt = sc.filter.model_copy(update={"init": init, "initial_sigma": sig.model_copy(update={"att_deg": att})})
+    return sc.model_copy(update={"filter": filt, "imu": sc.imu.model_copy(update={"sampling": sampling})})
 
 
 def dump_resolved(sc):

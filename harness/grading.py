@@ -10,17 +10,19 @@
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
-from scipy.spatial.transform import Rotation
+from numba import njit
 
 from harness.ins import earth
+from harness.ins.mechanization import euler_321, rodrigues
 from harness.layout import ATT, POS, VEL, Err9, Nav9
 
-EULER_ZYX = [Nav9.YAW, Nav9.PITCH, Nav9.ROLL]
 _EPS = 1e-6
+ERR9_N = int(Err9.SIZE)          # numba allocates with plain ints
 
 
 def wrap(a):
@@ -43,34 +45,110 @@ def grade(nav, truth, P9):
     err = errors(nav, truth)
     sig = np.full((c, Err9.SIZE), np.nan)
     nees = np.full(c, np.nan)
-    if P9 is None:
-        return err, sig, nees
-    ok = np.isfinite(nav).all(axis=1) & np.isfinite(P9).all(axis=(1, 2))
-    if not ok.any():
-        return err, sig, nees
-    P, n = P9[ok], nav[ok]
-    s = np.sqrt(np.maximum(np.einsum("kii->ki", P), 0.0))
-    C_est = Rotation.from_euler("ZYX", n[:, EULER_ZYX])
-    J = np.empty((n.shape[0], 3, 3))
-    for i in range(3):
-        d = np.zeros(3)
-        d[i] = _EPS
-        ep = (Rotation.from_rotvec(-d) * C_est).as_euler("ZYX")[:, ::-1]
-        em = (Rotation.from_rotvec(d) * C_est).as_euler("ZYX")[:, ::-1]
-        J[:, :, i] = wrap(ep - em) / (2 * _EPS)
-    Patt = np.einsum("kij,kjl,kml->kim", J, P[:, ATT, ATT], J)
-    s[:, ATT] = np.sqrt(np.maximum(np.einsum("kii->ki", Patt), 0.0))
-    sig[ok] = s
-    tr = truth[ok]
-    have = np.isfinite(tr).all(axis=1)
-    if have.any():
-        C_true = Rotation.from_euler("ZYX", tr[have][:, EULER_ZYX])
-        psi = (C_true * C_est[np.flatnonzero(have)].inv()).as_rotvec()
-        e = np.concatenate([err[ok][have][:, POS], err[ok][have][:, VEL], psi], axis=1)
-        v = np.einsum("ki,ki->k", e, np.linalg.solve(P[have], e[:, :, None])[:, :, 0])
-        idx = np.flatnonzero(ok)[have]
-        nees[idx] = v
+    if P9 is not None:
+        _sigmas_nees(nav, truth, P9, err, sig, nees)
     return err, sig, nees
+
+
+@njit(cache=True)
+def _C_from_euler(roll, pitch, yaw, C):
+    """C_b_n of 3-2-1 Euler angles."""
+    cr, sr, cp, sp, cy, sy = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch), math.cos(yaw), math.sin(yaw)
+    C[0, 0], C[0, 1], C[0, 2] = cp * cy, sr * sp * cy - cr * sy, cr * sp * cy + sr * sy
+    C[1, 0], C[1, 1], C[1, 2] = cp * sy, sr * sp * sy + cr * cy, cr * sp * sy - sr * cy
+    C[2, 0], C[2, 1], C[2, 2] = -sp, sr * cp, cr * cp
+
+
+@njit(cache=True)
+def _rotvec(R):
+    """The rotation vector of the (3, 3) rotation R, through its quaternion (Shepperd)."""
+    tr = R[0, 0] + R[1, 1] + R[2, 2]
+    if tr >= max(R[0, 0], R[1, 1], R[2, 2]):
+        w = 0.5 * math.sqrt(1.0 + tr)
+        x, y, z = (R[2, 1] - R[1, 2]) / (4 * w), (R[0, 2] - R[2, 0]) / (4 * w), (R[1, 0] - R[0, 1]) / (4 * w)
+    elif R[0, 0] >= R[1, 1] and R[0, 0] >= R[2, 2]:
+        x = 0.5 * math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
+        w, y, z = (R[2, 1] - R[1, 2]) / (4 * x), (R[0, 1] + R[1, 0]) / (4 * x), (R[0, 2] + R[2, 0]) / (4 * x)
+    elif R[1, 1] >= R[2, 2]:
+        y = 0.5 * math.sqrt(1.0 - R[0, 0] + R[1, 1] - R[2, 2])
+        w, x, z = (R[0, 2] - R[2, 0]) / (4 * y), (R[0, 1] + R[1, 0]) / (4 * y), (R[1, 2] + R[2, 1]) / (4 * y)
+    else:
+        z = 0.5 * math.sqrt(1.0 - R[0, 0] - R[1, 1] + R[2, 2])
+        w, x, y = (R[1, 0] - R[0, 1]) / (4 * z), (R[0, 2] + R[2, 0]) / (4 * z), (R[1, 2] + R[2, 1]) / (4 * z)
+    if w < 0.0:
+        w, x, y, z = -w, -x, -y, -z
+    s = math.sqrt(x * x + y * y + z * z)
+    f = 2.0 * math.atan2(s, w) / s if s > 1e-12 else 2.0 / w
+    return x * f, y * f, z * f
+
+
+@njit(cache=True)
+def _wrap1(a):
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+@njit(cache=True)
+def _sigmas_nees(nav, truth, P9, err, sig, nees):
+    """Per row with a finite estimate and covariance: the sigmas (Euler-angle ones by central
+    differences of a small rotation of C_est in the navigation frame) and, where the truth is
+    whole, the NEES of (dr, dv, psi) with psi from C_true C_est^T."""
+    C = np.empty((3, 3))
+    Ct = np.empty((3, 3))
+    Rd = np.empty((3, 3))
+    Cp = np.empty((3, 3))
+    J = np.empty((3, 3))
+    e = np.empty(ERR9_N)
+    for k in range(nav.shape[0]):
+        ok = True
+        for i in range(Nav9.N):
+            if not math.isfinite(nav[k, i]):
+                ok = False
+        for i in range(Err9.SIZE):
+            for j in range(Err9.SIZE):
+                if not math.isfinite(P9[k, i, j]):
+                    ok = False
+        if not ok:
+            continue
+        for i in range(Err9.SIZE):
+            sig[k, i] = math.sqrt(max(P9[k, i, i], 0.0))
+        _C_from_euler(nav[k, Nav9.ROLL], nav[k, Nav9.PITCH], nav[k, Nav9.YAW], C)
+        for i in range(3):
+            ang = np.zeros((2, 3))
+            for side in range(2):
+                d = -_EPS if side == 0 else _EPS        # C' = exp([d x]) C, the perturbation -psi
+                a = np.zeros(3)
+                a[i] = d
+                rodrigues(a[0], a[1], a[2], Rd)
+                for r in range(3):
+                    for q in range(3):
+                        Cp[r, q] = Rd[r, 0] * C[0, q] + Rd[r, 1] * C[1, q] + Rd[r, 2] * C[2, q]
+                ang[side, 0], ang[side, 1], ang[side, 2] = euler_321(Cp)
+            for r in range(3):
+                J[r, i] = _wrap1(ang[0, r] - ang[1, r]) / (2 * _EPS)
+        for r in range(3):
+            s = 0.0
+            for a_ in range(3):
+                for b_ in range(3):
+                    s += J[r, a_] * P9[k, Err9.ROLL + a_, Err9.ROLL + b_] * J[r, b_]
+            sig[k, Err9.ROLL + r] = math.sqrt(max(s, 0.0))
+        whole = True
+        for i in range(Nav9.N):
+            if not math.isfinite(truth[k, i]):
+                whole = False
+        if not whole:
+            continue
+        _C_from_euler(truth[k, Nav9.ROLL], truth[k, Nav9.PITCH], truth[k, Nav9.YAW], Ct)
+        for r in range(3):
+            for q in range(3):
+                Rd[r, q] = Ct[r, 0] * C[q, 0] + Ct[r, 1] * C[q, 1] + Ct[r, 2] * C[q, 2]   # C_true C_est^T
+        for i in range(Err9.ROLL):
+            e[i] = err[k, i]
+        e[Err9.ROLL], e[Err9.PITCH], e[Err9.YAW] = _rotvec(Rd)
+        x = np.linalg.solve(P9[k], e)
+        v = 0.0
+        for i in range(Err9.SIZE):
+            v += e[i] * x[i]
+        nees[k] = v
 
 
 @dataclass

@@ -47,6 +47,8 @@ def run(parts, wall0=None):
             for s in sinks:
                 s.write(rep)
             t_end = float(chunk.t[-1])
+        if not started:
+            raise navigator.not_started()
         summary = _summary(parts, stats, navigator, feed, sinks, t_end, time.perf_counter() - wall0)
     finally:
         for s in sinks:

@@ -303,3 +303,20 @@ def test_nan_in_the_imu_stream_stops_the_run_naming_the_epoch(monkeypatch, tmp_p
     assert rc == 1
     assert "epoch 250" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+def test_the_filter_can_be_told_another_imu_than_the_one_flown():
+    # GIVEN the same flight three ways: the filter told the truth about the IMU, told the tactical
+    # IMU is a commercial MEMS part (pessimistic), and a compensated MEMS IMU flown with the
+    # filter told it is tactical (optimistic)
+    ov = [("gnss.outages", [{"start_s": 100, "end_s": 160}])]
+    matched = _run(ov, duration_s=240).summary["consistency"]["nees_mean"]
+    pess = _run(ov + [("filter.imu.grade", "commercial_mems")], duration_s=240).summary
+    opt = _run(ov + [("imu.grade", "commercial_mems"), ("ins.compensation", "bias"), ("filter.imu.grade", "tactical")],
+               duration_s=240).summary
+    # THEN the sensor flown is the same, the filter's belief is not: told too much noise it is
+    # conservative, told too little it is over-confident
+    assert pess["consistency"]["nees_mean"] < 0.5 * matched < opt["consistency"]["nees_mean"] / 4, \
+        (pess["consistency"], matched, opt["consistency"])
+    own = _run(ov + [("filter.imu.grade", "commercial_mems")], duration_s=240)
+    assert own.scenario.imu.grade == "tactical" and own.scenario.filter.imu.grade == "commercial_mems"

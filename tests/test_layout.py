@@ -39,3 +39,73 @@ def test_the_check_sees_a_bare_offset(tmp_path):
     f = tmp_path / "k.py"
     f.write_text("def f(F, P):\n    F[3 + 1, 6] = 1.0\n    return P[6:9, 6:9]\n")
     assert len(_offsets(Path(f))) == 2
+
+
+# the layers, bottom first: a module may import from its own layer and those below it
+LAYERS = [
+    {"units", "errors", "layout", "specs", "urls"},
+    {"ins"},
+    {"truth"},
+    {"sensors"},
+    {"logs"},
+    {"feeds"},
+    {"filter"},
+    {"grading"},
+    {"outputs", "pacing"},
+    {"stepper"},
+    {"config"},
+    {"build"},
+    {"api"},
+    {"cli", "check", "montecarlo", "report", "allan", "__main__", "__init__"},
+]
+LAYER = {name: i for i, names in enumerate(LAYERS) for name in names}
+
+
+def _imports(path):
+    """Every harness module a file imports, at the top or inside functions."""
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("harness"):
+            if node.module == "harness":
+                out |= {f"harness.{a.name}" for a in node.names}
+            else:
+                out.add(node.module)
+        elif isinstance(node, ast.Import):
+            out |= {a.name for a in node.names if a.name.startswith("harness.")}
+    return out
+
+
+def _modules():
+    mods = {}
+    for f in (ROOT / "harness").rglob("*.py"):
+        rel = f.relative_to(ROOT).with_suffix("")
+        name = ".".join(rel.parts)
+        mods[name.removesuffix(".__init__")] = f
+    return mods
+
+
+def _layer(module):
+    parts = module.split(".")
+    return LAYER[parts[1]] if len(parts) > 1 else LAYER["__init__"]
+
+
+def test_packages_import_only_what_sits_below_them_and_nothing_imports_in_a_circle():
+    mods = _modules()
+    graph = {m: {i for i in _imports(f) if i in mods} for m, f in mods.items()}
+    upward = [f"{m} imports {i}" for m, deps in graph.items() for i in deps if _layer(i) > _layer(m)]
+    assert not upward, "\n".join(upward)
+    # no circle among modules (a package's __init__ re-exporting lazily is not an import)
+    state = {}
+
+    def visit(m, stack):
+        state[m] = 1
+        for d in graph[m]:
+            if state.get(d) == 1:
+                raise AssertionError("import circle: " + " -> ".join(stack + [m, d]))
+            if d not in state:
+                visit(d, stack + [m])
+        state[m] = 2
+
+    for m in graph:
+        if m not in state:
+            visit(m, [])

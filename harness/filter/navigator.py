@@ -204,6 +204,14 @@ class Navigator:
     def summary(self):
         return {}
 
+    def not_started(self):
+        """The error when a whole run gave nothing to start from."""
+        if self.spec.init == "align":
+            return ScenarioError("filter.init", f"'align': the GNSS speed never exceeded {self.spec.align_speed:g} m/s "
+                                 "(filter.align_speed_mps); nothing to take the heading from; allowed: gnss, truth")
+        return ScenarioError("filter.init", f"'{self.spec.init}': no valid GNSS fix in the whole run to start from; "
+                             "allowed: truth")
+
     def step_us(self):
         return round(1e6 * self.cpu / self.steps, 3) if self.steps else None
 
