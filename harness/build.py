@@ -7,7 +7,7 @@ raises about a scenario key (errors.ScenarioError) get the scenario file's name 
 from __future__ import annotations
 
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
 
@@ -53,7 +53,6 @@ class Parts:
     outages: tuple
     collector: object = None
     series: object = None
-    extra: dict = field(default_factory=dict)
 
 
 @contextmanager

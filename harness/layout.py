@@ -47,9 +47,6 @@ class Truth(IntEnum):
     N = 16
 
 
-TRUTH_POS = slice(Truth.LAT, Truth.H + 1)
-TRUTH_VEL = slice(Truth.VN, Truth.VD + 1)
-TRUTH_ATT = slice(Truth.ROLL, Truth.YAW + 1)
 TRUTH_NAV9 = slice(Truth.LAT, Truth.YAW + 1)
 TRUTH_W = slice(Truth.WX, Truth.WZ + 1)
 TRUTH_F = slice(Truth.FX, Truth.FZ + 1)

@@ -3,6 +3,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -27,3 +28,26 @@ def assert_one_line_error(p, path, key, allowed):
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in p.stderr, p.stderr
     assert str(path) in lines[0] and key in lines[0] and allowed in lines[0], lines[0]
+
+
+TRUTH_HEADER = "t_s,lat_deg,lon_deg,alt_m,vn_mps,ve_mps,vd_mps,roll_deg,pitch_deg,yaw_deg"
+IMU_HEADER = "t_s,wx_radps,wy_radps,wz_radps,fx_mps2,fy_mps2,fz_mps2"
+
+
+def write_bench_truth(path, n, dt=0.01):
+    """truth.csv of a vehicle at rest at 45 N, 7 E, 100 m, level and heading north."""
+    t = np.arange(n) * dt
+    np.savetxt(path, np.column_stack([t, np.full(n, 45.0), np.full(n, 7.0), np.full(n, 100.0), np.zeros((n, 6))]),
+               delimiter=",", header=TRUTH_HEADER, comments="", fmt="%.6f")
+    return path
+
+
+def write_bench_imu(path, n, accel_bias_mps2=(0.0, 0.0, 0.0), dt=0.01):
+    """imu.csv of an ideal IMU at rest there (Earth rate, minus gravity) plus an accelerometer bias."""
+    from harness.ins import earth
+    lat = np.radians(45.0)
+    t = np.arange(n) * dt
+    w = np.tile([earth.OMEGA_IE * np.cos(lat), 0.0, -earth.OMEGA_IE * np.sin(lat)], (n, 1))
+    f = np.tile(-earth.gravity_n_py(lat, 100.0) + np.asarray(accel_bias_mps2), (n, 1))
+    np.savetxt(path, np.column_stack([t, w, f]), delimiter=",", comments="", fmt="%.12g", header=IMU_HEADER)
+    return path

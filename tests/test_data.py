@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from harness import api, config
-from harness.layout import IMU_F, POS
-from conftest import ROOT, SHARED, assert_one_line_error, harness
+from harness.layout import IMU_F
+from conftest import ROOT, SHARED, assert_one_line_error, harness, write_bench_imu, write_bench_truth
 
 FT = 0.3048
 FREE = [("imu.grade", "ideal"), ("filter.model", "none"), ("gnss.enabled", False)]
@@ -117,12 +117,7 @@ def _imu_csv(tmp_path, t):
 
 
 def _truth_csv(tmp_path, n):
-    f = tmp_path / "truth.csv"
-    t = np.arange(n) * 0.01
-    np.savetxt(f, np.column_stack([t, np.full(n, 45.0), np.full(n, 7.0), np.full(n, 100.0), np.zeros((n, 6))]),
-               delimiter=",", header="t_s,lat_deg,lon_deg,alt_m,vn_mps,ve_mps,vd_mps,roll_deg,pitch_deg,yaw_deg",
-               comments="", fmt="%.6f")
-    return f
+    return write_bench_truth(tmp_path / "truth.csv", n)
 
 
 def _scenario(tmp_path, extra=""):
@@ -165,14 +160,8 @@ def test_missing_column_and_bad_unit_spec_exit_2(tmp_path):
 
 def test_zero_velocity_updates_hold_a_vehicle_at_rest(tmp_path):
     # GIVEN a recorded IMU at rest (Earth rate, minus gravity) with a 1 mg x-accelerometer bias
-    from harness.ins import earth
-    lat = np.radians(45.0)
     n = 6001
-    t = np.arange(n) * 0.01
-    w = np.tile([earth.OMEGA_IE * np.cos(lat), 0.0, -earth.OMEGA_IE * np.sin(lat)], (n, 1))
-    f = np.tile(-earth.gravity_n_py(lat, 100.0) + [1e-3 * 9.80665, 0, 0], (n, 1))
-    np.savetxt(tmp_path / "imu.csv", np.column_stack([t, w, f]), delimiter=",", comments="", fmt="%.12g",
-               header="t_s,wx_radps,wy_radps,wz_radps,fx_mps2,fy_mps2,fz_mps2")
+    write_bench_imu(tmp_path / "imu.csv", n, (1e-3 * 9.80665, 0, 0))
     _truth_csv(tmp_path, n)
     drift = {}
     for z in (False, True):

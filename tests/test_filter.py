@@ -205,7 +205,7 @@ def test_psi15_is_consistent_over_20_seeds_and_simplified9_is_documented(record_
     assert nees_lo <= res[:, 0].mean() <= nees_hi, res[:, 0]
     assert nis_lo <= res[:, 1].mean() <= nis_hi, res[:, 1]
     # simplified9 on an uncompensated tactical IMU has no bias states and no Earth-rate,
-    # Coriolis or gravity terms; the biases enter it as noise (navfilter.BIAS_AS_NOISE_TAU_S).
+    # Coriolis or gravity terms; the biases enter it as noise (filter/tuning.py, BIAS_AS_NOISE_TAU_S).
     # Documented, not asserted: measured over 4 seeds NEES about 6 (conservative), NIS about 5,
     # horizontal RMS about 11 m against psi15's 1 m
     record_property("simplified9_nees_mean", float(simp[:, 0].mean()))

@@ -8,7 +8,7 @@ import pytest
 from pymavlink.dialects.v20 import all as mavlink2
 
 from harness.outputs.mavlink import read_tlog
-from conftest import ROOT, SHARED, assert_one_line_error, harness
+from conftest import IMU_HEADER, ROOT, SHARED, assert_one_line_error, harness, write_bench_imu, write_bench_truth
 
 SOURCES = ("jsbsim", "script", "static", "trajectory", "recorded")
 PLUGIN = str(ROOT / "examples/loosely_coupled.py") + ":LooselyCoupled"
@@ -167,17 +167,9 @@ def test_align_on_a_simulated_flight_starts_without_truth_and_stays_consistent()
 
 def test_compensation_applies_to_a_recorded_log(tmp_path):
     # GIVEN a recorded bench log with a 1 mg x-accelerometer bias that the scenario knows of
-    from harness.ins import earth
-    lat = np.radians(45.0)
     n = 3001
-    t = np.arange(n) * 0.01
-    w = np.tile([earth.OMEGA_IE * np.cos(lat), 0.0, -earth.OMEGA_IE * np.sin(lat)], (n, 1))
-    f = np.tile(-earth.gravity_n_py(lat, 100.0) + [1e-3 * 9.80665, 0, 0], (n, 1))
-    hdr = "t_s,wx_radps,wy_radps,wz_radps,fx_mps2,fy_mps2,fz_mps2"
-    np.savetxt(tmp_path / "imu.csv", np.column_stack([t, w, f]), delimiter=",", comments="", fmt="%.12g", header=hdr)
-    np.savetxt(tmp_path / "truth.csv", np.column_stack([t, np.full(n, 45.0), np.full(n, 7.0), np.full(n, 100.0),
-                                                      np.zeros((n, 6))]), delimiter=",", comments="", fmt="%.6f",
-               header="t_s,lat_deg,lon_deg,alt_m,vn_mps,ve_mps,vd_mps,roll_deg,pitch_deg,yaw_deg")
+    write_bench_imu(tmp_path / "imu.csv", n, (1e-3 * 9.80665, 0, 0))
+    write_bench_truth(tmp_path / "truth.csv", n)
     drift = {}
     for comp in ("none", "bias"):
         s = tmp_path / f"{comp}.yaml"
@@ -197,11 +189,8 @@ def test_instant_sampling_is_honoured_with_the_imu_csv_format(tmp_path):
     n = 201
     t = np.arange(n) * 0.01
     rows = np.column_stack([t, np.zeros(n), np.zeros(n), 0.1 * t, np.zeros((n, 2)), np.full(n, -9.8)])
-    np.savetxt(tmp_path / "imu.csv", rows, delimiter=",", comments="", fmt="%.12g",
-               header="t_s,wx_radps,wy_radps,wz_radps,fx_mps2,fy_mps2,fz_mps2")
-    np.savetxt(tmp_path / "truth.csv", np.column_stack([t, np.full(n, 45.0), np.full(n, 7.0), np.full(n, 100.0),
-                                                      np.zeros((n, 6))]), delimiter=",", comments="", fmt="%.6f",
-               header="t_s,lat_deg,lon_deg,alt_m,vn_mps,ve_mps,vd_mps,roll_deg,pitch_deg,yaw_deg")
+    np.savetxt(tmp_path / "imu.csv", rows, delimiter=",", comments="", fmt="%.12g", header=IMU_HEADER)
+    write_bench_truth(tmp_path / "truth.csv", n)
     got = {}
     for sampling in ("mean", "instant"):
         s = tmp_path / f"{sampling}.yaml"

@@ -27,7 +27,7 @@ from harness.filter.align import Aligner, RestDetector
 from harness.filter.states import MODELS, Acc, Est, Idx, Stat
 from harness.filter.tuning import tuning
 from harness.ins import earth, mechanization
-from harness.layout import ATT, FIX_R_POS, FIX_R_VEL, FIX_VEL, POS, VEL, Fix, Innov, Nav9
+from harness.layout import ATT, FIX_R_POS, FIX_R_VEL, FIX_VEL, POS, VEL, Err9, Fix, Innov, Nav9
 from harness.units import DPH_TO_RADPS, UG_TO_MPS2
 
 # initial 1-sigma position and velocity errors when the filter starts from truth plus an error
@@ -68,6 +68,7 @@ class Navigator:
         self.rng = rng
         self.gravity = ins.gravity_model
         self.started = False
+        self.t_start = 0.0
         self.aligner = None
         self.init_desc = None
         self.cpu = 0.0
@@ -143,7 +144,7 @@ class Navigator:
 
     def _report_start(self):
         nav = np.full((1, Nav9.N), np.nan)
-        P9 = np.full((1, 9, 9), np.nan) if self.has_covariance else None
+        P9 = np.full((1, Err9.SIZE, Err9.SIZE), np.nan) if self.has_covariance else None
         if self.started:
             self._write_start(nav, P9, 0)
         return Estimate(nav=nav, P9=P9)
@@ -157,9 +158,10 @@ class Navigator:
     def step(self, chunk):
         """The estimate at the chunk's epochs."""
         dth, dv = self.frontend.apply(chunk.dtheta, chunk.dv)
+        self._see(chunk, dth, dv)
         c = chunk.size
         nav = np.full((c, Nav9.N), np.nan)
-        P9 = np.full((c, 9, 9), np.nan) if self.has_covariance else None
+        P9 = np.full((c, Err9.SIZE, Err9.SIZE), np.nan) if self.has_covariance else None
         innov = self._innov_rows(chunk)
         lo = 0
         if not self.started:
@@ -177,6 +179,9 @@ class Navigator:
             self.chunks_seen += 1
         return Estimate(nav=nav, P9=P9, innov=innov)
 
+    def _see(self, chunk, dth, dv):
+        """Hook: every chunk's compensated body-axis increments, before the start too."""
+
     def _start_in(self, chunk, dth, dv):
         """Start at the first fix of the chunk the navigator can start from; returns its epoch
         (index in the chunk) or None. The aligner sees every sample up to there."""
@@ -187,6 +192,7 @@ class Navigator:
                 done = j + 1
             fix = chunk.fixes[chunk.fix_at[j]]
             if self._ready(fix):
+                self.t_start = float(chunk.t[j])
                 self._begin(fix, chunk.truth[j], dth[j] / self.dt)
                 return int(j)
         if self.aligner is not None:
@@ -254,13 +260,12 @@ class EkfNavigator(Navigator):
         mechanization.write_nav_row(self.nav, nav, j)
         P9[j] = self.P[Idx.NAV, Idx.NAV]
 
-    def step(self, chunk):
+    def _see(self, chunk, dth, dv):
+        """Zero-velocity updates where the IMU stands still (the detector sees every sample)."""
         self._zupt = np.zeros(chunk.size, np.bool_)
         if self.rest is not None:
-            dth, dv = self.frontend.apply(chunk.dtheta, chunk.dv)
             rest = self.rest.flags(dth / self.dt, dv / self.dt)
             self._zupt = rest & ((chunk.k0 + np.arange(chunk.size)) % self.zupt_every == 0)
-        return super().step(chunk)
 
     def _navigate(self, chunk, dth, dv, lo, nav, P9, innov):
         ekf.run_chunk(self.nav, self.xb, self.P, dth, dv, self.dt, self.gravity, self.model, self.nx,

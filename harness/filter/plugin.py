@@ -39,7 +39,7 @@ from harness.errors import RunError, ScenarioError
 from harness.filter.navigator import Navigator, chi2_gate
 from harness.ins import earth
 from harness.ins.mechanization import NAV_V, Nav, attitude
-from harness.layout import Fix, Innov, Nav9
+from harness.layout import Err9, Fix, Innov, Nav9
 from harness.specs import ImuSpec
 
 
@@ -147,7 +147,7 @@ class PluginNavigator(Navigator):
     def on_start(self, sp, sv, sa):
         self.P0 = np.diag(np.concatenate([sp, sv, sa]) ** 2)
         n = self.nav
-        init = InitialState(t=0.0, lat=float(n[Nav.LAT]), lon=float(n[Nav.LON]), h=float(n[Nav.H]),
+        init = InitialState(t=self.t_start, lat=float(n[Nav.LAT]), lon=float(n[Nav.LON]), h=float(n[Nav.H]),
                             v_n=n[NAV_V].copy(), C_b_n=attitude(n).copy(), sigma_pos=np.asarray(sp, float), sigma_vel=np.asarray(sv, float),
                             sigma_att=np.asarray(sa, float), w_b=self.w0.copy(), f_b=self.f0.copy())
         self._call("start", self.user.start, init)
@@ -169,7 +169,7 @@ class PluginNavigator(Navigator):
         nav[lo:] = est
         if cov is not None:
             cov = np.asarray(cov, float)
-            if cov.shape != (n, 9, 9):
+            if cov.shape != (n, Err9.SIZE, Err9.SIZE):
                 raise RunError(f"navigator plug-in {self.name}: step returned cov of shape {cov.shape}, "
                                f"expected ({n}, 9, 9)")
             P9[lo:] = cov
