@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test bench check paper clean
+.PHONY: demo test test-fast test-slow bench check paper readme clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -17,12 +17,19 @@ $(STAMP): $(BIN)/python pyproject.toml
 demo: $(STAMP)
 	$(BIN)/harness run scenarios/default.yaml --out runs/default
 	@echo "plots: runs/default/plots/"
+	@echo "harness is in .venv/bin: '. .venv/bin/activate' puts it on the PATH for the README's commands"
 
-test: $(STAMP)
-	$(BIN)/python -m pytest -n 2 tests
+# two tiers: the fast one first (under 5 minutes on a quiet 2-core machine), then the long statistical one
+test: test-fast test-slow
+
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -n 2 -m "not slow" tests
+
+test-slow: $(STAMP)
+	$(BIN)/python -m pytest -n 2 -m slow tests
 
 check: $(STAMP)
-	$(BIN)/harness check scenarios --duration 120
+	$(BIN)/harness check scenarios --jobs 2
 
 PAPER := standalone-mems gnss-mems-uncompensated gnss-mems-compensated outage-mems outage-tactical
 paper: $(STAMP)
@@ -32,12 +39,17 @@ paper: $(STAMP)
 	$(BIN)/harness report $(addprefix runs/paper/,$(PAPER)) runs/paper/models-mems-simplified9 \
 	  runs/paper/models-mems-psi9 runs/paper/models-mems-psi15 --out runs/paper
 
+# rewrite the README's generated result tables from real runs of the shipped scenarios
+readme: $(STAMP)
+	$(BIN)/python -m harness.readme
+
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_spine.py
 	$(BIN)/python benchmarks/bench_imu.py
 	$(BIN)/python benchmarks/bench_filter.py
 	$(BIN)/python benchmarks/bench_mavlink.py
 	$(BIN)/python benchmarks/bench_montecarlo.py
+	$(BIN)/python benchmarks/bench_memory.py
 
 clean:
 	rm -rf runs .pytest_cache

@@ -15,12 +15,18 @@ CASES = [("none", []), ("simplified9", []), ("psi9", []), ("psi15", []),
 
 def main():
     harness.run(duration_s=5, keep_series=False)          # compile outside the timing
-    print(f"{'model':16s} {'step us':>8s} {'speed x':>8s} {'horiz RMS m':>12s} {'outage m':>9s} {'NEES':>8s}")
+    print(f"{'model':16s} {'step us':>8s} {'propagate us':>13s} {'speed x':>8s} {'horiz RMS m':>12s} {'outage m':>9s} "
+          f"{'NEES':>8s}")
+    prop = {}
     for name, ov in CASES:
         s = harness.run(overrides=[("filter.model", name.split()[0]), *ov], keep_series=False).summary
         nees = (s.get("consistency") or {}).get("nees_mean") or float("nan")
-        print(f"{name:16s} {s.get('filter_step_us') or float('nan'):8.2f} {s['speed_x_realtime']:8.0f} "
+        prop[name] = s.get("filter_propagate_us") or float("nan")
+        print(f"{name:16s} {s.get('filter_step_us') or float('nan'):8.2f} {prop[name]:13.2f} {s['speed_x_realtime']:8.0f} "
               f"{s['errors']['pos_rms_m']['horiz']:12.2f} {s['outages'][0]['horiz_drift_max_m']:9.2f} {nees:8.1f}")
+    # the paper's claim on processing load: the simplified model's propagation is the cheaper one
+    print(f"simplified9 propagation cheaper than psi15's: {prop['simplified9'] < prop['psi15']} "
+          f"({prop['simplified9']:.2f} against {prop['psi15']:.2f} us)")
 
 
 if __name__ == "__main__":

@@ -15,7 +15,7 @@ def campaign(runs, workers):
     try:
         with tempfile.TemporaryDirectory() as d:
             t0 = time.perf_counter()
-            res = montecarlo.campaign(sc, path, runs, Path(d) / "mc", client, quiet=True)
+            res, _, _ = montecarlo.campaign(sc, path, runs, Path(d) / "mc", client, quiet=True)
             return time.perf_counter() - t0, res
     finally:
         client.close()

@@ -53,6 +53,17 @@ def _run_one(path, duration):
         return sc.name, None, f"{type(e).__name__}: {e}"
 
 
+def default_golden(folder):
+    """The golden folder of FOLDER: the nearest ``tests/golden`` beside it or beside one of the
+    folders above it (``scenarios/`` and ``scenarios/scripts/`` both find the project's), else
+    ``tests/golden`` beside FOLDER (made by --update)."""
+    folder = Path(folder).resolve()
+    for d in [folder, *folder.parents]:
+        if (d.parent / "tests" / "golden").is_dir():
+            return d.parent / "tests" / "golden"
+    return folder.parent / "tests" / "golden"
+
+
 def load_golden(path):
     try:
         g = json.loads(Path(path).read_text())
@@ -102,6 +113,16 @@ def make_golden(summary, old=None):
     return {"scenario": summary["scenario"], "duration_s": summary["duration_s"], "figures": figs}
 
 
+HEAD = ("scenario", "figure", "golden", "now", "tolerance", "verdict")
+
+
+def format_table(table):
+    """check's table as text lines: rows (scenario, figure, golden, now, tolerance, verdict)."""
+    cells = [HEAD] + [(r[0], r[1], _fmt(r[2]), _fmt(r[3]), r[4], r[5]) for r in table]
+    w = [max(len(str(x)) for x in col) for col in zip(*cells)]
+    return ["  ".join(str(c).ljust(w[i]) for i, c in enumerate(row)).rstrip() for row in cells]
+
+
 def _fmt(v):
     if v is None:
         return "-"
@@ -114,7 +135,7 @@ def main(a):
     folder = Path(a.folder)
     if not folder.is_dir():
         raise UserError(f"{folder}: FOLDER: not a folder of scenario files")
-    golden_dir = Path(a.golden) if a.golden else Path("tests/golden")
+    golden_dir = Path(a.golden) if a.golden else default_golden(folder)
     if not a.update and not golden_dir.is_dir():
         raise UserError(f"{golden_dir}: --golden: not a folder (use --update to create it)")
     files = sorted(p for p in folder.rglob("*.yaml") if not p.name.startswith("."))
@@ -164,13 +185,7 @@ def main(a):
         table += [(name, *r) for r in rows]
         if not ok:
             failed.append(name)
-    w = [max(len(str(x)) for x in col) for col in zip(*([("scenario", "figure", "golden", "now", "tolerance", "verdict")]
-                                                         + [(r[0], r[1], _fmt(r[2]), _fmt(r[3]), r[4], r[5]) for r in table]))]
-    head = ("scenario", "figure", "golden", "now", "tolerance", "verdict")
-    print("  ".join(h.ljust(w[i]) for i, h in enumerate(head)))
-    for r in table:
-        cells = (r[0], r[1], _fmt(r[2]), _fmt(r[3]), r[4], r[5])
-        print("  ".join(str(c).ljust(w[i]) for i, c in enumerate(cells)).rstrip())
+    print("\n".join(format_table(table)))
     if a.update:
         print(f"golden files updated: {', '.join(changed) if changed else 'none'}")
     if failed:

@@ -41,14 +41,21 @@ def _print_summary(s, out_dir):
 
 def cmd_run(a):
     from harness import api, config
+    from harness.outputs.files import check_out
     from harness.urls import check_url
     ov = config.parse_overrides(a.set)
     sc, path = config.load(a.scenario, ov, duration_s=a.duration, seed=a.seed)
     out = Path(a.out) if a.out else Path("runs") / sc.name
     if a.mavlink:
         check_url(a.mavlink)
+    keep = [path] + ([Path(a.tlog)] if a.tlog else [])
+    check_out(out, keep)
+    if a.tlog and Path(a.tlog).is_dir():
+        raise UserError(f"--tlog {a.tlog}: is a folder; give a file name")
     res = api.run_scenario(sc, path, out=out, plots=not a.no_plots, quiet=a.quiet, mavlink=a.mavlink, tlog=a.tlog,
                            realtime=a.realtime, keep_series=False)
+    for w in res.summary["warnings"]:
+        print(f"harness: warning: {w}", file=sys.stderr)
     if not a.quiet:
         _print_summary(res.summary, out)
         if not a.no_plots:
@@ -122,7 +129,8 @@ def build_parser():
 
     c = sub.add_parser("check", help="CI replay: run every scenario and compare with golden summaries")
     c.add_argument("folder", nargs="?", default="scenarios")
-    c.add_argument("--golden", default=None, help="golden folder (default tests/golden beside FOLDER)")
+    c.add_argument("--golden", default=None, help="golden folder (default: the nearest tests/golden beside FOLDER or "
+                                                   "beside a folder above it)")
     c.add_argument("--update", action="store_true", help="rewrite the golden files")
     c.add_argument("--duration", type=float, help="shorten every scenario to this many seconds")
     c.add_argument("--jobs", type=int, default=1, help="parallel processes")

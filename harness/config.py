@@ -10,6 +10,7 @@ scenario.resolved.yaml as run.
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 from typing import Annotated, Literal, Optional, Union
 
@@ -89,6 +90,12 @@ class Truth(Strict):
     initial: Initial = Initial()
     manoeuvres: list[Manoeuvre] = []
     autopilot_hz: Annotated[float, Field(gt=0, le=1000)] = 50.0
+
+    @field_validator("aircraft", mode="before")
+    @classmethod
+    def _name_that_looks_like_a_number(cls, v):
+        """`aircraft: 737` (or --set truth.aircraft=737) is YAML's integer 737: the aircraft named so."""
+        return str(v) if isinstance(v, int) and not isinstance(v, bool) else v
 
 
 # ---------------------------------------------------------------- IMU
@@ -335,18 +342,27 @@ class Scenario(Strict):
 def _set_dotted(raw, dotted, value, source):
     keys = dotted.split(".")
     node = raw
-    for i, k in enumerate(keys[:-1]):
-        nxt = node[int(k)] if isinstance(node, list) else node.get(k)
+    for i, k in enumerate(keys):
+        where = ".".join(keys[:i + 1])
+        if isinstance(node, list):
+            if not re.fullmatch(r"-?\d+", k):
+                raise UserError(f"{source}: --set {dotted}: '{where}': {k!r} is not an index of the list "
+                                f"{'.'.join(keys[:i])} (0 to {len(node) - 1})")
+            j = int(k)
+            if not -len(node) <= j < len(node):
+                raise UserError(f"{source}: --set {dotted}: '{where}': no item {j} in {'.'.join(keys[:i])}, which has "
+                                f"{len(node)}" + (f" (0 to {len(node) - 1})" if node else ""))
+            k = j
+        elif not isinstance(node, dict):
+            raise UserError(f"{source}: --set {dotted}: '{'.'.join(keys[:i])}' is not a section")
+        if i == len(keys) - 1:
+            node[k] = value
+            return
+        nxt = node[k] if isinstance(node, list) else node.get(k)
         if nxt is None:
             nxt = {}
             node[k] = nxt
-        elif not isinstance(nxt, (dict, list)):
-            raise UserError(f"{source}: --set {dotted}: '{'.'.join(keys[:i + 1])}' is not a section")
         node = nxt
-    if isinstance(node, list):
-        node[int(keys[-1])] = value
-    else:
-        node[keys[-1]] = value
 
 
 def parse_overrides(pairs, source="command line"):
@@ -417,9 +433,13 @@ def load_raw(path):
     try:
         raw = yaml.safe_load(p.read_text())
     except yaml.YAMLError as e:
-        raise UserError(f"{path}: not valid YAML: {str(e).splitlines()[0]}") from None
+        mark = getattr(e, "problem_mark", None)
+        at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        what = getattr(e, "problem", None) or str(e).splitlines()[0]
+        raise UserError(f"{path}: not valid YAML{at}: {what}") from None
     if raw is None:
-        raw = {}
+        raise UserError(f"{path}: the scenario file is empty; a scenario is a mapping of keys (name, truth, imu, ...), "
+                        "e.g. 'name: my-flight'")
     if not isinstance(raw, dict):
         raise UserError(f"{path}: a scenario is a mapping of keys (name, truth, imu, ...)")
     return raw

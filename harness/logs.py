@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import re
 import struct
-import sys
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -156,16 +155,15 @@ def _read_rtklibexplorer(f):
 
 
 def to_uniform(t, w, a, sampling, rate_hint=None):
-    """Interval means on a uniform grid at the log's rate (gaps filled, with a warning):
-    (grid (n + 1,), w (n, 3), f (n, 3), dt); row i is the mean over (grid[i], grid[i + 1]]."""
+    """Interval means on a uniform grid at the log's rate (gaps filled): (grid (n + 1,), w (n, 3),
+    f (n, 3), dt, a warning or None); row i is the mean over (grid[i], grid[i + 1]]."""
     dt = float(np.median(np.diff(t))) if rate_hint is None else 1.0 / rate_hint
     n = int(np.floor((t[-1] - t[0]) / dt + 1e-6))
     grid = t[0] + np.arange(n + 1) * dt
     gaps = np.diff(t) > 1.5 * dt
+    note = None
     if gaps.any():
-        big = float(np.diff(t).max())
-        print(f"harness: warning: IMU log has {int(gaps.sum())} gap(s) (largest {big:.3f} s); "
-              "filled by interpolation", file=sys.stderr)
+        note = f"IMU log has {int(gaps.sum())} gap(s) (largest {float(np.diff(t).max()):.3f} s); filled by interpolation"
     if sampling == "instant":
         wi = np.stack([np.interp(grid, t, w[:, i]) for i in range(3)], 1)
         ai = np.stack([np.interp(grid, t, a[:, i]) for i in range(3)], 1)
@@ -173,7 +171,7 @@ def to_uniform(t, w, a, sampling, rate_hint=None):
     else:   # a row at t_k is the mean over (t_k - dt, t_k]
         wm = np.stack([np.interp(grid[1:], t, w[:, i]) for i in range(3)], 1)
         am = np.stack([np.interp(grid[1:], t, a[:, i]) for i in range(3)], 1)
-    return grid, wm, am, dt
+    return grid, wm, am, dt, note
 
 
 # ---------------------------------------------------------------- GNSS and reference files

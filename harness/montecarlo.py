@@ -122,7 +122,7 @@ def campaign(sc, path, runs, out, client, quiet=False, label=None, truth_cache=N
             for f in futs:
                 f.cancel()
     result = aggregate(out, seeds, failed, sc, time.perf_counter() - t0)
-    return result
+    return result, len(todo) - len(failed), len(done)
 
 
 def _bar(total, initial, quiet, label):
@@ -152,7 +152,10 @@ def aggregate(out, seeds, failed, sc, wall_s):
     nis_dof = summaries[0].get("consistency", {}).get("nis_dof", 6)
 
     def stat(vals):
-        v = np.asarray(vals, float)
+        """mean, p95 and max over the runs that have the figure (an outage beyond the run has none)."""
+        v = np.asarray([x for x in vals if x is not None], float)
+        if not v.size:
+            return {"mean": None, "p95": None, "max": None}
         return {"mean": float(v.mean()), "p95": float(np.percentile(v, 95)), "max": float(v.max())}
 
     res = {
@@ -177,8 +180,9 @@ def aggregate(out, seeds, failed, sc, wall_s):
     plots.envelopes(out / "envelopes.png", series, outages, sc.name, n)
     plots.consistency(out / "consistency.png", series, n, nis_dof, res, sc.name)
     for i, o in enumerate(res["outages"]):
-        plots.drift_histogram(out / f"outage_{i + 1}_drift.png",
-                              [s["outages"][i]["horiz_drift_max_m"] for s in summaries], o, sc.name)
+        drifts = [s["outages"][i]["horiz_drift_max_m"] for s in summaries]
+        if o["horiz_drift_max_m"]["mean"] is not None:       # an outage beyond the run has nothing to draw
+            plots.drift_histogram(out / f"outage_{i + 1}_drift.png", [d for d in drifts if d is not None], o, sc.name)
     return res
 
 
@@ -238,17 +242,22 @@ def main(a):
         sc, path = config.load(a.scenario, ov + [(k, v) for k, v, _ in p])
         scs.append((sc, path, p))
     out = Path(a.out) if a.out else Path("runs") / f"{scs[0][0].name}-montecarlo"
+    from harness.outputs.files import check_out
+    check_out(out, [p for _, p, _ in scs])
     workers = a.workers or os.cpu_count() or 1
     t0 = time.perf_counter()
     client, cluster = start_client(workers, a.scheduler)
-    results = []
+    startup = time.perf_counter() - t0
+    results, counts = [], []
     cache = {}
     try:
         for sc, path, p in scs:
             name = ",".join(f"{k}={t}" for k, _, t in p)
             folder = out / _safe(name) if p else out
-            res = campaign(sc, path, a.runs, folder, client, quiet=a.quiet, label=name or sc.name, truth_cache=cache)
+            res, ran, reused = campaign(sc, path, a.runs, folder, client, quiet=a.quiet, label=name or sc.name,
+                                        truth_cache=cache)
             results.append((name, folder, res))
+            counts.append((ran, reused))
     except KeyboardInterrupt:
         print("harness: interrupted; finished runs are kept, run the same command again to resume", file=sys.stderr)
         return 130
@@ -256,13 +265,17 @@ def main(a):
         client.close()
         if cluster is not None:
             cluster.close()
-    wall = time.perf_counter() - t0
     if sweeps:
         _comparison(out, results)
     for name, folder, res in results:
         _print(name or res["scenario"], folder, res)
-    n = sum(r["runs"] for _, _, r in results)
-    print(f"{n} runs in {wall:.1f} s ({n / wall:.2f} runs/s, {workers if not a.scheduler else 'cluster'} workers)")
+    # the campaigns' own time is montecarlo.json's wall_s; reused runs are not counted as run
+    wall = sum(r["wall_s"] for _, _, r in results)
+    ran, reused = sum(c[0] for c in counts), sum(c[1] for c in counts)
+    who = f"{workers} workers" if not a.scheduler else "the cluster"
+    rate = f", {ran / wall:.2f} runs/s" if ran and wall > 0 else ""
+    print(f"{ran} runs in {wall:.1f} s ({who}{rate})" + (f", {reused} reused from an earlier start" if reused else "") +
+          f"; {startup:.1f} s to start the workers")
     return 0
 
 
@@ -276,7 +289,8 @@ def _print(name, folder, r):
     print(f"{name}: {r['runs']} runs, NEES {nees}, horizontal RMS {r['pos_rms_m']['horiz']['mean']:.2f} m "
           f"(p95 {r['pos_rms_m']['horiz']['p95']:.2f})" +
           "".join(f", outage {o['start_s']:g}-{o['end_s']:g} s drift {o['horiz_drift_max_m']['mean']:.1f} m "
-                  f"(p95 {o['horiz_drift_max_m']['p95']:.1f})" for o in r["outages"]) +
+                  f"(p95 {o['horiz_drift_max_m']['p95']:.1f})" for o in r["outages"]
+                  if o["horiz_drift_max_m"]["mean"] is not None) +
           (f", {len(r['failed'])} failed" if r["failed"] else "") + f"  -> {folder}/")
 
 
@@ -286,6 +300,7 @@ def _comparison(out, results):
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for name, _, r in results:
         o = r["outages"][0]["horiz_drift_max_m"] if r["outages"] else None
+        o = o if o and o["mean"] is not None else None
         lines.append("| " + " | ".join([
             name, str(r["runs"]), f"{r['nees_mean']:.2f}" if r["nees_mean"] is not None else "-",
             "{:.2f}-{:.2f}".format(*r["nees_bounds_95"]), f"{r['pos_rms_m']['horiz']['mean']:.2f}",

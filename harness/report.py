@@ -109,7 +109,7 @@ def figures(runs, fig_dir):
         end = off[0] if off.size else m
         note = "" if end == m else f" (drawn to t = {r.nav[end, 0]:.0f} s)"
         ax.plot(n[:end, 1], n[:end, 0], -n[:end, 2], f"C{i}-", lw=1, label=f"{r.name}: {r.label}{note}")
-    ax.set_xlabel("east [m]"); ax.set_ylabel("north [m]"); ax.set_zlabel("up [m]")
+    ax.set_xlabel("east of the start [m]"); ax.set_ylabel("north of the start [m]"); ax.set_zlabel("up from the start [m]")
     ax.legend(fontsize=7, loc="upper left")
     ax.set_title("trajectories (as Li & Landry fig. 2, 6, 11, 16)")
     fig.tight_layout()
@@ -126,7 +126,8 @@ def figures(runs, fig_dir):
         sig[:, 6:9] = np.radians(sig[:, 6:9])
         outs = [(o["start_s"], o["end_s"]) for o in r.scenario["gnss"]["outages"]] if r.scenario["gnss"]["enabled"] else []
         p = fig_dir / f"errors_{r.dir.name}.png"
-        plots.errors(p, t, err, sig, outs, f"{r.name}: {r.label} errors with ±3σ (as fig. 7-9, 12-14, 17-19)")
+        what = "errors with ±3σ" if np.isfinite(sig).any() else "errors"
+        plots.errors(p, t, err, sig, outs, f"{r.name}: {r.label} {what} (as fig. 7-9, 12-14, 17-19)")
         out.append((f"{r.name}: attitude, velocity and position errors", p))
         if np.isfinite(sig).any():
             p = fig_dir / f"estimation_{r.dir.name}.png"

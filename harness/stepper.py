@@ -88,6 +88,7 @@ def _summary(parts, stats, navigator, feed, sinks, t_end, wall_s):
         s["gnss_updates"] = stats.updates()
     s.update(navigator.summary())
     s.update(feed.summary())
+    s["warnings"] = (feed.warnings() if hasattr(feed, "warnings") else []) + stats.warnings(t_end)
     for sink in sinks:
         extra = sink.finish()
         if extra:

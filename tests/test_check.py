@@ -2,9 +2,12 @@
 import json
 import shutil
 
+import pytest
+
 from conftest import ROOT, harness
 
 
+@pytest.mark.slow
 def test_shipped_scenarios_hold_and_a_perturbed_golden_fails(tmp_path):
     # GIVEN a copy of the committed golden folder
     gold = tmp_path / "golden"

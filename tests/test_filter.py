@@ -193,6 +193,7 @@ def _consistency(args):
     return c["nees_mean"], c["nis_mean"], float(np.sqrt(np.mean(r.err[:, 0] ** 2 + r.err[:, 1] ** 2)))
 
 
+@pytest.mark.slow
 def test_psi15_is_consistent_over_20_seeds_and_simplified9_is_documented(record_property):
     # GIVEN 20 seeded runs of the default scenario (tactical, psi15, GNSS white errors)
     with ProcessPoolExecutor(2) as ex:

@@ -87,6 +87,7 @@ def test_the_plugin_example_is_graded_as_the_harness_own_filter(tmp_path):
     assert s["gnss_updates"]["used"] > 500 and s["filter_step_us"] > 0
 
 
+@pytest.mark.slow
 def test_the_plugin_example_is_consistent_over_20_seeds_by_montecarlo(tmp_path):
     # GIVEN a campaign of 20 seeds of a shortened default flight flown by the plug-in
     p = cli("montecarlo", "--runs", "20", "--workers", "2", "--quiet", "--out", str(tmp_path / "mc"),

@@ -51,6 +51,13 @@ class Receiver:
         self.thread.join(2)
         self.sock.close()
 
+    def wait_for(self, n, timeout=60.0):
+        """Wait until n datagrams have arrived (the sender is done; loopback only delays them)."""
+        deadline = time.monotonic() + timeout
+        while len(self.packets) < n and time.monotonic() < deadline:
+            time.sleep(0.01)
+        return len(self.packets)
+
     def messages(self):
         p = mav.MAVLink(None)
         p.robust_parsing = True
@@ -78,9 +85,9 @@ def streamed(tmp_path_factory):
     p = harness("run", "--duration", "30", "--no-plots", "--quiet", "--out", str(out),
                 "--mavlink", f"udpout:127.0.0.1:{rx.port}", "--realtime", "10",
                 "--set", "mavlink.truth=true", "--set", "gnss.outages=[{start_s: 10, end_s: 15}]")
-    time.sleep(0.5)
-    rx.close()
     assert p.returncode == 0, p.stderr
+    rx.wait_for(len(hm.read_tlog(out / "run.tlog")))        # every packet sent is in the tlog
+    rx.close()
     return out, rx
 
 
@@ -130,7 +137,7 @@ def test_tlog_holds_exactly_the_sent_packets_and_replay_resends_them(streamed, t
     # replay sends the same bytes again
     rx2 = Receiver()
     p = harness("replay", str(out / "run.tlog"), "--mavlink", f"udpout:127.0.0.1:{rx2.port}", "--realtime", "20")
-    time.sleep(0.5)
+    rx2.wait_for(len(tl))
     rx2.close()
     assert p.returncode == 0, p.stderr
     assert rx2.packets == [b for _, b in tl]

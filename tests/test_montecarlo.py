@@ -9,6 +9,8 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 from conftest import ROOT, harness
 
 SHORT = ["--set", "duration_s=120", "--set", "gnss.outages=[{start_s: 60, end_s: 90}]"]
@@ -26,6 +28,7 @@ def _same(a, b):
     return a == b
 
 
+@pytest.mark.slow
 def test_20_runs_are_consistent_and_independent_of_the_worker_count(tmp_path):
     # GIVEN 20 runs of the default scenario (10 minutes, psi15, tactical)
     two = _mc(tmp_path / "w2", "--runs", "20", "--workers", "2")
@@ -53,6 +56,7 @@ def _free_port():
     return port
 
 
+@pytest.mark.slow
 def test_a_real_dask_cluster_gives_the_same_campaign(tmp_path):
     port = _free_port()
     dask = str(Path(sys.executable).parent / "dask")          # the `dask` command of this environment
@@ -63,7 +67,9 @@ def test_a_real_dask_cluster_gives_the_same_campaign(tmp_path):
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env, cwd=tmp_path)
                for _ in range(2)]
     try:
-        time.sleep(3)
+        from dask.distributed import Client
+        with Client(f"tcp://127.0.0.1:{port}", timeout="120s") as c:    # waits for the scheduler to listen
+            c.wait_for_workers(2, timeout=120)
         on_cluster = _mc(tmp_path / "cluster", "--runs", "6", "--scheduler", f"tcp://127.0.0.1:{port}", *SHORT)
     finally:
         for p in workers + [sched]:
@@ -74,6 +80,7 @@ def test_a_real_dask_cluster_gives_the_same_campaign(tmp_path):
     assert _same(on_cluster, local)
 
 
+@pytest.mark.slow
 def test_an_interrupted_campaign_resumes_without_redoing_runs(tmp_path):
     out = tmp_path / "mc"
     cmd = [sys.executable, "-m", "harness", "montecarlo", "--runs", "12", "--workers", "2", "--quiet",

@@ -39,7 +39,7 @@ def test_the_papers_orderings_hold(tmp_path):
         assert np.all(np.abs(err[after, 1:4]) <= 3 * nav[after, 10:13]), n
 
 
-def test_model_comparison_is_reported_and_simplified_is_cheaper(tmp_path):
+def test_model_comparison_is_reported_and_simplified_is_as_accurate(tmp_path):
     runs = []
     for m in ("simplified9", "psi9", "psi15"):
         out = tmp_path / f"models-{m}"
@@ -57,9 +57,9 @@ def test_model_comparison_is_reported_and_simplified_is_cheaper(tmp_path):
         # accuracy and CPU time of each model are in its row
         assert cells[5] == f"{s[m]['errors']['pos_rms_m']['3d']:.2f}"
         assert cells[13] == f"{s[m]['filter_propagate_us']:.2f}"
-    # the measured relation: simplified9's propagation is cheaper than psi15's ...
-    assert s["simplified9"]["filter_propagate_us"] < s["psi15"]["filter_propagate_us"]
-    # ... and (measured, reported in the README) as accurate as psi9's within 5 %
+    # the processing load of each model is in its row (timed, so compared in benchmarks/bench_filter.py,
+    # not here: a test must not depend on the machine's load); and simplified9 is, as measured and
+    # reported in the README, as accurate as psi9 within 5 %
     r9, rs = (s[m]["errors"]["pos_rms_m"]["3d"] for m in ("psi9", "simplified9"))
     assert rs == pytest.approx(r9, rel=0.05)
     # the HTML page embeds its images

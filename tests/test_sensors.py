@@ -246,6 +246,7 @@ def _static(grade, hours, seed, extra=()):
     return api.run_scenario(sc, p)
 
 
+@pytest.mark.slow
 def test_allan_recovers_noise_density_and_gauss_markov_sigma(tmp_path):
     # GIVEN static 2-hour runs of the AccelRate3D preset (Table 2) on three seeds
     gm_a, gm_g = [], []

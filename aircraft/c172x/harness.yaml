@@ -19,3 +19,5 @@ autopilot:
   alt_kp: 0.15
   heading_kp: 1.2
   max_bank_deg: 30.0
+# clean stall, calibrated airspeed (the POH's 48 KCAS, flaps up); below 1.1x of it a run warns
+stall_speed_kts: 48

@@ -26,7 +26,8 @@ START_DESCRIPTION = {"moving_fix": "align (levelled, GNSS heading)", "first_fix"
 class RecordedFeed:
     def __init__(self, imu_log, gnss_log, reference_file, *, duration, start, align_speed, chunk_s, description):
         t_raw, w, a = logs.read_imu(imu_log)
-        grid, self.wm, self.am, dt = logs.to_uniform(t_raw, w, a, imu_log.sampling, imu_log.rate_hz)
+        grid, self.wm, self.am, dt, gap = logs.to_uniform(t_raw, w, a, imu_log.sampling, imu_log.rate_hz)
+        self.notes = [gap] if gap else []
         self.dt = dt
         ref = logs.read_reference(reference_file) if reference_file is not None else None
         fixes = logs.read_gnss(gnss_log) if gnss_log is not None else None
@@ -107,6 +108,9 @@ class RecordedFeed:
             yield Chunk(k0=k, t=(k + 1 + np.arange(c)) * dt, dtheta=self.wm[k0 + k:k0 + k + c] * dt,
                         dv=self.am[k0 + k:k0 + k + c] * dt, truth=self._truth(self.tg[k + 1:k + 1 + c]),
                         fixes=fixes, fix_at=place_fixes(fixes, self.fix_epochs[sel] - (k + 1), c))
+
+    def warnings(self):
+        return list(self.notes)
 
     def summary(self):
         s = {"recorded": {"imu_rate_hz": round(1.0 / self.dt, 6), "start_gps_s": float(self.tg[0]),

@@ -154,3 +154,6 @@ class SimulatedFeed:
     def summary(self):
         return {"gnss": self.receiver.summary()} if self.receiver is not None else {}
 
+    def warnings(self):
+        return self.source.warnings() if hasattr(self.source, "warnings") else []
+

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from harness.errors import UserError
 from harness.layout import (ATT, GNSS_COLS, GNSS_RAW_COLS, IMU_COLS, NAV_COLS, PULSE_COLS, TRUTH_COLS, ERR_COLS,
                             FIX_VEL, Fix, Nav9, Raw)
 from harness.units import RAD_TO_DEG
@@ -120,6 +121,36 @@ def write_csv(path, columns, data, fmt):
 
 def write_json(path, obj):
     Path(path).write_text(json.dumps(obj, indent=2, allow_nan=False) + "\n")
+
+
+RUN_MARKERS = ("summary.json", "scenario.resolved.yaml", "montecarlo.json", "campaign.json")
+
+
+def check_out(out, keep=(), option="--out"):
+    """Refuse, before anything runs, an output folder that would lose something: an existing
+    file, the working folder or a folder above it, a folder holding ``keep`` (the scenario),
+    a folder of other files than a run's, or one that cannot be written."""
+    out = Path(out)
+    res = out.resolve()
+    cwd = Path.cwd().resolve()
+    if out.exists() and not out.is_dir():
+        raise UserError(f"{option} {out}: is a file, not a folder; give a folder for the run")
+    if res == cwd or res in cwd.parents:
+        raise UserError(f"{option} {out}: is the working folder or a folder above it, which the run would replace; "
+                        "give a folder of its own (e.g. runs/NAME)")
+    for k in keep:
+        k = Path(k).resolve()
+        if res == k or res in k.parents:
+            raise UserError(f"{option} {out}: holds {k.name}, which the run would replace; give a folder of its own")
+    if out.is_dir() and any(out.iterdir()) and not any((out / m).exists() for m in RUN_MARKERS):
+        raise UserError(f"{option} {out}: holds files that are not a harness run; give an empty or a new folder")
+    try:                       # the folder the run is renamed into: made now, and written to once
+        res.parent.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=f".{res.name}.probe-", dir=res.parent)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as e:
+        raise UserError(f"{option} {out}: cannot be written ({e.strerror or e})") from None
 
 
 @contextmanager

@@ -39,12 +39,14 @@ def trajectory(path, truth_ned, nav_ned, title):
     ax.plot(truth_ned[:, 1], truth_ned[:, 0], "k-", lw=1.5, label="truth")
     ax.plot(nav_ned[:, 1], nav_ned[:, 0], "C1--", lw=1.2, label="estimate")
     ax.plot(truth_ned[0, 1], truth_ned[0, 0], "go", label="start")
-    ax.set_xlabel("east [m]"); ax.set_ylabel("north [m]"); ax.axis("equal"); ax.grid(True); ax.legend()
+    ax.set_xlabel("east of the start [m]"); ax.set_ylabel("north of the start [m]"); ax.axis("equal"); ax.grid(True)
+    ax.legend()
     ax.set_title("plan view")
     ax3 = fig.add_subplot(1, 2, 2, projection="3d")
     ax3.plot(truth_ned[:, 1], truth_ned[:, 0], -truth_ned[:, 2], "k-", lw=1.2, label="truth")
     ax3.plot(nav_ned[:, 1], nav_ned[:, 0], -nav_ned[:, 2], "C1--", lw=1.0, label="estimate")
-    ax3.set_xlabel("east [m]"); ax3.set_ylabel("north [m]"); ax3.set_zlabel("up [m]")
+    ax3.set_xlabel("east of the start [m]"); ax3.set_ylabel("north of the start [m]")
+    ax3.set_zlabel("up from the start [m]")
     ax3.set_title("3D")
     fig.suptitle(title)
     fig.tight_layout()
@@ -52,17 +54,31 @@ def trajectory(path, truth_ned, nav_ned, title):
     plt.close(fig)
 
 
+ATT_SIGMA_CAP_DEG = 180.0      # an attitude sigma beyond this says only "unknown"
+BAND_OVER_ERROR = 3.0          # the panel shows the band up to this many times the largest error
+
+
 def errors(path, t, err, sig, outages, title):
-    """Position, velocity and attitude errors with +/-3 sigma where the filter gives one."""
+    """Position, velocity and attitude errors against time, with the filter's +/-3 sigma as a
+    band behind them where it gives one. Each panel is scaled to its error (a band much wider
+    than the error runs off the panel rather than flattening the error to a line)."""
     fig, axes = plt.subplots(3, 3, figsize=(14, 9), sharex=True)
+    have_sig = sig is not None and np.isfinite(sig).any()
     for ax, j, scale in _nine(axes, outages):
-        ax.plot(t, err[:, j] * scale, "C0-", lw=0.8, label="error")
-        if sig is not None and np.isfinite(sig[:, j]).any():
-            ax.plot(t, 3 * sig[:, j] * scale, "C3:", lw=0.8, label="±3σ")
-            ax.plot(t, -3 * sig[:, j] * scale, "C3:", lw=0.8)
+        e = err[:, j] * scale
+        ax.plot(t, e, "C0-", lw=0.8, label="error", zorder=3)
+        emax = np.nanmax(np.abs(e)) if np.isfinite(e).any() else 1.0
+        lim = 1.3 * max(emax, 1e-9)
+        if have_sig and np.isfinite(sig[:, j]).any():
+            band = 3 * sig[:, j] * scale
+            if j >= 6:
+                band = np.minimum(band, ATT_SIGMA_CAP_DEG)
+            ax.fill_between(t, -band, band, color="C3", alpha=0.18, lw=0, label="±3σ", zorder=1)
+            lim = max(lim, min(np.nanmax(band) * 1.05, BAND_OVER_ERROR * lim))
+        ax.set_ylim(-lim, lim)
         ax.set_xlim(t[0], t[-1])
     axes[0, 0].legend(loc="upper left", fontsize=8)
-    fig.suptitle(title)
+    fig.suptitle(title + ("" if have_sig else " (free INS: no filter sigma)"))
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)

@@ -122,8 +122,15 @@ class Statistics:
         return {k: out[k] for k in order}
 
     def outage_block(self):
-        return [{"start_s": start, "end_s": end, "horiz_drift_max_m": mh.v if mh.v is not None else 0.0,
-                 "drift_3d_max_m": m3.v if m3.v is not None else 0.0} for start, end, mh, m3 in self.outages]
+        """The largest error inside each outage; null where there was nothing to measure (the
+        outage lies beyond the run, or no reference inside it)."""
+        return [{"start_s": start, "end_s": end, "horiz_drift_max_m": mh.v, "drift_3d_max_m": m3.v}
+                for start, end, mh, m3 in self.outages]
+
+    def warnings(self, t_end):
+        return [f"GNSS outage {start:g}-{end:g} s " + ("lies beyond the end of the run" if start > t_end else
+                                                       "has no reference to grade against") + f" ({t_end:g} s): "
+                "its drift is null" for start, end, mh, _ in self.outages if mh.v is None]
 
     def consistency(self, nis_dof_default):
         dof = self.nis_dof or nis_dof_default

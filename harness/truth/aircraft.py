@@ -41,6 +41,7 @@ class AircraftInfo:
     imu_lever_arm_m: tuple = (0.0, 0.0, 0.0)        # IMU from CG, body axes (forward, right, down)
     gnss_lever_arm_m: tuple = (0.0, 0.0, 0.0)       # GNSS antenna from CG, body axes
     gains: Gains = field(default_factory=Gains)
+    stall_speed_kts: float | None = None            # clean stall, calibrated; None: unknown
 
 
 def search_dirs(scenario_dir=None):
@@ -80,4 +81,4 @@ def find(name, jsbsim_root, scenario_dir=None):
     return AircraftInfo(name=name, model_dir=model_dir,
                         imu_lever_arm_m=tuple(meta.get("imu_lever_arm_m", (0.0, 0.0, 0.0))),
                         gnss_lever_arm_m=tuple(meta.get("gnss_lever_arm_m", (0.0, 0.0, 0.0))),
-                        gains=gains)
+                        gains=gains, stall_speed_kts=meta.get("stall_speed_kts"))

@@ -27,6 +27,7 @@ from harness.layout import TRUTH_F, TRUTH_W, Truth
 from harness.specs import FlightSpec
 from harness.truth import aircraft as aircraft_db
 from harness.truth.autopilot import Autopilot, Guidance
+from harness.truth.monitor import FlightMonitor
 from harness.units import FT_TO_M, KTS_TO_MPS, LBF_TO_N, RAD_TO_DEG, SLUG_TO_KG
 
 os.environ.setdefault("JSBSIM_DEBUG", "0")
@@ -93,7 +94,8 @@ class JsbsimTruth:
 
     def __init__(self, spec: FlightSpec):
         self.spec = spec
-        self.guidance = self.autopilot = None
+        self.guidance = self.autopilot = self.monitor = None
+        self.last = None            # the autopilot's last view: t, altitude, heading
         self.ap_every = 1
         if spec.script is not None:
             spath = spec.script
@@ -161,6 +163,7 @@ class JsbsimTruth:
                                        f["fcs/elevator-cmd-norm"], f["fcs/throttle-cmd-norm"],
                                        f["velocities/vc-kts"] * KTS_TO_MPS)
             self.description = f"JSBSim {spec.aircraft}, {len(spec.manoeuvres)} manoeuvres"
+            self.monitor = FlightMonitor(spec.aircraft, info.stall_speed_kts, f["velocities/vc-kts"] * KTS_TO_MPS)
         # IMU and GNSS antenna positions from the CG (body axes, m): the aircraft's harness.yaml
         self.lever_arms = ((self.info.imu_lever_arm_m, self.info.gnss_lever_arm_m) if self.info is not None
                            else ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
@@ -203,8 +206,11 @@ class JsbsimTruth:
             raise RunError(f"the aircraft hit the ground at t = {t:.2f} s (flight plan below terrain?)")
         bank_cmd, climb_cmd, _ = self.guidance.update(t, psi, alt, phi)
         n = self._ap_nodes
+        climb, speed = -g[Truth.VD]() * FT_TO_M, n[4].get_double_value() * KTS_TO_MPS
+        self.monitor.step(t, self.guidance, phi, theta, psi, alt, climb, speed)
+        self.last = (t, alt, psi)
         ail, elev, rud, thr = self.autopilot.update(bank_cmd, climb_cmd, phi, theta, g[Truth.WX](), g[Truth.WY](),
-                                                    g[Truth.WZ](), -g[Truth.VD]() * FT_TO_M, n[4].get_double_value() * KTS_TO_MPS)
+                                                    g[Truth.WZ](), climb, speed)
         n[0].set_double_value(ail)
         n[1].set_double_value(elev)
         n[2].set_double_value(rud)
@@ -245,6 +251,12 @@ class JsbsimTruth:
         out[:, TRUTH_W] = w * scale[:, None]
         self._prev = (w[-1].copy(), f[-1].copy())
         return out
+
+    def warnings(self):
+        """Where the flight was not what was asked (truth/monitor.py); call once, at the end."""
+        if self.monitor is None or self.last is None:
+            return []
+        return self.monitor.finish(*self.last)
 
     def initial_row(self):
         raw, _ = self._raw_block(1, first=True)

@@ -18,6 +18,7 @@ class RecordedTruth:
     aircraft: str
     script: object
     ended: bool          # the flight (a script) ended before the duration asked
+    warnings: tuple = ()  # where the flight was not what was asked
 
 
 def record(source, duration_s, block):
@@ -33,8 +34,9 @@ def record(source, duration_s, block):
         done += rows.shape[0]
         if rows.shape[0] == 0:
             break
+    notes = source.warnings() if hasattr(source, "warnings") else []
     return RecordedTruth(np.vstack(blocks), source.rate_hz, source.lever_arms, source.description,
-                         source.aircraft, getattr(source, "script", None), ended)
+                         source.aircraft, getattr(source, "script", None), ended, tuple(notes))
 
 
 class ReplayTruth:
@@ -48,6 +50,9 @@ class ReplayTruth:
         self.script = rec.script
         self.description = rec.description
         self._i = 1
+
+    def warnings(self):
+        return list(self.rec.warnings)
 
     def initial_row(self):
         return self.rec.rows[0:1].copy()

@@ -1,0 +1,139 @@
+"""The README's result tables, generated from real runs so that they cannot drift from the code:
+``python -m harness.readme`` (``make readme``) runs the shipped scenarios and rewrites every
+section between ``<!-- generated: NAME -->`` and ``<!-- end: NAME -->``; ``--check`` only says
+(exit 1) whether the README differs from what the code produces now.
+
+Sections: ``shipped`` (every shipped scenario's headline figures), ``check-sample`` (what
+``harness check scenarios`` prints for them), ``paper`` (Li & Landry's experiments). Only
+deterministic figures are shown (same scenario and seed, same numbers); timings live in the
+benchmarks.
+"""
+from __future__ import annotations
+
+import argparse
+import multiprocessing as mp
+import re
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+MARK = re.compile(r"(<!-- generated: (?P<name>[\w-]+) -->\n)(?P<body>.*?)(<!-- end: (?P=name) -->)", re.S)
+PAPER = [("standalone-mems", "fig. 3-5", None), ("gnss-mems-uncompensated", "fig. 6-10", None),
+         ("gnss-mems-compensated", "fig. 11-15", None), ("outage-mems", "fig. 16-19", None),
+         ("outage-tactical", "fig. 20", None), ("models-mems", "simplified9", "simplified9"),
+         ("models-mems", "psi9", "psi9"), ("models-mems", "psi15", "psi15")]
+GRADE_NAMES = {"summit_65210a": "Summit 65210A (Table 3)", "tactical": "tactical (Table 1)"}
+SAMPLE = [("default", "errors.pos_rms_m.horiz"), ("default", "consistency.nees_mean"),
+          ("script-c1723", "errors.pos_max_m.3d")]
+
+
+def _run(args):
+    """(label, scenario as run, summary) of one scenario file (with a filter model or not)."""
+    from harness import api, config
+    path, model = args
+    sc, p = config.load(path, [("filter.model", model)] if model else [])
+    res = api.run_scenario(sc, p, keep_series=False)
+    return str(path), model, res.scenario.model_dump(mode="json"), res.summary
+
+
+def runs(jobs=2):
+    shipped = sorted(p for p in (ROOT / "scenarios").rglob("*.yaml") if not p.name.startswith("."))
+    todo = [(p, None) for p in shipped] + [(ROOT / "scenarios/paper" / f"{n}.yaml", m) for n, _, m in PAPER if m]
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as ex:
+        out = list(ex.map(_run, todo))
+    return {(Path(path).relative_to(ROOT).as_posix(), model): (sc, s) for path, model, sc, s in out}
+
+
+def _g(v, digits=3):
+    """A figure to ``digits`` significant digits ('-' where there is none)."""
+    if v is None:
+        return "-"
+    a = abs(v)
+    if a >= 10 ** digits:
+        return f"{v:,.0f}".replace(",", " ")
+    return f"{v:.{max(0, digits - 1 - (int(f'{a:e}'.split('e')[1]) if a else 0))}f}"
+
+
+def shipped_table(results):
+    lines = ["| scenario | truth | IMU | filter | duration | pos RMS horiz | pos max 3D | outage drift | NEES | "
+             "warnings |", "|" + " --- |" * 10]
+    for (path, model), (sc, s) in sorted(results.items(), key=lambda kv: (kv[0][0], kv[0][1] or "")):
+        if model:
+            continue
+        e = s["errors"]
+        drift = ", ".join(_g(o["horiz_drift_max_m"]) for o in s["outages"])
+        nees = _g((s.get("consistency") or {}).get("nees_mean"))
+        lines.append(f"| `{path}` | {s['truth']} | {sc['imu']['grade']} | {s['filter_model']} | "
+                     f"{s['duration_s']:.0f} s | {_g(e['pos_rms_m']['horiz'])} m | {_g(e['pos_max_m']['3d'])} m | "
+                     f"{drift + ' m' if drift else '-'} | {nees} | {len(s['warnings'])} |")
+    return "\n".join(lines)
+
+
+def check_sample(results):
+    from harness.check import compare, format_table, load_golden
+    by_name = {s["scenario"]: s for (_, model), (_, s) in results.items() if not model}
+    rows = []
+    for name, fig in SAMPLE:
+        golden = load_golden(ROOT / "tests/golden" / f"{name}.json")
+        rows += [(name, *r) for r in compare(golden, by_name[name])[0] if r[0] == fig]
+    n = sum(1 for _, m in results if not m)
+    return "\n".join(["```", "$ harness check scenarios --jobs 2", *format_table(rows), "...",
+                      f"check: all {n} scenarios hold", "```"])
+
+
+def paper_table(results):
+    lines = ["| scenario | IMU | compensation | filter | pos RMS 3D | pos max 3D | att RMS roll/pitch/yaw | "
+             "60 s outage drift |", "|" + " --- |" * 8]
+    for name, what, model in PAPER:
+        sc, s = results[(f"scenarios/paper/{name}.yaml", model)]
+        e = s["errors"]
+        att = "/".join(_g(e["att_rms_deg"][k], 2) for k in ("roll", "pitch", "yaw"))
+        drift = _g(s["outages"][0]["horiz_drift_max_m"]) + " m" if s["outages"] else "-"
+        label = f"{name} ({what})" if model is None else f"{name}, {what}"
+        lines.append(f"| {label} | {GRADE_NAMES.get(sc['imu']['grade'], sc['imu']['grade'])} | "
+                     f"{sc['ins']['compensation']} | {s['filter_model']} | {_g(e['pos_rms_m']['3d'])} m | "
+                     f"{_g(e['pos_max_m']['3d'])} m | {att} deg | {drift} |")
+    return "\n".join(lines)
+
+
+SECTIONS = {"shipped": shipped_table, "check-sample": check_sample, "paper": paper_table}
+
+
+def render(text, results):
+    """The README text with every generated section rewritten."""
+    def sub(m):
+        return m.group(1) + SECTIONS[m.group("name")](results) + "\n" + m.group(4)
+    return MARK.sub(sub, text)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="python -m harness.readme", description=__doc__.splitlines()[0])
+    ap.add_argument("--check", action="store_true", help="only say whether the README is up to date (exit 1 if not)")
+    ap.add_argument("--readme", default=str(README))
+    ap.add_argument("--jobs", type=int, default=2)
+    a = ap.parse_args(argv)
+    path = Path(a.readme)
+    text = path.read_text()
+    names = [m.group("name") for m in MARK.finditer(text)]
+    if sorted(names) != sorted(SECTIONS):
+        print(f"{path}: generated sections {names}, expected {sorted(SECTIONS)}", file=sys.stderr)
+        return 2
+    new = render(text, runs(a.jobs))
+    if a.check:
+        if new != text:
+            print(f"{path}: the generated sections differ from what the code produces; run `make readme`")
+            return 1
+        print(f"{path}: up to date")
+        return 0
+    if new != text:
+        path.write_text(new)
+        print(f"{path}: rewritten")
+    else:
+        print(f"{path}: unchanged")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

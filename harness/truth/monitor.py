@@ -1,0 +1,113 @@
+"""Is the flight what was asked? A monitor beside the autopilot that notes, as one-line warnings
+for summary.json, a manoeuvre whose target is not reached, an airspeed falling towards the stall
+and a pitch oscillation in a level hold. It only watches; it changes nothing of the flight.
+
+Tolerances: a climb or descent slower than half its commanded rate, or not finished by the end
+of the run; a turn, S-turn or doublet whose bank falls short of the command by more than
+BANK_TOL_DEG, or a turn not finished; a held heading that drifts by more than
+HEADING_TOL_DEG once settled; an airspeed below STALL_MARGIN times the aircraft's stall speed
+(aircraft/<name>/harness.yaml ``stall_speed_kts``), else below LOW_SPEED_FRACTION of the trim
+speed; a pitch that swings more than PITCH_SWING_DEG peak to peak over PITCH_WINDOW_S in a hold.
+"""
+from __future__ import annotations
+
+import math
+
+from harness.units import KTS_TO_MPS, RAD_TO_DEG
+
+BANK_TOL_DEG = 3.0
+HEADING_TOL_DEG = 5.0
+SETTLE_S = 15.0
+STALL_MARGIN = 1.1
+LOW_SPEED_FRACTION = 0.6
+PITCH_SWING_DEG = 4.0
+PITCH_WINDOW_S = 20.0
+RATE_FRACTION = 0.5
+
+
+def _wrap(a):
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+class FlightMonitor:
+    def __init__(self, aircraft, stall_speed_kts, trim_speed):
+        self.aircraft = aircraft
+        if stall_speed_kts:
+            self.slow, self.slow_what = STALL_MARGIN * stall_speed_kts * KTS_TO_MPS, \
+                f"near the {aircraft}'s stall speed ({stall_speed_kts:g} kt)"
+        else:
+            self.slow, self.slow_what = LOW_SPEED_FRACTION * trim_speed, \
+                f"below {LOW_SPEED_FRACTION:.0%} of the trim airspeed ({trim_speed / KTS_TO_MPS:.0f} kt)"
+        self.notes = []
+        self.i = None
+        self.slowest = None              # (speed, t) below the limit
+        self.pitch = []                  # (t, pitch) of the current hold, trimmed to the window
+        self.swung = False
+
+    # ------------------------------------------------------------ per autopilot step
+    def step(self, t, g, phi, theta, psi, alt, climb, speed):
+        """``g``: the Guidance, after its update for this step."""
+        if g.i != self.i:
+            self._close(t, alt, psi, ended=False)
+            self._open(t, g, alt)
+        m = g.plan[g.i] if g.i < len(g.plan) else None
+        kind = m.kind if m is not None else "hold"
+        self.max_bank = max(self.max_bank, abs(phi))
+        if kind in ("hold", "climb", "descend") and t - self.t0 > SETTLE_S:
+            self.max_heading_dev = max(self.max_heading_dev, abs(_wrap(psi - g.heading_hold)))
+        if speed < self.slow and (self.slowest is None or speed < self.slowest[0]):
+            self.slowest = (speed, t)
+        if kind == "hold" and not self.swung:
+            self.pitch.append((t, theta))
+            while self.pitch[0][0] < t - PITCH_WINDOW_S:
+                self.pitch.pop(0)
+            if t - self.t0 > SETTLE_S and self.pitch[-1][0] - self.pitch[0][0] >= 0.9 * PITCH_WINDOW_S:
+                ps = [p for _, p in self.pitch]
+                swing = (max(ps) - min(ps)) * RAD_TO_DEG
+                if swing > PITCH_SWING_DEG:
+                    self.swung = True
+                    self.notes.append(f"pitch oscillates {swing:.1f} deg peak to peak in the hold at t = {t:.0f} s: the "
+                                      f"autopilot gains (aircraft/{self.aircraft}/harness.yaml) do not suit this flight")
+
+    def _open(self, t, g, alt):
+        self.i = g.i
+        self.m = g.plan[g.i] if g.i < len(g.plan) else None
+        self.t0, self.alt0 = t, alt
+        self.max_bank = 0.0
+        self.max_heading_dev = 0.0
+        self.held = g.heading_hold
+        self.pitch = []
+
+    def _close(self, t, alt, psi, ended):
+        """Judge the manoeuvre that just finished (or that the end of the run cut short)."""
+        if self.i is None:
+            return
+        m = self.m
+        span = f"t = {self.t0:.0f}-{t:.0f} s"
+        if m is not None and m.kind in ("climb", "descend"):
+            rate = abs(alt - self.alt0) / max(t - self.t0, 1e-9)
+            what = f"{m.kind} to {m.alt:g} m at {m.rate:g} m/s"
+            if ended:
+                self.notes.append(f"{what}: not reached by the end of the run ({alt:.0f} m at t = {t:.0f} s, "
+                                  f"{rate:.1f} m/s on average)")
+            elif rate < RATE_FRACTION * m.rate and abs(m.alt - self.alt0) > 20.0:
+                self.notes.append(f"{what}: flew {rate:.1f} m/s on average ({span})")
+        if m is not None and m.kind in ("turn", "s_turns", "roll_doublet"):
+            if self.max_bank * RAD_TO_DEG < m.bank * RAD_TO_DEG - BANK_TOL_DEG and not (ended and t - self.t0 < 10.0):
+                self.notes.append(f"{m.kind.replace('_', ' ')} at {m.bank * RAD_TO_DEG:g} deg of bank: reached "
+                                  f"{self.max_bank * RAD_TO_DEG:.1f} deg ({span})")
+            if m.kind == "turn" and ended:
+                self.notes.append(f"turn to heading {m.heading * RAD_TO_DEG:g} deg: not finished by the end of the run "
+                                  f"(heading {psi * RAD_TO_DEG % 360:.0f} deg)")
+        if (m is None or m.kind in ("hold", "climb", "descend")) and self.max_heading_dev * RAD_TO_DEG > HEADING_TOL_DEG:
+            self.notes.append(f"heading drifted {self.max_heading_dev * RAD_TO_DEG:.1f} deg from the held "
+                              f"{self.held * RAD_TO_DEG % 360:.0f} deg ({span})")
+
+    def finish(self, t, alt, psi):
+        """The warnings of the whole flight (called once, at its end)."""
+        self._close(t, alt, psi, ended=True)
+        self.i = None
+        if self.slowest is not None:
+            v, ts = self.slowest
+            self.notes.insert(0, f"airspeed fell to {v / KTS_TO_MPS:.0f} kt at t = {ts:.0f} s, {self.slow_what}")
+        return list(self.notes)
