@@ -56,7 +56,7 @@ LAYERS = [
     {"config"},
     {"build"},
     {"api"},
-    {"cli", "check", "montecarlo", "report", "allan", "__main__", "__init__"},
+    {"cli", "check", "montecarlo", "report", "allan", "readme", "__main__", "__init__"},
 ]
 LAYER = {name: i for i, names in enumerate(LAYERS) for name in names}
 

@@ -3,7 +3,6 @@ parameter and command protocols, HIL, bad URLs."""
 import os
 import socket
 import threading
-import time
 from collections import Counter
 
 import numpy as np
@@ -27,6 +26,7 @@ class Receiver:
         self.sock.settimeout(0.2)
         self.port = self.sock.getsockname()[1]
         self.packets, self.peer, self.stop = [], None, False
+        self.arrived = threading.Condition()
         self.on_first = None
         self.thread = threading.Thread(target=self._loop, daemon=True)
         self.thread.start()
@@ -37,7 +37,9 @@ class Receiver:
                 data, addr = self.sock.recvfrom(65536)
             except socket.timeout:
                 continue
-            self.packets.append(data)
+            with self.arrived:
+                self.packets.append(data)
+                self.arrived.notify_all()
             if self.peer is None:
                 self.peer = addr
                 if self.on_first:
@@ -53,9 +55,8 @@ class Receiver:
 
     def wait_for(self, n, timeout=60.0):
         """Wait until n datagrams have arrived (the sender is done; loopback only delays them)."""
-        deadline = time.monotonic() + timeout
-        while len(self.packets) < n and time.monotonic() < deadline:
-            time.sleep(0.01)
+        with self.arrived:
+            self.arrived.wait_for(lambda: len(self.packets) >= n, timeout)
         return len(self.packets)
 
     def messages(self):

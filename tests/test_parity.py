@@ -47,6 +47,7 @@ def _dead_udp_port():
     return port
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("source", SOURCES)
 def test_every_command_line_option_works_on_every_source(tmp_path, source):
     f = _scenario(tmp_path, source)
