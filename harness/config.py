@@ -28,18 +28,48 @@ NonNeg = Annotated[float, Field(ge=0)]
 NonNegVec3 = tuple[NonNeg, NonNeg, NonNeg]
 
 
+def _has_bool(v):
+    return isinstance(v, bool) or (isinstance(v, (list, tuple)) and any(_has_bool(x) for x in v))
+
+
+def _takes_bool(ann):
+    """A field that may hold a boolean: bool itself, Optional[bool], or a free mapping."""
+    if ann is bool or ann is dict or getattr(ann, "__origin__", None) is dict:
+        return True
+    return any(_takes_bool(a) for a in getattr(ann, "__args__", ()) if a is not type(None))
+
+
+def _no_boolean(cls, v, info):
+    if _has_bool(v) and not _takes_bool(cls.model_fields[info.field_name].annotation):
+        raise ValueError("a boolean is not a number (or a name) here")
+    return v
+
+
 class Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", validate_default=True)
+    """Every section: unknown keys are errors, numbers are finite, and a boolean is never read as
+    a number (YAML's `true` would otherwise be 1)."""
+    model_config = ConfigDict(extra="forbid", validate_default=True, allow_inf_nan=False)
+
+    _no_boolean_as_number = field_validator("*", mode="before")(classmethod(_no_boolean))
+
+
+class StrictManoeuvre(BaseModel):
+    """The same for a manoeuvre, whose ``type`` picks its class (pydantic allows no validator there)."""
+    model_config = ConfigDict(extra="forbid", validate_default=True, allow_inf_nan=False)
+
+    _no_boolean_as_number = field_validator("duration_s", "heading_deg", "bank_deg", "direction", "alt_m", "rate_mps",
+                                            "half_period_s", "count", mode="before",
+                                            check_fields=False)(classmethod(_no_boolean))
 
 
 # ---------------------------------------------------------------- manoeuvres
-class Hold(Strict):
+class Hold(StrictManoeuvre):
     """Straight and level at the heading and altitude held when it starts."""
     type: Literal["hold"]
     duration_s: Annotated[float, Field(gt=0)]
 
 
-class Turn(Strict):
+class Turn(StrictManoeuvre):
     """Turn to a heading at a bank angle, left or right, then roll out."""
     type: Literal["turn"]
     heading_deg: float
@@ -47,14 +77,14 @@ class Turn(Strict):
     direction: Literal["left", "right", "shortest"] = "shortest"
 
 
-class Altitude(Strict):
+class Altitude(StrictManoeuvre):
     """Climb or descend to an altitude at a rate, holding heading."""
     type: Literal["climb", "descend"]
     alt_m: float
     rate_mps: Annotated[float, Field(gt=0, le=20)] = 3.0
 
 
-class STurns(Strict):
+class STurns(StrictManoeuvre):
     """S-turns: alternate banks of +/-bank_deg, each held for half_period_s, count full cycles."""
     type: Literal["s_turns"]
     bank_deg: Annotated[float, Field(gt=0, le=60)] = 20.0
@@ -62,7 +92,7 @@ class STurns(Strict):
     count: Annotated[int, Field(ge=1)] = 2
 
 
-class RollDoublet(Strict):
+class RollDoublet(StrictManoeuvre):
     """Roll doublet: bank to +bank_deg, then -bank_deg, each for half of duration_s, then level."""
     type: Literal["roll_doublet"]
     bank_deg: Annotated[float, Field(gt=0, le=75)] = 30.0

@@ -124,3 +124,22 @@ def test_unknown_values_are_empty_fields(tmp_path):
     nav = (tmp_path / "o" / "nav.csv").read_text().splitlines()
     assert "nan" not in gnss and "6.0000,0,,,,,," in gnss
     assert nav[1].endswith(",,,,,,,,,")                   # a free INS has no sigmas
+
+
+@pytest.mark.parametrize("text,key,words", [
+    ("duration_s: .inf\n", "duration_s", "finite"), ("duration_s: .nan\n", "duration_s", "finite"),
+    ("duration_s: true\n", "duration_s", "boolean"), ("seed: false\n", "seed", "boolean"),
+    ("imu: {lever_arm_m: [.nan, 0, 0]}\n", "imu.lever_arm_m", "finite"),
+    ("gnss: {outliers: {every_s: .inf}}\n", "gnss.outliers.every_s", "finite"),
+    ("imu: {gyro: {noise_dph_rthz: [1, true, 1]}}\n", "imu.gyro.noise_dph_rthz", "boolean"),
+    ("truth: {manoeuvres: [{type: climb, alt_m: .nan}]}\n", "truth.manoeuvres.0", "finite"),
+])
+def test_numbers_are_finite_and_never_booleans(tmp_path, text, key, words):
+    f = tmp_path / "s.yaml"
+    f.write_text(text)
+    assert_one_line_error(harness("validate", str(f)), f, key, words)
+
+
+def test_an_infinite_duration_on_the_command_line_is_one_line(tmp_path):
+    p = harness("run", "--duration", "inf", "--quiet", "--out", str(tmp_path / "o"))
+    assert p.returncode == 2 and "duration_s" in p.stderr and "finite" in p.stderr and "Traceback" not in p.stderr
