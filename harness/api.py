@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import shutil
 import time
+from contextlib import nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
@@ -99,18 +100,13 @@ def run_scenario(sc, path, *, out=None, plots=True, quiet=True, mavlink=None, tl
     wall0 = time.perf_counter() if wall0 is None else wall0
     opts = dict(plots=plots and out is not None, quiet=quiet, mavlink=mavlink, realtime=realtime, keep=keep_series,
                 series_every_s=series_every_s, truth=truth, navigator=navigator)
-    if out is not None:
-        out = Path(out)
-        with files.atomic_dir(out) as tmp:
-            parts = build.parts(sc, path, build.RunOptions(folder=tmp, tlog=Path(tlog) if tlog else None, **opts))
-            with build.named(path):
-                summary = stepper.run(parts, wall0)
-        if tlog:
-            shutil.copyfile(out / "run.tlog", tlog)
-    else:
-        parts = build.parts(sc, path, build.RunOptions(folder=None, tlog=Path(tlog) if tlog else None, **opts))
+    out = Path(out) if out is not None else None
+    with (files.atomic_dir(out) if out is not None else nullcontext()) as folder:
+        parts = build.parts(sc, path, build.RunOptions(folder=folder, tlog=Path(tlog) if tlog else None, **opts))
         with build.named(path):
             summary = stepper.run(parts, wall0)
+    if out is not None and tlog:
+        shutil.copyfile(out / "run.tlog", tlog)
     res = Result(summary=summary, scenario=parts.scenario, out_dir=out)
     if parts.collector is not None:
         a = parts.collector.arrays()

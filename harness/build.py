@@ -76,6 +76,11 @@ def _v(x):
     return np.asarray(x, float)
 
 
+def outages(gnss):
+    """The GNSS outage windows, ((start, end), ...) s; none when GNSS is off."""
+    return tuple((o.start_s, o.end_s) for o in gnss.outages) if gnss.enabled else ()
+
+
 def mounting(rpys):
     """IMU -> body rotation from a list of (roll, pitch, yaw) rotations (deg) applied in turn."""
     C = np.eye(3)
@@ -100,9 +105,11 @@ def imu_specs(sc):
         gy, ac = over_g, over_a
     else:
         gy, ac = {**gy, **over_g}, {**ac, **over_a}
-    for noise, alt, d in (("noise_dph_rthz", "arw_deg_rth", gy), ("noise_ug_rthz", "vrw_mps_rth", ac)):
-        if noise in (over_g if d is gy else over_a):
-            d.pop(alt, None)          # the belief's own noise figure wins over the sensor's other unit
+    # the belief's own noise figure wins over the sensor's figure in the other unit
+    if "noise_dph_rthz" in over_g:
+        gy.pop("arw_deg_rth", None)
+    if "noise_ug_rthz" in over_a:
+        ac.pop("vrw_mps_rth", None)
     resid = b.calibration_residual_fraction
     return true, imu_spec(b.grade or sc.imu.grade, gy, ac,
                           sc.imu.calibration_residual_fraction if resid is None else resid)
@@ -111,7 +118,7 @@ def imu_specs(sc):
 def gnss_spec(sc, geometry):
     g = sc.gnss
     p = g.pseudorange
-    return GnssSpec(mode=g.mode, rate_hz=g.rate_hz, outages=tuple((o.start_s, o.end_s) for o in g.outages),
+    return GnssSpec(mode=g.mode, rate_hz=g.rate_hz, outages=outages(g),
                     pos_sigma=_v(g.pos_sigma_m), vel_sigma=_v(g.vel_sigma_mps), pos_gm_sigma=_v(g.pos_gm_sigma_m),
                     pos_gm_tau=g.pos_gm_tau_s, vel_gm_sigma=_v(g.vel_gm_sigma_mps), vel_gm_tau=g.vel_gm_tau_s,
                     latency=g.latency_s,
@@ -199,7 +206,7 @@ def recorded_feed(sc, path, chunk_s):
             raise UserError(f"{path}: gnss.quality_scale: only used with an RTKLIB .pos file")
         glog = GnssLogSpec(file=gfile, quality_scale=dict(g.quality_scale), min_sigma=g.min_sigma_m,
                            min_vel_sigma=g.min_vel_sigma_mps, pos_sigma=_v(g.pos_sigma_m), vel_sigma=_v(g.vel_sigma_mps),
-                           outages=tuple((o.start_s, o.end_s) for o in g.outages), outlier_every=g.outliers.every_s,
+                           outages=outages(g), outlier_every=g.outliers.every_s,
                            outlier_size=g.outliers.size_m)
     ref = _file(path, "truth.file", sc.truth.file) if sc.truth.file else None
     start = {"align": "moving_fix", "gnss": "first_fix", "truth": "reference"}[sc.filter.init]
@@ -264,7 +271,7 @@ def _parts(sc, path, opts):
         nav = PluginNavigator(fspec, ins, frontend, dt, lever, rng, belief, cls, name)
     else:
         nav = EkfNavigator(fspec, ins, frontend, dt, lever, rng, belief)
-    outages = tuple((o.start_s, o.end_s) for o in sc.gnss.outages) if sc.gnss.enabled else ()
+    windows = outages(sc.gnss)
     sinks, collector, series = [], None, None
     if not opts.quiet:
         sinks.append(S.Progress(feed.n_epochs * dt, sc.name))
@@ -274,7 +281,7 @@ def _parts(sc, path, opts):
         sinks.append(S.RunFiles(opts.folder, config.dump_resolved(sc), pulses=pulses, raw=raw))
         if opts.plots:
             title = f"{sc.name}: {feed.description}, IMU {sc.imu.grade}, filter {sc.filter.model}"
-            sinks.append(S.Plots(Path(opts.folder) / "plots", title, outages, feed.n_epochs))
+            sinks.append(S.Plots(Path(opts.folder) / "plots", title, windows, feed.n_epochs))
     if url or tlog:
         from harness.outputs.mavlink import MavlinkSink
         # GPS_RAW_INT goes out with each fix; its "rate" only switches it on or off
@@ -294,7 +301,7 @@ def _parts(sc, path, opts):
     header = {"schema": SCHEMA, "scenario": sc.name, "seed": sc.seed, "duration_s": None,
               "imu_rate_hz": sc.imu.rate_hz, "gnss_rate_hz": sc.gnss.rate_hz if sc.gnss.enabled else 0,
               "filter_model": sc.filter.model, "wall_s": None, "speed_x_realtime": None, "truth": feed.description}
-    return Parts(scenario=sc, feed=feed, navigator=nav, sinks=sinks, header=header, outages=outages,
+    return Parts(scenario=sc, feed=feed, navigator=nav, sinks=sinks, header=header, outages=windows,
                  collector=collector, series=series)
 
 

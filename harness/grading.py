@@ -25,8 +25,7 @@ _EPS = 1e-6
 ERR9_N = int(Err9.SIZE)          # numba allocates with plain ints
 
 
-def wrap(a):
-    return (a + np.pi) % (2 * np.pi) - np.pi
+wrap = earth.wrap_pi
 
 
 def errors(nav, truth):

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from harness.errors import UserError
+from harness.ins.earth import wrap_pi
 from harness.layout import FIX_R_POS, FIX_R_VEL, Fix, Nav9
 from harness.specs import GnssLogSpec, ImuLogSpec
 from harness.units import DEG_TO_RAD, G0_MPS2
@@ -286,5 +287,5 @@ class Reference:
             out[:, i] = np.interp(t, self.t, self.cols[:, i], left=np.nan, right=np.nan)
         j = np.clip(np.searchsorted(self.t, t), 1, len(self.t) - 1)
         out[(self.t[j] - self.t[j - 1]) > self.max_gap] = np.nan
-        out[:, Nav9.ROLL:] = (out[:, Nav9.ROLL:] + np.pi) % (2 * np.pi) - np.pi
+        out[:, Nav9.ROLL:] = wrap_pi(out[:, Nav9.ROLL:])
         return out

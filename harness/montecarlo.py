@@ -176,8 +176,8 @@ def aggregate(out, seeds, failed, sc, wall_s):
     (out / "montecarlo.json").write_text(json.dumps(res, indent=2) + "\n")
     _runs_csv(out / "runs.csv", summaries)
     from harness.outputs import plots
-    outages = [(o.start_s, o.end_s) for o in sc.gnss.outages] if sc.gnss.enabled else []
-    plots.envelopes(out / "envelopes.png", series, outages, sc.name, n)
+    from harness.build import outages
+    plots.envelopes(out / "envelopes.png", series, outages(sc.gnss), sc.name, n)
     plots.consistency(out / "consistency.png", series, n, nis_dof, res, sc.name)
     for i, o in enumerate(res["outages"]):
         drifts = [s["outages"][i]["horiz_drift_max_m"] for s in summaries]

@@ -15,15 +15,12 @@ import numpy as np
 
 from harness.errors import RunError, ScenarioError
 from harness.feeds import Chunk, Initial, place_fixes
+from harness.ins.earth import wrap_pi
 from harness.layout import ATT, Fix, TRUTH_NAV9, TRUTH_W, Truth
 from harness.sensors.gnss import Outliers
 from harness.sensors.imu import IdealImu
 from harness.specs import divisors
 from harness.truth import lever
-
-
-def _wrap(a):
-    return (a + np.pi) % (2 * np.pi) - np.pi
 
 
 def imu_interval(source, imu_rate_hz):
@@ -81,7 +78,7 @@ class SimulatedFeed:
         self._last = row
         self._hist = row[None, TRUTH_NAV9].copy(), row[None, TRUTH_W].copy(), 0
         truth = lever.at_point(row[None, TRUTH_NAV9], row[None, TRUTH_W], self.r_imu)[0].copy()
-        truth[ATT] = _wrap(truth[ATT])
+        truth[ATT] = wrap_pi(truth[ATT])
         fix = None
         if self.want_fix0 and self.receiver is not None:
             fix = self.receiver.measure(0.0, lever.at_point(row[None, TRUTH_NAV9], row[None, TRUTH_W], self.r_ant)[0])
@@ -112,7 +109,7 @@ class SimulatedFeed:
             truth_cg, w_ib = ends[:, TRUTH_NAV9], ends[:, TRUTH_W]
             truth = lever.at_point(truth_cg, w_ib, self.r_imu)
             truth = truth.copy() if truth is truth_cg else truth
-            truth[:, ATT] = _wrap(truth[:, ATT])
+            truth[:, ATT] = wrap_pi(truth[:, ATT])
             t = (k + 1 + np.arange(c_eff)) * self.dt
             fixes, fix_epochs, raw = self._fixes(k, c_eff, t, truth_cg, w_ib)
             yield Chunk(k0=k, t=t, dtheta=dth, dv=dv, truth=truth, fixes=fixes,
@@ -143,7 +140,7 @@ class SimulatedFeed:
             a = x - i0
             ant = lever.at_point(ext_truth[[i0 - h0, i1 - h0]], ext_w[[i0 - h0, i1 - h0]], self.r_ant)
             d = ant[1] - ant[0]
-            d[ATT] = _wrap(d[ATT])
+            d[ATT] = wrap_pi(d[ATT])
             row = self.receiver.measure(t[j], ant[0] + a * d)
             rows.append(self.outliers.apply(row))
             epochs.append(j)

@@ -78,7 +78,7 @@ def ned_error_m(lat, lon, h, lat_ref, lon_ref, h_ref):
     """Position difference (lat, lon, h) minus reference, as north, east, down metres."""
     r_n, r_e = radii_vec(lat_ref)
     dn = (lat - lat_ref) * (r_n + h_ref)
-    de = _wrap_pi(lon - lon_ref) * (r_e + h_ref) * np.cos(lat_ref)
+    de = wrap_pi(lon - lon_ref) * (r_e + h_ref) * np.cos(lat_ref)
     dd = -(h - h_ref)
     return np.stack([dn, de, dd], axis=-1)
 
@@ -90,7 +90,8 @@ def radii_vec(lat):
     return A * (1.0 - E2) / (d * np.sqrt(d)), A / np.sqrt(d)
 
 
-def _wrap_pi(a):
+def wrap_pi(a):
+    """Angles (rad, arrays or floats) wrapped to [-pi, pi)."""
     return (a + np.pi) % (2.0 * np.pi) - np.pi
 
 

@@ -91,18 +91,29 @@ class Collector(Sink):
         return out
 
 
-class Series(Sink):
+class _EveryNth(Sink):
+    """A sink that keeps every ``every``-th epoch of the run (epoch 0 included)."""
+
+    def __init__(self, every):
+        self.every = max(1, int(every))
+        self.n = 0
+
+    def _kept(self, rep):
+        idx = (self.n + np.arange(rep.size)) % self.every == 0
+        self.n += rep.size
+        return idx
+
+
+class Series(_EveryNth):
     """Decimated series for a Monte Carlo campaign's envelopes: |error|, sigma and NEES every
     ``every`` epochs, and every fix's NIS."""
 
     def __init__(self, every):
-        self.every = max(1, int(every))
+        super().__init__(every)
         self.parts = {"t": [], "abs_err": [], "sig": [], "nees": [], "nis_t": [], "nis": []}
-        self.n = 0
 
     def write(self, rep):
-        idx = (self.n + np.arange(rep.size)) % self.every == 0
-        self.n += rep.size
+        idx = self._kept(rep)
         p = self.parts
         p["t"].append(rep.t[idx])
         p["abs_err"].append(np.abs(rep.err[idx]).astype(np.float32))
@@ -122,20 +133,18 @@ class Series(Sink):
 MAX_PLOT_POINTS = 100_000
 
 
-class Plots(Sink):
+class Plots(_EveryNth):
     """The run's figures (plots/), from series kept at no more than MAX_PLOT_POINTS epochs."""
 
     def __init__(self, folder, title, outages, n_epochs):
+        super().__init__(np.ceil((n_epochs + 1) / MAX_PLOT_POINTS))
         self.folder = Path(folder)
         self.title, self.outages = title, outages
-        self.every = max(1, int(np.ceil((n_epochs + 1) / MAX_PLOT_POINTS)))
-        self.n = 0
         self.parts = {"t": [], "truth": [], "nav": [], "err": [], "sig": []}
         self.nis = []
 
     def write(self, rep):
-        idx = (self.n + np.arange(rep.size)) % self.every == 0
-        self.n += rep.size
+        idx = self._kept(rep)
         p = self.parts
         p["t"].append(rep.t[idx])
         p["truth"].append(rep.truth[idx, Nav9.LAT:Nav9.H + 1])

@@ -11,7 +11,8 @@ import math
 from harness.units import DEG_TO_RAD
 
 
-def _wrap(a):
+def wrap_angle(a):
+    """An angle (rad) wrapped to [-pi, pi)."""
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
@@ -41,7 +42,7 @@ class Guidance:
                 self.alt_hold = alt
             if m.kind == "turn":
                 target = m.heading
-                err = _wrap(target - heading)
+                err = wrap_angle(target - heading)
                 if m.direction == "left" and err > 0:
                     err -= 2 * math.pi
                 elif m.direction == "right" and err < 0:
@@ -51,7 +52,7 @@ class Guidance:
                 self.last_heading = heading
 
     def _hold_heading(self, heading):
-        return max(-self.max_bank, min(self.max_bank, self.g.heading_kp * _wrap(self.heading_hold - heading)))
+        return max(-self.max_bank, min(self.max_bank, self.g.heading_kp * wrap_angle(self.heading_hold - heading)))
 
     def _hold_alt(self, alt, rate=3.0):
         return max(-rate, min(rate, self.g.alt_kp * (self.alt_hold - alt)))
@@ -70,7 +71,7 @@ class Guidance:
                     continue
                 return self._hold_heading(heading), self._hold_alt(alt), False
             if m.kind == "turn":
-                self.turn_left -= self.turn_sign * _wrap(heading - self.last_heading)
+                self.turn_left -= self.turn_sign * wrap_angle(heading - self.last_heading)
                 self.last_heading = heading
                 if self.turn_left <= 2.0 * DEG_TO_RAD:
                     self.heading_hold = m.heading

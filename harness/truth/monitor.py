@@ -11,8 +11,7 @@ speed; a pitch that swings more than PITCH_SWING_DEG peak to peak over PITCH_WIN
 """
 from __future__ import annotations
 
-import math
-
+from harness.truth.autopilot import wrap_angle
 from harness.units import KTS_TO_MPS, RAD_TO_DEG
 
 BANK_TOL_DEG = 3.0
@@ -23,10 +22,6 @@ LOW_SPEED_FRACTION = 0.6
 PITCH_SWING_DEG = 4.0
 PITCH_WINDOW_S = 20.0
 RATE_FRACTION = 0.5
-
-
-def _wrap(a):
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 class FlightMonitor:
@@ -54,7 +49,7 @@ class FlightMonitor:
         kind = m.kind if m is not None else "hold"
         self.max_bank = max(self.max_bank, abs(phi))
         if kind in ("hold", "climb", "descend") and t - self.t0 > SETTLE_S:
-            self.max_heading_dev = max(self.max_heading_dev, abs(_wrap(psi - g.heading_hold)))
+            self.max_heading_dev = max(self.max_heading_dev, abs(wrap_angle(psi - g.heading_hold)))
         if speed < self.slow and (self.slowest is None or speed < self.slowest[0]):
             self.slowest = (speed, t)
         if kind == "hold" and not self.swung:

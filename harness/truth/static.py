@@ -25,7 +25,7 @@ class StaticTruth:
         g_n = earth.gravity_n_py(lat, h, spec.gravity_model)
         row = np.zeros(Truth.N)
         row[Truth.LAT], row[Truth.LON], row[Truth.H] = lat, lon, h
-        row[Truth.YAW] = (yaw + np.pi) % (2 * np.pi) - np.pi
+        row[Truth.YAW] = earth.wrap_pi(yaw)
         row[TRUTH_W] = C_b_n.T @ w_ie_n
         row[TRUTH_F] = -(C_b_n.T @ g_n)
         self.row = row
