@@ -96,20 +96,19 @@ def read_column(path, column):
     p = Path(path)
     if not p.is_file():
         raise UserError(f"{path}: file not found")
-    with open(p) as fh:
-        header = fh.readline().strip().split(",")
+    from harness import tables
+    nums, lines = tables.lines_of(p, "imu.csv")
+    header = tables.split(lines[0], ",") if lines else []
     cols = GYRO_COLS + ACCEL_COLS
     if column not in header or column not in cols:
         have = [c for c in header if c in cols]
-        raise UserError(f"{path}: --column {column}: not an IMU column of this file; allowed: {', '.join(have)}")
+        raise UserError(f"{path}: --column {column}: not an IMU column of this file; allowed: "
+                        f"{', '.join(have) or 'none (imu.csv has t_s, wx_radps, ..., fz_mps2)'}")
     if "t_s" not in header:
         raise UserError(f"{path}: no t_s column (expected imu.csv's format)")
-    try:
-        data = np.loadtxt(p, delimiter=",", skiprows=1, usecols=(header.index("t_s"), header.index(column)))
-    except ValueError as e:
-        raise UserError(f"{path}: not a numeric CSV ({e})") from None
-    if data.ndim != 2 or data.shape[0] < 100:
-        raise UserError(f"{path}: needs at least 100 rows for an Allan deviation")
+    data, nums = tables.parse(p, "an Allan deviation (imu.csv)", nums[1:], lines[1:],
+                              [header.index("t_s"), header.index(column)], ("t_s", column), ",", min_rows=100)
+    tables.increasing(p, data[:, 0], nums, "t_s")
     t, y = data[1:, 0], data[1:, 1]          # row 0 is the initial state, not a sample
     dt = float(np.median(np.diff(t)))
     return y, dt
@@ -143,6 +142,8 @@ def _plot(path, curves, title):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    from harness.outputs.plots import save
     kinds = sorted({k for _, k, *_ in curves})
     fig, axes = plt.subplots(1, len(kinds), figsize=(6 * len(kinds), 4.5), squeeze=False)
     for ax, kind in zip(axes[0], kinds):
@@ -158,5 +159,4 @@ def _plot(path, curves, title):
         ax.legend(fontsize=8)
         ax.set_title(f"{title}: {kind} (dots: data, lines: fit)", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save(fig, path, dpi=110)

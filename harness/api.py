@@ -13,7 +13,6 @@ the scenario. Bad input raises ``harness.UserError``, a failure while running ``
 """
 from __future__ import annotations
 
-import shutil
 import time
 from contextlib import nullcontext
 from dataclasses import dataclass
@@ -23,7 +22,7 @@ from typing import Optional
 import numpy as np
 
 from harness import build, config, stepper
-from harness.errors import UserError
+from harness.errors import RunError, UserError
 from harness.outputs import files
 
 TABLES = {"truth": "truth.csv", "imu": "imu.csv", "nav": "nav.csv", "errors": "errors.csv", "gnss": "gnss.csv"}
@@ -93,6 +92,16 @@ def run(scenario=None, overrides=None, *, seed=None, duration_s=None, out=None, 
                         navigator=navigator, keep_series=keep_series, wall0=t0)
 
 
+def check(sc, path):
+    """Every check a run makes before its first step, without running or writing anything: the
+    files it reads (logs, trajectory, script, plug-in), the aircraft and its trim, the start.
+    Nothing that ``run`` would refuse at its start passes (``harness validate``)."""
+    quiet = sc.model_copy(update={"mavlink": sc.mavlink.model_copy(update={"url": None})})
+    parts = build.parts(quiet, path, build.RunOptions(plots=False, quiet=True, keep=False))
+    with build.named(path):
+        parts.feed.initial()
+
+
 def run_scenario(sc, path, *, out=None, plots=True, quiet=True, mavlink=None, tlog=None, realtime=None,
                  navigator=None, keep_series=True, truth=None, series_every_s=None, wall0=None):
     """Run a validated scenario (``config.load``'s pair); the options as ``run``'s, plus
@@ -101,12 +110,17 @@ def run_scenario(sc, path, *, out=None, plots=True, quiet=True, mavlink=None, tl
     opts = dict(plots=plots and out is not None, quiet=quiet, mavlink=mavlink, realtime=realtime, keep=keep_series,
                 series_every_s=series_every_s, truth=truth, navigator=navigator)
     out = Path(out) if out is not None else None
-    with (files.atomic_dir(out) if out is not None else nullcontext()) as folder:
-        parts = build.parts(sc, path, build.RunOptions(folder=folder, tlog=Path(tlog) if tlog else None, **opts))
-        with build.named(path):
-            summary = stepper.run(parts, wall0)
-    if out is not None and tlog:
-        shutil.copyfile(out / "run.tlog", tlog)
+    try:
+        with (files.atomic_dir(out) if out is not None else nullcontext()) as folder:
+            parts = build.parts(sc, path, build.RunOptions(folder=folder, tlog=Path(tlog) if tlog else None, **opts))
+            with build.named(path):
+                summary = stepper.run(parts, wall0)
+        if out is not None and tlog:
+            files.copy_atomic(out / "run.tlog", tlog)
+    except OSError as e:         # a full disk, a folder gone read-only, an I/O error: nothing half-written stays
+        where = out if out is not None else (e.filename or "output")
+        raise RunError(f"writing {where}: {e.strerror or e}; nothing of this run was kept, earlier output is as "
+                       "it was") from None
     res = Result(summary=summary, scenario=parts.scenario, out_dir=out)
     if parts.collector is not None:
         a = parts.collector.arrays()

@@ -6,11 +6,13 @@ Exit codes: 0 success, 2 bad input (one line on stderr naming file, key and what
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import threading
 from pathlib import Path
 
 from harness import __version__
-from harness.errors import RunError, UserError
+from harness.errors import RunError, Terminated, UserError
 
 
 def _num(v, fmt):
@@ -64,9 +66,9 @@ def cmd_run(a):
 
 
 def cmd_validate(a):
-    from harness import config
+    from harness import api, config
     for p in a.scenarios:
-        config.load(p)
+        api.check(*config.load(p))
         print(f"{p}: ok")
     return 0
 
@@ -178,8 +180,14 @@ def build_parser():
     return p
 
 
+def _terminate(signum, frame):
+    raise Terminated()
+
+
 def main(argv=None):
     a = build_parser().parse_args(argv)
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _terminate)
     try:
         return a.func(a)
     except UserError as e:
@@ -188,6 +196,13 @@ def main(argv=None):
     except RunError as e:
         print(f"harness: run failed: {e}", file=sys.stderr)
         return 1
+    except Terminated:
+        print("harness: terminated; nothing of this run was kept, earlier output is as it was", file=sys.stderr)
+        return 143
     except KeyboardInterrupt:
         print("harness: interrupted", file=sys.stderr)
         return 130
+    except OSError as e:          # a full disk, a folder made read-only meanwhile, an I/O error
+        where = f"{e.filename}: " if e.filename else ""
+        print(f"harness: run failed: {where}{e.strerror or e}; earlier output is as it was", file=sys.stderr)
+        return 1

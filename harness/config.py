@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Annotated, Literal, Optional, Union
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from harness.errors import UserError
 from harness.specs import divisors
@@ -23,9 +23,52 @@ from harness.urls import check_url
 
 DEFAULT_SCENARIO = Path(__file__).parent / "data" / "default.yaml"
 
-Vec3 = tuple[float, float, float]
 NonNeg = Annotated[float, Field(ge=0)]
-NonNegVec3 = tuple[NonNeg, NonNeg, NonNeg]
+
+# Physical ranges (every number is also finite): a value outside is refused naming the key and
+# the range. They are generous: the widest a real part, flight or log has, not a typical one.
+DURATION_MAX_S = 864000.0          # ten days of flight or log
+ALT_MIN_M, ALT_MAX_M = -500.0, 30000.0
+LEVER_MAX_M = 100.0                # an antenna or IMU from the CG: a large airliner's length
+TAU_MAX_S = 1.0e7                  # a correlation time: months
+
+
+def Range(lo=None, hi=None, *, gt=None):
+    """A finite float inside [lo, hi] (or above ``gt``)."""
+    return Annotated[float, Field(ge=lo, le=hi, gt=gt)]
+
+
+def Sym(lim):
+    """A float inside [-lim, lim]."""
+    return Range(-lim, lim)
+
+
+def Vec(lo, hi):
+    return tuple[Range(lo, hi), Range(lo, hi), Range(lo, hi)]
+
+
+def SymVec(lim):
+    return Vec(-lim, lim)
+
+
+def Mat(lim):
+    return tuple[SymVec(lim), SymVec(lim), SymVec(lim)]
+
+
+def _path_text(v):
+    if isinstance(v, str) and ("\0" in v or len(v) > 4096):
+        raise ValueError("not a file name (a NUL byte, or over 4096 characters)")
+    return v
+
+
+PathStr = Annotated[str, AfterValidator(_path_text)]
+NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+\- ]{0,99}")
+AIRCRAFT_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+\-]{0,63}")
+Duration = Range(hi=DURATION_MAX_S, gt=0)
+Heading = Sym(360.0)
+Altitude_m = Range(ALT_MIN_M, ALT_MAX_M)
+Lever = SymVec(LEVER_MAX_M)
+Tau = Range(hi=TAU_MAX_S, gt=0)
 
 
 def _has_bool(v):
@@ -66,13 +109,13 @@ class StrictManoeuvre(BaseModel):
 class Hold(StrictManoeuvre):
     """Straight and level at the heading and altitude held when it starts."""
     type: Literal["hold"]
-    duration_s: Annotated[float, Field(gt=0)]
+    duration_s: Duration
 
 
 class Turn(StrictManoeuvre):
     """Turn to a heading at a bank angle, left or right, then roll out."""
     type: Literal["turn"]
-    heading_deg: float
+    heading_deg: Heading
     bank_deg: Annotated[float, Field(gt=0, le=60)] = 30.0
     direction: Literal["left", "right", "shortest"] = "shortest"
 
@@ -80,7 +123,7 @@ class Turn(StrictManoeuvre):
 class Altitude(StrictManoeuvre):
     """Climb or descend to an altitude at a rate, holding heading."""
     type: Literal["climb", "descend"]
-    alt_m: float
+    alt_m: Altitude_m
     rate_mps: Annotated[float, Field(gt=0, le=20)] = 3.0
 
 
@@ -88,15 +131,15 @@ class STurns(StrictManoeuvre):
     """S-turns: alternate banks of +/-bank_deg, each held for half_period_s, count full cycles."""
     type: Literal["s_turns"]
     bank_deg: Annotated[float, Field(gt=0, le=60)] = 20.0
-    half_period_s: Annotated[float, Field(gt=0)] = 15.0
-    count: Annotated[int, Field(ge=1)] = 2
+    half_period_s: Range(hi=3600.0, gt=0) = 15.0
+    count: Annotated[int, Field(ge=1, le=1000)] = 2
 
 
 class RollDoublet(StrictManoeuvre):
     """Roll doublet: bank to +bank_deg, then -bank_deg, each for half of duration_s, then level."""
     type: Literal["roll_doublet"]
     bank_deg: Annotated[float, Field(gt=0, le=75)] = 30.0
-    duration_s: Annotated[float, Field(gt=0)] = 6.0
+    duration_s: Range(hi=3600.0, gt=0) = 6.0
 
 
 Manoeuvre = Annotated[Union[Hold, Turn, Altitude, STurns, RollDoublet], Field(discriminator="type")]
@@ -106,17 +149,17 @@ Manoeuvre = Annotated[Union[Hold, Turn, Altitude, STurns, RollDoublet], Field(di
 class Initial(Strict):
     lat_deg: Annotated[float, Field(ge=-89.9, le=89.9)] = 45.5
     lon_deg: Annotated[float, Field(ge=-180, le=360)] = -73.6
-    alt_m: float = 1000.0
-    heading_deg: float = 90.0
-    speed_kts: Annotated[float, Field(ge=0)] = 100.0
+    alt_m: Altitude_m = 1000.0
+    heading_deg: Heading = 90.0
+    speed_kts: Range(0, 1500.0) = 100.0
 
 
 class Truth(Strict):
     source: Literal["jsbsim", "static", "trajectory", "recorded"] = "jsbsim"
     aircraft: str = "c172x"
-    script: Optional[str] = None
+    script: Optional[PathStr] = None
     rate_hz: Annotated[float, Field(gt=0, le=2000)] = 200.0
-    file: Optional[str] = None
+    file: Optional[PathStr] = None
     initial: Initial = Initial()
     manoeuvres: list[Manoeuvre] = []
     autopilot_hz: Annotated[float, Field(gt=0, le=1000)] = 50.0
@@ -127,11 +170,15 @@ class Truth(Strict):
         """`aircraft: 737` (or --set truth.aircraft=737) is YAML's integer 737: the aircraft named so."""
         return str(v) if isinstance(v, int) and not isinstance(v, bool) else v
 
+    @field_validator("aircraft")
+    @classmethod
+    def _aircraft_name(cls, v):
+        if not AIRCRAFT_RE.fullmatch(v) or ".." in v:
+            raise ValueError(f"{v[:40]!r} is not an aircraft name (letters, digits, '_', '-', '.', '+'; up to 64)")
+        return v
+
 
 # ---------------------------------------------------------------- IMU
-Mat3 = tuple[Vec3, Vec3, Vec3]
-ScalarOrVec3 = Union[NonNeg, NonNegVec3]
-
 
 def _mat3(v, what):
     """Accept a 3x3 nested list; anything else gets a message saying the shape."""
@@ -164,18 +211,18 @@ class _Terms(Strict):
 
 class GyroTerms(_Terms):
     """Gyro triad error terms (eq. 1); None means "the grade's value"; vectors are x, y, z."""
-    bias_dph: Optional[Vec3] = None
-    bias_turnon_dph: Optional[NonNegVec3] = None
-    bias_instability_dph: Optional[NonNegVec3] = None
-    bias_corr_time_s: Optional[Annotated[float, Field(gt=0)]] = None
-    rrw_dph_rth: Optional[NonNegVec3] = None
-    noise_dph_rthz: Optional[ScalarOrVec3] = None
-    arw_deg_rth: Optional[ScalarOrVec3] = None
-    scale_factor_ppm: Optional[Vec3] = None
-    scale_factor_asym_ppm: Optional[Vec3] = None
-    misalignment_mrad: Optional[Mat3] = None
-    g_sensitivity_dph_per_g: Optional[Mat3] = None
-    pulse_weight_arcsec: Optional[NonNeg] = None
+    bias_dph: Optional[SymVec(1e5)] = None                   # 1e5 deg/h = 28 deg/s
+    bias_turnon_dph: Optional[Vec(0, 1e5)] = None
+    bias_instability_dph: Optional[Vec(0, 1e5)] = None
+    bias_corr_time_s: Optional[Tau] = None
+    rrw_dph_rth: Optional[Vec(0, 1e5)] = None
+    noise_dph_rthz: Optional[Union[Range(0, 6e4), Vec(0, 6e4)]] = None
+    arw_deg_rth: Optional[Union[Range(0, 1e3), Vec(0, 1e3)]] = None
+    scale_factor_ppm: Optional[SymVec(1e5)] = None           # 10 %
+    scale_factor_asym_ppm: Optional[SymVec(1e5)] = None
+    misalignment_mrad: Optional[Mat(100.0)] = None
+    g_sensitivity_dph_per_g: Optional[Mat(1e4)] = None
+    pulse_weight_arcsec: Optional[Range(0, 3600.0)] = None
 
     @model_validator(mode="after")
     def _one_noise_unit(self):
@@ -186,19 +233,19 @@ class GyroTerms(_Terms):
 
 class AccelTerms(_Terms):
     """Accelerometer triad error terms (eq. 2); None means "the grade's value"."""
-    bias_ug: Optional[Vec3] = None
-    bias_turnon_ug: Optional[NonNegVec3] = None
-    bias_instability_ug: Optional[NonNegVec3] = None
-    bias_corr_time_s: Optional[Annotated[float, Field(gt=0)]] = None
-    rrw_ug_rth: Optional[NonNegVec3] = None
-    noise_ug_rthz: Optional[ScalarOrVec3] = None
-    vrw_mps_rth: Optional[ScalarOrVec3] = None
-    scale_factor_ppm: Optional[Vec3] = None
-    scale_factor_asym_ppm: Optional[Vec3] = None
-    misalignment_mrad: Optional[Mat3] = None
-    size_effect_m: Optional[Mat3] = None
-    aniso_ug_per_dps2: Optional[Vec3] = None
-    pulse_weight_mps: Optional[NonNeg] = None
+    bias_ug: Optional[SymVec(1e6)] = None                    # 1e6 ug = 1 g
+    bias_turnon_ug: Optional[Vec(0, 1e6)] = None
+    bias_instability_ug: Optional[Vec(0, 1e6)] = None
+    bias_corr_time_s: Optional[Tau] = None
+    rrw_ug_rth: Optional[Vec(0, 1e6)] = None
+    noise_ug_rthz: Optional[Union[Range(0, 1e6), Vec(0, 1e6)]] = None
+    vrw_mps_rth: Optional[Union[Range(0, 600.0), Vec(0, 600.0)]] = None
+    scale_factor_ppm: Optional[SymVec(1e5)] = None
+    scale_factor_asym_ppm: Optional[SymVec(1e5)] = None
+    misalignment_mrad: Optional[Mat(100.0)] = None
+    size_effect_m: Optional[Mat(1.0)] = None
+    aniso_ug_per_dps2: Optional[SymVec(1e4)] = None
+    pulse_weight_mps: Optional[Range(0, 1.0)] = None
 
     @model_validator(mode="after")
     def _one_noise_unit(self):
@@ -221,15 +268,15 @@ class ImuUnits(Strict):
 class Imu(Strict):
     grade: Literal[GRADES] = "tactical"  # type: ignore[valid-type]
     rate_hz: Annotated[float, Field(gt=0, le=2000)] = 100.0
-    file: Optional[str] = None                  # truth.source recorded: the IMU log
+    file: Optional[PathStr] = None                  # truth.source recorded: the IMU log
     format: Literal["imu_csv", "csv", "rtklibexplorer", "kf_gins"] = "imu_csv"
     columns: Optional[dict[Literal["t", "wx", "wy", "wz", "fx", "fy", "fz"], Union[str, int]]] = None  # csv
     units: ImuUnits = ImuUnits()
     # rows are interval means (imu.csv) or instantaneous samples; None: the format's own
     sampling: Optional[Literal["mean", "instant"]] = None
-    time_offset_s: float = 0.0                  # added to the log's time stamps
-    mounting_rpy_deg: list[Vec3] = []           # IMU -> body: rotations applied in turn (roll, pitch, yaw each)
-    lever_arm_m: Optional[Vec3] = None          # IMU from the CG, body axes; None: the aircraft's
+    time_offset_s: Sym(1e10) = 0.0              # added to the log's time stamps
+    mounting_rpy_deg: list[SymVec(360.0)] = []  # IMU -> body: rotations applied in turn (roll, pitch, yaw each)
+    lever_arm_m: Optional[Lever] = None         # IMU from the CG, body axes; None: the aircraft's
     calibration_residual_fraction: Annotated[float, Field(ge=0, le=1)] = 0.0
     gyro: GyroTerms = GyroTerms()
     accel: AccelTerms = AccelTerms()
@@ -237,8 +284,8 @@ class Imu(Strict):
 
 # ---------------------------------------------------------------- GNSS
 class Outage(Strict):
-    start_s: Annotated[float, Field(ge=0)]
-    end_s: float
+    start_s: Range(0, DURATION_MAX_S)
+    end_s: Range(0, DURATION_MAX_S)
 
     @model_validator(mode="after")
     def _ordered(self):
@@ -249,20 +296,20 @@ class Outage(Strict):
 
 class Pseudorange(Strict):
     """Raw measurements (gnss.mode: pseudorange): nominal 24-slot GPS constellation."""
-    sigma_m: NonNeg = 0.5                    # pseudorange white noise
-    rate_sigma_mps: NonNeg = 0.05            # pseudorange-rate white noise
+    sigma_m: Range(0, 1e4) = 0.5             # pseudorange white noise
+    rate_sigma_mps: Range(0, 100.0) = 0.05   # pseudorange-rate white noise
     elevation_mask_deg: Annotated[float, Field(ge=0, lt=90)] = 10.0
-    clock_bias_m: float = 3000.0             # receiver clock bias at t = 0, as a range (c dt)
-    clock_drift_mps: float = 0.5             # receiver clock drift at t = 0, as a range rate
-    clock_bias_noise_m_rths: NonNeg = 0.1    # random walk of the bias, m/sqrt(s)
-    clock_drift_noise_mps_rths: NonNeg = 0.01   # random walk of the drift, m/s/sqrt(s)
-    gps_time_s: Annotated[float, Field(ge=0)] = 0.0   # time of week at t = 0: sets the geometry
+    clock_bias_m: Sym(3e8) = 3000.0          # receiver clock bias at t = 0, as a range (c dt; 3e8 m: 1 s)
+    clock_drift_mps: Sym(3e5) = 0.5          # receiver clock drift at t = 0, as a range rate (1 ms/s)
+    clock_bias_noise_m_rths: Range(0, 1e3) = 0.1    # random walk of the bias, m/sqrt(s)
+    clock_drift_noise_mps_rths: Range(0, 1e3) = 0.01   # random walk of the drift, m/s/sqrt(s)
+    gps_time_s: Annotated[float, Field(ge=0, lt=604800)] = 0.0   # time of week at t = 0: sets the geometry
 
 
 class Outliers(Strict):
     """Faults for testing the filter's gate: every every_s seconds a fix jumps size_m north."""
-    every_s: Annotated[float, Field(ge=0)] = 0.0      # 0: none
-    size_m: float = 500.0
+    every_s: Range(0, DURATION_MAX_S) = 0.0      # 0: none; else at least one GNSS interval
+    size_m: Sym(1e7) = 500.0
 
 
 class Gnss(Strict):
@@ -270,21 +317,21 @@ class Gnss(Strict):
     mode: Literal["pv", "pseudorange"] = "pv"
     rate_hz: Annotated[float, Field(gt=0, le=100)] = 1.0
     outages: list[Outage] = []
-    pos_sigma_m: NonNegVec3 = (1.5, 1.5, 3.0)          # white, N E D
-    vel_sigma_mps: NonNegVec3 = (0.05, 0.05, 0.1)
-    pos_gm_sigma_m: NonNegVec3 = (0.0, 0.0, 0.0)       # first-order Gauss-Markov part
-    pos_gm_tau_s: Annotated[float, Field(gt=0)] = 300.0
-    vel_gm_sigma_mps: NonNegVec3 = (0.0, 0.0, 0.0)
-    vel_gm_tau_s: Annotated[float, Field(gt=0)] = 60.0
-    lever_arm_m: Optional[Vec3] = None                 # antenna from the CG, body axes; None: the aircraft's
+    pos_sigma_m: Vec(0, 1e4) = (1.5, 1.5, 3.0)         # white, N E D (0: an ideal receiver)
+    vel_sigma_mps: Vec(0, 100.0) = (0.05, 0.05, 0.1)
+    pos_gm_sigma_m: Vec(0, 1e4) = (0.0, 0.0, 0.0)      # first-order Gauss-Markov part
+    pos_gm_tau_s: Tau = 300.0
+    vel_gm_sigma_mps: Vec(0, 100.0) = (0.0, 0.0, 0.0)
+    vel_gm_tau_s: Tau = 60.0
+    lever_arm_m: Optional[Lever] = None                # antenna from the CG, body axes; None: the aircraft's
     latency_s: Annotated[float, Field(ge=0, le=1)] = 0.0
     pseudorange: Pseudorange = Pseudorange()
     outliers: Outliers = Outliers()
-    file: Optional[str] = None                 # truth.source recorded: gnss.csv's format or an RTKLIB .pos
-    quality_scale: dict[Literal["fixed", "float", "single"], Annotated[float, Field(gt=0)]] = \
+    file: Optional[PathStr] = None                 # truth.source recorded: gnss.csv's format or an RTKLIB .pos
+    quality_scale: dict[Literal["fixed", "float", "single"], Range(hi=1e3, gt=0)] = \
         {"fixed": 1.0, "float": 3.0, "single": 10.0}   # RTKLIB Q: sigma multipliers
-    min_sigma_m: NonNeg = 0.02                 # floors on the file's sigmas
-    min_vel_sigma_mps: NonNeg = 0.02
+    min_sigma_m: Range(0, 1e3) = 0.02          # floors on the file's sigmas
+    min_vel_sigma_mps: Range(0, 100.0) = 0.02
 
 
 # ---------------------------------------------------------------- INS and filter
@@ -301,9 +348,9 @@ class InitialSigma(Strict):
     """The filter's initial 1-sigma; position and velocity default to the first fix's own sigmas
     (init: gnss, align) or to 2, 2, 3 m and 0.1 m/s (init: truth); attitude to ATT_SIGMA_DEG,
     or ALIGN_ATT_SIGMA_DEG for init: align."""
-    pos_m: Optional[NonNegVec3] = None
-    vel_mps: Optional[NonNegVec3] = None
-    att_deg: Optional[NonNegVec3] = None
+    pos_m: Optional[Vec(1e-3, 1e5)] = None
+    vel_mps: Optional[Vec(1e-4, 1e3)] = None
+    att_deg: Optional[Vec(1e-4, 180.0)] = None
 
 
 class ImuBelief(Strict):
@@ -320,21 +367,21 @@ FILTER_MODELS = ("none", "simplified9", "psi9", "psi15", "psi21", "plugin")
 
 class Filter(Strict):
     model: Literal[FILTER_MODELS] = "psi15"  # type: ignore[valid-type]
-    plugin: Optional[str] = None                     # model plugin: "package.module:Class" or "file.py:Class"
+    plugin: Optional[PathStr] = None                     # model plugin: "package.module:Class" or "file.py:Class"
     plugin_options: dict = {}                        # handed to the plug-in as context.options
     imu: ImuBelief = ImuBelief()                     # what the filter believes of the IMU (default: the truth)
     # first fix / truth + error / level + GNSS heading; None: gnss for a filter with GNSS, else truth
     init: Optional[Literal["gnss", "truth", "align"]] = None
-    align_speed_mps: Annotated[float, Field(gt=0)] = 3.0   # init align: start once GNSS speed exceeds this
+    align_speed_mps: Range(hi=100.0, gt=0) = 3.0   # init align: start once GNSS speed exceeds this
     zupt: bool = False                               # zero-velocity updates when the IMU is at rest
     initial_sigma: InitialSigma = InitialSigma()
-    initial_att_error_deg: Optional[Vec3] = None     # a set attitude error (roll, pitch, yaw-ish psi); None: drawn
+    initial_att_error_deg: Optional[SymVec(180.0)] = None  # a set attitude error (roll, pitch, yaw-ish psi); None: drawn
     measurements: Literal["pos_vel", "pos"] = "pos_vel"
-    gate_max_rejections: Annotated[int, Field(ge=1)] = 5   # in a row; then a fix is taken regardless
-    propagation_hz: Optional[Annotated[float, Field(gt=0)]] = None
-    q_scale: Annotated[float, Field(gt=0)] = 1.0            # tuning factor on the white-noise PSDs
-    unmodelled_tau_s: Annotated[float, Field(ge=0)] = 10.0  # correlation time given to unmodelled errors
-    bias_tau_s: Optional[Annotated[float, Field(gt=0)]] = None   # None: bias states are random walks
+    gate_max_rejections: Annotated[int, Field(ge=1, le=1000000)] = 5   # in a row; then a fix is taken regardless
+    propagation_hz: Optional[Range(hi=2000.0, gt=0)] = None
+    q_scale: Range(1e-6, 1e6) = 1.0                    # tuning factor on the white-noise PSDs
+    unmodelled_tau_s: Range(0, TAU_MAX_S) = 10.0       # correlation time given to unmodelled errors (0: none)
+    bias_tau_s: Optional[Range(0.1, TAU_MAX_S)] = None   # None: bias states are random walks
 
 
 MAVLINK_MESSAGES = ("HEARTBEAT", "SYS_STATUS", "ATTITUDE", "GLOBAL_POSITION_INT", "HIGHRES_IMU", "VFR_HUD",
@@ -346,13 +393,13 @@ class Mavlink(Strict):
     url: Optional[str] = None          # e.g. udpout:127.0.0.1:14550
     truth: bool = False                # also stream the truth as system 2
     hil: bool = False                  # also send HIL_SENSOR and HIL_GPS from the sensor models
-    rates: dict[Literal[MAVLINK_MESSAGES], NonNeg] = {}   # type: ignore[valid-type]  # Hz per message
+    rates: dict[Literal[MAVLINK_MESSAGES], Range(0, 1000.0)] = {}   # type: ignore[valid-type]  # Hz per message
 
 
 class Scenario(Strict):
     name: str = "default"
-    seed: Annotated[int, Field(ge=0)] = 1
-    duration_s: Annotated[float, Field(gt=0)] = 600.0
+    seed: Annotated[int, Field(ge=0, lt=2**63)] = 1
+    duration_s: Duration = 600.0
     truth: Truth = Truth()
     imu: Imu = Imu()
     gnss: Gnss = Gnss()
@@ -363,8 +410,9 @@ class Scenario(Strict):
     @field_validator("name")
     @classmethod
     def _name_is_a_folder_name(cls, v):
-        if not v or "/" in v or v in (".", ".."):
-            raise ValueError("must be a plain folder name (no '/')")
+        if not NAME_RE.fullmatch(v) or v.endswith((" ", ".")):
+            raise ValueError(f"{v[:40]!r} is not a folder name: letters, digits, spaces, '_', '-', '.', '+', starting "
+                             "with a letter or digit, up to 100 characters")
         return v
 
 
@@ -461,7 +509,11 @@ def load_raw(path):
     if not p.is_file():
         raise UserError(f"{path}: scenario file not found")
     try:
-        raw = yaml.safe_load(p.read_text())
+        raw = yaml.safe_load(p.read_bytes().decode("utf-8-sig"))
+    except UnicodeDecodeError as e:
+        raise UserError(f"{path}: not UTF-8 text (byte {e.start}); a scenario is a YAML text file") from None
+    except OSError as e:
+        raise UserError(f"{path}: cannot be read ({e.strerror or e})") from None
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
@@ -612,6 +664,20 @@ def check_consistency(sc, path):
         refuse("imu.columns", "imu.format csv needs a column map (t, wx, wy, wz, fx, fy, fz: header names or 0-based "
                "indices)")
     # GNSS
+    spans = sorted(((o.start_s, o.end_s, i) for i, o in enumerate(gnss.outages)))
+    for (a0, a1, i), (b0, b1, j) in zip(spans, spans[1:]):
+        if b0 < a1:
+            refuse(f"gnss.outages.{j}", f"{b0:g}-{b1:g} s overlaps gnss.outages.{i} ({a0:g}-{a1:g} s); merge them "
+                   "into one")
+    every = gnss.outliers.every_s
+    if gnss.enabled and sim and 0 < every < 1.0 / gnss.rate_hz:
+        refuse("gnss.outliers.every_s", f"{every:g} s is shorter than the GNSS interval ({1.0 / gnss.rate_hz:g} s): "
+               f"at most one outlier per fix; allowed: 0 (none) or at least {1.0 / gnss.rate_hz:g}")
+    if gnss.enabled and sim and resolve_init(sc) in ("gnss", "align"):
+        t = first_fix_outside(spans, gnss.rate_hz)
+        if t > sc.duration_s:
+            refuse("gnss.outages", f"cover every fix of the run (0-{sc.duration_s:g} s): filter.init "
+                   f"'{resolve_init(sc)}' has none to start from; shorten them or use filter.init truth")
     if gnss.enabled:
         if sim and not math.isclose(imu.rate_hz / gnss.rate_hz, round(imu.rate_hz / gnss.rate_hz)):
             refuse("gnss.rate_hz", f"{gnss.rate_hz:g} Hz must divide imu.rate_hz ({imu.rate_hz:g} Hz)")
@@ -653,6 +719,16 @@ def check_consistency(sc, path):
         check_url(sc.mavlink.url, f"{path}: mavlink.url")
     if sc.mavlink.truth and src == "recorded" and tr.file is None:
         refuse("mavlink.truth", "a recorded run has no truth to stream without truth.file")
+
+
+def first_fix_outside(spans, rate_hz):
+    """The time of the first simulated fix (at multiples of 1/rate_hz) outside every outage
+    (start_s <= t <= end_s is out); ``spans``: sorted (start, end, ...)."""
+    t = 0.0
+    for a, b, *_ in spans:
+        if a <= t + 1e-9:
+            t = max(t, math.floor(b * rate_hz + 1e-9) / rate_hz + 1.0 / rate_hz)
+    return t
 
 
 def resolve_init(sc):

@@ -19,3 +19,8 @@ class ScenarioError(UserError):
     def __init__(self, key, message):
         super().__init__(f"{key}: {message}")
         self.key = key
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread: it unwinds as Ctrl-C does (temporary output removed,
+    the previous output kept); the CLI exits 143."""

@@ -87,6 +87,33 @@ def _wrap1(a):
 
 
 @njit(cache=True)
+def _quad_inv(P, e, L):
+    """e^T P^-1 e through the Cholesky factor L of P (both L and e overwritten); NaN when P is
+    not positive definite (a state with no uncertainty at all: its NEES is not defined)."""
+    n = e.size
+    for j in range(n):
+        s = P[j, j]
+        for q in range(j):
+            s -= L[j, q] * L[j, q]
+        if not s > 1e-300:
+            return np.nan
+        L[j, j] = math.sqrt(s)
+        for i in range(j + 1, n):
+            s = P[i, j]
+            for q in range(j):
+                s -= L[i, q] * L[j, q]
+            L[i, j] = s / L[j, j]
+    v = 0.0
+    for i in range(n):                     # y = L^-1 e in place of e, and e^T P^-1 e = y^T y
+        s = e[i]
+        for q in range(i):
+            s -= L[i, q] * e[q]
+        e[i] = s / L[i, i]
+        v += e[i] * e[i]
+    return v
+
+
+@njit(cache=True)
 def _sigmas_nees(nav, truth, P9, err, sig, nees):
     """Per row with a finite estimate and covariance: the sigmas (Euler-angle ones by central
     differences of a small rotation of C_est in the navigation frame) and, where the truth is
@@ -97,6 +124,7 @@ def _sigmas_nees(nav, truth, P9, err, sig, nees):
     Cp = np.empty((3, 3))
     J = np.empty((3, 3))
     e = np.empty(ERR9_N)
+    L = np.empty((ERR9_N, ERR9_N))
     for k in range(nav.shape[0]):
         ok = True
         for i in range(Nav9.N):
@@ -143,11 +171,7 @@ def _sigmas_nees(nav, truth, P9, err, sig, nees):
         for i in range(Err9.ROLL):
             e[i] = err[k, i]
         e[Err9.ROLL], e[Err9.PITCH], e[Err9.YAW] = _rotvec(Rd)
-        x = np.linalg.solve(P9[k], e)
-        v = 0.0
-        for i in range(Err9.SIZE):
-            v += e[i] * x[i]
-        nees[k] = v
+        nees[k] = _quad_inv(P9[k], e, L)
 
 
 @dataclass

@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from harness import tables
 from harness.errors import UserError
 from harness.ins.earth import wrap_pi
 from harness.layout import FIX_R_POS, FIX_R_VEL, Fix, Nav9
@@ -46,18 +47,33 @@ def default_sampling(fmt):
 
 
 # ---------------------------------------------------------------- IMU logs
+W_MAX_RADPS, F_MAX_MPS2 = 1000.0, 1.0e4     # physical limits of a log's rates and specific forces
+T_MAX_S = 1.0e10                             # time stamps: GPS or Unix seconds at most
+MIN_IMU_ROWS = 3
+
+
 def read_imu(spec: ImuLogSpec):
     """(t (s), w (rad/s), f (m/s^2)) in the log's axes, with the time offset, checked."""
     f = spec.file
     fmt = spec.format
     if fmt == "rtklibexplorer":
         t, w, a = _read_rtklibexplorer(f)
+        nums = np.arange(1, len(t) + 1)
+        names = ("ms", "gx", "gy", "gz", "ax", "ay", "az")
     elif fmt == "kf_gins":
-        d = _loadtxt(f, None, 7, "KF-GINS IMU (t, dtheta x3 rad, dv x3 m/s)")
+        nums, lines = tables.lines_of(f, "a KF-GINS IMU file")
+        d, nums = tables.parse(f, "a KF-GINS IMU file (t, dtheta x3 rad, dv x3 m/s)", nums, lines, list(range(7)),
+                               KF_GINS_IMU_NAMES, tables.delimiter_of(lines), min_rows=MIN_IMU_ROWS)
+        tables.increasing(f, d[:, 0], nums, "t")
+        names = KF_GINS_IMU_NAMES
         dt = np.diff(d[:, 0], prepend=d[0, 0] - np.median(np.diff(d[:, 0])))
         t, w, a = d[:, 0], d[:, 1:4] / dt[:, None], d[:, 4:7] / dt[:, None]
     else:
-        header = f.open().readline().strip().split(",")
+        what = "an IMU log (imu.csv's columns)" if fmt == "imu_csv" else "an IMU log (imu.columns)"
+        nums, lines = tables.lines_of(f, what)
+        if not lines:
+            raise UserError(f"{f}: empty; {what} has a header line and data rows")
+        header = tables.split(lines[0], ",")
         if fmt == "imu_csv":
             miss = [c for c in IMU_CSV_COLS if c not in header]
             if miss:
@@ -78,16 +94,21 @@ def read_imu(spec: ImuLogSpec):
                 else:
                     raise UserError(f"imu.columns.{k}: no column {c!r} in {f.name}; it has: {', '.join(header[:12])}")
         skip = 0 if all(_isnum(h) for h in header) else 1
-        d = _loadtxt(f, cols, 7, "IMU", skip)
+        names = [header[c] if skip and c < len(header) else str(c) for c in cols]
+        d, nums = tables.parse(f, what, nums[skip:], lines[skip:], cols, names, ",",
+                               min_rows=MIN_IMU_ROWS + (fmt == "imu_csv"))
         t, w, a = d[:, LOG_T] * spec.time_scale, d[:, LOG_W] * spec.rate_scale, d[:, LOG_F] * spec.accel_scale
         if fmt == "imu_csv":
-            t, w, a = t[1:], w[1:], a[1:]          # row 0 is the initial truth, not a sample
+            t, w, a, nums = t[1:], w[1:], a[1:], nums[1:]      # row 0 is the initial truth, not a sample
     t = t + spec.time_offset
-    d = np.diff(t)
-    if np.any(d <= 0):
-        i = int(np.argmax(d <= 0)) + 1
-        raise UserError(f"{f}: time stamps not increasing at sample {i} (t = {t[i]:.6f} s after {t[i - 1]:.6f} s)")
+    tables.within(f, t, nums, names[LOG_T], -T_MAX_S, T_MAX_S, "s")
+    tables.increasing(f, t, nums, names[LOG_T])
+    tables.within(f, w, nums, names[LOG_W], -W_MAX_RADPS, W_MAX_RADPS, "rad/s")
+    tables.within(f, a, nums, names[LOG_F], -F_MAX_MPS2, F_MAX_MPS2, "m/s^2")
     return t, w, a
+
+
+KF_GINS_IMU_NAMES = ("t", "dtheta_x", "dtheta_y", "dtheta_z", "dv_x", "dv_y", "dv_z")
 
 
 def _isnum(s):
@@ -98,24 +119,6 @@ def _isnum(s):
         return False
 
 
-def _delimiter(f):
-    with open(f) as fh:
-        for ln in fh:
-            if ln.strip() and not ln.startswith(("%", "#")):
-                return "," if "," in ln else None
-    return None
-
-
-def _loadtxt(f, cols, n, what, skip=0):
-    try:
-        d = np.loadtxt(f, delimiter=_delimiter(f), skiprows=skip, usecols=cols, ndmin=2, comments=("#", "%"))
-    except (ValueError, IndexError) as e:
-        raise UserError(f"{f}: not a {what} file: {str(e).splitlines()[0]}") from None
-    if d.shape[1] < n:
-        raise UserError(f"{f}: {d.shape[1]} columns, {what} needs {n}")
-    return d
-
-
 def _read_rtklibexplorer(f):
     """ax, ay, az (g), gx, gy, gz (deg/s), IMU ms; GPS time from the RTKLIB time-tag file: each
     tag record gives the logger tick (ms) at which a file position arrived; the IMU clock is
@@ -123,6 +126,7 @@ def _read_rtklibexplorer(f):
     tag = Path(str(f) + ".tag")
     if not tag.is_file():
         raise UserError(f"{f}: rtklibexplorer format needs its time-tag file {tag.name} beside it")
+    tables.text_lines(f, "an rtklibexplorer IMU log")           # binary or not UTF-8: one line
     raw = f.read_bytes()
     rows, ends = [], []
     pos = 0
@@ -135,9 +139,14 @@ def _read_rtklibexplorer(f):
                 ends.append(pos)
             except ValueError:
                 pass
+    if len(rows) < MIN_IMU_ROWS:
+        raise UserError(f"{f}: {len(rows)} IMU row(s) of 7 numbers (ax, ay, az, gx, gy, gz, ms); at least "
+                        f"{MIN_IMU_ROWS} needed")
     d = np.array(rows)
     ends = np.array(ends)
     tb = tag.read_bytes()
+    if len(tb) < 84:
+        raise UserError(f"{tag}: {len(tb)} bytes; an RTKLIB time-tag file has a 76-byte header and 8-byte records")
     tick0, sec = struct.unpack("<II", tb[60:68])
     frac, = struct.unpack("<d", tb[68:76])
     rec = np.frombuffer(tb[76:76 + (len(tb) - 76) // 8 * 8], dtype="<u4").reshape(-1, 2)
@@ -177,26 +186,56 @@ def to_uniform(t, w, a, sampling, rate_hint=None):
 
 # ---------------------------------------------------------------- GNSS and reference files
 def read_pos(f):
-    """RTKLIB .pos: (t GPS s, lat, lon rad, h, Q, ns, sdn, sde, sdu, vn, ve, vd, sdvn, sdve, sdvu)."""
-    rows = []
-    for ln in Path(f).read_text().splitlines():
+    """RTKLIB .pos: (t GPS s, lat, lon rad, h, Q, ns, sdn, sde, sdu, vn, ve, vd, sdvn, sdve, sdvu),
+    checked line by line; time stamps increasing."""
+    rows, nums = [], []
+    for n, ln in enumerate(tables.text_lines(f, "an RTKLIB .pos file"), 1):
         if ln.startswith("%") or not ln.strip():
             continue
         p = ln.split()
+        if len(p) < 10:
+            raise UserError(f"{f}: line {n}: {len(p)} field(s); an RTKLIB .pos line has date, time, lat, lon, "
+                            "height, Q, ns, sdn, sde, sdu at least")
         try:
             ts = datetime.strptime(p[0] + " " + p[1], "%Y/%m/%d %H:%M:%S.%f").replace(tzinfo=timezone.utc)
-            v = [float(x) for x in p[2:]]
-        except (ValueError, IndexError):
-            raise UserError(f"{f}: not an RTKLIB .pos line: {ln[:60]!r}") from None
+        except ValueError:
+            raise UserError(f"{f}: line {n}: {p[0] + ' ' + p[1]!r} is not an RTKLIB time (YYYY/MM/DD "
+                            "HH:MM:SS.SSS)") from None
+        v = []
+        for k, x in enumerate(p[2:]):
+            try:
+                v.append(float(x))
+            except ValueError:
+                raise UserError(f"{f}: line {n}, field {k + 3}: {x[:40]!r} is not a number") from None
+        if not all(np.isfinite(v)):
+            raise UserError(f"{f}: line {n}: a value is not a finite number")
         t = (ts - GPS_EPOCH).total_seconds()
         # after the position: Q, ns, sdn, sde, sdu, sdne, sdeu, sdun, age, ratio, vn, ve, vu, sdvn, sdve, sdvu
         vel = v[13:16] if len(v) >= 19 else [np.nan] * 3
         sv = v[16:19] if len(v) >= 19 else [np.nan] * 3
         rows.append([t, v[0] * DEG_TO_RAD, v[1] * DEG_TO_RAD, v[2], v[3], v[4], v[5], v[6], v[7],
                      vel[0], vel[1], -vel[2], sv[0], sv[1], sv[2]])
+        nums.append(n)
     if not rows:
         raise UserError(f"{f}: no solution lines")
-    return np.array(rows)
+    d, nums = np.array(rows), np.array(nums)
+    tables.increasing(f, d[:, 0], nums, "time")
+    _fix_ranges(f, nums, d[:, 1] * RAD_TO_DEG_, d[:, 2] * RAD_TO_DEG_, d[:, 3], d[:, 9:12], d[:, 6:9])
+    return d
+
+
+def _fix_ranges(f, nums, lat_deg, lon_deg, h, vel=None, sig=None):
+    tables.within(f, lat_deg, nums, "latitude", -90, 90, "deg")
+    tables.within(f, lon_deg, nums, "longitude", -180, 360, "deg")
+    tables.within(f, h, nums, "height", H_MIN_M, H_MAX_M, "m")
+    if vel is not None:
+        tables.within(f, np.abs(vel), nums, "velocity", 0, V_MAX_MPS, "m/s")
+    if sig is not None:
+        tables.within(f, sig, nums, "sigma", 0, SIGMA_MAX_M, "m")
+
+
+H_MIN_M, H_MAX_M, V_MAX_MPS, SIGMA_MAX_M = -1000.0, 1.0e5, 1.0e4, 1.0e5     # a fix's physical limits
+RAD_TO_DEG_ = 1.0 / DEG_TO_RAD
 
 
 POS_T, POS_LAT, POS_LON, POS_H, POS_Q, POS_NS, POS_SD, POS_V, POS_SDV = 0, 1, 2, 3, 4, 5, slice(6, 9), slice(9, 12), \
@@ -205,19 +244,41 @@ POS_FIXED = 1
 
 
 def gnss_format(f):
-    """'pos' (RTKLIB), 'kf_gins' (whitespace, no header) or 'csv' (gnss.csv's format)."""
-    if _is_pos(f):
+    """'pos' (RTKLIB), 'kf_gins' (whitespace, no header) or 'csv' (gnss.csv's format), from
+    the file's first lines."""
+    head = _head(f, "a GNSS file")
+    data = tables.data_lines(head)[1]
+    if not data:
+        raise UserError(f"{f}: empty; a GNSS file is gnss.csv's format, an RTKLIB .pos or KF-GINS GNSS")
+    if _is_pos(head):
         return "pos"
-    return "kf_gins" if _delimiter(f) is None else "csv"
+    return "kf_gins" if tables.delimiter_of(data) is None else "csv"
 
 
-def _is_pos(f):
-    with open(f) as fh:
-        return fh.readline().startswith("%") or bool(re.match(r"\d{4}/\d\d/\d\d ", fh.readline()))
+def _head(f, what, n_bytes=1 << 16):
+    """The first lines of a file, without reading it all (the readers check it whole)."""
+    try:
+        with open(f, "rb") as fh:
+            raw = fh.read(n_bytes)
+    except OSError as e:
+        raise UserError(f"{f}: cannot be read ({e.strerror or e})") from None
+    nul = raw.find(b"\0")
+    if nul >= 0:
+        raise UserError(f"{f}: binary data (a NUL byte at offset {nul}); {what} is a text file")
+    lines = raw.decode("utf-8-sig", errors="replace").splitlines()
+    return lines[:-1] if len(raw) == n_bytes and len(lines) > 1 else lines      # the last may be cut
+
+
+def _is_pos(head):
+    return bool(head) and (head[0].startswith("%") or any(re.match(r"\d{4}/\d\d/\d\d ", ln) for ln in head[:2]))
+
+
+KF_GINS_GNSS_NAMES = ("t", "lat", "lon", "h", "std_n", "std_e", "std_u")
 
 
 def read_gnss(spec: GnssLogSpec):
-    """Fixes (n, Fix.N) on the log's time base."""
+    """Fixes (n, Fix.N) on the log's time base, checked: finite values inside physical ranges,
+    time stamps increasing."""
     f = spec.file
     fmt = gnss_format(f)
     if fmt == "pos":
@@ -230,17 +291,35 @@ def read_gnss(spec: GnssLogSpec):
         out = _fixes(d[:, POS_T], np.ones(len(d)), d[:, POS_LAT:POS_H + 1], np.nan_to_num(d[:, POS_V]), sp, sv)
         out[:, Fix.SATS] = d[:, POS_NS]
         return out
+    nums, lines = tables.lines_of(f, "a GNSS file")
     if fmt == "kf_gins":      # KF-GINS / i2Nav GNSS: t, lat, lon (deg), h, std N, E, U (m)
-        d = _loadtxt(f, None, 7, "KF-GINS GNSS (t, lat, lon, h, std N, E, U)")
+        d, nums = tables.parse(f, "KF-GINS GNSS (t, lat, lon, h, std N, E, U)", nums, lines, list(range(7)),
+                               KF_GINS_GNSS_NAMES, None)
+        tables.increasing(f, d[:, 0], nums)
+        _fix_ranges(f, nums, d[:, 1], d[:, 2], d[:, 3], sig=d[:, 4:7])
         pos = np.column_stack([d[:, 1:3] * DEG_TO_RAD, d[:, 3]])
         return _fixes(d[:, 0], np.ones(len(d)), pos, np.zeros((len(d), 3)), np.maximum(d[:, 4:7], spec.min_sigma),
                       np.full((len(d), 3), 1e3))
-    header = f.open().readline().strip().split(",")
+    header = tables.split(lines[0], ",")
     miss = [c for c in GNSS_CSV_COLS if c not in header]
     if miss:
         raise UserError(f"{f}: missing column(s) {', '.join(miss)}; a GNSS file is gnss.csv's format or RTKLIB .pos")
-    d = np.genfromtxt(f, delimiter=",", skip_header=1, usecols=[header.index(c) for c in GNSS_CSV_COLS])
-    d = d[np.isfinite(d[:, 2])]
+    cols = [header.index(c) for c in GNSS_CSV_COLS]
+    d, nums = tables.parse(f, "gnss.csv's format", nums[1:], lines[1:], cols, GNSS_CSV_COLS, ",",
+                           empty_ok=cols[2:])
+    tables.increasing(f, d[:, 0], nums, "t_s")
+    bad = (d[:, 1] != 0) & (d[:, 1] != 1)
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise UserError(f"{f}: line {nums[i]}, column valid: {d[i, 1]:g}; allowed: 1 (a fix) or 0 (none)")
+    ok = d[:, 1] == 1
+    empty = ok[:, None] & np.isnan(d[:, 2:])
+    if empty.any():
+        i, k = np.argwhere(empty)[0]
+        raise UserError(f"{f}: line {nums[i]}, column {GNSS_CSV_COLS[k + 2]}: empty in a valid fix (valid 1); give "
+                        "the value or set valid 0")
+    d, nums = d[ok], nums[ok]
+    _fix_ranges(f, nums, d[:, 2], d[:, 3], d[:, 4], d[:, 5:8])
     pos = np.column_stack([d[:, 2:4] * DEG_TO_RAD, d[:, 4]])
     n = len(d)
     return _fixes(d[:, 0], d[:, 1], pos, d[:, 5:8], np.tile(spec.pos_sigma, (n, 1)), np.tile(spec.vel_sigma, (n, 1)))
@@ -256,18 +335,27 @@ def _fixes(t, valid, pos, vel, sig_pos, sig_vel):
 
 def read_reference(f):
     """Reference (n, 10): t, then the Nav9 row; NaN where the file has no value (attitude)."""
-    if _is_pos(f):
+    head = _head(f, "a reference file")
+    if _is_pos(head):
         d = read_pos(f)
         d = d[d[:, POS_Q] == POS_FIXED]                           # fixed solutions only
         return np.column_stack([d[:, POS_T], d[:, POS_LAT:POS_H + 1], d[:, POS_V], np.full((len(d), 3), np.nan)])
-    if _delimiter(f) is None:      # KF-GINS / i2Nav reference .nav: week, sow, lat, lon, h, vN, vE, vD, r, p, y
-        d = _loadtxt(f, None, 11, "KF-GINS .nav (week, sow, lat, lon, h, vN, vE, vD, roll, pitch, yaw)")
+    data = tables.data_lines(head)[1]
+    if data and tables.delimiter_of(data) is None:   # KF-GINS / i2Nav .nav: week, sow, lat, lon, h, vN, vE, vD, r, p, y
+        nums, lines = tables.lines_of(f, "a reference file")
+        d, nums = tables.parse(f, "KF-GINS .nav (week, sow, lat, lon, h, vN, vE, vD, roll, pitch, yaw)", nums, lines,
+                               list(range(11)), KF_GINS_NAV_NAMES, None, min_rows=2)
+        tables.increasing(f, d[:, 1], nums, "sow")
+        _fix_ranges(f, nums, d[:, 2], d[:, 3], d[:, 4], d[:, 5:8])
         d = d[:, 1:11].copy()
         d[:, [REF_T + 1 + Nav9.LAT, REF_T + 1 + Nav9.LON, REF_T + 1 + Nav9.ROLL, REF_T + 1 + Nav9.PITCH,
               REF_T + 1 + Nav9.YAW]] *= DEG_TO_RAD
         return d
     from harness.truth.trajectory import read
     return read(f, "truth.file")
+
+
+KF_GINS_NAV_NAMES = ("week", "sow", "lat", "lon", "h", "vn", "ve", "vd", "roll", "pitch", "yaw")
 
 
 class Reference:

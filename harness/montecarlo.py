@@ -14,15 +14,19 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import signal
 import sys
+import threading
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 from scipy.stats import chi2
 
 from harness import config
-from harness.errors import RunError, UserError
+from harness.errors import RunError, Terminated, UserError
+from harness.outputs.files import write_atomic, write_json
 
 FIELDS_KEPT_HZ = 1.0
 
@@ -48,13 +52,38 @@ def _fingerprint(sc, runs):
 
 def _save_run(folder, seed, summary, series):
     tmp = folder / f".seed_{seed}.tmp.npz"
-    np.savez(tmp, summary=np.array(json.dumps(summary)), **series)
-    os.replace(tmp, folder / f"seed_{seed}.npz")
+    try:
+        np.savez(tmp, summary=np.array(json.dumps(summary)), **series)
+        os.replace(tmp, folder / f"seed_{seed}.npz")
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def _load_run(f):
     with np.load(f) as z:
         return json.loads(str(z["summary"])), {k: z[k] for k in z.files if k != "summary"}
+
+
+def _stored(rdir, seeds):
+    """The seeds whose saved runs load; an unreadable one (a disk fault, a foreign file) is
+    removed with a warning and run again."""
+    done = set()
+    for s in seeds:
+        f = rdir / f"seed_{s}.npz"
+        if not f.exists():
+            continue
+        try:
+            summ, _ = _load_run(f)
+            if summ.get("seed") != s:
+                raise ValueError(f"it holds seed {summ.get('seed')}")
+        except Exception as e:  # noqa: BLE001 (numpy, zipfile and json each raise their own)
+            print(f"harness: warning: {f} is unreadable ({type(e).__name__}: {str(e)[:80]}); seed {s} is run again",
+                  file=sys.stderr)
+            f.unlink(missing_ok=True)
+            continue
+        done.add(s)
+    return done
 
 
 def start_client(workers, scheduler):
@@ -81,13 +110,17 @@ def campaign(sc, path, runs, out, client, quiet=False, label=None, truth_cache=N
     fp = _fingerprint(sc, runs)
     man = out / "campaign.json"
     if man.exists():
-        old = json.loads(man.read_text())
-        if old.get("fingerprint") != fp:
+        try:
+            old = json.loads(man.read_text())
+        except (ValueError, UnicodeDecodeError):
+            raise UserError(f"{man}: unreadable (not the JSON a campaign writes); delete {out} to start "
+                            "afresh") from None
+        if not isinstance(old, dict) or old.get("fingerprint") != fp:
             raise UserError(f"{out}: holds a different campaign (another scenario or --runs); "
                             "give another --out or delete it")
     else:
-        man.write_text(json.dumps({"fingerprint": fp, "runs": runs, "seeds": seeds}) + "\n")
-    done = {int(f.stem.split("_")[1]) for f in rdir.glob("seed_*.npz")}
+        write_json(man, {"fingerprint": fp, "runs": runs, "seeds": seeds})
+    done = _stored(rdir, seeds)
     todo = [s for s in seeds if s not in done]
     t0 = time.perf_counter()
     failed = {}
@@ -173,7 +206,7 @@ def aggregate(out, seeds, failed, sc, wall_s):
         "wall_s": round(wall_s, 3),
     }
     out = Path(out)
-    (out / "montecarlo.json").write_text(json.dumps(res, indent=2) + "\n")
+    write_json(out / "montecarlo.json", res)
     _runs_csv(out / "runs.csv", summaries)
     from harness.outputs import plots
     from harness.build import outages
@@ -190,10 +223,8 @@ def _runs_csv(path, summaries):
     from harness.check import flatten
     rows = [flatten(s) for s in summaries]
     keys = ["seed"] + sorted({k for r in rows for k, v in r.items() if isinstance(v, (int, float)) and k != "seed"})
-    with open(path, "w") as fh:
-        fh.write(",".join(keys) + "\n")
-        for r in rows:
-            fh.write(",".join("" if r.get(k) is None else f"{r[k]:.10g}" for k in keys) + "\n")
+    lines = [",".join(keys)] + [",".join("" if r.get(k) is None else f"{r[k]:.10g}" for k in keys) for r in rows]
+    write_atomic(path, "\n".join(lines) + "\n")
 
 
 # ---------------------------------------------------------------- sweeps and the command
@@ -245,12 +276,14 @@ def main(a):
     from harness.outputs.files import check_out
     check_out(out, [p for _, p, _ in scs])
     workers = a.workers or os.cpu_count() or 1
-    t0 = time.perf_counter()
-    client, cluster = start_client(workers, a.scheduler)
-    startup = time.perf_counter() - t0
     results, counts = [], []
     cache = {}
+    client = cluster = None
     try:
+        t0 = time.perf_counter()
+        with _workers_deaf_to_ctrl_c():
+            client, cluster = start_client(workers, a.scheduler)
+        startup = time.perf_counter() - t0
         for sc, path, p in scs:
             name = ",".join(f"{k}={t}" for k, _, t in p)
             folder = out / _safe(name) if p else out
@@ -258,13 +291,12 @@ def main(a):
                                         truth_cache=cache)
             results.append((name, folder, res))
             counts.append((ran, reused))
-    except KeyboardInterrupt:
-        print("harness: interrupted; finished runs are kept, run the same command again to resume", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as e:
+        how = "terminated" if isinstance(e, Terminated) else "interrupted"
+        print(f"harness: {how}; finished runs are kept, run the same command again to resume", file=sys.stderr)
+        return 143 if isinstance(e, Terminated) else 130
     finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+        _close(client, cluster)
     if sweeps:
         _comparison(out, results)
     for name, folder, res in results:
@@ -277,6 +309,35 @@ def main(a):
     print(f"{ran} runs in {wall:.1f} s ({who}{rate})" + (f", {reused} reused from an earlier start" if reused else "") +
           f"; {startup:.1f} s to start the workers")
     return 0
+
+
+@contextmanager
+def _workers_deaf_to_ctrl_c():
+    """Ctrl-C reaches every process of the terminal's group. While the local workers start,
+    SIGINT is ignored here, so that they inherit the ignoring (Python then installs no handler
+    of its own in them) and only this process answers a Ctrl-C: it then stops them. A Ctrl-C
+    during those seconds is not seen; the next one is."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+def _close(client, cluster):
+    """Stop the client and the local workers, quietly even when interrupted again meanwhile."""
+    import logging
+    logging.getLogger("distributed").setLevel(logging.CRITICAL)
+    for part in (client, cluster):
+        if part is None:
+            continue
+        try:
+            part.close()
+        except BaseException:  # noqa: BLE001 (a second Ctrl-C or a worker already gone: nothing to add)
+            pass
 
 
 def _safe(name):
@@ -307,5 +368,5 @@ def _comparison(out, results):
             f"{r['pos_rms_m']['horiz']['p95']:.2f}", f"{o['mean']:.1f}" if o else "-", f"{o['p95']:.1f}" if o else "-",
             str(len(r["failed"]))]) + " |")
     Path(out).mkdir(parents=True, exist_ok=True)
-    (Path(out) / "comparison.md").write_text("\n".join(lines) + "\n")
+    write_atomic(Path(out) / "comparison.md", "\n".join(lines) + "\n")
     print("\n".join(lines))

@@ -4,7 +4,8 @@ section between ``<!-- generated: NAME -->`` and ``<!-- end: NAME -->``; ``--che
 (exit 1) whether the README differs from what the code produces now.
 
 Sections: ``shipped`` (every shipped scenario's headline figures), ``check-sample`` (what
-``harness check scenarios`` prints for them), ``paper`` (Li & Landry's experiments). Only
+``harness check scenarios`` prints for them), ``paper`` (Li & Landry's experiments), ``ranges``
+(every bounded number of the schema, from config.py). Only
 deterministic figures are shown (same scenario and seed, same numbers); timings live in the
 benchmarks.
 """
@@ -98,7 +99,78 @@ def paper_table(results):
     return "\n".join(lines)
 
 
-SECTIONS = {"shipped": shipped_table, "check-sample": check_sample, "paper": paper_table}
+def _bounds(meta):
+    lo = hi = None
+    open_lo = open_hi = False
+    meta = [x for m in meta for x in (getattr(m, "metadata", None) or [m])]     # a Field() inside Annotated
+    for m in meta:
+        for name, attr in (("ge", "ge"), ("gt", "gt"), ("le", "le"), ("lt", "lt")):
+            v = getattr(m, attr, None)
+            if v is None:
+                continue
+            if name in ("ge", "gt"):
+                lo, open_lo = v, name == "gt"
+            else:
+                hi, open_hi = v, name == "lt"
+    return lo, hi, open_lo, open_hi
+
+
+def _range_text(ann):
+    """'0 to 1e+05' for a bounded float, int or tuple of them (the first bounded member)."""
+    from typing import get_args
+    meta = getattr(ann, "__metadata__", ())
+    lo, hi, ol, oh = _bounds(meta)
+    if lo is None and hi is None:
+        for a in get_args(ann):
+            if a is type(None):
+                continue
+            t = _range_text(a)
+            if t:
+                return t
+        return None
+    a = f"{'above ' if ol else ''}{lo:g}" if lo is not None else ""
+    b = f"{'below ' if oh else ''}{hi:g}" if hi is not None else ""
+    return f"{a} to {b}" if a and b else (f"at least {a}" if a and not ol else a or f"up to {b}")
+
+
+def ranges_table(results=None):
+    """Every bounded number of the schema: its dotted key and range (config.py's Field bounds)."""
+    from pydantic import BaseModel
+
+    from harness import config
+    rows = []
+
+    def walk(model, pre):
+        for name, f in model.model_fields.items():
+            key = f"{pre}{name}"
+            ann = f.annotation
+            sub = [a for a in _members(ann) if isinstance(a, type) and issubclass(a, BaseModel)]
+            if sub and key != "truth.manoeuvres":
+                walk(sub[0], key + ".")
+                continue
+            if key == "truth.manoeuvres":
+                for cls in (config.Hold, config.Turn, config.Altitude, config.STurns, config.RollDoublet):
+                    kind = "/".join(cls.model_fields["type"].annotation.__args__)
+                    walk(cls, f"truth.manoeuvres[{kind}].")
+                continue
+            text = _range_text(f.rebuild_annotation() if f.metadata else ann)
+            if text and not key.startswith("filter.imu."):           # the belief's terms: as imu's
+                rows.append((key, text))
+    walk(config.Scenario, "")
+    lines = ["| key | allowed (finite numbers only) |", "|---|---|"]
+    lines += [f"| `{k}` | {t} |" for k, t in rows]
+    return "\n".join(lines)
+
+
+def _members(ann):
+    from typing import get_args
+    out = [ann]
+    for a in get_args(ann):
+        out += _members(a)
+    return out
+
+
+SECTIONS = {"shipped": shipped_table, "check-sample": check_sample, "paper": paper_table, "ranges": ranges_table}
 
 
 def render(text, results):

@@ -90,6 +90,8 @@ def figures(runs, fig_dir):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    from harness.outputs.plots import save
     from harness.outputs import plots
 
     fig_dir.mkdir(parents=True, exist_ok=True)
@@ -114,8 +116,7 @@ def figures(runs, fig_dir):
     ax.set_title("trajectories (as Li & Landry fig. 2, 6, 11, 16)")
     fig.tight_layout()
     p = fig_dir / "trajectory_3d.png"
-    fig.savefig(p, dpi=90)
-    plt.close(fig)
+    save(fig, p)
     out.append(("Trajectories of the truth and of each run's solution", p))
 
     for r in runs:
@@ -138,6 +139,8 @@ def figures(runs, fig_dir):
 
 def _normalised(path, t, err, sig, outages, title):
     import matplotlib.pyplot as plt
+
+    from harness.outputs.plots import save
     from harness.outputs.plots import _shade
     fig, axes = plt.subplots(3, 1, figsize=(12, 8), sharex=True)
     for ax, (sl, what) in zip(axes, ((slice(0, 3), "position"), (slice(3, 6), "velocity"), (slice(6, 9), "attitude"))):
@@ -153,8 +156,7 @@ def _normalised(path, t, err, sig, outages, title):
     axes[-1].set_xlabel("t [s]")
     fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    save(fig, path)
 
 
 def write(run_dirs, out_dir):

@@ -92,5 +92,6 @@ def _summary(parts, stats, navigator, feed, sinks, t_end, wall_s):
     for sink in sinks:
         extra = sink.finish()
         if extra:
+            s["warnings"] += extra.pop("warnings", [])
             s.update(extra)
     return s

@@ -50,7 +50,7 @@ def test_failing_run_and_malformed_golden_are_reported_by_name(tmp_path):
     scen = tmp_path / "scen"
     scen.mkdir()
     (scen / "crash.yaml").write_text("name: crash\nduration_s: 200\ntruth:\n"
-                                     "  manoeuvres: [{type: descend, alt_m: -3000, rate_mps: 20}]\n")
+                                     "  manoeuvres: [{type: descend, alt_m: -400, rate_mps: 20}]\n")
     (scen / "bench.yaml").write_text("name: bench\nduration_s: 20\ntruth: {source: static}\n")
     (scen / "fine.yaml").write_text("name: fine\nduration_s: 20\ntruth: {source: static}\n")
     gold = tmp_path / "golden"

@@ -133,7 +133,7 @@ def test_unsorted_imu_log_is_refused(tmp_path):
     _imu_csv(tmp_path, t)
     _truth_csv(tmp_path, 300)
     p = harness("run", str(_scenario(tmp_path)), "--no-plots", "--quiet", "--out", str(tmp_path / "o"))
-    assert_one_line_error(p, tmp_path / "imu.csv", "not increasing", "sample")
+    assert_one_line_error(p, tmp_path / "imu.csv", "not increasing", "line 153")
 
 
 def test_a_gap_in_the_imu_log_is_filled_with_a_warning(tmp_path):

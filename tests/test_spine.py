@@ -132,7 +132,7 @@ def test_failed_run_leaves_existing_output_folder_untouched(tmp_path):
     (out / "summary.json").write_text("{\"old\": true}")
     # a flight plan that flies the aircraft into the ground fails while running (exit 1)
     f = tmp_path / "crash.yaml"
-    f.write_text("name: crash\ntruth:\n  manoeuvres: [{type: descend, alt_m: -3000, rate_mps: 20}]\n"
+    f.write_text("name: crash\ntruth:\n  manoeuvres: [{type: descend, alt_m: -400, rate_mps: 20}]\n"
                  "filter: {model: none}\n")
     p = harness("run", str(f), "--duration", "400", "--no-plots", "--quiet", "--out", str(out))
     assert p.returncode == 1, p.stderr

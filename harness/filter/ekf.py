@@ -201,13 +201,15 @@ def feedback(nav, xb, x, model):
 
 @njit(cache=True)
 def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau_g, tau_a, qc, un, tau_u,
-              fix_at, fixes, use_vel, lever, gate, stats, zupt, zupt_var, zstats, acc, f_lp, out_nav, out_P9, innov):
+              fix_at, fixes, use_vel, lever, gate, stats, zupt, zupt_var, zupt_gate, zstats, acc, f_lp, out_nav, out_P9,
+              innov):
     """Navigate the intervals of one chunk with the filter; row k of out_nav / out_P9 gets the
     state after interval k, row m of ``innov`` (layout.Innov) the m-th fix's update.
 
     xb (states.Est): the estimated sensor errors, removed from the increments before the INS.
     fix_at[k] >= 0 marks a GNSS fix (a row of ``fixes``, layout.Fix) at the end of interval k;
-    zupt[k] a zero-velocity update there. acc (states.Acc): running sums for F between
+    zupt[k] a zero-velocity update there, refused when its NIS exceeds zupt_gate (steady
+    unaccelerated flight looks like rest to the IMU; the estimate's own velocity tells). acc (states.Acc): running sums for F between
     propagations; f_lp: the specific force's slow mean (for the unmodelled errors).
     """
     work = np.zeros((WORK_N, 3, 3))
@@ -282,10 +284,11 @@ def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau
                     innov[m, Innov.FORCED] = 1.0 if forced else 0.0
                     feedback(nav, xb, x, model)
         if zupt[k]:
-            # zero-velocity update: the vehicle is at rest, so the IMU's velocity is zero; never gated
+            # zero-velocity update: the vehicle is at rest, so the IMU's velocity is zero; gated, never forced
             n = zero_velocity(nav, zupt_var, z, H, R, 0)
-            nis, used, forced = update(P, z, H, R, n, nx, 1e30, zstats, x)
-            feedback(nav, xb, x, model)
+            nis, used, forced = update(P, z, H, R, n, nx, zupt_gate, zstats, x)
+            if used:
+                feedback(nav, xb, x, model)
         write_nav_row(nav, out_nav, k)
         out_P9[k, :, :] = P[NAV_BLOCK, NAV_BLOCK]
 

@@ -47,6 +47,11 @@ def antenna_offsets(nav, w_ib, lever, lc, lv):
         lv[i] = C[i, 0] * c0 + C[i, 1] * c1 + C[i, 2] * c2
 
 
+# a fix given with zero noise (an ideal receiver) is believed to a millimetre, never exactly:
+# R = 0 with a small P makes the innovation covariance singular
+R_MIN_POS_M2, R_MIN_VEL_M2PS2 = 1e-3 ** 2, 1e-4 ** 2
+
+
 @njit(cache=True)
 def _clear(H, R, n, m):
     for r in range(n, n + m):
@@ -66,7 +71,7 @@ def gnss_position(nav, fix, lc, z, H, R, n):
     z[n + 2] = -(h - fix[Fix.H]) + lc[2]
     for i in range(3):
         H[n + i, Err.DR + i] = 1.0
-        R[n + i] = fix[Fix.R_PN + i]
+        R[n + i] = max(fix[Fix.R_PN + i], R_MIN_POS_M2)
     skew_into(H, n, Err.PSI, lc[0], lc[1], lc[2], 1.0)
     return n + 3
 
@@ -78,7 +83,7 @@ def gnss_velocity(nav, fix, lv, z, H, R, n):
     for i in range(3):
         z[n + i] = nav[Nav.VN + i] + lv[i] - fix[Fix.VN + i]
         H[n + i, Err.DV + i] = 1.0
-        R[n + i] = fix[Fix.R_VN + i]
+        R[n + i] = max(fix[Fix.R_VN + i], R_MIN_VEL_M2PS2)
     skew_into(H, n, Err.PSI, lv[0], lv[1], lv[2], 1.0)
     return n + 3
 

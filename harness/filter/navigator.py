@@ -245,8 +245,9 @@ class EkfNavigator(Navigator):
         self.gate = chi2_gate(6 if self.use_vel else 3)
         self.stats = np.zeros(Stat.N)
         self.stats[Stat.MAX_IN_A_ROW] = float(spec.gate_max_rejections)
-        self.zstats = np.zeros(Stat.N)             # the same for zero-velocity updates (never gated)
+        self.zstats = np.zeros(Stat.N)             # the same for zero-velocity updates (gated, never forced)
         self.zstats[Stat.MAX_IN_A_ROW] = 1e30
+        self.zupt_gate = chi2_gate(3)
         self.acc = np.zeros(Acc.N)
         self.xb = np.zeros(Est.N)
         self.rest = RestDetector(dt) if spec.zupt else None
@@ -272,7 +273,7 @@ class EkfNavigator(Navigator):
                       self.prop_every, self.tune.tau_g, self.tune.tau_a, self.tune.qc, self.tune.un,
                       self.spec.unmodelled_tau, chunk.fix_at[lo:],
                       chunk.fixes if len(chunk.fixes) else np.zeros((1, Fix.N)), self.use_vel, self.lever,
-                      self.gate, self.stats, self._zupt[lo:], ZUPT_SIGMA_MPS ** 2, self.zstats, self.acc, self.f_lp,
+                      self.gate, self.stats, self._zupt[lo:], ZUPT_SIGMA_MPS ** 2, self.zupt_gate, self.zstats, self.acc, self.f_lp,
                       nav[lo:], P9[lo:], innov if len(innov) else np.zeros((1, Innov.N)))
 
     def propagate_us(self, n=10000):

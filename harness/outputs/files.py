@@ -9,9 +9,12 @@ existing output folder is replaced whole or left as it was, never half-written.
 """
 from __future__ import annotations
 
+import errno
 import json
 import os
+import re
 import shutil
+import sys
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
@@ -120,7 +123,7 @@ def write_csv(path, columns, data, fmt):
 
 
 def write_json(path, obj):
-    Path(path).write_text(json.dumps(obj, indent=2, allow_nan=False) + "\n")
+    write_atomic(path, json.dumps(obj, indent=2, allow_nan=False) + "\n")
 
 
 RUN_MARKERS = ("summary.json", "scenario.resolved.yaml", "montecarlo.json", "campaign.json")
@@ -153,23 +156,135 @@ def check_out(out, keep=(), option="--out"):
         raise UserError(f"{option} {out}: cannot be written ({e.strerror or e})") from None
 
 
+def _alive(pid):
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def remove_stale(final):
+    """Remove the temporary siblings (``.NAME.tmp-PID-*``, ``.NAME.old-PID-*``) that runs killed
+    outright (SIGKILL, power loss) left beside ``final``; those of live runs stay. Returns the
+    names removed."""
+    final = Path(final)
+    gone = []
+    try:
+        siblings = list(final.parent.iterdir())
+    except OSError:
+        return gone
+    for p in siblings:
+        m = STALE_RE.fullmatch(p.name)
+        if m and m.group(1) == final.name and not _alive(int(m.group(2))):
+            if p.is_dir():
+                shutil.rmtree(p, ignore_errors=True)
+            else:
+                p.unlink(missing_ok=True)
+            gone.append(p.name)
+    return gone
+
+
+STALE_RE = re.compile(r"\.(.+)\.(?:tmp|old|part)-(\d+)-.*", re.S)
+_RENAME_EXCHANGE, _RENAME_NOREPLACE = 2, 1
+
+
+def _renameat2(src, dst, flags):
+    """Linux renameat2(2): True when done, False where the call does not exist (other systems,
+    old kernels, file systems without it); OSError otherwise (e.g. ENOENT, EEXIST)."""
+    global _renameat2_fn
+    if _renameat2_fn is None:
+        try:
+            import ctypes
+            libc = ctypes.CDLL(None, use_errno=True)
+            fn = libc.renameat2
+            fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+            _renameat2_fn = fn
+        except (OSError, AttributeError):
+            _renameat2_fn = False
+    if _renameat2_fn is False:
+        return False
+    import ctypes
+    at_fdcwd = -100
+    if _renameat2_fn(at_fdcwd, os.fsencode(src), at_fdcwd, os.fsencode(dst), flags) == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in (errno.ENOSYS, errno.EINVAL):
+        return False
+    raise OSError(err, os.strerror(err), str(dst))
+
+
+_renameat2_fn = None
+
+
+def replace_dir(tmp, final):
+    """Put the folder ``tmp`` at ``final`` in one step: swapped with an existing ``final``
+    (which is then removed) or renamed onto a free name; a concurrent run doing the same never
+    makes this fail, and ``final`` always holds one whole run."""
+    for _ in range(100):
+        try:
+            if _renameat2(tmp, final, _RENAME_EXCHANGE):
+                shutil.rmtree(tmp, ignore_errors=True)        # tmp now holds the previous run
+                return
+        except FileNotFoundError:                             # no final yet: take the free name
+            try:
+                if _renameat2(tmp, final, _RENAME_NOREPLACE):
+                    return
+            except FileExistsError:                           # another run took it first: swap again
+                continue
+        else:
+            break
+    # without renameat2: move the old folder aside, then rename (a short window remains)
+    old = final.parent / f".{final.name}.old-{os.getpid()}-{tmp.name[-8:]}"
+    if final.exists():
+        final.rename(old)
+    tmp.rename(final)
+    shutil.rmtree(old, ignore_errors=True)
+
+
 @contextmanager
 def atomic_dir(final):
-    """Yield a temporary folder that replaces ``final`` only if the block finishes."""
+    """Yield a temporary folder that replaces ``final`` only if the block finishes; temporary
+    folders of killed runs beside it are removed first (named on stderr)."""
     final = Path(final)
     final.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.tmp-", dir=final.parent))
+    gone = remove_stale(final)
+    if gone:
+        print(f"harness: warning: removed {len(gone)} temporary folder(s) of a killed run beside {final}: "
+              f"{', '.join(gone[:3])}", file=sys.stderr)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.tmp-{os.getpid()}-", dir=final.parent))
     try:
         yield tmp
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    old = None
-    if final.exists():
-        old = final.parent / f".{final.name}.old-{os.getpid()}"
-        if old.exists():
-            shutil.rmtree(old)
-        final.rename(old)
-    tmp.rename(final)
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
+    try:
+        replace_dir(tmp, final)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def _atomically(path, write):
+    """``write(tmp)`` into a temporary sibling of ``path``, then rename it into place: a full
+    disk or a kill leaves the previous file whole and no partial one."""
+    path = Path(path)
+    tmp = path.parent / f".{path.name}.part-{os.getpid()}-{os.urandom(4).hex()}"
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def write_atomic(path, data):
+    """Write ``data`` (bytes or str) to ``path`` atomically."""
+    _atomically(path, lambda tmp: tmp.write_bytes(data.encode() if isinstance(data, str) else data))
+
+
+def copy_atomic(src, dst):
+    """Copy a file to ``dst`` atomically."""
+    _atomically(dst, lambda tmp: shutil.copyfile(src, tmp))

@@ -12,9 +12,13 @@ the packed message (pymavlink's mavlogfile, MAVExplorer and QGroundControl read 
 from __future__ import annotations
 
 import binascii
+import errno
 import math
 import os
+import select
+import socket
 import struct
+import time
 from pathlib import Path
 
 import numpy as np
@@ -39,10 +43,134 @@ DEFAULT_RATES = {  # Hz; the interface page's minimum set first
 EPOCH_UNIX_US = 1767225600 * 1_000_000       # 2026-01-01T00:00:00Z: SYSTEM_TIME's clock at t = 0
 def open_connection(url, where="--mavlink"):
     check_url(url, where)
+    if url.startswith("tcp:"):
+        _, host, port = url.split(":")
+        return TcpLink(host, int(port), where)
     try:
         return mavutil.mavlink_connection(url, source_system=1, source_component=1, autoreconnect=True)
     except Exception as e:  # pymavlink raises socket and serial errors of many kinds
         raise UserError(f"{where}: cannot open {url}: {e}") from None
+
+
+class TcpLink:
+    """A ``tcp:HOST:PORT`` connection that never stalls the run (pymavlink's blocks for seconds
+    re-dialling a vanished listener, printing on stdout): a non-blocking socket behind a
+    bounded buffer of whole packets (a packet that does not fit is dropped and counted); when
+    the listener goes away it is re-dialled in the background, at most once a second, without
+    waiting. Incoming bytes are parsed for ``recv_match``. Losses and drops end up as warnings."""
+
+    RETRY_S = 1.0
+    DIAL_TIMEOUT_S = 5.0
+    BUFFER_BYTES = 1 << 18
+
+    def __init__(self, host, port, where):
+        self.addr, self.where = (host, port), where
+        try:
+            sock = socket.create_connection(self.addr, timeout=self.DIAL_TIMEOUT_S)
+        except OSError as e:
+            raise UserError(f"{where}: cannot connect to tcp:{host}:{port} ({e.strerror or e}); is the ground "
+                            "station listening?") from None
+        self.sock, self.dialling, self.dial_t = None, None, 0.0
+        self.next_dial = 0.0
+        self.out = bytearray()
+        self.dropped = self.losses = self.reconnects = 0
+        self.parser = mav.MAVLink(None)
+        self.parser.robust_parsing = True
+        self.inbox = []
+        self._use(sock)
+
+    def _use(self, sock):
+        sock.setblocking(False)
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self.sock = sock
+        self.parser = mav.MAVLink(None)
+        self.parser.robust_parsing = True
+
+    def _lost(self):
+        if self.sock is not None:
+            self.sock.close()
+        self.sock = None
+        self.out.clear()                  # the rest of a half-sent packet would garble the next stream
+        self.losses += 1
+        self.next_dial = time.monotonic() + self.RETRY_S
+
+    def _redial(self):
+        now = time.monotonic()
+        if self.dialling is None:
+            if now < self.next_dial:
+                return
+            s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+            s.setblocking(False)
+            if s.connect_ex(self.addr) not in (0, errno.EINPROGRESS, errno.EWOULDBLOCK):
+                s.close()
+                self.next_dial = now + self.RETRY_S
+                return
+            self.dialling, self.dial_t = s, now
+        _, ready, _ = select.select([], [self.dialling], [], 0)
+        if ready:
+            s, self.dialling = self.dialling, None
+            if s.getsockopt(socket.SOL_SOCKET, socket.SO_ERROR) == 0:
+                self.reconnects += 1
+                self._use(s)
+            else:
+                s.close()
+                self.next_dial = now + self.RETRY_S
+        elif now - self.dial_t > self.DIAL_TIMEOUT_S:
+            self.dialling.close()
+            self.dialling = None
+            self.next_dial = now + self.RETRY_S
+
+    def write(self, buf):
+        if self.sock is None:
+            self._redial()
+            if self.sock is None:
+                self.dropped += 1
+                return
+        if len(self.out) + len(buf) > self.BUFFER_BYTES:
+            self.dropped += 1
+        else:
+            self.out += buf
+        try:
+            n = self.sock.send(self.out)
+            del self.out[:n]
+        except (BlockingIOError, InterruptedError):
+            pass
+        except OSError:                   # reset, broken pipe, not connected: the listener went away
+            self._lost()
+
+    def recv_match(self, blocking=False):
+        if self.inbox:
+            return self.inbox.pop(0)
+        if self.sock is None:
+            return None
+        try:
+            data = self.sock.recv(4096)
+        except (BlockingIOError, InterruptedError):
+            return None
+        except OSError:
+            self._lost()
+            return None
+        if not data:
+            self._lost()
+            return None
+        self.inbox = self.parser.parse_buffer(data) or []
+        return self.inbox.pop(0) if self.inbox else None
+
+    def warnings(self):
+        w = []
+        if self.losses:
+            w.append(f"{self.where}: the TCP listener at {self.addr[0]}:{self.addr[1]} went away {self.losses} "
+                     f"time(s) ({self.reconnects} reconnected); {self.dropped} packet(s) were not sent")
+        elif self.dropped:
+            w.append(f"{self.where}: {self.dropped} packet(s) dropped: the TCP listener at {self.addr[0]}:"
+                     f"{self.addr[1]} did not keep up")
+        return w
+
+    def close(self):
+        for s in (self.sock, self.dialling):
+            if s is not None:
+                s.close()
+        self.sock = self.dialling = None
 
 
 _REV8 = bytes(int(f"{i:08b}"[::-1], 2) for i in range(256))
@@ -345,12 +473,15 @@ class MavlinkSink(Sink):
                 pass
 
     def finish(self):
-        """Stop; returns the figures for summary.json."""
+        """Stop; returns the figures for summary.json (and the link's warnings)."""
+        warn = self.conn.warnings() if isinstance(self.conn, TcpLink) else []
         self._shut()
         p = self.pacer
         return {"mavlink": {"messages_sent": self.sink.count, "realtime_x": p.x,
                             "late_max_s": round(p.late_max, 4), "late_mean_s": round(p.late_sum / max(p.n, 1), 6),
-                            "answers": self.answers}}
+                            "answers": self.answers,
+                            "dropped": self.conn.dropped if isinstance(self.conn, TcpLink) else 0},
+                "warnings": warn}
 
     def close(self, summary):
         self._shut()

@@ -9,7 +9,17 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from harness.outputs.files import write_atomic  # noqa: E402
 from harness.units import RAD_TO_DEG  # noqa: E402
+
+
+def save(fig, path, dpi=90):
+    """Save and close a figure; the file appears whole or not at all (files.write_atomic)."""
+    import io
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    plt.close(fig)
+    write_atomic(path, buf.getvalue())
 
 
 def _shade(ax, outages):
@@ -50,8 +60,7 @@ def trajectory(path, truth_ned, nav_ned, title):
     ax3.set_title("3D")
     fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    save(fig, path)
 
 
 ATT_SIGMA_CAP_DEG = 180.0      # an attitude sigma beyond this says only "unknown"
@@ -80,8 +89,7 @@ def errors(path, t, err, sig, outages, title):
     axes[0, 0].legend(loc="upper left", fontsize=8)
     fig.suptitle(title + ("" if have_sig else " (free INS: no filter sigma)"))
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    save(fig, path)
 
 
 def innovations(path, t_fix, nis, dof, gate, outages, title):
@@ -104,8 +112,7 @@ def innovations(path, t_fix, nis, dof, gate, outages, title):
     ax.legend(fontsize=8, loc="upper right")
     ax.set_title(f"{title}\nmean NIS of used fixes {mean:.2f} (dof {dof})", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    save(fig, path)
 
 
 def envelopes(path, series, outages, title, n):
@@ -127,8 +134,7 @@ def envelopes(path, series, outages, title, n):
     axes[0, 0].legend(fontsize=7, loc="upper left")
     fig.suptitle(f"{title}: error envelopes over {n} runs")
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    save(fig, path)
 
 
 def consistency(path, series, n, nis_dof, res, title):
@@ -163,8 +169,7 @@ def consistency(path, series, n, nis_dof, res, title):
         axes[1].set_ylabel("NIS"); axes[1].set_xlabel("t [s]"); axes[1].legend(fontsize=8); axes[1].grid(True)
     fig.suptitle(f"{title}: filter consistency over {n} runs")
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    save(fig, path)
 
 
 def drift_histogram(path, drifts, outage, title):
@@ -176,5 +181,4 @@ def drift_histogram(path, drifts, outage, title):
     ax.set_xlabel("largest horizontal error in the outage [m]"); ax.set_ylabel("runs"); ax.legend(); ax.grid(True)
     ax.set_title(f"{title}: outage {outage['start_s']:g}-{outage['end_s']:g} s over {len(drifts)} runs", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    save(fig, path)

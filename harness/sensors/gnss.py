@@ -9,6 +9,8 @@ filter is told), and the satellite geometry is filled when ``GnssSpec.geometry``
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pymap3d
 
@@ -217,6 +219,5 @@ class Outliers:
         if row[Fix.VALID] > 0.5:
             r_n, _ = earth.radii_vec(row[Fix.LAT])
             row[Fix.LAT] += self.size / (r_n + row[Fix.H])
-        while self.next <= row[Fix.T] + 1e-9:
-            self.next += self.every
+        self.next = (math.floor((row[Fix.T] + 1e-9) / self.every) + 1) * self.every
         return row

@@ -38,11 +38,16 @@ TRAJ_DEG = [TRAJ_LAT, TRAJ_LON, TRAJ_ROLL, TRAJ_PITCH, TRAJ_YAW]
 def read(path, where="truth.file"):
     """(N, 10) t, lat, lon (rad), h, vN, vE, vD, roll, pitch, yaw (rad), checked."""
     from pathlib import Path
+
+    from harness import tables
     p = Path(path)
     if not p.is_file():
         raise UserError(f"{where}: file not found: {path}")
-    first = p.open().readline()
-    header = first.strip().split(",")
+    what = "a trajectory (truth.csv's columns, or Groves' 10 columns)"
+    nums, lines = tables.lines_of(p, what)
+    if not lines:
+        raise UserError(f"{path}: empty; {what} needs at least 3 epochs")
+    header = tables.split(lines[0], ",")
     skip = 1 if any(c.strip().isalpha() or "_" in c for c in header) else 0
     if skip:
         missing = [c for c in TRUTH_HEADER if c not in header]
@@ -52,16 +57,12 @@ def read(path, where="truth.file"):
         cols = [header.index(c) for c in TRUTH_HEADER]
     else:
         cols = list(range(10))
-    try:
-        a = np.loadtxt(p, delimiter=",", skiprows=skip, usecols=cols, ndmin=2)
-    except (ValueError, IndexError) as e:
-        raise UserError(f"{path}: not a trajectory CSV of 10 numeric columns ({str(e).splitlines()[0]})") from None
-    if a.shape[0] < 3:
-        raise UserError(f"{path}: needs at least 3 epochs")
+    a, nums = tables.parse(p, what, nums[skip:], lines[skip:], cols, TRUTH_HEADER, ",", min_rows=3)
+    tables.within(p, a[:, TRAJ_LAT], nums, TRUTH_HEADER[TRAJ_LAT], -90, 90, "deg")
+    tables.within(p, a[:, TRAJ_H], nums, TRUTH_HEADER[TRAJ_H], -1000, 1e5, "m")
+    tables.within(p, np.abs(a[:, TRAJ_V]), nums, "velocity", 0, 1e4, "m/s")
+    tables.increasing(p, a[:, TRAJ_T], nums, TRUTH_HEADER[TRAJ_T])
     dt = np.diff(a[:, 0])
-    if np.any(dt <= 0):
-        i = int(np.argmax(dt <= 0)) + 1 + skip
-        raise UserError(f"{path}: t not increasing at line {i + 1} ({a[i - skip, 0]:g} s); sort the file")
     step = np.median(dt)
     if np.any(np.abs(dt - step) > 1e-3 * step):
         i = int(np.argmax(np.abs(dt - step) > 1e-3 * step)) + 1
