@@ -375,7 +375,7 @@ class Filter(Strict):
     align_speed_mps: Range(hi=100.0, gt=0) = 3.0   # init align: start once GNSS speed exceeds this
     zupt: bool = False                               # zero-velocity updates when the IMU is at rest
     initial_sigma: InitialSigma = InitialSigma()
-    initial_att_error_deg: Optional[SymVec(180.0)] = None  # a set attitude error (roll, pitch, yaw-ish psi); None: drawn
+    initial_att_error_deg: Optional[SymVec(180.0)] = None  # a set error (roll, pitch, yaw-ish psi); None: drawn
     measurements: Literal["pos_vel", "pos"] = "pos_vel"
     gate_max_rejections: Annotated[int, Field(ge=1, le=1000000)] = 5   # in a row; then a fix is taken regardless
     propagation_hz: Optional[Range(hi=2000.0, gt=0)] = None

@@ -321,3 +321,29 @@ def test_the_filter_can_be_told_another_imu_than_the_one_flown():
         (pess["consistency"], matched, opt["consistency"])
     own = _run(ov + [("filter.imu.grade", "commercial_mems")], duration_s=240)
     assert own.scenario.imu.grade == "tactical" and own.scenario.filter.imu.grade == "commercial_mems"
+
+
+def test_steady_flight_is_not_taken_for_rest_by_the_zero_velocity_updates():
+    """Straight, level, unaccelerated flight looks like rest to an IMU (no rate, 1 g): the
+    detector flags it, and the gate on the estimate's own speed (54 m/s against a sigma of
+    cm/s) refuses every update; ungated, NEES reached 2e7 within 4 s."""
+    ov = {"gnss.outages": [], "filter.zupt": True}
+    on = api.run(None, overrides=ov, duration_s=40, keep_series=False).summary
+    off = api.run(None, overrides={**ov, "filter.zupt": False}, duration_s=40, keep_series=False).summary
+    assert on["zupt_updates"] == 0
+    assert on["consistency"]["nees_mean"] == off["consistency"]["nees_mean"] < 30
+    assert on["errors"]["pos_rms_m"] == off["errors"]["pos_rms_m"]
+
+
+def test_nees_of_a_covariance_that_is_not_positive_definite_is_undefined_not_an_error():
+    from harness.grading import _quad_inv
+    e = np.arange(1.0, 10.0)
+    P = np.diag(np.arange(1.0, 10.0) ** 2)
+    L = np.empty((9, 9))
+    assert _quad_inv(P, e.copy(), L) == pytest.approx(float(e @ np.linalg.solve(P, e)), rel=1e-12)
+    A = np.random.default_rng(3).normal(size=(9, 9))
+    P = A @ A.T + np.eye(9)
+    assert _quad_inv(P, e.copy(), L) == pytest.approx(float(e @ np.linalg.solve(P, e)), rel=1e-10)
+    P[4, 4] = 0.0                                      # a state without uncertainty
+    P[4, :] = P[:, 4] = 0.0
+    assert math.isnan(_quad_inv(P, e.copy(), L))

@@ -329,10 +329,10 @@ def _temporaries(parent, name):
     return sorted(p.name for p in parent.iterdir() if p.name.startswith(f".{name}."))
 
 
-def _start_run(out, *extra):
+def _start_run(out, *extra, duration_s=600):
     env = dict(os.environ, PYTHONWARNINGS="ignore")
-    return subprocess.Popen([sys.executable, "-m", "harness", "run", "--duration", "600", "--quiet", "--no-plots",
-                             "--out", str(out), *extra], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+    return subprocess.Popen([sys.executable, "-m", "harness", "run", "--duration", str(duration_s), "--quiet",
+                             "--no-plots", "--out", str(out), *extra], cwd=ROOT, env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
 
 
@@ -430,7 +430,7 @@ def test_a_vanished_tcp_listener_never_stalls_the_run(tmp_path):
     srv.bind(("127.0.0.1", 0))
     srv.listen(1)
     port = srv.getsockname()[1]
-    p = _start_run(tmp_path / "run", "--mavlink", f"tcp:127.0.0.1:{port}", "--realtime", "0")
+    p = _start_run(tmp_path / "run", "--mavlink", f"tcp:127.0.0.1:{port}", "--realtime", "0", duration_s=120)
     conn, _ = srv.accept()
     assert conn.recv(64)                                 # the stream has started
     conn.close()
@@ -440,7 +440,7 @@ def test_a_vanished_tcp_listener_never_stalls_the_run(tmp_path):
     assert out == ""                                     # nothing of pymavlink's on stdout
     assert "the TCP listener at 127.0.0.1" in err and "went away" in err, err
     s = json.loads((tmp_path / "run" / "summary.json").read_text())
-    assert s["duration_s"] == 600.0 and s["mavlink"]["dropped"] > 0
+    assert s["duration_s"] == 120.0 and s["mavlink"]["dropped"] > 0
 
 
 # ---------------------------------------------------------------- Monte Carlo
@@ -496,4 +496,5 @@ def teardown_module(module):
     """The mutants' outcomes, for the record (pytest -s shows them)."""
     for name, tally in (("scenario", SCENARIO_TALLY), ("recorded", RECORDED_TALLY)):
         if tally:
-            print(f"\n{name} mutants: {sum(tally.values())} ({', '.join(f'{v} {k}' for k, v in sorted(tally.items()))})")
+            how = ", ".join(f"{v} {k}" for k, v in sorted(tally.items()))
+            print(f"\n{name} mutants: {sum(tally.values())} ({how})")
