@@ -278,7 +278,7 @@ def main(a):
     workers = a.workers or os.cpu_count() or 1
     results, counts = [], []
     cache = {}
-    client = cluster = None
+    client = cluster = stopped = None
     try:
         t0 = time.perf_counter()
         with _workers_deaf_to_ctrl_c():
@@ -292,11 +292,13 @@ def main(a):
             results.append((name, folder, res))
             counts.append((ran, reused))
     except KeyboardInterrupt as e:
-        how = "terminated" if isinstance(e, Terminated) else "interrupted"
-        print(f"harness: {how}; finished runs are kept, run the same command again to resume", file=sys.stderr)
-        return 143 if isinstance(e, Terminated) else 130
+        stopped = e
     finally:
-        _close(client, cluster)
+        stopped = _close(client, cluster) or stopped
+    if stopped is not None:
+        how = "terminated" if isinstance(stopped, Terminated) else "interrupted"
+        print(f"harness: {how}; finished runs are kept, run the same command again to resume", file=sys.stderr)
+        return 143 if isinstance(stopped, Terminated) else 130
     if sweeps:
         _comparison(out, results)
     for name, folder, res in results:
@@ -328,16 +330,22 @@ def _workers_deaf_to_ctrl_c():
 
 
 def _close(client, cluster):
-    """Stop the client and the local workers, quietly even when interrupted again meanwhile."""
+    """Stop the client and the local workers, quietly; a Ctrl-C or SIGTERM that arrives
+    meanwhile (or was held until now) does not stop the closing: it is returned, to be
+    answered as any other."""
     import logging
     logging.getLogger("distributed").setLevel(logging.CRITICAL)
+    stopped = None
     for part in (client, cluster):
         if part is None:
             continue
         try:
             part.close()
-        except BaseException:  # noqa: BLE001 (a second Ctrl-C or a worker already gone: nothing to add)
+        except KeyboardInterrupt as e:
+            stopped = e
+        except Exception:  # noqa: BLE001 (a worker already gone: nothing to add)
             pass
+    return stopped
 
 
 def _safe(name):
