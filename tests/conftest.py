@@ -17,6 +17,14 @@ def harness(*args, cwd=None, timeout=600):
                           cwd=cwd or ROOT, timeout=timeout, env=env)
 
 
+def sigint_default():
+    """preexec_fn for a child that a test sends SIGINT: a shell starting the tests in the
+    background makes them (and so their children) ignore SIGINT, as POSIX says; the harness
+    keeps an inherited ignoring, so the test gives its child the default back."""
+    import signal
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 @pytest.fixture
 def run_cli():
     return harness

@@ -29,7 +29,7 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from conftest import ROOT, harness, write_bench_imu, write_bench_truth
+from conftest import ROOT, harness, sigint_default, write_bench_imu, write_bench_truth
 from harness import cli, config
 
 HANG_S = 120                      # a mutant still running after this is a hang
@@ -479,7 +479,7 @@ def test_ctrl_c_to_a_campaigns_process_group_is_one_line_and_exit_130(tmp_path):
     args = _campaign(tmp_path, runs=40)
     env = dict(os.environ, PYTHONWARNINGS="ignore")
     p = subprocess.Popen([sys.executable, "-m", "harness", *args], cwd=ROOT, env=env, stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True, start_new_session=True)
+                         stderr=subprocess.PIPE, text=True, start_new_session=True, preexec_fn=sigint_default)
     _wait_for(lambda: _children(p.pid), "the first worker process")
     os.killpg(p.pid, signal.SIGINT)
     _wait_for(lambda: any((tmp_path / "mc" / "runs").glob("seed_*.npz")), "the first finished run")

@@ -1,6 +1,8 @@
 """Named layouts: the kernels of harness/filter, harness/sensors and harness/ins index states,
 records and columns by name, never by bare offsets."""
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 from conftest import ROOT
@@ -109,3 +111,13 @@ def test_packages_import_only_what_sits_below_them_and_nothing_imports_in_a_circ
     for m in graph:
         if m not in state:
             visit(m, [])
+
+
+def test_a_run_imports_only_what_it_uses():
+    """Start-up counts: a run without plots or MAVLink imports neither matplotlib nor
+    pymavlink, dask or scipy.stats (which alone cost about a second of every start)."""
+    code = ("import sys, harness; harness.run(None, duration_s=2, keep_series=False); "
+            "print(sorted(m for m in ('matplotlib', 'pymavlink', 'dask', 'distributed', 'scipy.stats') "
+            "if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True).stdout
+    assert out.strip() == "[]", out

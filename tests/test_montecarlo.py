@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import ROOT, harness
+from conftest import ROOT, harness, sigint_default
 
 SHORT = ["--set", "duration_s=120", "--set", "gnss.outages=[{start_s: 60, end_s: 90}]"]
 
@@ -85,7 +85,8 @@ def test_an_interrupted_campaign_resumes_without_redoing_runs(tmp_path):
     out = tmp_path / "mc"
     cmd = [sys.executable, "-m", "harness", "montecarlo", "--runs", "12", "--workers", "2", "--quiet",
            "--out", str(out), *SHORT]
-    p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         preexec_fn=sigint_default)
     runs = out / "runs"
     deadline = time.time() + 300
     while time.time() < deadline and len(list(runs.glob("seed_*.npz"))) < 3:

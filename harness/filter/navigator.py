@@ -52,8 +52,10 @@ def C_from_euler(roll, pitch, yaw):
 
 
 def chi2_gate(dof, prob=GATE_PROB):
-    from scipy.stats import chi2
-    return float(chi2.ppf(prob, dof))
+    """The chi-square quantile: scipy.special's inverse survival function, the same number as
+    scipy.stats.chi2.ppf without importing scipy.stats (about a second of every run's start)."""
+    from scipy.special import chdtri
+    return float(chdtri(dof, 1.0 - prob))
 
 
 class Navigator:
