@@ -209,8 +209,9 @@ def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau
     xb (states.Est): the estimated sensor errors, removed from the increments before the INS.
     fix_at[k] >= 0 marks a GNSS fix (a row of ``fixes``, layout.Fix) at the end of interval k;
     zupt[k] a zero-velocity update there, refused when its NIS exceeds zupt_gate (steady
-    unaccelerated flight looks like rest to the IMU; the estimate's own velocity tells). acc (states.Acc): running sums for F between
-    propagations; f_lp: the specific force's slow mean (for the unmodelled errors).
+    unaccelerated flight looks like rest to the IMU; the estimate's own velocity tells).
+    acc (states.Acc): running sums for F between propagations; f_lp: the specific force's slow
+    mean (for the unmodelled errors).
     """
     work = np.zeros((WORK_N, 3, 3))
     F = np.zeros((nx, nx))
