@@ -246,27 +246,13 @@ POS_FIXED = 1
 def gnss_format(f):
     """'pos' (RTKLIB), 'kf_gins' (whitespace, no header) or 'csv' (gnss.csv's format), from
     the file's first lines."""
-    head = _head(f, "a GNSS file")
+    head = tables.head_lines(f, "a GNSS file")
     data = tables.data_lines(head)[1]
     if not data:
         raise UserError(f"{f}: empty; a GNSS file is gnss.csv's format, an RTKLIB .pos or KF-GINS GNSS")
     if _is_pos(head):
         return "pos"
     return "kf_gins" if tables.delimiter_of(data) is None else "csv"
-
-
-def _head(f, what, n_bytes=1 << 16):
-    """The first lines of a file, without reading it all (the readers check it whole)."""
-    try:
-        with open(f, "rb") as fh:
-            raw = fh.read(n_bytes)
-    except OSError as e:
-        raise UserError(f"{f}: cannot be read ({e.strerror or e})") from None
-    nul = raw.find(b"\0")
-    if nul >= 0:
-        raise UserError(f"{f}: binary data (a NUL byte at offset {nul}); {what} is a text file")
-    lines = raw.decode("utf-8-sig", errors="replace").splitlines()
-    return lines[:-1] if len(raw) == n_bytes and len(lines) > 1 else lines      # the last may be cut
 
 
 def _is_pos(head):
@@ -335,7 +321,7 @@ def _fixes(t, valid, pos, vel, sig_pos, sig_vel):
 
 def read_reference(f):
     """Reference (n, 10): t, then the Nav9 row; NaN where the file has no value (attitude)."""
-    head = _head(f, "a reference file")
+    head = tables.head_lines(f, "a reference file")
     if _is_pos(head):
         d = read_pos(f)
         d = d[d[:, POS_Q] == POS_FIXED]                           # fixed solutions only

@@ -144,7 +144,7 @@ def ranges_table(results=None):
         for name, f in model.model_fields.items():
             key = f"{pre}{name}"
             ann = f.annotation
-            sub = [a for a in _members(ann) if isinstance(a, type) and issubclass(a, BaseModel)]
+            sub = [a for a in config._candidates(ann) if isinstance(a, type) and issubclass(a, BaseModel)]
             if sub and key != "truth.manoeuvres":
                 walk(sub[0], key + ".")
                 continue
@@ -160,14 +160,6 @@ def ranges_table(results=None):
     lines = ["| key | allowed (finite numbers only) |", "|---|---|"]
     lines += [f"| `{k}` | {t} |" for k, t in rows]
     return "\n".join(lines)
-
-
-def _members(ann):
-    from typing import get_args
-    out = [ann]
-    for a in get_args(ann):
-        out += _members(a)
-    return out
 
 
 SECTIONS = {"shipped": shipped_table, "check-sample": check_sample, "paper": paper_table, "ranges": ranges_table}

@@ -9,8 +9,6 @@ refused (or for tables with fields that may be empty).
 """
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 
 from harness.errors import UserError
@@ -18,11 +16,11 @@ from harness.errors import UserError
 COMMENTS = ("#", "%")
 
 
-def text_lines(path, what):
-    """The file's lines, decoded; UserError for a missing, unreadable, binary or non-UTF-8 file."""
-    p = Path(path)
+def _read(path, what, n_bytes=-1):
+    """The file's bytes (the first ``n_bytes``, or all), refused when missing, unreadable or binary."""
     try:
-        raw = p.read_bytes()
+        with open(path, "rb") as fh:
+            raw = fh.read(n_bytes)
     except FileNotFoundError:
         raise UserError(f"{path}: file not found") from None
     except OSError as e:
@@ -30,11 +28,24 @@ def text_lines(path, what):
     nul = raw.find(b"\0", 0, 1 << 16)
     if nul >= 0:
         raise UserError(f"{path}: binary data (a NUL byte at offset {nul}); {what} is a text file")
+    return raw
+
+
+def text_lines(path, what):
+    """The file's lines, decoded; UserError for a missing, unreadable, binary or non-UTF-8 file."""
     try:
-        text = raw.decode("utf-8-sig")
+        text = _read(path, what).decode("utf-8-sig")
     except UnicodeDecodeError as e:
         raise UserError(f"{path}: not UTF-8 text (byte {e.start}); {what} is a text file") from None
     return text.splitlines()
+
+
+def head_lines(path, what, n_bytes=1 << 16):
+    """The first lines of a file without reading it all (to tell its format; the reader then
+    checks it whole): the last line read is dropped when it may be cut."""
+    raw = _read(path, what, n_bytes)
+    lines = raw.decode("utf-8-sig", errors="replace").splitlines()
+    return lines[:-1] if len(raw) == n_bytes and len(lines) > 1 else lines
 
 
 def data_lines(lines):
@@ -66,11 +77,10 @@ def parse(path, what, nums, lines, columns, names, delimiter, *, empty_ok=(), mi
         except (ValueError, IndexError):
             d = None
     if d is None:
-        d = _walk(path, what, nums, lines, columns, names, delimiter, set(empty_ok))
-    finite = np.isfinite(d)
-    for j in empty_ok:
-        k = list(columns).index(j)
-        finite[:, k] |= np.isnan(d[:, k]) & _empty_mask(lines, columns[k], delimiter)
+        d, empty = _walk(path, what, nums, lines, columns, names, delimiter, set(empty_ok))
+        finite = np.isfinite(d) | empty              # an allowed empty field is NaN, and fine
+    else:
+        finite = np.isfinite(d)
     if not finite.all():
         i, k = np.argwhere(~finite)[0]
         raise UserError(f"{path}: line {nums[i]}, column {names[k]}: {float(d[i, k])} is not a finite number")
@@ -90,13 +100,12 @@ def within(path, values, nums, name, lo, hi, unit):
                         f"{lo:g} to {hi:g} {unit}")
 
 
-def _empty_mask(lines, col, delimiter):
-    return np.array([len(f := split(ln, delimiter)) > col and f[col] == "" for ln in lines])
-
-
 def _walk(path, what, nums, lines, columns, names, delimiter, empty_ok):
+    """(values, the fields left empty where ``empty_ok`` allows it) of every line, or the
+    UserError naming the first bad one."""
     need = max(columns) + 1
     out = np.empty((len(lines), len(columns)))
+    empty = np.zeros(out.shape, bool)
     for i, ln in enumerate(lines):
         f = split(ln, delimiter)
         if len(f) < need:
@@ -106,12 +115,13 @@ def _walk(path, what, nums, lines, columns, names, delimiter, empty_ok):
             s = f[c]
             if s == "" and c in empty_ok:
                 out[i, k] = np.nan
+                empty[i, k] = True
                 continue
             try:
                 out[i, k] = float(s)
             except ValueError:
                 raise UserError(f"{path}: line {nums[i]}, column {names[k]}: {s[:40]!r} is not a number") from None
-    return out
+    return out, empty
 
 
 def increasing(path, t, nums, name="t"):
