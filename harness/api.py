@@ -112,9 +112,10 @@ def run_scenario(sc, path, *, out=None, plots=True, quiet=True, mavlink=None, tl
     out = Path(out) if out is not None else None
     try:
         with (files.atomic_dir(out) if out is not None else nullcontext()) as folder:
-            parts = build.parts(sc, path, build.RunOptions(folder=folder, tlog=Path(tlog) if tlog else None, **opts))
+            parts = build.parts(sc, path, build.RunOptions(folder=folder, tlog=Path(tlog) if tlog else None,
+                                                           wall0=wall0, **opts))
             with build.named(path):
-                summary = stepper.run(parts, wall0)
+                summary = stepper.run(parts)
         if out is not None and tlog:
             files.copy_atomic(out / "run.tlog", tlog)
     except OSError as e:         # a full disk, a folder gone read-only, an I/O error: nothing half-written stays

@@ -6,18 +6,19 @@ raises about a scenario key (errors.ScenarioError) get the scenario file's name 
 """
 from __future__ import annotations
 
+import time
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from harness import config
 from harness.errors import ScenarioError, UserError
 from harness.ins import earth
 from harness.ins.frontend import FrontEnd
+from harness.ins.mechanization import dcm_from_euler
 from harness.specs import (BenchSpec, FilterSpec, FlightSpec, GnssLogSpec, GnssSpec, ImuLogSpec, InsSpec, Manoeuvre,
                            MavlinkSpec, PseudorangeSpec, TrajectorySpec)
 from harness.units import DEG_TO_RAD, DPH_TO_RADPS, FT_TO_M, G0_MPS2, KTS_TO_MPS
@@ -41,6 +42,7 @@ class RunOptions:
     series_every_s: Optional[float] = None   # Monte Carlo: decimated series
     truth: object = None                   # a campaign's shared flight (truth/replay.RecordedTruth)
     navigator: Optional[type] = None       # a plug-in class given directly (the API)
+    wall0: Optional[float] = None          # perf_counter at the command's start (summary.json's wall_s)
 
 
 @dataclass
@@ -53,6 +55,7 @@ class Parts:
     outages: tuple
     collector: object = None
     series: object = None
+    wall0: float = 0.0                     # perf_counter at the command's start
 
 
 @contextmanager
@@ -85,7 +88,7 @@ def mounting(rpys):
     """IMU -> body rotation from a list of (roll, pitch, yaw) rotations (deg) applied in turn."""
     C = np.eye(3)
     for r in rpys:
-        C = Rotation.from_euler("ZYX", [r[2], r[1], r[0]], degrees=True).as_matrix() @ C
+        C = dcm_from_euler(*np.radians([r[0], r[1], r[2]])) @ C
     return C
 
 
@@ -226,6 +229,7 @@ def _parts(sc, path, opts):
     from harness.feeds.simulated import SimulatedFeed, imu_interval
     from harness.filter.navigator import EkfNavigator, FreeInertial
     from harness.outputs import sinks as S
+    wall0 = opts.wall0 if opts.wall0 is not None else time.perf_counter()
     url = opts.mavlink or sc.mavlink.url
     tlog = None
     if url or opts.tlog:
@@ -278,7 +282,8 @@ def _parts(sc, path, opts):
     if opts.folder is not None:
         pulses = (not recorded) and imu_true.quantized
         raw = (not recorded) and sc.gnss.enabled and sc.gnss.mode == "pseudorange"
-        sinks.append(S.RunFiles(opts.folder, config.dump_resolved(sc), pulses=pulses, raw=raw))
+        files_sink = S.RunFiles(opts.folder, config.dump_resolved(sc), pulses=pulses, raw=raw, wall0=wall0)
+        sinks.append(files_sink)
         if opts.plots:
             title = f"{sc.name}: {feed.description}, IMU {sc.imu.grade}, filter {sc.filter.model}"
             sinks.append(S.Plots(Path(opts.folder) / "plots", title, windows, feed.n_epochs))
@@ -298,11 +303,14 @@ def _parts(sc, path, opts):
     if opts.series_every_s:
         series = S.Series(int(round(opts.series_every_s / dt)))
         sinks.append(series)
+    if opts.folder is not None:       # closed last: summary.json is the last byte, its wall_s the whole
+        sinks.remove(files_sink)
+        sinks.append(files_sink)
     header = {"schema": SCHEMA, "scenario": sc.name, "seed": sc.seed, "duration_s": None,
               "imu_rate_hz": sc.imu.rate_hz, "gnss_rate_hz": sc.gnss.rate_hz if sc.gnss.enabled else 0,
-              "filter_model": sc.filter.model, "wall_s": None, "speed_x_realtime": None, "truth": feed.description}
+              "filter_model": sc.filter.model, "wall_s": None, "loop_s": None, "speed_x_realtime": None, "truth": feed.description}
     return Parts(scenario=sc, feed=feed, navigator=nav, sinks=sinks, header=header, outages=windows,
-                 collector=collector, series=series)
+                 collector=collector, series=series, wall0=wall0)
 
 
 SCHEMA = 1

@@ -6,9 +6,11 @@ Exit codes: 0 success, 2 bad input (one line on stderr naming file, key and what
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 import threading
+import time
 from pathlib import Path
 
 from harness import __version__
@@ -55,7 +57,7 @@ def cmd_run(a):
     if a.tlog and Path(a.tlog).is_dir():
         raise UserError(f"--tlog {a.tlog}: is a folder; give a file name")
     res = api.run_scenario(sc, path, out=out, plots=not a.no_plots, quiet=a.quiet, mavlink=a.mavlink, tlog=a.tlog,
-                           realtime=a.realtime, keep_series=False)
+                           realtime=a.realtime, keep_series=False, wall0=a.start)
     for w in res.summary["warnings"]:
         print(f"harness: warning: {w}", file=sys.stderr)
     if not a.quiet:
@@ -184,8 +186,26 @@ def _terminate(signum, frame):
     raise Terminated()
 
 
+def process_start():
+    """The perf_counter reading of this process's start (Linux: /proc/self/stat's start time on
+    the boot clock, 10 ms resolution), so that a run's wall_s counts the interpreter's start and
+    the imports; now, where that cannot be read."""
+    try:
+        with open("/proc/self/stat") as f:
+            start_ticks = int(f.read().rsplit(")", 1)[1].split()[19])     # field 22, starttime
+        age = time.clock_gettime(time.CLOCK_BOOTTIME) - start_ticks / os.sysconf("SC_CLK_TCK")
+        if 0.0 <= age < 60.0:
+            return time.perf_counter() - age
+    except (OSError, ValueError, IndexError, AttributeError):
+        pass
+    return time.perf_counter()
+
+
 def main(argv=None):
+    # the whole command: from the process's start when run as `harness`, else from this call
+    start = process_start() if argv is None else time.perf_counter()
     a = build_parser().parse_args(argv)
+    a.start = start
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, _terminate)
     try:

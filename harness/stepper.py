@@ -18,12 +18,16 @@ import numpy as np
 from harness import grading
 from harness.errors import RunError
 from harness.layout import IMU_F, IMU_W, Fix, Imu6
-from harness.outputs.summary import Statistics
+from harness.outputs.summary import Statistics, stamp_wall
 
 
-def run(parts, wall0=None):
-    """Run the parts (build.parts) to the end; returns summary.json's figures."""
-    wall0 = time.perf_counter() if wall0 is None else wall0
+def run(parts):
+    """Run the parts (build.parts) to the end; returns summary.json's figures. ``wall_s`` runs
+    from the command's start (``parts.wall0``) to the figures (the run folder, closed last,
+    stamps it again as it writes summary.json, the last byte); ``loop_s`` is the loop's own
+    time, from the first step to the last report."""
+    wall0 = parts.wall0
+    loop0 = time.perf_counter()
     feed, navigator, sinks = parts.feed, parts.navigator, parts.sinks
     stats = Statistics(parts.outages)
     summary = None
@@ -49,7 +53,8 @@ def run(parts, wall0=None):
             t_end = float(chunk.t[-1])
         if not started:
             raise navigator.not_started()
-        summary = _summary(parts, stats, navigator, feed, sinks, t_end, time.perf_counter() - wall0)
+        summary = _summary(parts, stats, navigator, feed, sinks, t_end, time.perf_counter() - loop0)
+        stamp_wall(summary, wall0)
     finally:
         for s in sinks:
             if summary is None:
@@ -78,9 +83,9 @@ def _check(rep, started):
     return True
 
 
-def _summary(parts, stats, navigator, feed, sinks, t_end, wall_s):
+def _summary(parts, stats, navigator, feed, sinks, t_end, loop_s):
     s = dict(parts.header)
-    s.update(duration_s=t_end, wall_s=round(wall_s, 4), speed_x_realtime=round(t_end / max(wall_s, 1e-9), 2))
+    s.update(duration_s=t_end, loop_s=round(loop_s, 4))
     s["errors"] = stats.errors()
     s["outages"] = stats.outage_block()
     if stats.graded:

@@ -143,3 +143,21 @@ def test_numbers_are_finite_and_never_booleans(tmp_path, text, key, words):
 def test_an_infinite_duration_on_the_command_line_is_one_line(tmp_path):
     p = harness("run", "--duration", "inf", "--quiet", "--out", str(tmp_path / "o"))
     assert p.returncode == 2 and "duration_s" in p.stderr and "finite" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_wall_s_is_the_whole_command_and_summary_json_the_last_file(tmp_path):
+    """summary.json's wall_s runs from the process's start (imports included) to summary.json,
+    written last (after every CSV and the plots); loop_s is the loop alone. Orderings only: the
+    command's own elapsed time, seen from outside, bounds wall_s (10 ms: /proc's resolution)."""
+    import time
+    out = tmp_path / "run"
+    t0 = time.perf_counter()
+    p = harness("run", "--duration", "5", "--quiet", "--out", str(out))
+    outside = time.perf_counter() - t0
+    assert p.returncode == 0, p.stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert 0 < s["loop_s"] < s["wall_s"] <= outside + 0.02
+    assert s["speed_x_realtime"] == pytest.approx(s["duration_s"] / s["wall_s"], abs=0.006)     # rounded to 0.01
+    others = [f.stat().st_mtime_ns for f in out.rglob("*") if f.is_file() and f.name != "summary.json"]
+    assert any(f.suffix == ".png" for f in out.rglob("*"))
+    assert (out / "summary.json").stat().st_mtime_ns >= max(others)

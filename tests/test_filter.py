@@ -347,3 +347,25 @@ def test_nees_of_a_covariance_that_is_not_positive_definite_is_undefined_not_an_
     P[4, 4] = 0.0                                      # a state without uncertainty
     P[4, :] = P[:, 4] = 0.0
     assert math.isnan(_quad_inv(P, e.copy(), L))
+
+
+def test_dcm_from_euler_is_scipys_321_rotation():
+    """The run's own Euler -> C_b_n (no scipy.spatial at start-up) is scipy's "ZYX" rotation,
+    for scalars and arrays, across the pitch range and the yaw wrap."""
+    rng = np.random.default_rng(3)
+    e = np.column_stack([rng.uniform(-np.pi, np.pi, 500), rng.uniform(-np.pi / 2, np.pi / 2, 500),
+                         rng.uniform(-np.pi, np.pi, 500)])
+    ref = Rotation.from_euler("ZYX", e[:, ::-1]).as_matrix()
+    assert np.allclose(mechanization.dcm_from_euler(e[:, 0], e[:, 1], e[:, 2]), ref, atol=1e-15, rtol=0)
+    assert np.allclose(mechanization.dcm_from_euler(*e[7]), ref[7], atol=1e-15, rtol=0)
+    assert mechanization.dcm_from_euler(*e[7]).shape == (3, 3)
+
+
+def test_chi2_gate_is_scipys_quantile():
+    """The gates' chi-square quantile (closed form, no scipy at start-up) is scipy's, for every
+    dof a measurement may have and a spread of probabilities."""
+    from scipy.special import chdtri
+    from harness.filter.navigator import chi2_gate
+    for dof in range(1, 13):
+        for prob in (0.5, 0.9, 0.95, 0.99, 0.9999, 0.999999):
+            assert chi2_gate(dof, prob) == pytest.approx(float(chdtri(dof, 1.0 - prob)), rel=1e-13, abs=0)

@@ -115,9 +115,12 @@ def test_packages_import_only_what_sits_below_them_and_nothing_imports_in_a_circ
 
 def test_a_run_imports_only_what_it_uses():
     """Start-up counts: a run without plots or MAVLink imports neither matplotlib nor
-    pymavlink, dask or scipy.stats (which alone cost about a second of every start)."""
+    pymavlink, dask, scipy.stats or scipy.spatial (about a second and 0.3 s of every start).
+    The default flight's lever arms and the filter's start take their rotations from
+    mechanization.dcm_from_euler instead (checked against scipy in test_filter)."""
     code = ("import sys, harness; harness.run(None, duration_s=2, keep_series=False); "
-            "print(sorted(m for m in ('matplotlib', 'pymavlink', 'dask', 'distributed', 'scipy.stats') "
+            "print(sorted(m for m in ('matplotlib', 'pymavlink', 'dask', 'distributed', 'scipy.stats', "
+            "'scipy.spatial') "
             "if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True).stdout
     assert out.strip() == "[]", out

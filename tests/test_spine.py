@@ -156,3 +156,64 @@ def test_extends_merges_a_base_scenario_and_rejects_cycles(tmp_path):
     assert p.returncode == 2 and "cycle" in p.stderr
     (tmp_path / "c.yaml").write_text("extends: nowhere.yaml\n")
     assert_one_line_error(harness("validate", str(tmp_path / "c.yaml")), tmp_path / "c.yaml", "extends", "not found")
+
+
+def test_flight_monitor_window_is_the_brute_force_swing():
+    """The monitor's O(1) sliding window (pitch swing in a hold) gives exactly the swing and
+    span of the samples within the last window, at every sample."""
+    from harness.truth.monitor import _Window
+    rng = np.random.default_rng(5)
+    t = np.cumsum(rng.uniform(0.005, 0.05, 3000))
+    x = np.cumsum(rng.normal(0, 1, 3000))
+    w = _Window(2.0)
+    for k in range(t.size):
+        w.add(t[k], x[k])
+        inside = (t[:k + 1] >= t[k] - 2.0)
+        assert w.swing() == x[:k + 1][inside].max() - x[:k + 1][inside].min()
+        assert w.span() == t[k] - t[:k + 1][inside][0]
+
+
+def _python_text(fmt, rows):
+    line = ",".join(fmt) + "\n"
+    return "".join((line % tuple(r)).replace(",nan", ",") for r in rows).encode()
+
+
+def _compiled_text(tmp_path, fmt, rows):
+    from harness.outputs.files import CsvWriter
+    w = CsvWriter(tmp_path / "x.csv", [f"c{i}" for i in range(len(fmt))], fmt)
+    w.write(rows)
+    w.close()
+    return (tmp_path / "x.csv").read_bytes().split(b"\n", 1)[1]
+
+
+def _hard_values(rng, n):
+    """Doubles where printf's rounding is hardest: halfway and one ulp either side of halfway at
+    each decimal place the run's formats use, powers of ten and their neighbours, signed zeros,
+    tiny and huge magnitudes, integers, and plain random ones over 40 decades."""
+    places = rng.integers(0, 12, n)
+    mant = rng.integers(0, 10 ** 6, n).astype(float)
+    half = (mant + 0.5) / 10.0 ** places
+    p10 = 10.0 ** rng.integers(-12, 16, n)
+    vals = [half, np.nextafter(half, np.inf), np.nextafter(half, -np.inf), p10, np.nextafter(p10, 0),
+            np.nextafter(p10, np.inf), rng.normal(0, 1, n) * 10.0 ** rng.integers(-20, 20, n), mant,
+            np.full(n, 0.0), np.full(n, -0.0), np.full(n, 5e-324), np.full(n, 1.7e308), np.full(n, np.inf)]
+    v = np.concatenate(vals)
+    return v * rng.choice([-1.0, 1.0], v.size)
+
+
+def test_compiled_csv_writer_gives_the_bytes_of_python_formatting(tmp_path):
+    """Every conversion of every run file (files.FILES), on values chosen where rounding is
+    hardest, gives byte for byte what Python's % gives (NaN as an empty field); a field whose
+    rounding the kernel cannot be sure of goes to Python, so the bytes are the same either way."""
+    from harness.outputs import files
+    rng = np.random.default_rng(12)
+    fmts = sorted({f for _, fmt in files.FILES.values() for f in fmt} | {"%.0f", "%.3e", "%.12g", "%.1g"})
+    for f in fmts:
+        v = _hard_values(rng, 400)
+        if f == "%d":
+            v = v[np.abs(v) < 9e18]
+        else:
+            v[rng.random(v.size) < 0.02] = np.nan
+        rows = np.column_stack([np.abs(rng.normal(0, 100, v.size)), v])      # time first, as in the files
+        fmt = ("%.4f", f)
+        assert _compiled_text(tmp_path, fmt, rows) == _python_text(fmt, rows), f

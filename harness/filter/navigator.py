@@ -14,12 +14,12 @@ Until it has started (no valid fix yet, not moving yet) a navigator reports NaN.
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from harness.errors import ScenarioError
 from harness.filter import ekf
@@ -47,15 +47,41 @@ class Estimate:
     innov: Optional[np.ndarray] = None   # (m, layout.Innov) one row per fix of the chunk
 
 
-def C_from_euler(roll, pitch, yaw):
-    return Rotation.from_euler("ZYX", [yaw, pitch, roll]).as_matrix()
+def chi2_sf(x, dof):
+    """P(chi-square with an integer ``dof`` > x), in closed form (Abramowitz & Stegun 26.4.4-5):
+    even dof, exp(-x/2) sum_{i<dof/2} (x/2)^i / i!; odd dof, erfc(sqrt(x/2)) plus
+    exp(-x/2) sum_{i=1}^{(dof-1)/2} (x/2)^(i-1/2) / Gamma(i+1/2)."""
+    h = 0.5 * x
+    if dof % 2 == 0:
+        term, total = 1.0, 1.0
+        for i in range(1, dof // 2):
+            term *= h / i
+            total += term
+        return math.exp(-h) * total
+    total = math.erfc(math.sqrt(h))
+    term = math.sqrt(h) / math.gamma(1.5)
+    for i in range(1, (dof - 1) // 2 + 1):
+        total += math.exp(-h) * term
+        term *= h / (i + 0.5)
+    return total
 
 
 def chi2_gate(dof, prob=GATE_PROB):
-    """The chi-square quantile: scipy.special's inverse survival function, the same number as
-    scipy.stats.chi2.ppf without importing scipy.stats (about a second of every run's start)."""
-    from scipy.special import chdtri
-    return float(chdtri(dof, 1.0 - prob))
+    """The chi-square quantile at ``prob`` for an integer ``dof``: chi2_sf solved by bisection
+    to the last bit. The number scipy.special.chdtri gives (to 1e-13, test_filter), without
+    importing scipy at every run's start (0.2 s of it)."""
+    q = 1.0 - prob
+    lo, hi = 0.0, 1.0
+    while chi2_sf(hi, dof) > q:
+        lo, hi = hi, 2.0 * hi
+    while True:
+        mid = 0.5 * (lo + hi)
+        if mid in (lo, hi):
+            return hi
+        if chi2_sf(mid, dof) > q:
+            lo = mid
+        else:
+            hi = mid
 
 
 class Navigator:
@@ -105,7 +131,7 @@ class Navigator:
         fs = self.spec
         sa = fs.initial_sigma_att
         if self.aligner is not None:
-            C_est = C_from_euler(*self.aligner.attitude(fix))
+            C_est = mechanization.dcm_from_euler(*self.aligner.attitude(fix))
             self.init_desc = "align: levelled, heading from the GNSS course"
         else:
             if not np.isfinite(truth9[ATT]).all():
@@ -117,7 +143,9 @@ class Navigator:
                 e_att = self.rng.standard_normal(3) * sa
             else:
                 e_att = np.zeros(3)
-            C_est = Rotation.from_rotvec(-e_att).as_matrix() @ C_from_euler(*truth9[ATT])   # (I - [psi]) C_true
+            R = np.empty((3, 3))
+            mechanization.rodrigues(-e_att[0], -e_att[1], -e_att[2], R)
+            C_est = R @ mechanization.dcm_from_euler(*truth9[ATT])   # (I - [psi]) C_true
         if fix is not None:
             sp = fs.initial_sigma_pos if fs.initial_sigma_pos is not None else np.sqrt(fix[FIX_R_POS])
             sv = fs.initial_sigma_vel if fs.initial_sigma_vel is not None else np.sqrt(fix[FIX_R_VEL])

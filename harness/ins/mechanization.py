@@ -66,6 +66,16 @@ def new_nav(lat, lon, h, v_n, C_b_n):
     return nav
 
 
+def dcm_from_euler(roll, pitch, yaw):
+    """C_b_n of 3-2-1 Euler angles (rad), for scalars or arrays of any one shape: (..., 3, 3).
+    The same matrix as scipy's ``Rotation.from_euler("ZYX", [yaw, pitch, roll])``, without
+    importing scipy.spatial at every run's start (about 0.3 s)."""
+    cr, sr, cp, sp, cy, sy = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch), np.cos(yaw), np.sin(yaw)
+    return np.stack([np.stack([cp * cy, sr * sp * cy - cr * sy, cr * sp * cy + sr * sy], -1),
+                     np.stack([cp * sy, sr * sp * sy + cr * cy, cr * sp * sy - sr * cy], -1),
+                     np.stack([-sp, sr * cp, cr * cp], -1)], -2)
+
+
 def attitude(nav):
     """C_b_n of a navigation state, (3, 3) view."""
     return nav[NAV_C].reshape(3, 3)

@@ -24,6 +24,7 @@ import numpy as np
 from harness.errors import UserError
 from harness.layout import (ATT, GNSS_COLS, GNSS_RAW_COLS, IMU_COLS, NAV_COLS, PULSE_COLS, TRUTH_COLS, ERR_COLS,
                             FIX_VEL, Fix, Nav9, Raw)
+from harness.outputs import csvtext
 from harness.units import RAD_TO_DEG
 
 NAV_FMT = ("%.4f", "%.10f", "%.10f", "%.4f", "%.5f", "%.5f", "%.5f", "%.6f", "%.6f", "%.6f")
@@ -86,12 +87,15 @@ FILES = {  # name: (columns, formats)
 
 class CsvWriter:
     """A CSV file written in blocks: ``write(rows)`` buffers, every FLUSH_ROWS rows are
-    formatted at once (several times faster than savetxt); NaN becomes an empty field."""
+    formatted at once by the compiled formatter (csvtext.py: the bytes of ``fmt % row``, about
+    ten times faster); NaN becomes an empty field."""
 
     def __init__(self, path, columns, fmt):
-        self.fh = open(path, "w", newline="")
-        self.fh.write(",".join(columns) + "\n")
+        self.fh = open(path, "wb")
+        self.fh.write((",".join(columns) + "\n").encode())
         self.line = ",".join(fmt) + "\n"
+        self.kinds, self.digits = csvtext.specs(fmt)
+        self.text = np.empty(0, np.uint8)
         self.buf, self.n = [], 0
 
     def write(self, rows):
@@ -104,11 +108,22 @@ class CsvWriter:
     def flush(self):
         if not self.buf:
             return
-        data = np.vstack(self.buf) if len(self.buf) > 1 else self.buf[0]
+        data = np.vstack(self.buf) if len(self.buf) > 1 else np.ascontiguousarray(self.buf[0])
         self.buf, self.n = [], 0
-        text = (self.line * data.shape[0]) % tuple(data.ravel())
-        # NaN prints as "nan" (never in the time column, which comes first, nor in a "%d" one)
-        self.fh.write(text.replace(",nan", ",") if "nan" in text else text)
+        need = data.size * csvtext.FIELD_BYTES + data.shape[0]
+        if self.text.size < need:
+            self.text = np.empty(need, np.uint8)
+        ends = np.empty(data.shape[0], np.int64)
+        size = csvtext.format_rows(data, self.kinds, self.digits, self.text, ends)
+        text = memoryview(self.text)
+        pos = 0
+        for i in np.flatnonzero(ends < 0):          # rows whose rounding Python decides
+            start = -int(ends[i]) - 1
+            self.fh.write(text[pos:start])
+            line = self.line % tuple(data[i])
+            self.fh.write((line.replace(",nan", ",") if "nan" in line else line).encode())
+            pos = start
+        self.fh.write(text[pos:size])
 
     def close(self):
         self.flush()

@@ -15,6 +15,7 @@ import numpy as np
 
 from harness.layout import Fix, Imu6, Innov, Nav9
 from harness.outputs import files
+from harness.outputs.summary import stamp_wall
 
 
 class Sink:
@@ -35,8 +36,9 @@ class RunFiles(Sink):
     """The run folder's CSV files, written as the run goes, then summary.json and the resolved
     scenario (../shared/interface.md)."""
 
-    def __init__(self, folder, resolved_yaml, pulses=False, raw=False):
+    def __init__(self, folder, resolved_yaml, pulses=False, raw=False, wall0=None):
         self.folder = Path(folder)
+        self.wall0 = wall0             # the command's start: summary.json's wall_s ends as it is written
         self.resolved_yaml = resolved_yaml
         names = ["truth.csv", "imu.csv", "nav.csv", "errors.csv", "gnss.csv"]
         names += ["imu_pulses.csv"] * pulses + ["gnss_raw.csv"] * raw
@@ -62,8 +64,10 @@ class RunFiles(Sink):
         for f in self.w.values():
             f.close()
         if summary is not None:
-            files.write_json(self.folder / "summary.json", summary)
             (self.folder / "scenario.resolved.yaml").write_text(self.resolved_yaml)
+            if self.wall0 is not None:
+                stamp_wall(summary, self.wall0)
+            files.write_json(self.folder / "summary.json", summary)
 
 
 class Collector(Sink):

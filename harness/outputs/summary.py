@@ -6,6 +6,8 @@ started yet); a figure with no sample at all is None (null in JSON).
 """
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from harness.layout import ATT, POS, VEL, Err9, Innov
@@ -139,3 +141,11 @@ class Statistics:
 
     def updates(self):
         return {"used": self.nis_used, "rejected": self.rejected, "forced": self.forced}
+
+
+def stamp_wall(summary, wall0):
+    """``wall_s``, from the command's start (a perf_counter reading) to now, and the real-time
+    factor it gives (../shared/interface.md: the whole command)."""
+    wall = max(time.perf_counter() - wall0, 1e-9)
+    summary["wall_s"] = round(wall, 4)
+    summary["speed_x_realtime"] = round(summary["duration_s"] / wall, 2)

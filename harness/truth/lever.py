@@ -6,9 +6,9 @@ with w_nb = w_ib - C_n_b w_in (Groves eq. 2.140-2.141, 14.114); attitude is the 
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from harness.ins import earth
+from harness.ins.mechanization import dcm_from_euler
 from harness.layout import VEL, Nav9
 
 
@@ -22,7 +22,7 @@ def at_point(truth9, w_ib, r_b):
         return truth9
     out = truth9.copy()
     lat, h = truth9[:, Nav9.LAT], truth9[:, Nav9.H]
-    C = Rotation.from_euler("ZYX", truth9[:, [Nav9.YAW, Nav9.PITCH, Nav9.ROLL]]).as_matrix()      # C_b_n
+    C = dcm_from_euler(truth9[:, Nav9.ROLL], truth9[:, Nav9.PITCH], truth9[:, Nav9.YAW])      # C_b_n
     d = C @ r_b
     r_n, r_e = earth.radii_vec(lat)
     out[:, Nav9.LAT] = lat + d[:, 0] / (r_n + h)

@@ -11,6 +11,8 @@ speed; a pitch that swings more than PITCH_SWING_DEG peak to peak over PITCH_WIN
 """
 from __future__ import annotations
 
+from collections import deque
+
 from harness.truth.autopilot import wrap_angle
 from harness.units import KTS_TO_MPS, RAD_TO_DEG
 
@@ -36,7 +38,7 @@ class FlightMonitor:
         self.notes = []
         self.i = None
         self.slowest = None              # (speed, t) below the limit
-        self.pitch = []                  # (t, pitch) of the current hold, trimmed to the window
+        self.pitch = _Window(PITCH_WINDOW_S)   # pitch over the last PITCH_WINDOW_S of the current hold
         self.swung = False
 
     # ------------------------------------------------------------ per autopilot step
@@ -53,12 +55,9 @@ class FlightMonitor:
         if speed < self.slow and (self.slowest is None or speed < self.slowest[0]):
             self.slowest = (speed, t)
         if kind == "hold" and not self.swung:
-            self.pitch.append((t, theta))
-            while self.pitch[0][0] < t - PITCH_WINDOW_S:
-                self.pitch.pop(0)
-            if t - self.t0 > SETTLE_S and self.pitch[-1][0] - self.pitch[0][0] >= 0.9 * PITCH_WINDOW_S:
-                ps = [p for _, p in self.pitch]
-                swing = (max(ps) - min(ps)) * RAD_TO_DEG
+            self.pitch.add(t, theta)
+            if t - self.t0 > SETTLE_S and self.pitch.span() >= 0.9 * PITCH_WINDOW_S:
+                swing = self.pitch.swing() * RAD_TO_DEG
                 if swing > PITCH_SWING_DEG:
                     self.swung = True
                     self.notes.append(f"pitch oscillates {swing:.1f} deg peak to peak in the hold at t = {t:.0f} s: the "
@@ -71,7 +70,7 @@ class FlightMonitor:
         self.max_bank = 0.0
         self.max_heading_dev = 0.0
         self.held = g.heading_hold
-        self.pitch = []
+        self.pitch = _Window(PITCH_WINDOW_S)
 
     def _close(self, t, alt, psi, ended):
         """Judge the manoeuvre that just finished (or that the end of the run cut short)."""
@@ -106,3 +105,37 @@ class FlightMonitor:
             v, ts = self.slowest
             self.notes.insert(0, f"airspeed fell to {v / KTS_TO_MPS:.0f} kt at t = {ts:.0f} s, {self.slow_what}")
         return list(self.notes)
+
+
+class _Window:
+    """Largest minus smallest value over a sliding time window, in O(1) per sample: the times
+    in the window, and monotonic queues of (t, value) whose heads are its maximum and minimum
+    (each sample enters and leaves each queue once)."""
+
+    def __init__(self, length_s):
+        self.length = length_s
+        self.times, self.hi, self.lo = deque(), deque(), deque()
+
+    def add(self, t, x):
+        start = t - self.length
+        times, hi, lo = self.times, self.hi, self.lo
+        times.append(t)
+        while times[0] < start:
+            times.popleft()
+        while hi and hi[-1][1] <= x:
+            hi.pop()
+        hi.append((t, x))
+        while hi[0][0] < start:
+            hi.popleft()
+        while lo and lo[-1][1] >= x:
+            lo.pop()
+        lo.append((t, x))
+        while lo[0][0] < start:
+            lo.popleft()
+
+    def span(self):
+        """Time covered by the samples in the window, s."""
+        return self.times[-1] - self.times[0] if self.times else 0.0
+
+    def swing(self):
+        return self.hi[0][1] - self.lo[0][1]

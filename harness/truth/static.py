@@ -7,9 +7,9 @@ gravity (gravitation plus centrifugal) of the model the INS uses, f_ib_b = -C_n_
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from harness.ins import earth
+from harness.ins.mechanization import dcm_from_euler
 from harness.layout import TRUTH_F, TRUTH_W, Truth
 from harness.specs import BenchSpec
 
@@ -20,7 +20,7 @@ class StaticTruth:
         self.dt = 1.0 / self.rate_hz
         lat, lon, h = spec.lat, spec.lon, spec.alt
         yaw = spec.heading
-        C_b_n = Rotation.from_euler("ZYX", [yaw, 0.0, 0.0]).as_matrix()
+        C_b_n = dcm_from_euler(0.0, 0.0, yaw)
         w_ie_n = np.array([earth.OMEGA_IE * np.cos(lat), 0.0, -earth.OMEGA_IE * np.sin(lat)])
         g_n = earth.gravity_n_py(lat, h, spec.gravity_model)
         row = np.zeros(Truth.N)

@@ -20,10 +20,10 @@ from __future__ import annotations
 
 import numpy as np
 from numba import njit
-from scipy.spatial.transform import Rotation
 
 from harness.errors import UserError
 from harness.ins import earth
+from harness.ins.mechanization import dcm_from_euler
 from harness.layout import TRUTH_COLS, TRUTH_F, TRUTH_NAV9, TRUTH_W, Truth
 from harness.specs import TrajectorySpec
 from harness.truth.replay import RecordedTruth
@@ -78,7 +78,8 @@ def inverse_kinematics(traj, gravity_model=earth.GRAVITY_J2):
     n = traj.shape[0]
     dt = float(np.median(np.diff(traj[:, TRAJ_T])))
     lat, h, v = traj[:, TRAJ_LAT], traj[:, TRAJ_H], traj[:, TRAJ_V]
-    C = Rotation.from_euler("ZYX", traj[:, [TRAJ_YAW, TRAJ_PITCH, TRAJ_ROLL]]).as_matrix()
+    from scipy.spatial.transform import Rotation          # for trajectory files only (0.3 s to import)
+    C = dcm_from_euler(traj[:, TRAJ_ROLL], traj[:, TRAJ_PITCH], traj[:, TRAJ_YAW])
     lat_m, h_m = 0.5 * (lat[:-1] + lat[1:]), 0.5 * (h[:-1] + h[1:])
     v_m = 0.5 * (v[:-1] + v[1:])
     r_n, r_e = earth.radii_vec(lat_m)
