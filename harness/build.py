@@ -29,6 +29,11 @@ ACCEL = {"m/s^2": 1.0, "g": G0_MPS2, "mg": 1e-3 * G0_MPS2, "ft/s^2": FT_TO_M}
 TIME = {"s": 1.0, "ms": 1e-3, "us": 1e-6}
 
 
+# seconds of flight per chunk of the loop: long enough that the per-chunk Python around the
+# compiled kernels costs little, short enough for MAVLink pacing to be smooth when streaming
+CHUNK_S = 5.0
+PACED_CHUNK_S = 0.1
+
 @dataclass
 class RunOptions:
     """How a run is carried out (the command line's options, the API's arguments)."""
@@ -236,7 +241,7 @@ def _parts(sc, path, opts):
         tlog = (Path(opts.folder) / "run.tlog") if opts.folder is not None else opts.tlog
     realtime = opts.realtime if opts.realtime is not None else (1.0 if url else 0.0)
     paced = realtime > 0
-    chunk_s = 0.1 if paced else 1.0
+    chunk_s = PACED_CHUNK_S if paced else CHUNK_S
     imu_true, belief = imu_specs(sc)
     m_imu = mounting(sc.imu.mounting_rpy_deg)
     ins = InsSpec(gravity_model=earth.GRAVITY_MODELS[sc.ins.gravity_model], compensation=sc.ins.compensation,

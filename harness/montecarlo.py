@@ -133,8 +133,8 @@ def campaign(sc, path, runs, out, client, quiet=False, label=None, truth_cache=N
             else:
                 with build.named(path):
                     source = build.truth_source(sc, path)
-                rec_f = client.scatter(replay.record(source, sc.duration_s, max(1, int(round(source.rate_hz)))),
-                                       broadcast=True)
+                block = max(1, int(round(build.CHUNK_S * source.rate_hz)))      # the feed's own
+                rec_f = client.scatter(replay.record(source, sc.duration_s, block), broadcast=True)
                 if truth_cache is not None:
                     truth_cache[key] = rec_f
         d = sc.model_dump(mode="json")

@@ -6,104 +6,117 @@ started yet); a figure with no sample at all is None (null in JSON).
 """
 from __future__ import annotations
 
+import math
 import time
+from enum import IntEnum
 
 import numpy as np
+from numba import njit
 
-from harness.layout import ATT, POS, VEL, Err9, Innov
+from harness.layout import Err9, Innov
 from harness.units import RAD_TO_DEG
-
-
-class _Rms:
-    __slots__ = ("s", "n")
-
-    def __init__(self):
-        self.s, self.n = 0.0, 0
-
-    def add(self, x):
-        x = x[np.isfinite(x)]
-        self.s += float(np.sum(np.square(x)))
-        self.n += x.size
-
-    def value(self):
-        return float(np.sqrt(self.s / self.n)) if self.n else None
-
-
-class _Max:
-    __slots__ = ("v",)
-
-    def __init__(self):
-        self.v = None
-
-    def add(self, x):
-        x = x[np.isfinite(x)]
-        if x.size:
-            m = float(x.max())
-            self.v = m if self.v is None else max(self.v, m)
-
-
-class _Last:
-    __slots__ = ("v",)
-
-    def __init__(self):
-        self.v = None
-
-    def add(self, x):
-        x = x[np.isfinite(x)]
-        if x.size:
-            self.v = float(x[-1])
 
 
 ERR_NAMES = {"pos_rms_m": ("n", "e", "d", "horiz", "3d"), "vel_rms_mps": ("n", "e", "d", "3d"),
              "att_rms_deg": ("roll", "pitch", "yaw")}
 
 
+class Ch(IntEnum):
+    """The error channels accumulated, in the accumulator's rows (Acc): position north, east,
+    down, horizontal and 3-D (m), velocity north, east, down and 3-D (m/s), roll, pitch and
+    yaw (deg)."""
+    PN = 0
+    PE = 1
+    PD = 2
+    PH = 3
+    P3 = 4
+    VN = 5
+    VE = 6
+    VD = 7
+    V3 = 8
+    ROLL = 9
+    PITCH = 10
+    YAW = 11
+    N = 12
+
+
+class Acc(IntEnum):
+    """Per channel: the sum of squares, the count of finite samples, the largest magnitude and
+    the last finite value."""
+    SQ = 0
+    N_OK = 1
+    MAX = 2
+    LAST = 3
+    N = 4
+
+
+CH_OF = {("pos_rms_m", "n"): Ch.PN, ("pos_rms_m", "e"): Ch.PE, ("pos_rms_m", "d"): Ch.PD,
+         ("pos_rms_m", "horiz"): Ch.PH, ("pos_rms_m", "3d"): Ch.P3, ("vel_rms_mps", "n"): Ch.VN,
+         ("vel_rms_mps", "e"): Ch.VE, ("vel_rms_mps", "d"): Ch.VD, ("vel_rms_mps", "3d"): Ch.V3,
+         ("att_rms_deg", "roll"): Ch.ROLL, ("att_rms_deg", "pitch"): Ch.PITCH, ("att_rms_deg", "yaw"): Ch.YAW}
+N_CH, N_ACC = int(Ch.N), int(Acc.N)          # numba allocates with plain ints
+
+
+@njit(cache=True)
+def _accumulate(t, err, acc, windows, wmax, nees, nees_acc):
+    """One chunk's graded errors (SI, Err9) into ``acc`` (Ch, Acc), the largest horizontal and
+    3-D errors inside each outage window into ``wmax`` (windows: (n, 2) start, end s; -inf
+    where none yet) and the finite NEES into ``nees_acc`` (sum, count); a loop over the rows,
+    so that the statistics cost a few per cent of a run."""
+    x = np.empty(N_CH)
+    for k in range(t.size):
+        e = err[k]
+        x[Ch.PN], x[Ch.PE], x[Ch.PD] = e[Err9.N], e[Err9.E], e[Err9.D]
+        x[Ch.PH] = math.hypot(e[Err9.N], e[Err9.E])
+        x[Ch.P3] = math.sqrt(e[Err9.N] ** 2 + e[Err9.E] ** 2 + e[Err9.D] ** 2)
+        x[Ch.VN], x[Ch.VE], x[Ch.VD] = e[Err9.VN], e[Err9.VE], e[Err9.VD]
+        x[Ch.V3] = math.sqrt(e[Err9.VN] ** 2 + e[Err9.VE] ** 2 + e[Err9.VD] ** 2)
+        x[Ch.ROLL], x[Ch.PITCH], x[Ch.YAW] = (e[Err9.ROLL] * RAD_TO_DEG, e[Err9.PITCH] * RAD_TO_DEG,
+                                              e[Err9.YAW] * RAD_TO_DEG)
+        for c in range(N_CH):
+            v = x[c]
+            if math.isfinite(v):
+                acc[c, Acc.SQ] += v * v
+                acc[c, Acc.N_OK] += 1.0
+                if abs(v) > acc[c, Acc.MAX]:
+                    acc[c, Acc.MAX] = abs(v)
+                acc[c, Acc.LAST] = v
+        for w in range(windows.shape[0]):
+            if windows[w, 0] <= t[k] <= windows[w, 1]:
+                if math.isfinite(x[Ch.PH]) and x[Ch.PH] > wmax[w, 0]:
+                    wmax[w, 0] = x[Ch.PH]
+                if math.isfinite(x[Ch.P3]) and x[Ch.P3] > wmax[w, 1]:
+                    wmax[w, 1] = x[Ch.P3]
+        if math.isfinite(nees[k]):
+            nees_acc[0] += nees[k]
+            nees_acc[1] += 1.0
+
+
+def _figure(v):
+    """A float for JSON; None where nothing was measured (-inf: no sample)."""
+    return None if v == -np.inf else float(v)
+
+
 class Statistics:
     """Accumulates what summary.json reports about errors, outages and consistency."""
 
     def __init__(self, outages):
-        self.rms = {k: {n: _Rms() for n in v} for k, v in ERR_NAMES.items()}
-        self.max = {"pos_max_m": {"horiz": _Max(), "3d": _Max()}, "vel_max_mps": {"3d": _Max()},
-                    "att_max_deg": {n: _Max() for n in ERR_NAMES["att_rms_deg"]}}
-        self.final = {"horiz": _Last(), "3d": _Last()}
-        self.outages = [(start, end, _Max(), _Max()) for start, end in outages]
-        self.nees_sum, self.nees_n = 0.0, 0
+        self.acc = np.zeros((Ch.N, Acc.N))
+        self.acc[:, Acc.MAX] = -np.inf
+        self.acc[:, Acc.LAST] = np.nan
+        self.windows = np.array([(start, end) for start, end in outages], float).reshape(-1, 2)
+        self.wmax = np.full((self.windows.shape[0], 2), -np.inf)
+        self.outages = list(outages)
+        self.nees_acc = np.zeros(2)
         self.nis_sum, self.nis_used, self.rejected, self.forced = 0.0, 0, 0, 0
         self.nis_dof = None
         self.graded = False                  # a covariance was reported
 
     def add(self, t, err, nees, innov, has_cov):
-        p = err[:, POS]
-        horiz = np.hypot(p[:, 0], p[:, 1])
-        p3 = np.linalg.norm(p, axis=1)
-        v = err[:, VEL]
-        v3 = np.linalg.norm(v, axis=1)
-        a = err[:, ATT] * RAD_TO_DEG
-        r = self.rms
-        for i, n in enumerate(("n", "e", "d")):
-            r["pos_rms_m"][n].add(p[:, i])
-            r["vel_rms_mps"][n].add(v[:, i])
-        r["pos_rms_m"]["horiz"].add(horiz)
-        r["pos_rms_m"]["3d"].add(p3)
-        r["vel_rms_mps"]["3d"].add(v3)
-        for i, n in enumerate(ERR_NAMES["att_rms_deg"]):
-            r["att_rms_deg"][n].add(a[:, i])
-            self.max["att_max_deg"][n].add(np.abs(a[:, i]))
-        self.max["pos_max_m"]["horiz"].add(horiz)
-        self.max["pos_max_m"]["3d"].add(p3)
-        self.max["vel_max_mps"]["3d"].add(v3)
-        self.final["horiz"].add(horiz)
-        self.final["3d"].add(p3)
-        for start, end, mh, m3 in self.outages:
-            m = (t >= start) & (t <= end)
-            if m.any():
-                mh.add(horiz[m])
-                m3.add(p3[m])
-        if has_cov:
-            self.graded = True
-            ok = np.isfinite(nees)
-            self.nees_sum += float(np.sum(nees[ok]))
-            self.nees_n += int(ok.sum())
+        nees = nees if has_cov else np.full(t.size, np.nan)
+        _accumulate(np.ascontiguousarray(t, float), np.ascontiguousarray(err, float), self.acc, self.windows,
+                    self.wmax, np.ascontiguousarray(nees, float), self.nees_acc)
+        self.graded |= bool(has_cov)
         if innov is not None and len(innov):
             used = innov[:, Innov.USED] > 0.5
             self.nis_sum += float(np.sum(innov[used, Innov.NIS]))
@@ -114,29 +127,42 @@ class Statistics:
             if dof.size:
                 self.nis_dof = int(dof[0])
 
+    def _rms(self, c):
+        n = self.acc[c, Acc.N_OK]
+        return float(np.sqrt(self.acc[c, Acc.SQ] / n)) if n else None
+
+    def _max(self, c):
+        return _figure(self.acc[c, Acc.MAX])
+
+    def _last(self, c):
+        v = self.acc[c, Acc.LAST]
+        return None if np.isnan(v) else float(abs(v))
+
     def errors(self):
-        out = {k: {n: a.value() for n, a in v.items()} for k, v in self.rms.items()}
-        out["pos_max_m"] = {n: a.v for n, a in self.max["pos_max_m"].items()}
-        out["pos_final_m"] = {n: a.v for n, a in self.final.items()}
-        out["vel_max_mps"] = {n: a.v for n, a in self.max["vel_max_mps"].items()}
-        out["att_max_deg"] = {n: a.v for n, a in self.max["att_max_deg"].items()}
-        order = ("pos_rms_m", "pos_max_m", "pos_final_m", "vel_rms_mps", "vel_max_mps", "att_rms_deg", "att_max_deg")
-        return {k: out[k] for k in order}
+        out = {k: {n: self._rms(CH_OF[k, n]) for n in v} for k, v in ERR_NAMES.items()}
+        return {"pos_rms_m": out["pos_rms_m"],
+                "pos_max_m": {"horiz": self._max(Ch.PH), "3d": self._max(Ch.P3)},
+                "pos_final_m": {"horiz": self._last(Ch.PH), "3d": self._last(Ch.P3)},
+                "vel_rms_mps": out["vel_rms_mps"],
+                "vel_max_mps": {"3d": self._max(Ch.V3)},
+                "att_rms_deg": out["att_rms_deg"],
+                "att_max_deg": {n: self._max(CH_OF["att_rms_deg", n]) for n in ERR_NAMES["att_rms_deg"]}}
 
     def outage_block(self):
         """The largest error inside each outage; null where there was nothing to measure (the
         outage lies beyond the run, or no reference inside it)."""
-        return [{"start_s": start, "end_s": end, "horiz_drift_max_m": mh.v, "drift_3d_max_m": m3.v}
-                for start, end, mh, m3 in self.outages]
+        return [{"start_s": start, "end_s": end, "horiz_drift_max_m": _figure(self.wmax[w, 0]),
+                 "drift_3d_max_m": _figure(self.wmax[w, 1])} for w, (start, end) in enumerate(self.outages)]
 
     def warnings(self, t_end):
         return [f"GNSS outage {start:g}-{end:g} s " + ("lies beyond the end of the run" if start > t_end else
                                                        "has no reference to grade against") + f" ({t_end:g} s): "
-                "its drift is null" for start, end, mh, _ in self.outages if mh.v is None]
+                "its drift is null" for w, (start, end) in enumerate(self.outages) if self.wmax[w, 0] == -np.inf]
 
     def consistency(self, nis_dof_default):
         dof = self.nis_dof or nis_dof_default
-        return {"nees_mean": self.nees_sum / self.nees_n if self.nees_n else None, "nees_dof": int(Err9.SIZE),
+        nees_sum, nees_n = self.nees_acc
+        return {"nees_mean": float(nees_sum / nees_n) if nees_n else None, "nees_dof": int(Err9.SIZE),
                 "nis_mean": self.nis_sum / self.nis_used if self.nis_used else 0.0, "nis_dof": dof}
 
     def updates(self):
