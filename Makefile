@@ -44,6 +44,7 @@ readme: $(STAMP)
 	$(BIN)/python -m harness.readme
 
 bench: $(STAMP)
+	$(BIN)/python benchmarks/bench_whole.py
 	$(BIN)/python benchmarks/bench_spine.py
 	$(BIN)/python benchmarks/bench_imu.py
 	$(BIN)/python benchmarks/bench_filter.py

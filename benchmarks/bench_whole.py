@@ -44,11 +44,10 @@ FIRST_STEP = r"""
 import time, sys
 t0 = time.perf_counter()
 import harness.truth.jsbsim as J
-raw = J.JsbsimTruth._raw_block
-def first(self, n, first=False):
+def first(self, n, first=False):        # in the child flying ahead, or in process: perf_counter is shared
     print(f"{time.perf_counter() - t0:.4f}", flush=True)
     raise SystemExit(0)
-J.JsbsimTruth._raw_block = first
+J.JsbsimTruth.fly = first
 from harness import cli
 sys.exit(cli.main(["run", "--quiet", "--no-plots", "--duration", "2", "--out", sys.argv[1]]))
 """

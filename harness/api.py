@@ -108,7 +108,7 @@ def run_scenario(sc, path, *, out=None, plots=True, quiet=True, mavlink=None, tl
     ``truth`` (a campaign's shared flight) and ``series_every_s`` (decimated series)."""
     wall0 = time.perf_counter() if wall0 is None else wall0
     opts = dict(plots=plots and out is not None, quiet=quiet, mavlink=mavlink, realtime=realtime, keep=keep_series,
-                series_every_s=series_every_s, truth=truth, navigator=navigator)
+                series_every_s=series_every_s, truth=truth, navigator=navigator, ahead=True)
     out = Path(out) if out is not None else None
     try:
         with (files.atomic_dir(out) if out is not None else nullcontext()) as folder:

@@ -48,6 +48,7 @@ class RunOptions:
     truth: object = None                   # a campaign's shared flight (truth/replay.RecordedTruth)
     navigator: Optional[type] = None       # a plug-in class given directly (the API)
     wall0: Optional[float] = None          # perf_counter at the command's start (summary.json's wall_s)
+    ahead: bool = False                    # JSBSim may fly in a child process ahead of the loop (truth/ahead.py)
 
 
 @dataclass
@@ -280,6 +281,10 @@ def _parts(sc, path, opts):
         nav = PluginNavigator(fspec, ins, frontend, dt, lever, rng, belief, cls, name)
     else:
         nav = EkfNavigator(fspec, ins, frontend, dt, lever, rng, belief)
+    if opts.ahead and sc.truth.source == "jsbsim" and opts.truth is None:
+        from harness.truth import ahead
+        if ahead.available():     # JSBSim flies in a child process ahead of the loop (before any thread starts)
+            feed.source = ahead.AheadTruth(feed.source, feed.blocks())
     windows = outages(sc.gnss)
     sinks, collector, series = [], None, None
     if not opts.quiet:

@@ -18,7 +18,10 @@ class ScenarioError(UserError):
 
     def __init__(self, key, message):
         super().__init__(f"{key}: {message}")
-        self.key = key
+        self.key, self.message = key, message
+
+    def __reduce__(self):            # travels intact from a child process (truth/ahead.py)
+        return ScenarioError, (self.key, self.message)
 
 
 class Terminated(KeyboardInterrupt):

@@ -56,6 +56,8 @@ def run(parts):
         summary = _summary(parts, stats, navigator, feed, sinks, t_end, time.perf_counter() - loop0)
         stamp_wall(summary, wall0)
     finally:
+        if hasattr(feed, "close"):
+            feed.close()
         for s in sinks:
             if summary is None:
                 try:

@@ -1,5 +1,6 @@
 """The spine: JSBSim truth -> ideal IMU -> strapdown INS closes on truth; inputs and outputs."""
 import json
+import os
 import math
 
 import numpy as np
@@ -217,3 +218,93 @@ def test_compiled_csv_writer_gives_the_bytes_of_python_formatting(tmp_path):
         rows = np.column_stack([np.abs(rng.normal(0, 100, v.size)), v])      # time first, as in the files
         fmt = ("%.4f", f)
         assert _compiled_text(tmp_path, fmt, rows) == _python_text(fmt, rows), f
+
+
+# ---------------------------------------------------------------- JSBSim flown ahead (truth/ahead.py)
+AHEAD_OFF = {**os.environ, "HARNESS_TRUTH_AHEAD": "0"}
+TWO_CPUS = len(os.sched_getaffinity(0)) >= 2
+
+
+def _run_files(out):
+    return {f.name: f.read_bytes() for f in out.iterdir() if f.suffix == ".csv" or f.suffix == ".yaml"}
+
+
+@pytest.mark.skipif(not TWO_CPUS, reason="JSBSim flies ahead only with two CPUs or more")
+@pytest.mark.parametrize("extra", [[], ["--set", "truth.script=737_cruise.xml", "--set", "truth.manoeuvres=[]",
+                                        "--set", "imu.rate_hz=120", "--duration", "3000"]])
+def test_jsbsim_flown_ahead_gives_the_bytes_of_a_run_in_process(tmp_path, extra):
+    """A run whose JSBSim flies in a child process (the default on two CPUs) writes every file
+    byte for byte as the run in one process, for our own manoeuvres and for a script that ends
+    before the duration asked (a last, short block)."""
+    import subprocess
+    import sys
+    args = ["run", "--no-plots", "--quiet", *(extra or ["--duration", "40"])]
+    runs = {}
+    for name, env in (("ahead", None), ("in_process", AHEAD_OFF)):
+        out = tmp_path / name
+        p = subprocess.run([sys.executable, "-m", "harness", *args, "--out", str(out)], cwd=ROOT, env=env,
+                           capture_output=True, text=True, timeout=600)
+        assert p.returncode == 0, p.stderr
+        runs[name] = (_run_files(out), json.loads((out / "summary.json").read_text()))
+    assert runs["ahead"][1]["truth_ahead"] is True and runs["in_process"][1]["truth_ahead"] is False
+    assert runs["ahead"][0] == runs["in_process"][0]
+    a, b = (dict(r[1]) for r in runs.values())
+    for k in ("wall_s", "loop_s", "speed_x_realtime", "filter_step_us", "filter_propagate_us", "truth_ahead"):
+        a.pop(k, None), b.pop(k, None)
+    assert a == b
+
+
+def _group_gone(pgid, timeout=20.0):
+    """Poll until no process of the group is left (the harness and its JSBSim child)."""
+    import time
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            os.killpg(pgid, 0)
+        except ProcessLookupError:
+            return True
+        time.sleep(0.05)
+    return False
+
+
+@pytest.mark.skipif(not TWO_CPUS, reason="JSBSim flies ahead only with two CPUs or more")
+def test_a_flight_that_fails_ahead_fails_the_run_as_in_process_and_leaves_no_process(tmp_path):
+    """The aircraft flown into the ground in the child: the run exits 1 with the line it gives in
+    process, keeps nothing, and no process of it is left."""
+    import subprocess
+    import sys
+    (tmp_path / "down.yaml").write_text("extends: " + str(ROOT / "scenarios" / "default.yaml") + "\nname: down\n"
+                                        "truth:\n  initial: {alt_m: 150}\n  manoeuvres:\n"
+                                        "    - {type: descend, alt_m: -100, rate_mps: 5}\n")
+    lines = {}
+    for name, env in (("ahead", None), ("in_process", AHEAD_OFF)):
+        p = subprocess.Popen([sys.executable, "-m", "harness", "run", str(tmp_path / "down.yaml"), "--quiet",
+                              "--no-plots", "--duration", "120", "--out", str(tmp_path / name)], cwd=ROOT, env=env,
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+        _, err = p.communicate(timeout=600)
+        assert p.returncode == 1, err
+        assert _group_gone(p.pid)
+        assert not (tmp_path / name).exists()
+        lines[name] = err.strip()
+    assert lines["ahead"] == lines["in_process"] and "hit the ground" in lines["ahead"], lines
+
+
+@pytest.mark.skipif(not TWO_CPUS, reason="JSBSim flies ahead only with two CPUs or more")
+def test_sigterm_to_the_group_ends_a_run_flying_ahead_as_terminated(tmp_path):
+    """SIGTERM to the whole process group (a CI job cancelled) while JSBSim flies ahead: exit
+    143, no output folder, no process left, whichever of the two sees it first."""
+    import signal
+    import subprocess
+    import sys
+    import time
+    out = tmp_path / "run"
+    p = subprocess.Popen([sys.executable, "-m", "harness", "run", "--no-plots", "--out", str(out)], cwd=ROOT,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.monotonic() + 120
+    while not any(tmp_path.glob(".run.tmp-*/truth.csv")) and time.monotonic() < deadline and p.poll() is None:
+        time.sleep(0.02)                       # until the run is writing, so JSBSim is flying ahead
+    os.killpg(p.pid, signal.SIGTERM)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 143, err
+    assert _group_gone(p.pid)
+    assert not out.exists() and not list(tmp_path.glob(".run.*"))

@@ -70,6 +70,15 @@ class SimulatedFeed:
         self.hist_len = (int(math.ceil(gnss.latency / self.dt)) + 2) if receiver is not None else 1
         self._last = None
 
+    def blocks(self):
+        """The numbers of truth steps ``chunks`` asks its source for, in order (truth/ahead.py)."""
+        return [min(self.chunk, self.n_epochs - k) * self.n_per for k in range(0, self.n_epochs, self.chunk)]
+
+    def close(self):
+        """Release the source (a child process flying ahead); safe to call more than once."""
+        if hasattr(self.source, "close"):
+            self.source.close()
+
     def _imu_axes(self, x):
         return x @ self.to_imu if self.mounted else x
 
@@ -149,7 +158,10 @@ class SimulatedFeed:
         return fixes, epochs, raw
 
     def summary(self):
-        return {"gnss": self.receiver.summary()} if self.receiver is not None else {}
+        s = {"truth_ahead": bool(getattr(self.source, "ahead", False))}
+        if self.receiver is not None:
+            s["gnss"] = self.receiver.summary()
+        return s
 
     def warnings(self):
         return self.source.warnings() if hasattr(self.source, "warnings") else []

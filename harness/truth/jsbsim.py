@@ -177,8 +177,9 @@ class JsbsimTruth:
         self._prev = None           # previous raw row (omega, f) for the AB2 effective force
         self.dt = 1.0 / self.rate_hz
 
-    def _raw_block(self, n, first=False):
-        """n JSBSim steps; raw rows in READ's order (JSBSim's units, t0 not yet removed)."""
+    def fly(self, n, first=False):
+        """n JSBSim steps (none with ``first``: the state as it is); raw rows in READ's order
+        (JSBSim's units, t0 not yet removed), and whether a script ended."""
         raw = np.empty((n, len(READ)))
         run = self.fdm.run
         get = self._get
@@ -216,7 +217,8 @@ class JsbsimTruth:
         n[2].set_double_value(rud)
         n[3].set_double_value(thr)
 
-    def _convert(self, raw):
+    def convert(self, raw):
+        """Truth rows (layout.Truth, SI) of raw rows (``fly``), in flight order."""
         if raw.shape[0] == 0:
             return np.empty((0, Truth.N))
         out = raw[:, :Truth.N].copy()
@@ -259,10 +261,10 @@ class JsbsimTruth:
         return self.monitor.finish(*self.last)
 
     def initial_row(self):
-        raw, _ = self._raw_block(1, first=True)
-        return self._convert(raw)
+        raw, _ = self.fly(1, first=True)
+        return self.convert(raw)
 
     def advance(self, n):
         """The next ``n`` truth rows (fewer, with ``ended`` True, when a script ends)."""
-        raw, ended = self._raw_block(n)
-        return self._convert(raw), ended
+        raw, ended = self.fly(n)
+        return self.convert(raw), ended

@@ -1,0 +1,191 @@
+"""JSBSim ahead of the loop: the flight flown in a forked child process, its raw rows piped to
+the run as they come, so that JSBSim and everything after it (sensors, INS, filter, grading,
+files) use two cores instead of one. The rows are those the source gives in process, bit for
+bit: the child steps the same source object (``fly``) in the feed's own blocks, and the run
+turns the raw rows into truth (``convert``, with its checks) in flight order, as in process.
+
+The pipe is the only link, and it bounds how far ahead the child runs (PIPE_BYTES, a few blocks).
+The child ignores Ctrl-C (the terminal sends it to both; the run answers it) and dies with the
+run: when the run stops reading, for any reason, its next write fails and it exits; an error in
+the flight (the aircraft hit the ground, JSBSim left the envelope) travels to the run and is
+raised at the block where the flight failed, as it would be in process.
+
+Used only where it is safe and helps (``available``): Linux, two CPUs or more, a process with
+one thread (no fork beside other threads: a Dask worker, a caller's threads), and
+HARNESS_TRUTH_AHEAD not set to 0.
+"""
+from __future__ import annotations
+
+import fcntl
+import os
+import pickle
+import signal
+import struct
+import sys
+import threading
+import weakref
+
+import numpy as np
+
+from harness.errors import RunError, Terminated
+from harness.truth.jsbsim import READ
+
+HEADER = struct.Struct("<qqqq")           # kind, rows, ended, payload bytes
+ROWS, WARNINGS, FAILED = 1, 2, 3
+PIPE_BYTES = 1 << 20                      # Linux's largest pipe without privileges
+F_SETPIPE_SZ = getattr(fcntl, "F_SETPIPE_SZ", 1031)
+RAW_COLUMNS = len(READ)
+
+
+def available():
+    if os.environ.get("HARNESS_TRUTH_AHEAD", "1") == "0" or not sys.platform.startswith("linux"):
+        return False
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        cpus = os.cpu_count() or 1
+    return cpus >= 2 and threading.active_count() == 1
+
+
+def _write_all(fd, view):
+    while view.nbytes:
+        n = os.write(fd, view)
+        view = view[n:]
+
+
+def _send(fd, kind, payload=b"", rows=0, ended=False):
+    """One message: the header, then the payload (bytes, or a C-contiguous array's bytes)."""
+    if isinstance(payload, np.ndarray):
+        payload = payload.reshape(-1).view(np.uint8)
+    view = memoryview(payload)
+    _write_all(fd, memoryview(HEADER.pack(kind, rows, int(ended), view.nbytes)))
+    _write_all(fd, view)
+
+
+def _child(source, blocks, fd):
+    """The child's whole life: fly, send, exit (never returns; no atexit, no buffers of the run)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGPIPE, signal.SIG_DFL)     # the run gone: die at the next write
+    try:
+        raw, _ = source.fly(1, first=True)
+        _send(fd, ROWS, raw, raw.shape[0])
+        for n in blocks:
+            raw, ended = source.fly(n)
+            raw = np.ascontiguousarray(raw)
+            _send(fd, ROWS, raw, raw.shape[0], ended)
+            if ended:
+                break
+        _send(fd, WARNINGS, pickle.dumps(list(source.warnings()) if hasattr(source, "warnings") else []))
+    except BaseException as e:            # the flight failed: the run raises it where it happened
+        try:
+            _send(fd, FAILED, pickle.dumps(e))
+        except BaseException:
+            try:
+                _send(fd, FAILED, pickle.dumps(RunError(f"{type(e).__name__}: {e}")))
+            except BaseException:
+                pass
+    finally:
+        os._exit(0)
+
+
+def _stop(pid, fd):
+    """Kill and reap the child, close the pipe (safe to call twice)."""
+    try:
+        os.kill(pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+    try:
+        os.waitpid(pid, 0)
+    except ChildProcessError:
+        pass
+    try:
+        os.close(fd)
+    except OSError:
+        pass
+
+
+class AheadTruth:
+    """A truth source whose rows come from ``source`` flown in a child process, in ``blocks``
+    (the numbers of steps the feed will ask for, in order); everything else is the source's."""
+
+    ahead = True                           # summary.json's truth_ahead
+
+    def __init__(self, source, blocks):
+        self.source = source
+        self.blocks = list(blocks)
+        r, w = os.pipe()
+        try:
+            fcntl.fcntl(w, F_SETPIPE_SZ, PIPE_BYTES)
+        except OSError:
+            pass
+        sys.stdout.flush()
+        sys.stderr.flush()
+        pid = os.fork()
+        if pid == 0:                       # pragma: no cover (the child ends in os._exit)
+            os.close(r)
+            _child(source, self.blocks, w)
+        os.close(w)
+        self.pid, self.fd = pid, r
+        self._next = 0
+        self._warnings = None
+        self._stop = weakref.finalize(self, _stop, pid, r)
+
+    def __getattr__(self, name):           # rate_hz, lever_arms, description, aircraft, script ...
+        return getattr(self.source, name)
+
+    def _read(self, n):
+        buf = bytearray(n)
+        view = memoryview(buf)
+        got = 0
+        while got < n:
+            k = os.readv(self.fd, [view[got:]])
+            if k == 0:
+                self._ended_early()
+            got += k
+        return buf
+
+    def _ended_early(self):
+        """The child is gone mid-flight: a SIGTERM to the whole process group ends the run as
+        one to the run would (errors.Terminated); anything else is a failure of the run."""
+        try:
+            _, status = os.waitpid(self.pid, 0)
+        except ChildProcessError:
+            status = 0
+        self._stop.detach()
+        os.close(self.fd)
+        if os.WIFSIGNALED(status) and os.WTERMSIG(status) in (signal.SIGTERM, signal.SIGHUP):
+            raise Terminated()
+        how = f"signal {os.WTERMSIG(status)}" if os.WIFSIGNALED(status) else "no word"
+        raise RunError(f"the JSBSim process flying ahead of the run ended before its flight did ({how})")
+
+    def _message(self):
+        kind, rows, ended, size = HEADER.unpack(self._read(HEADER.size))
+        payload = self._read(size)
+        if kind == FAILED:
+            self.close()
+            raise pickle.loads(payload)
+        if kind == ROWS:                   # raw rows: converted here, in flight order, as in process
+            return self.source.convert(np.frombuffer(payload, float).reshape(rows, RAW_COLUMNS)), bool(ended)
+        self._warnings = pickle.loads(payload)
+        self.close()
+        return None, True
+
+    def initial_row(self):
+        rows, _ = self._message()
+        return rows
+
+    def advance(self, n):
+        if self._next >= len(self.blocks) or n != self.blocks[self._next]:
+            raise AssertionError(f"the feed asked for {n} steps, not the planned block {self._next}")
+        self._next += 1
+        return self._message()
+
+    def warnings(self):
+        """The flight's warnings (after its last block); the child has ended by then."""
+        while self._warnings is None and self._stop.alive:
+            self._message()
+        return list(self._warnings or [])
+
+    def close(self):
+        self._stop()
