@@ -1,5 +1,5 @@
 """Campaign speed: 100 runs of the default 10-minute scenario (psi15, 100 Hz) on a local Dask
-cluster of 2 workers (target < 120 s here), and how 20 runs scale from 1 to 2 workers.
+cluster of 2 workers (target < 30 s), and how 20 runs scale from 1 to 2 workers.
 Run: .venv/bin/python benchmarks/bench_montecarlo.py
 """
 import tempfile
@@ -24,7 +24,7 @@ def campaign(runs, workers):
 
 def main():
     w100, res = campaign(100, 2)
-    print(f"100 runs, 2 workers: {w100:.1f} s ({100 / w100:.2f} runs/s; target < 120 s), "
+    print(f"100 runs, 2 workers: {w100:.1f} s ({100 / w100:.2f} runs/s; target < 30 s), "
           f"NEES {res['nees_mean']:.2f} in [{res['nees_bounds_95'][0]:.2f}, {res['nees_bounds_95'][1]:.2f}]")
     w1, _ = campaign(20, 1)
     w2, _ = campaign(20, 2)

@@ -22,7 +22,6 @@ from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
-from scipy.stats import chi2
 
 from harness import config
 from harness.errors import RunError, Terminated, UserError
@@ -194,9 +193,9 @@ def aggregate(out, seeds, failed, sc, wall_s):
     res = {
         "runs": n, "seeds": ok, "scenario": sc.name, "filter_model": sc.filter.model,
         "nees_mean": float(np.mean(nees)) if nees else None, "nees_dof": 9,
-        "nees_bounds_95": [float(x) for x in chi2.ppf([0.025, 0.975], n * 9) / n],
+        "nees_bounds_95": _bounds_95(n * 9, n),
         "nis_mean": float(np.mean(nis)) if nis else None, "nis_dof": nis_dof,
-        "nis_bounds_95": [float(x) for x in chi2.ppf([0.025, 0.975], n * nis_dof) / n],
+        "nis_bounds_95": _bounds_95(n * nis_dof, n),
         "pos_rms_m": {k: {kk: vv for kk, vv in stat([s["errors"]["pos_rms_m"][k] for s in summaries]).items()
                           if kk != "max"} for k in ("horiz", "3d")},
         "outages": [{"start_s": o["start_s"], "end_s": o["end_s"],
@@ -217,6 +216,14 @@ def aggregate(out, seeds, failed, sc, wall_s):
         if o["horiz_drift_max_m"]["mean"] is not None:       # an outage beyond the run has nothing to draw
             plots.drift_histogram(out / f"outage_{i + 1}_drift.png", [d for d in drifts if d is not None], o, sc.name)
     return res
+
+
+def _bounds_95(dof, runs):
+    """The two-sided 95 % interval of a mean over ``runs`` of chi-square variables whose sum has
+    ``dof`` degrees of freedom: scipy.special's quantiles (scipy.stats.chi2.ppf's own, without
+    its second of import in the campaign and in every worker)."""
+    from scipy.special import chdtri
+    return [float(chdtri(dof, 1.0 - p)) / runs for p in (0.025, 0.975)]
 
 
 def _runs_csv(path, summaries):

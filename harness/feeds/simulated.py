@@ -139,15 +139,17 @@ class SimulatedFeed:
         if self.receiver is None:
             return np.empty((0, Fix.N)), [], None
         rows, epochs = [], []
-        for j in range(c):
+        due = [j for j in range(c) if (k + 1 + j) % self.gnss_every == 0]
+        # the antenna's truth at every epoch of the history and the chunk, in one pass (row by row
+        # the same numbers as two rows at a time)
+        ant_all = lever.at_point(ext_truth, ext_w, self.r_ant) if due else None
+        for j in due:
             e = k + 1 + j
-            if e % self.gnss_every:
-                continue
             x = max(e - self.gnss.latency / self.dt, 0.0)
             i0 = min(int(np.floor(x)), e)
             i1 = min(i0 + 1, e)
             a = x - i0
-            ant = lever.at_point(ext_truth[[i0 - h0, i1 - h0]], ext_w[[i0 - h0, i1 - h0]], self.r_ant)
+            ant = ant_all[[i0 - h0, i1 - h0]]
             d = ant[1] - ant[0]
             d[ATT] = wrap_pi(d[ATT])
             row = self.receiver.measure(t[j], ant[0] + a * d)
