@@ -293,7 +293,6 @@ def _parts(sc, path, opts):
         pulses = (not recorded) and imu_true.quantized
         raw = (not recorded) and sc.gnss.enabled and sc.gnss.mode == "pseudorange"
         files_sink = S.RunFiles(opts.folder, config.dump_resolved(sc), pulses=pulses, raw=raw, wall0=wall0)
-        sinks.append(files_sink)
         if opts.plots:
             title = f"{sc.name}: {feed.description}, IMU {sc.imu.grade}, filter {sc.filter.model}"
             sinks.append(S.Plots(Path(opts.folder) / "plots", title, windows, feed.n_epochs))
@@ -314,11 +313,11 @@ def _parts(sc, path, opts):
         series = S.Series(int(round(opts.series_every_s / dt)))
         sinks.append(series)
     if opts.folder is not None:       # closed last: summary.json is the last byte, its wall_s the whole
-        sinks.remove(files_sink)
         sinks.append(files_sink)
     header = {"schema": SCHEMA, "scenario": sc.name, "seed": sc.seed, "duration_s": None,
               "imu_rate_hz": sc.imu.rate_hz, "gnss_rate_hz": sc.gnss.rate_hz if sc.gnss.enabled else 0,
-              "filter_model": sc.filter.model, "wall_s": None, "loop_s": None, "speed_x_realtime": None, "truth": feed.description}
+              "filter_model": sc.filter.model, "wall_s": None, "loop_s": None, "speed_x_realtime": None,
+              "truth": feed.description}
     return Parts(scenario=sc, feed=feed, navigator=nav, sinks=sinks, header=header, outages=windows,
                  collector=collector, series=series, wall0=wall0)
 

@@ -40,10 +40,6 @@ def specs(fmt):
 
 
 POW10_INT = np.array([10 ** k for k in range(19)], np.uint64)
-PAIRS = np.frombuffer("".join(f"{i:02d}" for i in range(100)).encode(), np.uint8).copy()   # "00" .. "99"
-
-
-POW10_INT = np.array([10 ** k for k in range(19)], np.uint64)
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -104,8 +100,8 @@ def _round(y):
 def _significant(a, n):
     """(r, e) with r the n significant digits of a > 0 as an integer and a ~ r 10^(e - n + 1);
     r = -1 where the rounding cannot be told."""
-    e = int(math.floor((math.frexp(a)[1] - 1) * 0.30102999566398120))   # log10(2): the same or one below
-    for _ in range(3):                       # log10 may be one off next to a power of ten
+    e = int(math.floor((math.frexp(a)[1] - 1) * 0.30102999566398120))   # the decimal exponent or one below
+    for _ in range(3):                       # corrected against the scaled value
         y = _scaled(a, n - 1 - e)
         if y < 0.0:
             return -1, e

@@ -54,7 +54,7 @@ CH_OF = {("pos_rms_m", "n"): Ch.PN, ("pos_rms_m", "e"): Ch.PE, ("pos_rms_m", "d"
          ("pos_rms_m", "horiz"): Ch.PH, ("pos_rms_m", "3d"): Ch.P3, ("vel_rms_mps", "n"): Ch.VN,
          ("vel_rms_mps", "e"): Ch.VE, ("vel_rms_mps", "d"): Ch.VD, ("vel_rms_mps", "3d"): Ch.V3,
          ("att_rms_deg", "roll"): Ch.ROLL, ("att_rms_deg", "pitch"): Ch.PITCH, ("att_rms_deg", "yaw"): Ch.YAW}
-N_CH, N_ACC = int(Ch.N), int(Acc.N)          # numba allocates with plain ints
+N_CH = int(Ch.N)                 # numba allocates with plain ints
 
 
 @njit(cache=True)
