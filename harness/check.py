@@ -6,8 +6,8 @@ path, e.g. ``errors.pos_rms_m.horiz``), the value and its tolerances::
     {"scenario": "default", "duration_s": 120.0,
      "figures": {"errors.pos_rms_m.horiz": {"value": 1.23, "abs_tol": 0.01, "rel_tol": 0.05}, ...}}
 
-A figure holds when |now - golden| <= abs_tol + rel_tol * |golden|. Wall time and speed are
-never compared. Exit 0 when all hold, 1 on any regression, new scenario without a golden file
+A figure holds when |now - golden| <= abs_tol + rel_tol * |golden|. Wall time, speed and
+whether JSBSim flew ahead (truth_ahead) are never compared. Exit 0 when all hold, 1 on any regression, new scenario without a golden file
 (unless --update) or failed run, 2 on bad input.
 """
 from __future__ import annotations
@@ -20,7 +20,7 @@ from pathlib import Path
 
 from harness.errors import UserError
 
-NOT_COMPARED = {"wall_s", "loop_s", "speed_x_realtime", "filter_step_us", "filter_propagate_us", "mavlink"}
+NOT_COMPARED = {"wall_s", "loop_s", "truth_ahead", "speed_x_realtime", "filter_step_us", "filter_propagate_us", "mavlink"}
 DEFAULT_ABS_TOL = 1e-3
 DEFAULT_REL_TOL = 0.05
 
