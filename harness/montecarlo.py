@@ -100,8 +100,6 @@ def start_client(workers, scheduler):
 def campaign(sc, path, runs, out, client, quiet=False, label=None, truth_cache=None):
     """Run (or finish) one campaign into ``out``; returns the montecarlo.json dict."""
     from dask.distributed import as_completed
-    from harness import build
-    from harness.truth import replay
     out = Path(out)
     rdir = out / "runs"
     rdir.mkdir(parents=True, exist_ok=True)
@@ -126,18 +124,17 @@ def campaign(sc, path, runs, out, client, quiet=False, label=None, truth_cache=N
     if todo:
         rec_f = None
         if sc.truth.source != "recorded":       # a recorded log is its own truth; each run reads it
-            key = json.dumps([sc.truth.model_dump(mode="json"), sc.duration_s, sc.ins.gravity_model], sort_keys=True)
-            if truth_cache is not None and key in truth_cache:
-                rec_f = truth_cache[key]
-            else:
-                with build.named(path):
-                    source = build.truth_source(sc, path)
-                block = max(1, int(round(build.CHUNK_S * source.rate_hz)))      # the feed's own
-                rec_f = client.scatter(replay.record(source, sc.duration_s, block), broadcast=True)
+            key = _truth_key(sc)
+            hit = truth_cache.get(key) if truth_cache is not None else None
+            if hit is None or isinstance(hit, Flight):
+                rec = hit.result() if hit is not None else fly(sc, path)
+                hit = client.scatter(rec, broadcast=True)
                 if truth_cache is not None:
-                    truth_cache[key] = rec_f
+                    truth_cache[key] = hit
+            rec_f = hit
         d = sc.model_dump(mode="json")
         futs = [client.submit(run_one, d, str(path), s, rec_f, pure=False) for s in todo]
+        from harness.outputs import plots  # noqa: F401  (matplotlib's import while the workers run, not after)
         bar = _bar(len(seeds), len(done), quiet, label or sc.name)
         try:
             for f in as_completed(futs):
@@ -155,6 +152,43 @@ def campaign(sc, path, runs, out, client, quiet=False, label=None, truth_cache=N
                 f.cancel()
     result = aggregate(out, seeds, failed, sc, time.perf_counter() - t0)
     return result, len(todo) - len(failed), len(done)
+
+
+def _truth_key(sc):
+    """What a campaign's shared flight depends on: campaigns with the same key share it."""
+    return json.dumps([sc.truth.model_dump(mode="json"), sc.duration_s, sc.ins.gravity_model], sort_keys=True)
+
+
+def fly(sc, path):
+    """A campaign's flight, flown once (truth/replay.py), in the feed's own blocks."""
+    from harness import build
+    from harness.truth import replay
+    with build.named(path):
+        source = build.truth_source(sc, path)
+    return replay.record(source, sc.duration_s, max(1, int(round(build.CHUNK_S * source.rate_hz))))
+
+
+class Flight(threading.Thread):
+    """The first campaign's flight, flown in a thread while the workers start (they are other
+    processes; the flight takes about as long as they do); ``result()`` waits for it and raises
+    what flying it raised."""
+
+    def __init__(self, sc, path):
+        super().__init__(daemon=True, name="harness-flight")
+        self.args_, self.rec, self.error = (sc, path), None, None
+        self.start()
+
+    def run(self):
+        try:
+            self.rec = fly(*self.args_)
+        except BaseException as e:        # raised in the campaign, where it would have been flown
+            self.error = e
+
+    def result(self):
+        self.join()
+        if self.error is not None:
+            raise self.error
+        return self.rec
 
 
 def _bar(total, initial, quiet, label):
@@ -288,6 +322,9 @@ def main(a):
     client = cluster = stopped = None
     try:
         t0 = time.perf_counter()
+        first = scs[0][0]
+        if first.truth.source != "recorded":    # flown while the workers start
+            cache[_truth_key(first)] = Flight(first, scs[0][1])
         with _workers_deaf_to_ctrl_c():
             client, cluster = start_client(workers, a.scheduler)
         startup = time.perf_counter() - t0

@@ -9,6 +9,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from conftest import ROOT, harness, sigint_default
@@ -126,3 +127,17 @@ def test_bad_arguments_exit_2(tmp_path):
     _mc(tmp_path / "y", "--runs", "2", "--workers", "1", *SHORT)
     p = harness("montecarlo", "--runs", "3", "--out", str(tmp_path / "y"), *SHORT)
     assert p.returncode == 2 and "different campaign" in p.stderr
+
+
+def test_the_flight_flown_while_the_workers_start_is_the_campaigns_flight():
+    """The first campaign's flight, flown in a thread while the workers start, holds the rows
+    flying it in the campaign gives, bit for bit; a flight that cannot be flown raises its
+    one-line error where the campaign would have flown it."""
+    from harness import config, montecarlo
+    from harness.errors import UserError
+    sc, path = config.load(None, duration_s=20)
+    ahead = montecarlo.Flight(sc, path).result()
+    assert np.array_equal(ahead.rows, montecarlo.fly(sc, path).rows)
+    bad, path = config.load(None, [("truth.initial.speed_kts", 400.0)], duration_s=20)
+    with pytest.raises(UserError, match="does not trim"):
+        montecarlo.Flight(bad, path).result()
