@@ -284,7 +284,10 @@ def _parts(sc, path, opts):
     if opts.ahead and sc.truth.source == "jsbsim" and opts.truth is None:
         from harness.truth import ahead
         if ahead.available():     # JSBSim flies in a child process ahead of the loop (before any thread starts)
-            feed.source = ahead.AheadTruth(feed.source, feed.blocks())
+            try:
+                feed.source = ahead.AheadTruth(feed.source, feed.blocks())
+            except OSError:       # no process to be had (a limit reached): the flight stays in this one
+                pass
     windows = outages(sc.gnss)
     sinks, collector, series = [], None, None
     if not opts.quiet:

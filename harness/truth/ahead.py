@@ -121,7 +121,12 @@ class AheadTruth:
             pass
         sys.stdout.flush()
         sys.stderr.flush()
-        pid = os.fork()
+        try:
+            pid = os.fork()
+        except OSError:
+            os.close(r)
+            os.close(w)
+            raise
         if pid == 0:                       # pragma: no cover (the child ends in os._exit)
             os.close(r)
             _child(source, self.blocks, w)
@@ -132,6 +137,8 @@ class AheadTruth:
         self._stop = weakref.finalize(self, _stop, pid, r)
 
     def __getattr__(self, name):           # rate_hz, lever_arms, description, aircraft, script ...
+        if name == "source":               # not set yet: no recursion
+            raise AttributeError(name)
         return getattr(self.source, name)
 
     def _read(self, n):
