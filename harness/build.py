@@ -34,6 +34,7 @@ TIME = {"s": 1.0, "ms": 1e-3, "us": 1e-6}
 CHUNK_S = 5.0
 PACED_CHUNK_S = 0.1
 
+
 @dataclass
 class RunOptions:
     """How a run is carried out (the command line's options, the API's arguments)."""
@@ -295,7 +296,7 @@ def _parts(sc, path, opts):
     if opts.folder is not None:
         pulses = (not recorded) and imu_true.quantized
         raw = (not recorded) and sc.gnss.enabled and sc.gnss.mode == "pseudorange"
-        files_sink = S.RunFiles(opts.folder, config.dump_resolved(sc), pulses=pulses, raw=raw, wall0=wall0)
+        files_sink = S.RunFiles(opts.folder, config.dump_resolved(sc), wall0, pulses=pulses, raw=raw)
         if opts.plots:
             title = f"{sc.name}: {feed.description}, IMU {sc.imu.grade}, filter {sc.filter.model}"
             sinks.append(S.Plots(Path(opts.folder) / "plots", title, windows, feed.n_epochs))

@@ -1,7 +1,11 @@
 """The spine: JSBSim truth -> ideal IMU -> strapdown INS closes on truth; inputs and outputs."""
 import json
-import os
 import math
+import os
+import signal
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pytest
@@ -236,8 +240,6 @@ def test_jsbsim_flown_ahead_gives_the_bytes_of_a_run_in_process(tmp_path, extra)
     """A run whose JSBSim flies in a child process (the default on two CPUs) writes every file
     byte for byte as the run in one process, for our own manoeuvres and for a script that ends
     before the duration asked (a last, short block)."""
-    import subprocess
-    import sys
     args = ["run", "--no-plots", "--quiet", *(extra or ["--duration", "40"])]
     runs = {}
     for name, env in (("ahead", None), ("in_process", AHEAD_OFF)):
@@ -256,7 +258,6 @@ def test_jsbsim_flown_ahead_gives_the_bytes_of_a_run_in_process(tmp_path, extra)
 
 def _group_gone(pgid, timeout=20.0):
     """Poll until no process of the group is left (the harness and its JSBSim child)."""
-    import time
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         try:
@@ -271,8 +272,6 @@ def _group_gone(pgid, timeout=20.0):
 def test_a_flight_that_fails_ahead_fails_the_run_as_in_process_and_leaves_no_process(tmp_path):
     """The aircraft flown into the ground in the child: the run exits 1 with the line it gives in
     process, keeps nothing, and no process of it is left."""
-    import subprocess
-    import sys
     (tmp_path / "down.yaml").write_text("extends: " + str(ROOT / "scenarios" / "default.yaml") + "\nname: down\n"
                                         "truth:\n  initial: {alt_m: 150}\n  manoeuvres:\n"
                                         "    - {type: descend, alt_m: -100, rate_mps: 5}\n")
@@ -293,10 +292,6 @@ def test_a_flight_that_fails_ahead_fails_the_run_as_in_process_and_leaves_no_pro
 def test_sigterm_to_the_group_ends_a_run_flying_ahead_as_terminated(tmp_path):
     """SIGTERM to the whole process group (a CI job cancelled) while JSBSim flies ahead: exit
     143, no output folder, no process left, whichever of the two sees it first."""
-    import signal
-    import subprocess
-    import sys
-    import time
     out = tmp_path / "run"
     p = subprocess.Popen([sys.executable, "-m", "harness", "run", "--no-plots", "--out", str(out)], cwd=ROOT,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)

@@ -58,12 +58,12 @@ def chi2_sf(x, dof):
             term *= h / i
             total += term
         return math.exp(-h) * total
-    total = math.erfc(math.sqrt(h))
+    total = 0.0
     term = math.sqrt(h) / math.gamma(1.5)
     for i in range(1, (dof - 1) // 2 + 1):
-        total += math.exp(-h) * term
+        total += term
         term *= h / (i + 0.5)
-    return total
+    return math.erfc(math.sqrt(h)) + math.exp(-h) * total
 
 
 def chi2_gate(dof, prob=GATE_PROB):

@@ -36,7 +36,7 @@ class RunFiles(Sink):
     """The run folder's CSV files, written as the run goes, then summary.json and the resolved
     scenario (../shared/interface.md)."""
 
-    def __init__(self, folder, resolved_yaml, pulses=False, raw=False, wall0=None):
+    def __init__(self, folder, resolved_yaml, wall0, pulses=False, raw=False):
         self.folder = Path(folder)
         self.wall0 = wall0             # the command's start: summary.json's wall_s ends as it is written
         self.resolved_yaml = resolved_yaml
@@ -65,8 +65,7 @@ class RunFiles(Sink):
             f.close()
         if summary is not None:
             (self.folder / "scenario.resolved.yaml").write_text(self.resolved_yaml)
-            if self.wall0 is not None:
-                stamp_wall(summary, self.wall0)
+            stamp_wall(summary, self.wall0)
             files.write_json(self.folder / "summary.json", summary)
 
 
