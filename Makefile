@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-fast test-slow bench check paper readme clean
+.PHONY: demo test test-fast test-slow interop bench check paper readme clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -12,6 +12,8 @@ $(BIN)/python:
 $(STAMP): $(BIN)/python pyproject.toml
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[test]'
+	# MAVProxy for the client tests, without its GUI and map dependencies (vtk, opencv, wx)
+	$(BIN)/python -m pip install --quiet --no-deps MAVProxy==1.8.75 pynmeagps pyserial defusedxml
 	touch $(STAMP)
 
 demo: $(STAMP)
@@ -27,6 +29,10 @@ test-fast: $(STAMP)
 
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -n 2 -m slow tests
+
+# the third-party client tests alone (MAVSDK, MAVProxy); make test runs them too
+interop: $(STAMP)
+	$(BIN)/python -m pytest -n 2 tests/test_clients.py
 
 check: $(STAMP)
 	$(BIN)/harness check scenarios --jobs 2

@@ -238,6 +238,9 @@ def _parts(sc, path, opts):
     from harness.outputs import sinks as S
     wall0 = opts.wall0 if opts.wall0 is not None else time.perf_counter()
     url = opts.mavlink or sc.mavlink.url
+    if sc.mavlink.peers == "first" and url is not None and not url.startswith("udpin:"):
+        raise ScenarioError("mavlink.peers", f"'first' restricts a udpin: server's stream; --mavlink {url} sends "
+                            "to one address")
     tlog = None
     if url or opts.tlog:
         tlog = (Path(opts.folder) / "run.tlog") if opts.folder is not None else opts.tlog
@@ -302,11 +305,12 @@ def _parts(sc, path, opts):
             sinks.append(S.Plots(Path(opts.folder) / "plots", title, windows, feed.n_epochs))
     if url or tlog:
         from harness.outputs.mavlink import MavlinkSink
-        # GPS_RAW_INT goes out with each fix; its "rate" only switches it on or off
+        # GPS_RAW_INT goes out with each fix (the nominal rate is what MESSAGE_INTERVAL reports)
         gnss_rate = (sc.gnss.rate_hz if not recorded else 1.0) if sc.gnss.enabled else 0.0
         mspec = MavlinkSpec(url=url, tlog=tlog, realtime=realtime, truth=sc.mavlink.truth, hil=sc.mavlink.hil,
                             rates=dict(sc.mavlink.rates or {}), params=mavlink_params(sc),
-                            where="mavlink.url" if url == sc.mavlink.url and not opts.mavlink else "--mavlink")
+                            where="mavlink.url" if url == sc.mavlink.url and not opts.mavlink else "--mavlink",
+                            hil_profile=sc.mavlink.hil_profile, peers=sc.mavlink.peers)
         sinks.append(MavlinkSink(mspec, 1.0 / dt, gnss_rate, dt))
     elif paced:
         sinks.append(S.Pacing(realtime))

@@ -386,7 +386,7 @@ class Filter(Strict):
 
 MAVLINK_MESSAGES = ("HEARTBEAT", "SYS_STATUS", "ATTITUDE", "GLOBAL_POSITION_INT", "HIGHRES_IMU", "VFR_HUD",
                     "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "SYSTEM_TIME", "ESTIMATOR_STATUS", "DEBUG_VECT",
-                    "GPS_RAW_INT", "HIL_SENSOR", "HIL_GPS")
+                    "GPS_RAW_INT", "HIL_SENSOR", "HIL_GPS", "HOME_POSITION")
 
 
 class Mavlink(Strict):
@@ -394,6 +394,8 @@ class Mavlink(Strict):
     truth: bool = False                # also stream the truth as system 2
     hil: bool = False                  # also send HIL_SENSOR and HIL_GPS from the sensor models
     rates: dict[Literal[MAVLINK_MESSAGES], Range(0, 1000.0)] = {}   # type: ignore[valid-type]  # Hz per message
+    hil_profile: Literal["px4", "spec"] = "px4"   # HIL_GPS eph/epv: accuracy in cm as PX4 reads them, or DOP x 100
+    peers: Literal["all", "first"] = "all"   # udpin: stream to every address heard from, or to the first only
 
 
 class Scenario(Strict):
@@ -717,6 +719,20 @@ def check_consistency(sc, path):
                "or gnss.file")
     if sc.mavlink.url is not None:
         check_url(sc.mavlink.url, f"{path}: mavlink.url")
+    mv = sc.mavlink
+    if changed(mv, "hil_profile") and not mv.hil:
+        refuse("mavlink.hil_profile", "it shapes HIL_GPS, which is sent only with mavlink.hil: true")
+    for name in ("HIL_SENSOR", "HIL_GPS"):
+        if name in mv.rates and not mv.hil:
+            refuse(f"mavlink.rates.{name}", "HIL messages are sent only with mavlink.hil: true")
+    if mv.peers == "first" and not (mv.url or "").startswith("udpin:"):
+        refuse("mavlink.peers", "'first' restricts the stream of a udpin: server, given with it as mavlink.url "
+               f"(here {mv.url or 'none'})")
+    if src != "recorded":
+        for name, hz in mv.rates.items():
+            if hz > sc.imu.rate_hz:
+                refuse(f"mavlink.rates.{name}", f"{hz:g} Hz is above the IMU rate ({sc.imu.rate_hz:g} Hz); messages "
+                       "go out at IMU epochs")
     if sc.mavlink.truth and src == "recorded" and tr.file is None:
         refuse("mavlink.truth", "a recorded run has no truth to stream without truth.file")
 

@@ -207,6 +207,8 @@ class MavlinkSpec:
     rates: dict = field(default_factory=dict)          # Hz per message name
     params: tuple = ()                                  # (name, value) read-only parameters
     where: str = "--mavlink"
+    hil_profile: str = "px4"                            # HIL_GPS eph/epv: "px4" (accuracy, cm) or "spec" (DOP x 100)
+    peers: str = "all"                                  # udpin: every peer heard from, or the "first"
 
 
 def divisors(rate_hz):

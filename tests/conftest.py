@@ -30,6 +30,16 @@ def run_cli():
     return harness
 
 
+def free_udp_port():
+    """A UDP port on 127.0.0.1 that nobody listens on (bound, then released)."""
+    import socket
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
 def assert_one_line_error(p, path, key, allowed):
     """Bad input: exit 2 and one stderr line naming the file, the key and what is allowed."""
     assert p.returncode == 2, p.stderr

@@ -1,14 +1,14 @@
 """Parity: every truth source against every option. Each works (exit 0, and the option visibly
 acted) or the combination exits 2 with one line naming the key and why."""
 import json
-import socket
 
 import numpy as np
 import pytest
 from pymavlink.dialects.v20 import all as mavlink2
 
 from harness.outputs.mavlink import read_tlog
-from conftest import IMU_HEADER, ROOT, SHARED, assert_one_line_error, harness, write_bench_imu, write_bench_truth
+from conftest import (IMU_HEADER, ROOT, SHARED, assert_one_line_error, free_udp_port, harness, write_bench_imu,
+                      write_bench_truth)
 
 SOURCES = ("jsbsim", "script", "static", "trajectory", "recorded")
 PLUGIN = str(ROOT / "examples/loosely_coupled.py") + ":LooselyCoupled"
@@ -39,14 +39,6 @@ def _scenario(tmp_path, source):
     return f
 
 
-def _dead_udp_port():
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("source", SOURCES)
 def test_every_command_line_option_works_on_every_source(tmp_path, source):
@@ -54,7 +46,7 @@ def test_every_command_line_option_works_on_every_source(tmp_path, source):
     out = tmp_path / "run"
     # GIVEN a run with progress (no --quiet), plots, MAVLink to a port nobody listens on, a tlog, the
     # truth as system 2, HIL messages, zero-velocity updates, compensation and injected outliers
-    p = harness("run", str(f), "--out", str(out), "--mavlink", f"udpout:127.0.0.1:{_dead_udp_port()}", "--realtime",
+    p = harness("run", str(f), "--out", str(out), "--mavlink", f"udpout:127.0.0.1:{free_udp_port()}", "--realtime",
                 "0", "--tlog", str(tmp_path / "x.tlog"), "--set", "mavlink.truth=true", "--set", "mavlink.hil=true",
                 "--set", "filter.zupt=true", "--set", "ins.compensation=bias", "--set", "gnss.outliers.every_s=5")
     # THEN it works: the summary printed, the progress bar shown, plots drawn, the stream recorded

@@ -1,10 +1,15 @@
 """MAVLink 2 out of a run: live stream, tlog, replay, parameter/command answers, HIL sensors.
 
-The only module importing pymavlink. The estimate is system 1 (component 1, a fixed-wing), the
-truth system 2 when ``mavlink.truth`` is on. Each message type has a rate (``mavlink.rates``
-overrides, by message name); a message is due at every IMU epoch where t * rate crosses a whole
-number, so rates hold exactly in simulation time. Sends are paced one by one against a
-monotonic clock at ``realtime`` x real time (0: unpaced); lateness is measured and reported.
+With outputs/links.py, the only modules importing pymavlink. The estimate is system 1
+(component 1, a fixed-wing), the truth system 2 when ``mavlink.truth`` is on; each system has
+its own message rates, home, parameters and answers, and replies only to requests addressed
+to it (or to every system). Fields are as the MAVLink common definitions define them: angles
+wrapped to -pi..pi, ``time_boot_ms`` rounded from the same step's ``time_usec``, headings
+(``hdg``, VFR_HUD ``heading``) the vehicle's yaw, course over ground only where a message asks
+for it. A periodic message is due at every IMU epoch where t * rate crosses a whole number,
+so rates hold exactly in simulation time (up to the IMU rate); GPS_RAW_INT and HIL_GPS go out
+with each fix unless a rate is set, then periodically with the latest fix. Sends are paced
+against a monotonic clock at ``realtime`` x real time (0: unpaced); lateness is measured.
 
 A tlog is, per message, an 8-byte big-endian timestamp (simulation time, microseconds) then
 the packed message (pymavlink's mavlogfile, MAVExplorer and QGroundControl read it).
@@ -12,165 +17,80 @@ the packed message (pymavlink's mavlogfile, MAVExplorer and QGroundControl read 
 from __future__ import annotations
 
 import binascii
-import errno
 import math
-import os
-import select
-import socket
 import struct
-import time
 from pathlib import Path
 
 import numpy as np
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink import mavutil  # noqa: E402
+from harness.errors import UserError
+from harness.layout import Fix, Nav9
+from harness.outputs.links import TcpLink, UdpServer, mav, open_connection
+from harness.outputs.sinks import Sink
+from harness.pacing import Pacer
+from harness.specs import MavlinkSpec
+from harness.units import RAD_TO_DEG
 
-from harness.errors import UserError  # noqa: E402
-from harness.layout import Fix  # noqa: E402
-from harness.outputs.sinks import Sink  # noqa: E402
-from harness.pacing import Pacer  # noqa: E402
-from harness.specs import MavlinkSpec  # noqa: E402
-from harness.urls import check_url  # noqa: E402
-from harness.units import RAD_TO_DEG  # noqa: E402
-
-mav = mavutil.mavlink
+ESTIMATE, TRUTH = 1, 2                       # system ids
 DEFAULT_RATES = {  # Hz; the interface page's minimum set first
     "HEARTBEAT": 1, "SYS_STATUS": 1, "ATTITUDE": 50, "GLOBAL_POSITION_INT": 10, "HIGHRES_IMU": 50,
     "VFR_HUD": 10, "ATTITUDE_QUATERNION": 10, "LOCAL_POSITION_NED": 10, "SYSTEM_TIME": 1,
-    "ESTIMATOR_STATUS": 2, "DEBUG_VECT": 2,
+    "ESTIMATOR_STATUS": 2, "DEBUG_VECT": 2, "HOME_POSITION": 0,
 }
+GPS_MESSAGES = ("GPS_RAW_INT", "HIL_GPS")    # with each fix, unless a rate is set
+ESTIMATE_ONLY = ("HIL_SENSOR", "HIL_GPS", "DEBUG_VECT", "ESTIMATOR_STATUS")
 EPOCH_UNIX_US = 1767225600 * 1_000_000       # 2026-01-01T00:00:00Z: SYSTEM_TIME's clock at t = 0
-def open_connection(url, where="--mavlink"):
-    check_url(url, where)
-    if url.startswith("tcp:"):
-        _, host, port = url.split(":")
-        return TcpLink(host, int(port), where)
+EPOCH_YEAR = 2026.0                          # the same instant as a decimal year (the magnetic model's date)
+UINT16_UNKNOWN = 65535
+MSG_ID = {name: getattr(mav, f"MAVLINK_MSG_ID_{name}") for name in
+          (*DEFAULT_RATES, *GPS_MESSAGES, "HIL_SENSOR", "AUTOPILOT_VERSION", "MESSAGE_INTERVAL")}
+MSG_NAME = {i: n for n, i in MSG_ID.items()}
+TAU = 2.0 * math.pi
+# MAVLink FTP opcodes and errors (the FTP protocol's definitions)
+FTP_TERMINATE, FTP_RESET, FTP_ACK, FTP_NAK = 1, 2, 128, 129
+FTP_OPENS = (3, 4, 6, 11)                    # list a directory, open to read, create, open to write
+FTP_ERR_UNKNOWN, FTP_ERR_NOT_FOUND = 7, 10
+
+
+def wrap_pi(a):
+    """An angle in -pi..pi."""
+    return math.remainder(a, TAU)
+
+
+def cdeg(a):
+    """An angle in centidegrees, 0..35999."""
+    return int(round(math.degrees(a) % 360.0 * 100.0)) % 36000
+
+
+def boot_ms(us):
+    """``time_boot_ms`` of the step whose ``time_usec`` is us: rounded, never truncated."""
+    return (us + 500) // 1000
+
+
+def msl_m(h_m):
+    """Height above mean sea level from the height above the ellipsoid. No geoid model: no
+    package on the registry ships a geoid grid (EGM96/EGM2008 come as separate downloads), so
+    the undulation is taken as zero, the ellipsoid standing for sea level as it does in JSBSim's
+    own atmosphere (README, MAVLink)."""
+    return h_m
+
+
+def version_word(version):
+    """AUTOPILOT_VERSION's ``flight_sw_version`` from a package version: major, minor, patch
+    bytes, then the release type (official for a plain x.y.z, development otherwise)."""
+    parts = version.split("+")[0].split(".")
+    nums = [int(p) if p.isdigit() else 0 for p in (parts + ["0", "0", "0"])[:3]]
+    plain = len(parts) == 3 and all(p.isdigit() for p in parts) and "+" not in version
+    kind = mav.FIRMWARE_VERSION_TYPE_OFFICIAL if plain else mav.FIRMWARE_VERSION_TYPE_DEV
+    return (min(nums[0], 255) << 24) | (min(nums[1], 255) << 16) | (min(nums[2], 255) << 8) | kind
+
+
+def package_version():
+    from importlib.metadata import PackageNotFoundError, version
     try:
-        return mavutil.mavlink_connection(url, source_system=1, source_component=1, autoreconnect=True)
-    except Exception as e:  # pymavlink raises socket and serial errors of many kinds
-        raise UserError(f"{where}: cannot open {url}: {e}") from None
-
-
-class TcpLink:
-    """A ``tcp:HOST:PORT`` connection that never stalls the run (pymavlink's blocks for seconds
-    re-dialling a vanished listener, printing on stdout): a non-blocking socket behind a
-    bounded buffer of whole packets (a packet that does not fit is dropped and counted); when
-    the listener goes away it is re-dialled in the background, at most once a second, without
-    waiting. Incoming bytes are parsed for ``recv_match``. Losses and drops end up as warnings."""
-
-    RETRY_S = 1.0
-    DIAL_TIMEOUT_S = 5.0
-    BUFFER_BYTES = 1 << 18
-
-    def __init__(self, host, port, where):
-        self.addr, self.where = (host, port), where
-        try:
-            sock = socket.create_connection(self.addr, timeout=self.DIAL_TIMEOUT_S)
-        except OSError as e:
-            raise UserError(f"{where}: cannot connect to tcp:{host}:{port} ({e.strerror or e}); is the ground "
-                            "station listening?") from None
-        self.sock, self.dialling, self.dial_t = None, None, 0.0
-        self.next_dial = 0.0
-        self.out = bytearray()
-        self.dropped = self.losses = self.reconnects = 0
-        self.parser = mav.MAVLink(None)
-        self.parser.robust_parsing = True
-        self.inbox = []
-        self._use(sock)
-
-    def _use(self, sock):
-        sock.setblocking(False)
-        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        self.sock = sock
-        self.parser = mav.MAVLink(None)
-        self.parser.robust_parsing = True
-
-    def _lost(self):
-        if self.sock is not None:
-            self.sock.close()
-        self.sock = None
-        self.out.clear()                  # the rest of a half-sent packet would garble the next stream
-        self.losses += 1
-        self.next_dial = time.monotonic() + self.RETRY_S
-
-    def _redial(self):
-        now = time.monotonic()
-        if self.dialling is None:
-            if now < self.next_dial:
-                return
-            s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-            s.setblocking(False)
-            if s.connect_ex(self.addr) not in (0, errno.EINPROGRESS, errno.EWOULDBLOCK):
-                s.close()
-                self.next_dial = now + self.RETRY_S
-                return
-            self.dialling, self.dial_t = s, now
-        _, ready, _ = select.select([], [self.dialling], [], 0)
-        if ready:
-            s, self.dialling = self.dialling, None
-            if s.getsockopt(socket.SOL_SOCKET, socket.SO_ERROR) == 0:
-                self.reconnects += 1
-                self._use(s)
-            else:
-                s.close()
-                self.next_dial = now + self.RETRY_S
-        elif now - self.dial_t > self.DIAL_TIMEOUT_S:
-            self.dialling.close()
-            self.dialling = None
-            self.next_dial = now + self.RETRY_S
-
-    def write(self, buf):
-        if self.sock is None:
-            self._redial()
-            if self.sock is None:
-                self.dropped += 1
-                return
-        if len(self.out) + len(buf) > self.BUFFER_BYTES:
-            self.dropped += 1
-        else:
-            self.out += buf
-        try:
-            n = self.sock.send(self.out)
-            del self.out[:n]
-        except (BlockingIOError, InterruptedError):
-            pass
-        except OSError:                   # reset, broken pipe, not connected: the listener went away
-            self._lost()
-
-    def recv_match(self, blocking=False):
-        if self.inbox:
-            return self.inbox.pop(0)
-        if self.sock is None:
-            return None
-        try:
-            data = self.sock.recv(4096)
-        except (BlockingIOError, InterruptedError):
-            return None
-        except OSError:
-            self._lost()
-            return None
-        if not data:
-            self._lost()
-            return None
-        self.inbox = self.parser.parse_buffer(data) or []
-        return self.inbox.pop(0) if self.inbox else None
-
-    def warnings(self):
-        w = []
-        if self.losses:
-            w.append(f"{self.where}: the TCP listener at {self.addr[0]}:{self.addr[1]} went away {self.losses} "
-                     f"time(s) ({self.reconnects} reconnected); {self.dropped} packet(s) were not sent")
-        elif self.dropped:
-            w.append(f"{self.where}: {self.dropped} packet(s) dropped: the TCP listener at {self.addr[0]}:"
-                     f"{self.addr[1]} did not keep up")
-        return w
-
-    def close(self):
-        for s in (self.sock, self.dialling):
-            if s is not None:
-                s.close()
-        self.sock = self.dialling = None
+        return version("harness")
+    except PackageNotFoundError:
+        return "0.0.0+unknown"
 
 
 _REV8 = bytes(int(f"{i:08b}"[::-1], 2) for i in range(256))
@@ -250,6 +170,36 @@ def _isa_pressure_hpa(h_m):
     return 1013.25 * (1.0 - 2.25577e-5 * h_m) ** 5.25588
 
 
+def _isa_temperature_c(h_m):
+    return 15.0 - 0.0065 * h_m
+
+
+def _dcm(roll, pitch, yaw):
+    """C_b_n (body to NED) from Euler angles, as rows."""
+    cr, sr, cp, sp, cy, sy = (math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch), math.cos(yaw),
+                              math.sin(yaw))
+    return ((cp * cy, sr * sp * cy - cr * sy, cr * sp * cy + sr * sy),
+            (cp * sy, sr * sp * sy + cr * cy, cr * sp * sy - sr * cy), (-sp, sr * cp, cr * cp))
+
+
+class _System:
+    """One MAVLink system of the run: its encoder, the rates of its periodic messages (Hz, 0:
+    off), the GPS messages it sends with each fix, its home (the first known state) and the
+    last state sent (what REQUEST_MESSAGE answers with). ``default_*``: as the run started
+    (SET_MESSAGE_INTERVAL with 0 goes back to them)."""
+
+    def __init__(self, sysid, wire, rates, per_fix):
+        self.sysid = sysid
+        self.enc = Encoder(wire, sysid)
+        self.rates, self.default_rates = rates, dict(rates)
+        self.per_fix, self.default_per_fix = per_fix, frozenset(per_fix)
+        self.home = None
+        self.last = None
+
+    def streams(self):
+        return set(self.rates) | set(self.per_fix)
+
+
 class MavlinkSink(Sink):
     """Streams a run as it goes (a sink of the loop): every message due at each epoch of a
     report, to the connection and the tlog. Epochs where the estimate is not known yet (a
@@ -259,23 +209,47 @@ class MavlinkSink(Sink):
     def __init__(self, spec: MavlinkSpec, imu_rate_hz, gnss_rate_hz, dt):
         self.spec = spec
         self.dt = dt
-        self.conn = open_connection(spec.url, spec.where) if spec.url else None
+        self.imu_rate_hz = imu_rate_hz
+        self.gnss_rate_hz = gnss_rate_hz
+        self.warnings = []
+        self.conn = open_connection(spec.url, spec.where, spec.peers) if spec.url else None
         self.tlog = open(spec.tlog, "wb") if spec.tlog else None
-        self.sink = _Wire(self.conn, self.tlog)
-        self.est = Encoder(self.sink, 1)
-        self.tru = Encoder(self.sink, 2) if spec.truth else None
-        self.rates = dict(DEFAULT_RATES)
-        self.rates["GPS_RAW_INT"] = gnss_rate_hz
+        self.wire = _Wire(self.conn, self.tlog)
+        self.field = None
         if spec.hil:
-            self.rates["HIL_SENSOR"] = imu_rate_hz
-            self.rates["HIL_GPS"] = self.rates["GPS_RAW_INT"]
-        self.rates.update(spec.rates or {})
-        self.pacer = Pacer(spec.realtime)
-        self.origin = None
+            from harness.sensors.magfield import EarthField
+            self.field = EarthField(EPOCH_YEAR)
+        self.systems = {ESTIMATE: self._system(ESTIMATE)}
+        if spec.truth:
+            self.systems[TRUTH] = self._system(TRUTH)
+        self.fix = None                     # the latest fix, in the MAVLink view (_fix)
         self.params = list(spec.params)
-        self.last = None
         self.answers = {"param_list": 0, "param_read": 0, "commands": 0}
+        self.pacer = Pacer(spec.realtime)
         self.closed = False
+
+    def _system(self, sysid):
+        rates = dict(DEFAULT_RATES)
+        per_fix = {"GPS_RAW_INT"} if self.gnss_rate_hz > 0 else set()
+        if self.spec.hil:
+            rates["HIL_SENSOR"] = self.imu_rate_hz
+            if self.gnss_rate_hz > 0:
+                per_fix.add("HIL_GPS")
+        for name, hz in (self.spec.rates or {}).items():
+            if name in GPS_MESSAGES and self.gnss_rate_hz <= 0:
+                continue                   # no receiver, nothing to send
+            if hz > self.imu_rate_hz * (1 + 1e-9):
+                if sysid == ESTIMATE:       # once, not per system
+                    self.warnings.append(f"mavlink.rates.{name}: {hz:g} Hz is above the IMU rate ({self.imu_rate_hz:g} "
+                                         "Hz) of this log; messages go out at IMU epochs, so at most that")
+                hz = self.imu_rate_hz
+            per_fix.discard(name)
+            rates[name] = hz
+        if sysid == TRUTH:
+            for name in ESTIMATE_ONLY:
+                rates.pop(name, None)
+                per_fix.discard(name)
+        return _System(sysid, self.wire, rates, per_fix)
 
     # ------------------------------------------------------------ per report
     def write(self, rep):
@@ -285,82 +259,100 @@ class MavlinkSink(Sink):
             return                          # epoch 0: nothing is due yet
         nav, sig, imu, truth = rep.nav, rep.sig, rep.imu, rep.truth
         te = rep.t
-        dt = self.dt
-        if self.origin is None:
-            ok = np.flatnonzero(np.isfinite(nav).all(axis=1))
-            if ok.size:
-                self.origin = nav[ok[0]].tolist()
-        periodic = [(n, r) for n, r in self.rates.items() if r > 0 and n not in ("GPS_RAW_INT", "HIL_GPS")]
-        due = np.zeros((len(periodic), te.size), bool)
-        for i, (_, r) in enumerate(periodic):
-            due[i] = np.floor(te * r + 1e-6) > np.floor((te - dt) * r + 1e-6)
-        gps = [n for n in ("GPS_RAW_INT", "HIL_GPS") if self.rates.get(n, 0) > 0]
+        prev = te - self.dt
+        has_fix = rep.fix_at >= 0
+        due = {}
+        union = has_fix.copy()
+        for sid, s in self.systems.items():
+            rows = []
+            for name, r in s.rates.items():
+                if r > 0:
+                    m = np.floor(te * r + 1e-6) > np.floor(prev * r + 1e-6)
+                    rows.append((name, m))
+                    union |= m
+            due[sid] = rows
         est_ok = np.isfinite(nav).all(axis=1)
         tru_ok = np.isfinite(truth).all(axis=1)
-        for j in np.flatnonzero(due.any(axis=0) | (rep.fix_at >= 0)):
+        est, tru = self.systems[ESTIMATE], self.systems.get(TRUTH)
+        for j in np.flatnonzero(union):
             tj = float(te[j])
-            self.sink.set_time(int(round(tj * 1e6)))
-            fix = self._fix(rep.fixes[rep.fix_at[j]]) if rep.fix_at[j] >= 0 else None
-            names = [periodic[i][0] for i in np.flatnonzero(due[:, j])] + (gps if fix is not None else [])
+            self.wire.set_time(int(round(tj * 1e6)))
+            self.pacer.wait(tj)
+            if has_fix[j]:
+                self.fix = self._fix(rep.fixes[rep.fix_at[j]])
             w = imu[j].tolist()
             x = nav[j].tolist() if est_ok[j] else None
             tr = truth[j].tolist() if tru_ok[j] else None
-            sg = sig[j].tolist()
-            # the sensors' surroundings (static pressure, the field's direction): truth, else the estimate
-            env = tr if tr is not None else x
-            for n in names:
-                self.pacer.wait(tj)
-                if x is not None:
-                    self._send(self.est, n, tj, x, sg, w, fix, env)
-                if self.tru is not None and tr is not None and n not in ("HIL_SENSOR", "HIL_GPS", "DEBUG_VECT",
-                                                                        "ESTIMATOR_STATUS"):
-                    self._send(self.tru, n, tj, tr, None, w, fix, tr)
-            if x is not None:
-                self.last = (tj, x, sg, w, env)
+            env = tr if tr is not None else x      # the sensors' surroundings: truth, else the estimate
+            for s, state, sg in ((est, x, sig[j].tolist()), (tru, tr, None)):
+                if s is None or state is None:
+                    continue
+                if s.home is None:
+                    s.home = state
+                    self._send(s, "HOME_POSITION", tj, state, sg, w, env)
+                for name, m in due[s.sysid]:
+                    if m[j]:
+                        self._send(s, name, tj, state, sg, w, env)
+                if has_fix[j]:
+                    for name in GPS_MESSAGES:
+                        if name in s.per_fix:
+                            self._send(s, name, tj, state, sg, w, env)
+                s.last = (tj, state, sg, w, env)
         self.poll()
 
     @staticmethod
     def _fix(row):
-        """The MAVLink view of a fix: (valid, lat, lon, h, vn, ve, vd, sats, hdop, vdop, sig_h, sig_v)."""
+        """The MAVLink view of a fix: (valid, lat, lon, h, vn, ve, vd, sats, hdop, vdop, sig_h,
+        sig_v, sig_speed), SI."""
         if row[Fix.VALID] < 0.5:
-            return (0.0,) + (0.0,) * 11
+            return (0.0,) + (0.0,) * 12
         return (1.0, *row[Fix.LAT:Fix.VD + 1].tolist(), row[Fix.SATS], row[Fix.HDOP], row[Fix.VDOP],
-                float(np.sqrt(row[Fix.R_PN] + row[Fix.R_PE])), float(np.sqrt(row[Fix.R_PD])))
+                float(np.sqrt(row[Fix.R_PN] + row[Fix.R_PE])), float(np.sqrt(row[Fix.R_PD])),
+                float(np.sqrt(row[Fix.R_VN] + row[Fix.R_VE])))
 
-    def _send(self, m, name, t, x, sig, w, fix, truth):
-        """One message from the state x (Nav9 list), sigmas, measured IMU w, the fix, and
-        ``truth`` (Nav9 list) for what a sensor senses of its surroundings."""
-        ms, us = int(t * 1000), int(round(t * 1e6))
-        lat, lon, h, vn, ve, vd, roll, pitch, yaw = x
+    def _send(self, s, name, t, x, sig, w, env):
+        """One message of system s from its state x (a Nav9 row as a list), sigmas, the measured
+        IMU w (an Imu6 row), the latest fix, and ``env`` (a Nav9 row): where a sensor senses its
+        surroundings."""
+        m = s.enc
+        us = int(round(t * 1e6))
+        ms = boot_ms(us)
+        lat, lon, h, vn, ve, vd, roll, pitch, yaw = x                 # Nav9's order
+        wx, wy, wz, fx, fy, fz = w                                      # Imu6's order
+        h_env = env[Nav9.H]
+        home_lat, home_lon, home_h = s.home[Nav9.LAT], s.home[Nav9.LON], s.home[Nav9.H]
+        roll, yaw = wrap_pi(roll), wrap_pi(yaw)
         if name == "ATTITUDE":
-            m.send(name, (ms, roll, pitch, yaw, w[0], w[1], w[2]))
+            m.send(name, (ms, roll, pitch, yaw, wx, wy, wz))
         elif name == "HIGHRES_IMU":
-            m.send(name, (us, w[3], w[4], w[5], w[0], w[1], w[2], 0.0, 0.0, 0.0, _isa_pressure_hpa(truth[2]), 0.0,
-                          truth[2], 15.0, 0b1101000111111, 0))
+            m.send(name, (us, fx, fy, fz, wx, wy, wz, 0.0, 0.0, 0.0, _isa_pressure_hpa(h_env), 0.0, msl_m(h_env),
+                          _isa_temperature_c(h_env), 0b1101000111111, 0))
         elif name == "GLOBAL_POSITION_INT":
-            hdg = int(round((math.degrees(math.atan2(ve, vn)) % 360) * 100)) % 36000
             m.send(name, (ms, int(round(lat * RAD_TO_DEG * 1e7)), int(round(lon * RAD_TO_DEG * 1e7)),
-                          int(round(h * 1000)), int(round((h - self.origin[2]) * 1000)),
-                          int(round(vn * 100)), int(round(ve * 100)), int(round(vd * 100)), hdg))
+                          int(round(msl_m(h) * 1000)), int(round((h - home_h) * 1000)),
+                          int(round(vn * 100)), int(round(ve * 100)), int(round(vd * 100)), cdeg(yaw)))
         elif name == "ATTITUDE_QUATERNION":
             cr, sr, cp, sp, cy, sy = (math.cos(roll / 2), math.sin(roll / 2), math.cos(pitch / 2),
                                       math.sin(pitch / 2), math.cos(yaw / 2), math.sin(yaw / 2))
             m.send(name, (ms, cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
-                          cr * cp * sy - sr * sp * cy, w[0], w[1], w[2], (0.0, 0.0, 0.0, 0.0)))
+                          cr * cp * sy - sr * sp * cy, wx, wy, wz, (0.0, 0.0, 0.0, 0.0)))
         elif name == "LOCAL_POSITION_NED":
-            o = self.origin
-            r_n, r_e = _radii(o[0])
-            m.send(name, (ms, (lat - o[0]) * (r_n + o[2]), (lon - o[1]) * (r_e + o[2]) * math.cos(o[0]), o[2] - h,
-                          vn, ve, vd))
+            r_n, r_e = _radii(home_lat)
+            m.send(name, (ms, (lat - home_lat) * (r_n + home_h), (lon - home_lon) * (r_e + home_h) * math.cos(home_lat),
+                          home_h - h, vn, ve, vd))
+        elif name == "HOME_POSITION":       # home is the origin of LOCAL_POSITION_NED: x, y, z = 0
+            m.send(name, (int(round(home_lat * RAD_TO_DEG * 1e7)), int(round(home_lon * RAD_TO_DEG * 1e7)),
+                          int(round(msl_m(home_h) * 1000)), 0.0, 0.0, 0.0, (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, us))
         elif name == "VFR_HUD":
-            m.send(name, (math.hypot(vn, ve), math.hypot(vn, ve), int(round(math.degrees(yaw) % 360)) % 360, 0, h, -vd))
+            speed = math.hypot(vn, ve)
+            m.send(name, (speed, speed, int(round(math.degrees(yaw) % 360.0)) % 360, 0, msl_m(h), -vd))
         elif name == "HEARTBEAT":
             m.send(name, (mav.MAV_TYPE_FIXED_WING, mav.MAV_AUTOPILOT_GENERIC,
                           mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mav.MAV_MODE_FLAG_SAFETY_ARMED, 0,
                           mav.MAV_STATE_ACTIVE, 3))
         elif name == "SYS_STATUS":
-            s = mav.MAV_SYS_STATUS_SENSOR_3D_GYRO | mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL | mav.MAV_SYS_STATUS_SENSOR_GPS
-            m.send(name, (s, s, s, 0, 12000, -1, -1, 0, 0, 0, 0, 0, 0, 0, 0, 0))
+            ss = mav.MAV_SYS_STATUS_SENSOR_3D_GYRO | mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL | mav.MAV_SYS_STATUS_SENSOR_GPS
+            m.send(name, (ss, ss, ss, 0, 12000, -1, -1, 0, 0, 0, 0, 0, 0, 0, 0, 0))
         elif name == "SYSTEM_TIME":
             m.send(name, (EPOCH_UNIX_US + us, ms))
         elif name == "ESTIMATOR_STATUS" and sig is not None:
@@ -370,40 +362,55 @@ class MavlinkSink(Sink):
             sv = sig[2] if math.isfinite(sig[2]) else 0.0
             m.send(name, (us, flags, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, sh, sv))
         elif name == "DEBUG_VECT" and sig is not None:
-            s = [v if math.isfinite(v) else 0.0 for v in sig]
-            m.send(name, (b"SIG_VEL", us, s[3], s[4], s[5]))
-            m.send(name, (b"SIG_ATT", us, s[6] * RAD_TO_DEG, s[7] * RAD_TO_DEG, s[8] * RAD_TO_DEG))
-        elif name == "GPS_RAW_INT" and fix is not None:
-            m.send(name, (us, *self._gps_fields(fix)))
+            sg = [v if math.isfinite(v) else 0.0 for v in sig]
+            m.send(name, (b"SIG_VEL", us, sg[3], sg[4], sg[5]))
+            m.send(name, (b"SIG_ATT", us, sg[6] * RAD_TO_DEG, sg[7] * RAD_TO_DEG, sg[8] * RAD_TO_DEG))
+        elif name == "GPS_RAW_INT" and self.fix is not None:
+            m.send(name, (us, *self._gps_raw(self.fix)))
         elif name == "HIL_SENSOR":
-            # the error-modelled IMU; magnetometer: a fixed NED field (0.2, 0, 0.45) gauss in truth attitude
-            cr, sr, cp, sp, cy, sy = (math.cos(truth[6]), math.sin(truth[6]), math.cos(truth[7]), math.sin(truth[7]),
-                                      math.cos(truth[8]), math.sin(truth[8]))
-            C = ((cp * cy, sr * sp * cy - cr * sy, cr * sp * cy + sr * sy),
-                 (cp * sy, sr * sp * sy + cr * cy, cr * sp * sy - sr * cy), (-sp, sr * cp, cr * cp))
-            mag = [0.2 * C[0][i] + 0.45 * C[2][i] for i in range(3)]      # C^T (0.2, 0, 0.45)
-            m.send(name, (us, w[3], w[4], w[5], w[0], w[1], w[2], mag[0], mag[1], mag[2], _isa_pressure_hpa(truth[2]),
-                          0.0, truth[2], 15.0, 0b1101111111111, 0))
-        elif name == "HIL_GPS" and fix is not None:
-            f = self._gps_fields(fix)
-            v = (0, 0, 0) if fix[0] < 0.5 else tuple(int(round(c * 100)) for c in fix[4:7])
-            m.send(name, (us, f[0], f[1], f[2], f[3], f[4], f[5], f[6], v[0], v[1], v[2], f[7], f[8], 0, 0))
+            # the error-modelled IMU; the Earth's field (WMM) in the true attitude; ISA static pressure
+            C = _dcm(env[Nav9.ROLL], env[Nav9.PITCH], env[Nav9.YAW])
+            f = self.field.near(t, env[Nav9.LAT], env[Nav9.LON], h_env)
+            mag = [C[0][i] * f[0] + C[1][i] * f[1] + C[2][i] * f[2] for i in range(3)]      # C^T f
+            m.send(name, (us, fx, fy, fz, wx, wy, wz, mag[0], mag[1], mag[2], _isa_pressure_hpa(h_env), 0.0,
+                          msl_m(h_env), _isa_temperature_c(h_env), 0b1101111111111, 0))
+        elif name == "HIL_GPS" and self.fix is not None:
+            m.send(name, (us, *self._hil_gps(self.fix)))
 
     @staticmethod
-    def _gps_fields(fix):
-        valid, lat, lon, h, vn, ve, vd, sats, hdop, vdop, sh, sv = fix
+    def _gps_raw(fix):
+        """GPS_RAW_INT after time_usec, as the definition has it: alt MSL and alt_ellipsoid, eph/epv
+        the DOPs x 100, accuracies in mm and mm/s; fix_type 0 without a fix (the interface's
+        outage marker)."""
+        valid, lat, lon, h, vn, ve, vd, sats, hdop, vdop, sh, sv, sspd = fix
         if valid < 0.5:
-            return (0, 0, 0, 0, 65535, 65535, 65535, 65535, 0, 0, 0, 0, 0, 0, 0)
-        cog = int(round((math.degrees(math.atan2(ve, vn)) % 360) * 100)) % 36000
-        dop = lambda d: int(min(d * 100, 65534)) if math.isfinite(d) else 65535       # noqa: E731 (65535: unknown)
+            return (0, 0, 0, 0, UINT16_UNKNOWN, UINT16_UNKNOWN, UINT16_UNKNOWN, UINT16_UNKNOWN,
+                    0, 0, 0, 0, 0, 0, 0)
         return (mav.GPS_FIX_TYPE_3D_FIX, int(round(lat * RAD_TO_DEG * 1e7)), int(round(lon * RAD_TO_DEG * 1e7)),
-                int(round(h * 1000)), dop(hdop), dop(vdop),
-                int(round(math.hypot(vn, ve) * 100)), cog, int(sats) if math.isfinite(sats) else 255,
-                int(round(h * 1000)), int(sh * 1000), int(sv * 1000), 0, 0, 0)
+                int(round(msl_m(h) * 1000)), _dop(hdop), _dop(vdop), int(round(math.hypot(vn, ve) * 100)),
+                cdeg(math.atan2(ve, vn)), int(sats) if math.isfinite(sats) else 255, int(round(h * 1000)),
+                int(round(sh * 1000)), int(round(sv * 1000)), int(round(sspd * 1000)), 0, 0)
+
+    def _hil_gps(self, fix):
+        """HIL_GPS after time_usec. eph/epv: ``hil_profile`` px4 gives the accuracies in cm (what
+        PX4's simulator bridge reads them as), ``spec`` the DOPs x 100 (the definition)."""
+        valid, lat, lon, h, vn, ve, vd, sats, hdop, vdop, sh, sv, _ = fix
+        if valid < 0.5:
+            return (0, 0, 0, 0, UINT16_UNKNOWN, UINT16_UNKNOWN, UINT16_UNKNOWN, 0, 0, 0,
+                    UINT16_UNKNOWN, 0, 0, 0)
+        if self.spec.hil_profile == "px4":
+            eph, epv = _u16(sh * 100), _u16(sv * 100)
+        else:
+            eph, epv = _dop(hdop), _dop(vdop)
+        return (mav.GPS_FIX_TYPE_3D_FIX, int(round(lat * RAD_TO_DEG * 1e7)), int(round(lon * RAD_TO_DEG * 1e7)),
+                int(round(msl_m(h) * 1000)), eph, epv, int(round(math.hypot(vn, ve) * 100)), int(round(vn * 100)),
+                int(round(ve * 100)), int(round(vd * 100)), cdeg(math.atan2(ve, vn)),
+                int(sats) if math.isfinite(sats) else 255, 0, 0)
 
     # ------------------------------------------------------------ what a ground station asks
     def poll(self):
-        """Answer PARAM_REQUEST_LIST/READ, PARAM_SET (read-only) and COMMAND_LONG requests."""
+        """Answer what arrived: PARAM_REQUEST_LIST/READ, PARAM_SET (read-only), COMMAND_LONG and
+        COMMAND_INT, each by the system it is addressed to (0: every system)."""
         if self.conn is None:
             return
         for _ in range(50):
@@ -414,51 +421,138 @@ class MavlinkSink(Sink):
             if msg is None:
                 return
             typ = msg.get_type()
-            if typ == "PARAM_REQUEST_LIST":
-                self.answers["param_list"] += 1
-                for i in range(len(self.params)):
-                    self._param(i)
-            elif typ in ("PARAM_REQUEST_READ", "PARAM_SET"):
-                self.answers["param_read"] += 1
-                pid = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
-                idx = getattr(msg, "param_index", -1)
-                names = [p[0] for p in self.params]
-                i = idx if 0 <= idx < len(names) and typ == "PARAM_REQUEST_READ" else \
-                    (names.index(pid) if pid in names else None)
-                if i is not None:
-                    self._param(i)
-            elif typ == "COMMAND_LONG":
-                self.answers["commands"] += 1
-                self._command(msg)
+            if typ not in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET", "COMMAND_LONG", "COMMAND_INT",
+                           "FILE_TRANSFER_PROTOCOL"):
+                continue
+            if getattr(msg, "target_component", 0) not in (0, 1):
+                continue                    # a component we do not have
+            target = getattr(msg, "target_system", 0)
+            for sid, s in self.systems.items():
+                if target in (0, sid):
+                    self._answer(s, typ, msg)
 
-    def _param(self, i):
+    def _answer(self, s, typ, msg):
+        if typ == "FILE_TRANSFER_PROTOCOL":
+            self._ftp(s, msg)
+        elif typ == "PARAM_REQUEST_LIST":
+            self.answers["param_list"] += 1
+            for i in range(len(self.params)):
+                self._param(s, i)
+        elif typ in ("PARAM_REQUEST_READ", "PARAM_SET"):
+            self.answers["param_read"] += 1
+            pid = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
+            names = [p[0] for p in self.params]
+            idx = getattr(msg, "param_index", -1)
+            i = idx if typ == "PARAM_REQUEST_READ" and 0 <= idx < len(names) else \
+                (names.index(pid) if pid in names else None)
+            if i is not None:               # read-only: a PARAM_SET is answered with the value kept
+                self._param(s, i)
+        else:
+            self.answers["commands"] += 1
+            self._command(s, msg)
+
+    def _ftp(self, s, msg):
+        """MAVLink FTP, which the harness does not serve: a reset or terminate is acknowledged (no
+        session is open), a request to open or list is refused with FileNotFound, anything else
+        with UnknownCommand, so a client (MAVProxy fetching parameters) falls back at once
+        instead of after its timeout."""
+        req = bytes(msg.payload)
+        seq, session, opcode = struct.unpack_from("<HBB", req)
+        if opcode in (FTP_TERMINATE, FTP_RESET):
+            reply, data = FTP_ACK, b""
+        else:
+            reply, data = FTP_NAK, bytes([FTP_ERR_NOT_FOUND if opcode in FTP_OPENS else FTP_ERR_UNKNOWN])
+        head = struct.pack("<HBBBBBBI", (seq + 1) & 0xFFFF, session, reply, len(data), opcode, 0, 0, 0)
+        payload = list((head + data).ljust(251, b"\0"))
+        s.enc.send("FILE_TRANSFER_PROTOCOL", (0, msg.get_srcSystem(), msg.get_srcComponent(), payload))
+
+    def _param(self, s, i):
         name, val = self.params[i]
-        self.est.send("PARAM_VALUE", (name.encode(), val, mav.MAV_PARAM_TYPE_REAL32, len(self.params), i))
+        s.enc.send("PARAM_VALUE", (name.encode(), val, mav.MAV_PARAM_TYPE_REAL32, len(self.params), i))
 
-    def _command(self, msg):
-        res = mav.MAV_RESULT_UNSUPPORTED
-        want = None
-        if msg.command == mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            want = mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION
-        elif msg.command == mav.MAV_CMD_REQUEST_MESSAGE:
-            want = int(msg.param1)
-        elif msg.command == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
-            name = mav.mavlink_map[int(msg.param1)].msgname if int(msg.param1) in mav.mavlink_map else None
-            if name in self.rates:
-                us = msg.param2
-                self.rates[name] = 0.0 if us < 0 else (DEFAULT_RATES.get(name, 1.0) if us == 0 else 1e6 / us)
-                res = mav.MAV_RESULT_ACCEPTED
-        if want is not None:
-            if want == mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
-                self.est.send("AUTOPILOT_VERSION", (mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2 |
-                                                    mav.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT, 1, 0, 0, 0,
-                                                    [0] * 8, [0] * 8, [0] * 8, 0, 0, 0, [0] * 18))
-                res = mav.MAV_RESULT_ACCEPTED
-            elif want in mav.mavlink_map and mav.mavlink_map[want].msgname in DEFAULT_RATES and self.last:
-                te, x, sig, w, truth = self.last
-                self._send(self.est, mav.mavlink_map[want].msgname, te, x, sig, w, None, truth)
-                res = mav.MAV_RESULT_ACCEPTED
-        self.est.send("COMMAND_ACK", (msg.command, res, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
+    def _command(self, s, msg):
+        """COMMAND_ACK first, then what the command asked for (the command protocol's order)."""
+        cmd = msg.command
+        then = None
+        if cmd == mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            res, then = mav.MAV_RESULT_ACCEPTED, ("AUTOPILOT_VERSION", None)
+        elif cmd == mav.MAV_CMD_GET_HOME_POSITION:
+            res, then = self._can_send(s, "HOME_POSITION"), ("HOME_POSITION", None)
+        elif cmd == mav.MAV_CMD_REQUEST_MESSAGE:
+            want = MSG_NAME.get(int(msg.param1)) if math.isfinite(msg.param1) else None
+            if want == "AUTOPILOT_VERSION":
+                res, then = mav.MAV_RESULT_ACCEPTED, (want, None)
+            elif want == "MESSAGE_INTERVAL":
+                res, then = mav.MAV_RESULT_ACCEPTED, (want, int(msg.param2) if math.isfinite(msg.param2) else -1)
+            elif want in s.streams():
+                res, then = self._can_send(s, want), (want, None)
+            else:
+                res = mav.MAV_RESULT_UNSUPPORTED
+        elif cmd == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
+            mid = int(msg.param1) if math.isfinite(msg.param1) else -1
+            res = self._set_interval(s, MSG_NAME.get(mid), msg.param2)
+            then = ("MESSAGE_INTERVAL", mid)
+        elif cmd == mav.MAV_CMD_GET_MESSAGE_INTERVAL:
+            mid = int(msg.param1) if math.isfinite(msg.param1) else -1
+            res, then = mav.MAV_RESULT_ACCEPTED, ("MESSAGE_INTERVAL", mid)
+        else:
+            res = mav.MAV_RESULT_UNSUPPORTED
+        s.enc.send("COMMAND_ACK", (cmd, res, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
+        if then is None:
+            return
+        name, arg = then
+        if res != mav.MAV_RESULT_ACCEPTED and name != "MESSAGE_INTERVAL":
+            return                          # an interval refused is still reported, as it stays
+        if name == "AUTOPILOT_VERSION":
+            s.enc.send(name, (mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mav.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT |
+                              mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT, version_word(package_version()), 0, 0, 0,
+                              [0] * 8, [0] * 8, [0] * 8, 0, 0, s.sysid, [0] * 18))
+        elif name == "MESSAGE_INTERVAL":
+            s.enc.send(name, (arg & 0xFFFF if arg >= 0 else 0, self._interval_us(s, MSG_NAME.get(arg))))
+        else:
+            t, x, sig, w, env = s.last
+            self._send(s, name, t, x, sig, w, env)
+
+    def _can_send(self, s, name):
+        """Whether a one-off message of system s can go out now: its state (and for GPS, a fix)."""
+        if s.last is None or (name in GPS_MESSAGES and self.fix is None):
+            return mav.MAV_RESULT_TEMPORARILY_REJECTED
+        return mav.MAV_RESULT_ACCEPTED
+
+    def _set_interval(self, s, name, interval_us):
+        """Apply SET_MESSAGE_INTERVAL to system s if it can be: a message it streams (UNSUPPORTED
+        otherwise), -1 (off), 0 (the default) or an interval no shorter than the IMU's (DENIED
+        otherwise: messages go out at IMU epochs)."""
+        if name not in s.streams():
+            return mav.MAV_RESULT_UNSUPPORTED
+        if not math.isfinite(interval_us) or (interval_us < 0 and interval_us != -1):
+            return mav.MAV_RESULT_DENIED
+        if interval_us == -1:
+            s.per_fix.discard(name)
+            s.rates[name] = 0.0
+        elif interval_us == 0:
+            if name in s.default_per_fix:
+                s.per_fix.add(name)
+                s.rates.pop(name, None)
+            else:
+                s.rates[name] = s.default_rates[name]
+        else:
+            hz = 1e6 / interval_us
+            if hz > self.imu_rate_hz * (1 + 1e-9):
+                return mav.MAV_RESULT_DENIED
+            s.per_fix.discard(name)
+            s.rates[name] = hz
+        return mav.MAV_RESULT_ACCEPTED
+
+    def _interval_us(self, s, name):
+        """MESSAGE_INTERVAL's figure: the effective interval in us, -1 when off, 0 when system s
+        does not have the message."""
+        if name in s.per_fix:
+            return int(round(1e6 / self.gnss_rate_hz))
+        if name not in s.rates:
+            return 0
+        hz = s.rates[name]
+        return int(round(1e6 / hz)) if hz > 0 else -1
 
     def _shut(self):
         if self.closed:
@@ -474,17 +568,25 @@ class MavlinkSink(Sink):
 
     def finish(self):
         """Stop; returns the figures for summary.json (and the link's warnings)."""
-        warn = self.conn.warnings() if isinstance(self.conn, TcpLink) else []
+        link = self.conn if isinstance(self.conn, (TcpLink, UdpServer)) else None
+        warn = self.warnings + (link.warnings() if link is not None else [])
         self._shut()
         p = self.pacer
-        return {"mavlink": {"messages_sent": self.sink.count, "realtime_x": p.x,
+        return {"mavlink": {"messages_sent": self.wire.count, "realtime_x": p.x,
                             "late_max_s": round(p.late_max, 4), "late_mean_s": round(p.late_sum / max(p.n, 1), 6),
-                            "answers": self.answers,
-                            "dropped": self.conn.dropped if isinstance(self.conn, TcpLink) else 0},
+                            "answers": self.answers, "dropped": link.dropped if link is not None else 0},
                 "warnings": warn}
 
     def close(self, summary):
         self._shut()
+
+
+def _dop(d):
+    return int(min(round(d * 100), 65534)) if math.isfinite(d) else UINT16_UNKNOWN
+
+
+def _u16(v):
+    return int(min(round(v), 65534)) if math.isfinite(v) else UINT16_UNKNOWN
 
 
 def _radii(lat):
