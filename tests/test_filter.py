@@ -369,3 +369,38 @@ def test_chi2_gate_is_scipys_quantile():
     for dof in range(1, 13):
         for prob in (0.5, 0.9, 0.95, 0.99, 0.9999, 0.999999):
             assert chi2_gate(dof, prob) == pytest.approx(float(chdtri(dof, 1.0 - prob)), rel=1e-13, abs=0)
+
+
+# ---------------------------------------------------------------- attitude feedback
+def test_attitude_correction_is_the_exact_rotation_and_stays_orthonormal():
+    # GIVEN an orthonormal attitude and a large correction (a MEMS filter's first updates)
+    C0 = mechanization.dcm_from_euler(0.3, -0.2, 2.0)
+    phi = np.array([0.04, -0.03, 0.08])
+    C = C0.copy()
+    ekf.correct_attitude(C, *phi)
+    # THEN the result is exp([phi x]) C0 and orthonormal to the last bits
+    np.testing.assert_allclose(C, Rotation.from_rotvec(phi).as_matrix() @ C0, atol=1e-12)
+    assert np.abs(C @ C.T - np.eye(3)).max() < 1e-14
+    # AND a matrix that has drifted (1e-6) is pulled back quadratically: 1e-12 in one step
+    D = C0 + 1e-6 * np.array([[1, -2, 0.5], [0.3, 1, -1], [2, 0, -1]])
+    ekf.correct_attitude(D, 0.0, 0.0, 0.0)
+    assert np.abs(D @ D.T - np.eye(3)).max() < 1e-11
+
+
+def test_attitude_stays_orthonormal_over_the_mems_default_flight():
+    # GIVEN the default flight with a commercial MEMS IMU (large corrections after each fix)
+    from harness import build, stepper
+    from harness.ins.mechanization import Nav
+    from harness.outputs.sinks import Sink
+    sc, path = config.load(None, [("imu.grade", "commercial_mems")])
+    parts = build.parts(sc, path, build.RunOptions(keep=False))
+    worst = []
+
+    class Orthonormality(Sink):
+        def write(self, rep):
+            C = parts.navigator.nav[Nav.C:Nav.C_END].reshape(3, 3)
+            worst.append(np.abs(C @ C.T - np.eye(3)).max())
+    parts.sinks.append(Orthonormality())
+    stepper.run(parts)
+    # THEN max|C C^T - I| stays below 1e-9 at every chunk's end (the first-order update left 6e-4)
+    assert len(worst) >= 100 and max(worst) < 1e-9, max(worst)

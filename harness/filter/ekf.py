@@ -22,7 +22,7 @@ from numba import njit
 from harness.filter.measurements import antenna_offsets, gnss_position, gnss_velocity, skew_into, zero_velocity
 from harness.filter.states import MAX_ROWS, Acc, Err, Est, Model, Q, Stat, Unmod
 from harness.ins.earth import gravity_n, radii, OMEGA_IE
-from harness.ins.mechanization import Nav, Work, step, write_nav_row
+from harness.ins.mechanization import Nav, Work, rodrigues, step, write_nav_row
 from harness.layout import Fix, Innov
 
 NAV_BLOCK = slice(Err.DR, Err.PSI + 3)      # the navigation states, reported per epoch
@@ -163,6 +163,28 @@ def update(P, z, H, R, n, nx, gate, stats, x):
 
 
 @njit(cache=True)
+def correct_attitude(C, px, py, pz):
+    """C_true = exp([phi x]) C_est, the rotation itself rather than its first order I + [phi x]
+    (which leaves C non-orthogonal by |phi|^2 / 2, up to 1e-3 after a MEMS filter's large first
+    corrections), then one Bjorck-Bowie step C (3 I - C^T C) / 2 that takes out what the
+    strapdown products have accumulated (quadratic convergence: 1e-8 -> 1e-16)."""
+    R = np.empty((3, 3))
+    rodrigues(px, py, pz, R)
+    A = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            A[i, j] = R[i, 0] * C[0, j] + R[i, 1] * C[1, j] + R[i, 2] * C[2, j]
+    M = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            M[i, j] = -0.5 * (A[0, i] * A[0, j] + A[1, i] * A[1, j] + A[2, i] * A[2, j])
+        M[i, i] += 1.5
+    for i in range(3):
+        for j in range(3):
+            C[i, j] = A[i, 0] * M[0, j] + A[i, 1] * M[1, j] + A[i, 2] * M[2, j]
+
+
+@njit(cache=True)
 def feedback(nav, xb, x, model):
     """Move the correction x into the navigation state (position, velocity, attitude with
     phi = psi + dtheta) and into the sensor-error estimate xb."""
@@ -177,18 +199,7 @@ def feedback(nav, xb, x, model):
     px = x[Err.PSI] + x[Err.DR + 1] / (r_e + h)
     py = x[Err.PSI + 1] - x[Err.DR] / (r_n + h)
     pz = x[Err.PSI + 2] - x[Err.DR + 1] * math.tan(lat) / (r_e + h)
-    Cv = nav[Nav.C:Nav.C_END].reshape(3, 3)
-    C = Cv.copy()
-    # C_true = (I + [phi x]) C_est, then re-orthonormalise by one Gram-Schmidt-like step
-    for j in range(3):
-        c0, c1, c2 = C[0, j], C[1, j], C[2, j]
-        Cv[0, j] = c0 - pz * c1 + py * c2
-        Cv[1, j] = c1 + pz * c0 - px * c2
-        Cv[2, j] = c2 - py * c0 + px * c1
-    for i in range(3):
-        nrm = math.sqrt(Cv[i, 0] ** 2 + Cv[i, 1] ** 2 + Cv[i, 2] ** 2)
-        for j in range(3):
-            Cv[i, j] /= nrm
+    correct_attitude(nav[Nav.C:Nav.C_END].reshape(3, 3), px, py, pz)
     if model >= Model.PSI15:
         for i in range(3):
             xb[Est.BG + i] += x[Err.BG + i]
