@@ -202,7 +202,8 @@ def recorded_feed(sc, path, chunk_s):
     u = imu.units
     log = ImuLogSpec(file=_file(path, "imu.file", imu.file), format=imu.format, sampling=imu.sampling,
                      columns=imu.columns, time_scale=TIME[u.time], rate_scale=RATE[u.rate], accel_scale=ACCEL[u.accel],
-                     time_offset=imu.time_offset_s, rate_hz=imu.rate_hz if "rate_hz" in imu.model_fields_set else None)
+                     time_offset=imu.time_offset_s, rate_hz=imu.rate_hz if "rate_hz" in imu.model_fields_set else None,
+                     time_system=imu.time_system)
     glog = None
     if g.enabled:
         from harness.logs import gnss_format
@@ -217,7 +218,7 @@ def recorded_feed(sc, path, chunk_s):
         glog = GnssLogSpec(file=gfile, quality_scale=dict(g.quality_scale), min_sigma=g.min_sigma_m,
                            min_vel_sigma=g.min_vel_sigma_mps, pos_sigma=_v(g.pos_sigma_m), vel_sigma=_v(g.vel_sigma_mps),
                            outages=outages(g), outlier_every=g.outliers.every_s,
-                           outlier_size=g.outliers.size_m)
+                           outlier_size=g.outliers.size_m, time_system=g.time_system)
     ref = _file(path, "truth.file", sc.truth.file) if sc.truth.file else None
     start = {"align": "moving_fix", "gnss": "first_fix", "truth": "reference"}[sc.filter.init]
     desc = f"recorded {Path(imu.file).name}" + (f" against {Path(sc.truth.file).name}" if sc.truth.file else "")
@@ -306,7 +307,7 @@ def _parts(sc, path, opts):
     if url or tlog:
         from harness.outputs.mavlink import MavlinkSink
         # GPS_RAW_INT goes out with each fix (the nominal rate is what MESSAGE_INTERVAL reports)
-        gnss_rate = (sc.gnss.rate_hz if not recorded else 1.0) if sc.gnss.enabled else 0.0
+        gnss_rate = (sc.gnss.rate_hz if not recorded else feed.gnss_rate_hz or 1.0) if sc.gnss.enabled else 0.0
         mspec = MavlinkSpec(url=url, tlog=tlog, realtime=realtime, truth=sc.mavlink.truth, hil=sc.mavlink.hil,
                             rates=dict(sc.mavlink.rates or {}), params=mavlink_params(sc),
                             where="mavlink.url" if url == sc.mavlink.url and not opts.mavlink else "--mavlink",
@@ -322,8 +323,11 @@ def _parts(sc, path, opts):
         sinks.append(series)
     if opts.folder is not None:       # closed last: summary.json is the last byte, its wall_s the whole
         sinks.append(files_sink)
+    # a recorded log's own rates (its IMU grid, the median interval of its fixes), not the scenario's defaults
+    imu_rate = round(1.0 / dt, 6) if recorded else sc.imu.rate_hz
+    gnss_rate = (round(feed.gnss_rate_hz, 6) if recorded else sc.gnss.rate_hz) if sc.gnss.enabled else 0
     header = {"schema": SCHEMA, "scenario": sc.name, "seed": sc.seed, "duration_s": None,
-              "imu_rate_hz": sc.imu.rate_hz, "gnss_rate_hz": sc.gnss.rate_hz if sc.gnss.enabled else 0,
+              "imu_rate_hz": imu_rate, "gnss_rate_hz": gnss_rate,
               "filter_model": sc.filter.model, "wall_s": None, "loop_s": None, "speed_x_realtime": None,
               "truth": feed.description}
     return Parts(scenario=sc, feed=feed, navigator=nav, sinks=sinks, header=header, outages=windows,

@@ -19,6 +19,7 @@ from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationErr
 
 from harness.errors import UserError
 from harness.specs import divisors
+from harness.timescales import TIME_SYSTEMS
 from harness.urls import check_url
 
 DEFAULT_SCENARIO = Path(__file__).parent / "data" / "default.yaml"
@@ -275,6 +276,7 @@ class Imu(Strict):
     # rows are interval means (imu.csv) or instantaneous samples; None: the format's own
     sampling: Optional[Literal["mean", "instant"]] = None
     time_offset_s: Sym(1e10) = 0.0              # added to the log's time stamps
+    time_system: Optional[Literal[TIME_SYSTEMS]] = None   # type: ignore[valid-type]  # None: the format's own
     mounting_rpy_deg: list[SymVec(360.0)] = []  # IMU -> body: rotations applied in turn (roll, pitch, yaw each)
     lever_arm_m: Optional[Lever] = None         # IMU from the CG, body axes; None: the aircraft's
     calibration_residual_fraction: Annotated[float, Field(ge=0, le=1)] = 0.0
@@ -332,6 +334,7 @@ class Gnss(Strict):
         {"fixed": 1.0, "float": 3.0, "single": 10.0}   # RTKLIB Q: sigma multipliers
     min_sigma_m: Range(0, 1e3) = 0.02          # floors on the file's sigmas
     min_vel_sigma_mps: Range(0, 100.0) = 0.02
+    time_system: Optional[Literal[TIME_SYSTEMS]] = None   # type: ignore[valid-type]  # None: the format's own
 
 
 # ---------------------------------------------------------------- INS and filter
@@ -649,7 +652,7 @@ def check_consistency(sc, path):
             refuse("imu.rate_hz", f"{imu.rate_hz:g} Hz must divide truth.rate_hz ({tr.rate_hz:g} Hz); "
                    f"allowed: {divisors(tr.rate_hz)}")
     if sim:
-        k = changed(imu, "format", "columns", "units", "time_offset_s")
+        k = changed(imu, "format", "columns", "units", "time_offset_s", "time_system")
         if k:
             refuse(f"imu.{k}", "only used with a recorded log (truth.source recorded)"
                    + ("; to simulate a GNSS delay use gnss.latency_s" if k == "time_offset_s" else ""))
@@ -692,7 +695,7 @@ def check_consistency(sc, path):
             if k:
                 refuse(f"gnss.{k}", "a simulated receiver's; a recorded GNSS file has its own")
         else:
-            k = changed(gnss, "quality_scale", "min_sigma_m", "min_vel_sigma_mps")
+            k = changed(gnss, "quality_scale", "min_sigma_m", "min_vel_sigma_mps", "time_system")
             if k:
                 refuse(f"gnss.{k}", "only used with a recorded GNSS file (truth.source recorded)")
             if gnss.mode == "pv" and changed(gnss, "pseudorange"):

@@ -166,8 +166,15 @@ def _read_rtklibexplorer(f):
 
 def to_uniform(t, w, a, sampling, rate_hint=None):
     """Interval means on a uniform grid at the log's rate (gaps filled): (grid (n + 1,), w (n, 3),
-    f (n, 3), dt, a warning or None); row i is the mean over (grid[i], grid[i + 1]]."""
-    dt = float(np.median(np.diff(t))) if rate_hint is None else 1.0 / rate_hint
+    f (n, 3), dt, a warning or None); row i is the mean over (grid[i], grid[i + 1]]. Without a
+    rate, the step is the span over its whole number of median steps (gaps counted), so that the
+    grid meets the last stamp instead of drifting from the stamps by the median's rounding
+    error (which put fixes one epoch late)."""
+    if rate_hint is None:
+        med = float(np.median(np.diff(t)))
+        dt = float((t[-1] - t[0]) / max(1, round((t[-1] - t[0]) / med)))
+    else:
+        dt = 1.0 / rate_hint
     n = int(np.floor((t[-1] - t[0]) / dt + 1e-6))
     grid = t[0] + np.arange(n + 1) * dt
     gaps = np.diff(t) > 1.5 * dt
@@ -319,8 +326,23 @@ def _fixes(t, valid, pos, vel, sig_pos, sig_vel):
     return out
 
 
+NATIVE_IMU_TIME = {"kf_gins": "gps_sow", "rtklibexplorer": "gps_1980"}
+NATIVE_GNSS_TIME = {"kf_gins": "gps_sow", "pos": "gps_1980"}
+
+
+def reference_time_system(f):
+    """The time system a reference file's format has: RTKLIB .pos GPST, KF-GINS .nav seconds of
+    week, else None (truth.csv's columns: the IMU log's)."""
+    head = tables.head_lines(f, "a reference file")
+    if _is_pos(head):
+        return "gps_1980"
+    data = tables.data_lines(head)[1]
+    return "gps_sow" if data and tables.delimiter_of(data) is None else None
+
+
 def read_reference(f):
-    """Reference (n, 10): t, then the Nav9 row; NaN where the file has no value (attitude)."""
+    """Reference (n, 10): t, then the Nav9 row; NaN where the file has no value (attitude);
+    times as the file has them."""
     head = tables.head_lines(f, "a reference file")
     if _is_pos(head):
         d = read_pos(f)
@@ -338,7 +360,7 @@ def read_reference(f):
               REF_T + 1 + Nav9.YAW]] *= DEG_TO_RAD
         return d
     from harness.truth.trajectory import read
-    return read(f, "truth.file")
+    return read(f, "truth.file", rezero=False)
 
 
 KF_GINS_NAV_NAMES = ("week", "sow", "lat", "lon", "h", "vn", "ve", "vd", "roll", "pitch", "yaw")

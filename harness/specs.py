@@ -153,6 +153,7 @@ class ImuLogSpec:
     time_offset: float = 0.0           # s added to the time stamps
     rate_hz: Optional[float] = None    # the log's nominal rate (None: the median step)
     where: str = "imu.file"            # how errors name it
+    time_system: Optional[str] = None  # timescales.TIME_SYSTEMS, or None: the format's own (or unknown)
 
 
 @dataclass(frozen=True)
@@ -166,6 +167,7 @@ class GnssLogSpec:
     outages: tuple
     outlier_every: float = 0.0
     outlier_size: float = 0.0
+    time_system: Optional[str] = None  # timescales.TIME_SYSTEMS, or None: the format's own (or unknown)
 
 
 # ---------------------------------------------------------------- navigation

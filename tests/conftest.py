@@ -52,19 +52,20 @@ TRUTH_HEADER = "t_s,lat_deg,lon_deg,alt_m,vn_mps,ve_mps,vd_mps,roll_deg,pitch_de
 IMU_HEADER = "t_s,wx_radps,wy_radps,wz_radps,fx_mps2,fy_mps2,fz_mps2"
 
 
-def write_bench_truth(path, n, dt=0.01):
-    """truth.csv of a vehicle at rest at 45 N, 7 E, 100 m, level and heading north."""
-    t = np.arange(n) * dt
+def write_bench_truth(path, n, dt=0.01, t0=0.0):
+    """truth.csv of a vehicle at rest at 45 N, 7 E, 100 m, level and heading north (times from t0)."""
+    t = t0 + np.arange(n) * dt
     np.savetxt(path, np.column_stack([t, np.full(n, 45.0), np.full(n, 7.0), np.full(n, 100.0), np.zeros((n, 6))]),
                delimiter=",", header=TRUTH_HEADER, comments="", fmt="%.6f")
     return path
 
 
-def write_bench_imu(path, n, accel_bias_mps2=(0.0, 0.0, 0.0), dt=0.01):
-    """imu.csv of an ideal IMU at rest there (Earth rate, minus gravity) plus an accelerometer bias."""
+def write_bench_imu(path, n, accel_bias_mps2=(0.0, 0.0, 0.0), dt=0.01, t0=0.0):
+    """imu.csv of an ideal IMU at rest there (Earth rate, minus gravity) plus an accelerometer bias
+    (times from t0)."""
     from harness.ins import earth
     lat = np.radians(45.0)
-    t = np.arange(n) * dt
+    t = t0 + np.arange(n) * dt
     w = np.tile([earth.OMEGA_IE * np.cos(lat), 0.0, -earth.OMEGA_IE * np.sin(lat)], (n, 1))
     f = np.tile(-earth.gravity_n_py(lat, 100.0) + np.asarray(accel_bias_mps2), (n, 1))
     np.savetxt(path, np.column_stack([t, w, f]), delimiter=",", comments="", fmt="%.12g", header=IMU_HEADER)

@@ -4,15 +4,18 @@ and, optionally, a reference to grade against, all on the IMU log's time base.
 The run starts at the IMU epoch where the navigator can start (``start``): at the first GNSS
 fix (``first_fix``), at the first fix faster than the alignment speed (``moving_fix``), or where
 the reference begins (``reference``); t = 0 there. The log before the start is handed to the
-navigator for levelling (``Initial.preroll_*``). Each fix lands on the first IMU epoch at or
-after it, moved forward by its own velocity; outages (run time) and injected outliers apply as
-for a simulated receiver.
+navigator for levelling (``Initial.preroll_*``). The GNSS file and the reference are put on
+the IMU log's time scale (``timescales.convert``: GPS seconds of week, GPS seconds since 1980,
+Unix, relative); a GNSS file or a reference none of whose times fall inside the IMU log's span
+is refused, naming the spans. Each fix lands on the first IMU epoch at or after it (to a
+microsecond), moved forward by its own velocity; outages (run time) and injected outliers apply
+as for a simulated receiver.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from harness import logs
+from harness import logs, timescales
 from harness.errors import ScenarioError, UserError
 from harness.feeds import Chunk, Initial, place_fixes
 from harness.ins import earth
@@ -20,6 +23,7 @@ from harness.layout import Fix, Nav9
 from harness.sensors.gnss import Outliers, in_outage
 
 PREROLL_EPOCHS = 3000            # IMU samples before the start kept for levelling
+TIME_TOL_S = 1e-6                # time stamps this close are the same instant
 START_DESCRIPTION = {"moving_fix": "align (levelled, GNSS heading)", "first_fix": "gnss", "reference": "truth"}
 
 
@@ -29,8 +33,19 @@ class RecordedFeed:
         grid, self.wm, self.am, dt, gap = logs.to_uniform(t_raw, w, a, imu_log.sampling, imu_log.rate_hz)
         self.notes = [gap] if gap else []
         self.dt = dt
-        ref = logs.read_reference(reference_file) if reference_file is not None else None
-        fixes = logs.read_gnss(gnss_log) if gnss_log is not None else None
+        imu_sys = imu_log.time_system or logs.NATIVE_IMU_TIME.get(imu_log.format)
+        span = (float(grid[0]), float(grid[-1]))
+        ref = fixes = None
+        if reference_file is not None:
+            ref = logs.read_reference(reference_file)
+            ref_sys = logs.reference_time_system(reference_file)
+            ref[:, logs.REF_T] = timescales.convert(ref[:, logs.REF_T], ref_sys, imu_sys, span[0])
+            _overlap("truth.file", reference_file, ref[:, logs.REF_T], ref_sys, span, imu_log, imu_sys)
+        if gnss_log is not None:
+            fixes = logs.read_gnss(gnss_log)
+            g_sys = gnss_log.time_system or logs.NATIVE_GNSS_TIME.get(logs.gnss_format(gnss_log.file))
+            fixes[:, Fix.T] = timescales.convert(fixes[:, Fix.T], g_sys, imu_sys, span[0])
+            _overlap("gnss.time_system", gnss_log.file, fixes[:, Fix.T], g_sys, span, imu_log, imu_sys)
         self.start_kind = start
         if start == "reference":
             if ref is None:
@@ -61,19 +76,24 @@ class RecordedFeed:
                                                                                           np.empty(0, np.int64))
         self.chunk = max(1, int(round(chunk_s / dt)))
         self.has_gnss = gnss_log is not None
+        inside = fixes[(fixes[:, Fix.T] >= self.tg[0]) & (fixes[:, Fix.T] <= self.tg[-1]), Fix.T] \
+            if fixes is not None else np.empty(0)
+        # the log's own GNSS rate (summary.json's gnss_rate_hz): the median interval of its fixes in the run
+        self.gnss_rate_hz = float(1.0 / np.median(np.diff(inside))) if inside.size > 1 else 0.0
         self.description = description
 
     def _truth(self, tg):
         return self.reference.at(tg) if self.reference is not None else np.full((tg.size, Nav9.N), np.nan)
 
     def _place(self, fixes, spec):
-        """Each fix on the first IMU epoch at or after it, moved forward by its own velocity."""
-        tg, dt, K = self.tg, self.dt, self.n_epochs
-        m = (fixes[:, Fix.T] > tg[0]) & (fixes[:, Fix.T] <= tg[-1])
+        """Each fix on the first IMU epoch at or after it (to a microsecond: time stamps on the
+        grid's own times, not on multiples of its median step), moved forward by its own velocity."""
+        tg, K = self.tg, self.n_epochs
+        m = (fixes[:, Fix.T] > tg[0] + TIME_TOL_S) & (fixes[:, Fix.T] <= tg[-1] + TIME_TOL_S)
         rows, epochs, used = [], [], set()
         outliers = Outliers(spec.outlier_every, spec.outlier_size)
         for f in fixes[m]:
-            e = int(np.ceil((f[Fix.T] - tg[0]) / dt - 1e-9))
+            e = int(np.searchsorted(tg, f[Fix.T] - TIME_TOL_S))
             if e < 1 or e > K or e in used:
                 continue
             used.add(e)
@@ -118,3 +138,15 @@ class RecordedFeed:
         if self.has_gnss:
             s["gnss"] = {"mode": "file", "fixes": int(len(self.fixes))}
         return s
+
+
+def _overlap(key, f, t, system, span, imu_log, imu_sys):
+    """Refuse a file none of whose times (on the IMU log's scale) falls inside the log's span (a
+    GNSS file without a valid fix has no time to compare: it runs as before, without fixes)."""
+    if not t.size or ((t >= span[0]) & (t <= span[1])).any():
+        return
+    name = lambda s: s or "unknown: as it is"                                    # noqa: E731
+    raise ScenarioError(key, f"no time of {f.name} ({t[0]:.3f} to {t[-1]:.3f} s, {name(system)}) falls inside "
+                        f"the IMU log {imu_log.file.name} ({span[0]:.3f} to {span[1]:.3f} s, {name(imu_sys)}); set "
+                        "imu.time_system and gnss.time_system (gps_sow | gps_1980 | unix | relative) or "
+                        "imu.time_offset_s")

@@ -35,8 +35,9 @@ TRAJ_T, TRAJ_LAT, TRAJ_LON, TRAJ_H, TRAJ_V, TRAJ_ROLL, TRAJ_PITCH, TRAJ_YAW = 0,
 TRAJ_DEG = [TRAJ_LAT, TRAJ_LON, TRAJ_ROLL, TRAJ_PITCH, TRAJ_YAW]
 
 
-def read(path, where="truth.file"):
-    """(N, 10) t, lat, lon (rad), h, vN, vE, vD, roll, pitch, yaw (rad), checked."""
+def read(path, where="truth.file", rezero=True):
+    """(N, 10) t, lat, lon (rad), h, vN, vE, vD, roll, pitch, yaw (rad), checked; t from 0
+    (``rezero``: a trajectory flown as truth) or as the file has it (a log's reference)."""
     from pathlib import Path
 
     from harness import tables
@@ -69,7 +70,8 @@ def read(path, where="truth.file"):
         raise UserError(f"{path}: epochs are not evenly spaced ({dt[i - 1]:g} s after t = {a[i - 1, 0]:g} s, the "
                         f"rest {step:g} s); resample it to one rate")
     a[:, TRAJ_DEG] *= DEG_TO_RAD
-    a[:, TRAJ_T] -= a[0, TRAJ_T]
+    if rezero:
+        a[:, TRAJ_T] -= a[0, TRAJ_T]
     return a
 
 
