@@ -1,5 +1,7 @@
 """Bring your own data: trajectory truth (Groves), recorded IMU logs (NASA NESC check cases, a
 real car drive with RTK), the file formats, and bad logs."""
+import json
+
 import numpy as np
 import pytest
 
@@ -22,6 +24,26 @@ def test_groves_profile_as_trajectory_truth_closes_with_an_ideal_imu():
     assert np.degrees(np.abs(r.err[:, 6:9]).max()) < 1e-4
     # and the synthesised IMU is physical: level flight at 10 km reads about g
     assert np.linalg.norm(r.imu[1:100, IMU_F], axis=1).mean() == pytest.approx(9.78, abs=0.05)
+
+
+def test_a_trajectory_jump_is_named_and_an_impossible_one_refused(tmp_path):
+    # GIVEN Groves' Profile_4 (a boat), whose first rows hold a 3.9 m/s velocity jump in 10 ms
+    prof = SHARED / "data/groves/Profile_4.csv"
+    p = harness("run", "scenarios/data/groves-profile3.yaml", "--set", f"truth.file={prof}", "--duration", "5",
+                "--no-plots", "--quiet", "--out", str(tmp_path / "p4"))
+    # THEN the run goes on and says where the implied IMU is not physical (38 g at t = 0)
+    assert p.returncode == 0, p.stderr
+    warn = [w for w in json.loads((tmp_path / "p4" / "summary.json").read_text())["warnings"] if "truth.file" in w]
+    assert len(warn) == 1 and "38.6 g at t = 0 s" in warn[0] and "Profile_4.csv" in warn[0], warn
+    # AND a trajectory whose velocity jumps by 30 m/s in one 10 ms step (300 g) is refused
+    write_bench_truth(tmp_path / "jump.csv", 500)
+    rows = np.loadtxt(tmp_path / "jump.csv", delimiter=",", skiprows=1)
+    rows[250:, 4] += 30.0
+    np.savetxt(tmp_path / "jump.csv", rows, delimiter=",", comments="", fmt="%.8f",
+               header="t_s,lat_deg,lon_deg,alt_m,vn_mps,ve_mps,vd_mps,roll_deg,pitch_deg,yaw_deg")
+    f = tmp_path / "j.yaml"
+    f.write_text("name: j\ntruth: {source: trajectory, file: jump.csv}\ngnss: {outages: []}\n")
+    assert_one_line_error(harness("validate", str(f)), "jump.csv", "truth.file", "t = 2.49 s")
 
 
 def _nesc(tmp_path, case):

@@ -27,7 +27,7 @@ from harness.ins.mechanization import dcm_from_euler
 from harness.layout import TRUTH_COLS, TRUTH_F, TRUTH_NAV9, TRUTH_W, Truth
 from harness.specs import TrajectorySpec
 from harness.truth.replay import RecordedTruth
-from harness.units import DEG_TO_RAD
+from harness.units import DEG_TO_RAD, G0_MPS2
 
 TRUTH_HEADER = TRUTH_COLS
 # a trajectory array's columns: t, then the Nav9 row (degrees become radians on reading)
@@ -138,10 +138,37 @@ def _unscull(theta, s):
     return u
 
 
+# what the implied IMU may reach: beyond WARN a warning naming the epoch (a jump in the file, most
+# likely: no airframe or IMU sees it), beyond REFUSE exit 2 (the file cannot be a motion)
+F_WARN_MPS2, F_REFUSE_MPS2 = 10.0 * G0_MPS2, 100.0 * G0_MPS2
+W_WARN_RADPS, W_REFUSE_RADPS = 400.0 * DEG_TO_RAD, 5000.0 * DEG_TO_RAD
+
+
+def physical(rows, name):
+    """Warnings (a list) for the epochs whose implied specific force or rate is beyond what an
+    airframe and its IMU see; UserError beyond what any motion could be."""
+    out = []
+    for what, cols, warn, refuse, unit, scale in (("specific force", TRUTH_F, F_WARN_MPS2, F_REFUSE_MPS2, "g", G0_MPS2),
+                                                  ("body rate", TRUTH_W, W_WARN_RADPS, W_REFUSE_RADPS, "deg/s",
+                                                   DEG_TO_RAD)):
+        mag = np.linalg.norm(rows[:, cols], axis=1)
+        k = int(np.argmax(mag))
+        if mag[k] > refuse:
+            raise UserError(f"truth.file: {name}: the {what} the file implies reaches {mag[k] / scale:.3g} {unit} at "
+                            f"t = {rows[k, Truth.T]:g} s (at most {refuse / scale:g} {unit}): its positions, "
+                            "velocities or attitudes jump there")
+        over = np.flatnonzero(mag > warn)
+        if over.size:
+            out.append(f"truth.file: {name}: the {what} the file implies reaches {mag[k] / scale:.3g} {unit} at t = "
+                       f"{rows[k, Truth.T]:g} s ({over.size} epoch(s) above {warn / scale:g} {unit}, the first at t = "
+                       f"{rows[over[0], Truth.T]:g} s): a jump in the file, most likely; the IMU is fed it")
+    return out
+
+
 def load(spec: TrajectorySpec):
     """The trajectory source as recorded truth (replayed by truth/replay.py)."""
     traj = read(spec.file, "truth.file")
     rows, rate = inverse_kinematics(traj, spec.gravity_model)
     return RecordedTruth(rows, rate, ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0)),
                          f"trajectory {spec.file.name} ({traj[-1, TRAJ_T]:.0f} s at {rate:g} Hz)", "trajectory",
-                         None, True)
+                         None, True, tuple(physical(rows, spec.file.name)))
