@@ -150,7 +150,7 @@ def filter_spec(sc, path):
                       initial_att_error=None if f.initial_att_error_deg is None else _v(f.initial_att_error_deg) * DEG_TO_RAD,
                       use_velocity=f.measurements == "pos_vel", gate_max_rejections=f.gate_max_rejections,
                       propagation_hz=f.propagation_hz, q_scale=f.q_scale, unmodelled_tau=f.unmodelled_tau_s,
-                      bias_tau=f.bias_tau_s, plugin=f.plugin, plugin_options=dict(f.plugin_options),
+                      bias_tau=None if f.bias_tau_s == "grade" else f.bias_tau_s, plugin=f.plugin, plugin_options=dict(f.plugin_options),
                       plugin_dir=Path(path).parent)
 
 
@@ -324,10 +324,9 @@ def _parts(sc, path, opts):
     if opts.folder is not None:       # closed last: summary.json is the last byte, its wall_s the whole
         sinks.append(files_sink)
     # a recorded log's own rates (its IMU grid, the median interval of its fixes), not the scenario's defaults
-    imu_rate = round(1.0 / dt, 6) if recorded else sc.imu.rate_hz
-    gnss_rate = (round(feed.gnss_rate_hz, 6) if recorded else sc.gnss.rate_hz) if sc.gnss.enabled else 0
-    header = {"schema": SCHEMA, "scenario": sc.name, "seed": sc.seed, "duration_s": None,
-              "imu_rate_hz": imu_rate, "gnss_rate_hz": gnss_rate,
+    rates = {"imu_rate_hz": round(1.0 / dt, 6) if recorded else sc.imu.rate_hz,
+             "gnss_rate_hz": (round(feed.gnss_rate_hz, 6) if recorded else sc.gnss.rate_hz) if sc.gnss.enabled else 0}
+    header = {"schema": SCHEMA, "scenario": sc.name, "seed": sc.seed, "duration_s": None, **rates,
               "filter_model": sc.filter.model, "wall_s": None, "loop_s": None, "speed_x_realtime": None,
               "truth": feed.description}
     return Parts(scenario=sc, feed=feed, navigator=nav, sinks=sinks, header=header, outages=windows,

@@ -384,7 +384,9 @@ class Filter(Strict):
     propagation_hz: Optional[Range(hi=2000.0, gt=0)] = None
     q_scale: Range(1e-6, 1e6) = 1.0                    # tuning factor on the white-noise PSDs
     unmodelled_tau_s: Range(0, TAU_MAX_S) = 10.0       # correlation time given to unmodelled errors (0: none)
-    bias_tau_s: Optional[Range(0.1, TAU_MAX_S)] = None   # None: bias states are random walks
+    # bias states: "grade" (the belief grade's choice, sensors/grades.py), None (random walks) or a
+    # Gauss-Markov time constant in s
+    bias_tau_s: Union[Range(0.1, TAU_MAX_S), Literal["grade"], None] = "grade"
 
 
 MAVLINK_MESSAGES = ("HEARTBEAT", "SYS_STATUS", "ATTITUDE", "GLOBAL_POSITION_INT", "HIGHRES_IMU", "VFR_HUD",
@@ -705,6 +707,8 @@ def check_consistency(sc, path):
         refuse("filter.plugin", "filter.model plugin needs the navigator's class, 'package.module:Class'")
     if fl.model != "plugin" and (fl.plugin or fl.plugin_options):
         refuse("filter.plugin" if fl.plugin else "filter.plugin_options", "only used with filter.model plugin")
+    if fl.model in ("none", "simplified9", "psi9") and changed(fl, "bias_tau_s"):
+        refuse("filter.bias_tau_s", f"filter.model {fl.model} has no bias states; used by psi15, psi21")
     if fl.model == "none" and fl.zupt:
         refuse("filter.zupt", "zero-velocity updates need a filter; filter.model is none")
     init = fl.init
@@ -767,7 +771,12 @@ def resolve(sc):
     init = resolve_init(sc)
     sig = sc.filter.initial_sigma
     att = sig.att_deg or (ALIGN_ATT_SIGMA_DEG if init == "align" else ATT_SIGMA_DEG)
-    filt = sc.filter.model_copy(update={"init": init, "initial_sigma": sig.model_copy(update={"att_deg": att})})
+    tau = sc.filter.bias_tau_s
+    if tau == "grade" and sc.filter.model not in ("none", "simplified9", "psi9"):     # models with bias states
+        from harness.sensors.grades import filter_bias_tau_s
+        tau = filter_bias_tau_s(sc.filter.imu.grade or sc.imu.grade)
+    filt = sc.filter.model_copy(update={"init": init, "bias_tau_s": tau,
+                                        "initial_sigma": sig.model_copy(update={"att_deg": att})})
     return sc.model_copy(update={"filter": filt, "imu": sc.imu.model_copy(update={"sampling": sampling})})
 
 

@@ -1,5 +1,6 @@
 """The INS/GNSS filter: free-INS error physics, Jacobians, consistency over seeds, accuracy,
 outages, outliers and bad samples."""
+import json
 import math
 from concurrent.futures import ProcessPoolExecutor
 
@@ -16,6 +17,7 @@ from harness.filter.states import MODELS, Idx
 from harness.ins import earth, mechanization
 from harness.sensors import imu as imu_model
 from harness.units import DPH_TO_RADPS, UG_TO_MPS2
+from conftest import assert_one_line_error, harness
 
 BENCH_FREE = [("imu.grade", "ideal"), ("truth.source", "static"), ("truth.manoeuvres", []), ("truth.rate_hz", 100),
               ("truth.initial.heading_deg", 0.0), ("filter.model", "none"), ("gnss.enabled", False)]
@@ -404,3 +406,31 @@ def test_attitude_stays_orthonormal_over_the_mems_default_flight():
     stepper.run(parts)
     # THEN max|C C^T - I| stays below 1e-9 at every chunk's end (the first-order update left 6e-4)
     assert len(worst) >= 100 and max(worst) < 1e-9, max(worst)
+
+
+# ---------------------------------------------------------------- bias states per grade
+def test_bias_states_are_chosen_per_grade_and_can_be_overridden(tmp_path):
+    tau = {g: config.resolve(config.load(None, [("imu.grade", g)])[0]).filter.bias_tau_s for g in config.GRADES}
+    assert tau["navigation_ii"] == 300.0                     # Gauss-Markov where random walks were under-confident
+    assert all(tau[g] is None for g in ("navigation_i", "tactical", "commercial_mems", "summit_65210a"))
+    # the belief's grade decides, and an explicit value wins
+    sc = config.load(None, [("imu.grade", "tactical"), ("filter.imu.grade", "navigation_ii")])[0]
+    assert config.resolve(sc).filter.bias_tau_s == 300.0
+    sc = config.load(None, [("imu.grade", "navigation_ii"), ("filter.bias_tau_s", None)])[0]
+    assert config.resolve(sc).filter.bias_tau_s is None
+    # a model without bias states refuses the key
+    f = tmp_path / "s.yaml"
+    f.write_text("name: s\nfilter: {model: psi9, bias_tau_s: 300}\n")
+    assert_one_line_error(harness("validate", str(f)), f, "filter.bias_tau_s", "psi15")
+
+
+@pytest.mark.slow
+def test_navigation_grade_with_its_gauss_markov_bias_states_is_consistent_over_20_seeds(tmp_path):
+    # GIVEN 20 seeds of the default flight with a navigation-grade IMU (one shared flight)
+    p = harness("montecarlo", "--runs", "20", "--workers", "2", "--quiet", "--set", "imu.grade=navigation_ii",
+                "--out", str(tmp_path / "mc"))
+    assert p.returncode == 0, p.stderr
+    m = json.loads((tmp_path / "mc" / "montecarlo.json").read_text())
+    # THEN the average NEES lies inside its 95 % bounds (random walks gave 6.55, below them)
+    lo, hi = m["nees_bounds_95"]
+    assert lo <= m["nees_mean"] <= hi, (m["nees_mean"], lo, hi)

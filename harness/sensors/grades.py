@@ -112,6 +112,22 @@ GRADES = {
 }
 
 # units of each term, for `harness grades` and the README
+# The filter's bias states by grade (filter.bias_tau_s: grade): random walks, except where
+# Gauss-Markov states at the grade's correlation time were consistent and random walks were
+# not. Measured over 20 seeds of the default flight with psi15 (README, "Bias states"): NEES
+# random walk / Gauss-Markov 6.55 / 8.73 for navigation_ii (95 % bounds 7.24-10.95), 7.88 /
+# 12.56 navigation_i, 8.96 / 13.74 tactical, 9.27 / 10.23 commercial_mems, 8.78 / 9.93
+# memsense_accelrate3d; the accuracy within 1 % of each other, except summit_65210a without
+# compensation (138 / 180 m horizontal RMS, neither consistent).
+GM_BIAS_STATE_GRADES = ("navigation_ii",)
+
+
+def filter_bias_tau_s(grade):
+    """The bias states' time constant the filter uses by default for a grade: None (random
+    walks) or the grade's correlation time (Gauss-Markov)."""
+    return float(GRADES[grade].gyro["bias_corr_time_s"]) if grade in GM_BIAS_STATE_GRADES else None
+
+
 UNITS = {
     "bias_dph": "deg/h", "bias_turnon_dph": "deg/h (1-sigma)", "bias_instability_dph": "deg/h (GM sigma)",
     "bias_corr_time_s": "s", "rrw_dph_rth": "deg/h/sqrt(h)", "noise_dph_rthz": "deg/h/sqrt(Hz)",
