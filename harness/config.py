@@ -389,6 +389,9 @@ class Filter(Strict):
     bias_tau_s: Union[Range(0.1, TAU_MAX_S), Literal["grade"], None] = "grade"
 
 
+NO_BIAS_STATE_MODELS = ("none", "simplified9", "psi9")   # filter.bias_tau_s cannot act on them
+
+
 MAVLINK_MESSAGES = ("HEARTBEAT", "SYS_STATUS", "ATTITUDE", "GLOBAL_POSITION_INT", "HIGHRES_IMU", "VFR_HUD",
                     "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "SYSTEM_TIME", "ESTIMATOR_STATUS", "DEBUG_VECT",
                     "GPS_RAW_INT", "HIL_SENSOR", "HIL_GPS", "HOME_POSITION")
@@ -707,7 +710,7 @@ def check_consistency(sc, path):
         refuse("filter.plugin", "filter.model plugin needs the navigator's class, 'package.module:Class'")
     if fl.model != "plugin" and (fl.plugin or fl.plugin_options):
         refuse("filter.plugin" if fl.plugin else "filter.plugin_options", "only used with filter.model plugin")
-    if fl.model in ("none", "simplified9", "psi9") and changed(fl, "bias_tau_s"):
+    if fl.model in NO_BIAS_STATE_MODELS and changed(fl, "bias_tau_s"):
         refuse("filter.bias_tau_s", f"filter.model {fl.model} has no bias states; used by psi15, psi21")
     if fl.model == "none" and fl.zupt:
         refuse("filter.zupt", "zero-velocity updates need a filter; filter.model is none")
@@ -772,7 +775,7 @@ def resolve(sc):
     sig = sc.filter.initial_sigma
     att = sig.att_deg or (ALIGN_ATT_SIGMA_DEG if init == "align" else ATT_SIGMA_DEG)
     tau = sc.filter.bias_tau_s
-    if tau == "grade" and sc.filter.model not in ("none", "simplified9", "psi9"):     # models with bias states
+    if tau == "grade" and sc.filter.model not in NO_BIAS_STATE_MODELS:
         from harness.sensors.grades import filter_bias_tau_s
         tau = filter_bias_tau_s(sc.filter.imu.grade or sc.imu.grade)
     filt = sc.filter.model_copy(update={"init": init, "bias_tau_s": tau,

@@ -48,8 +48,8 @@ def test_mavsdk_reads_telemetry_home_and_parameters_of_both_systems(tmp_path):
     port = free_udp_port()
     m = mavsdk.Mavsdk(mavsdk.Configuration.create_with_component_type(mavsdk.ComponentType.GROUND_STATION))
     assert m.add_any_connection(f"udpin://127.0.0.1:{port}") == mavsdk.ConnectionResult.SUCCESS
-    # GIVEN a 40 s run streamed at 4x real time to MAVSDK, the truth as system 2
-    proc = _start_run(tmp_path / "run", f"udpout:127.0.0.1:{port}", 40, 4)
+    # GIVEN a 40 s run streamed at 8x real time to MAVSDK, the truth as system 2
+    proc = _start_run(tmp_path / "run", f"udpout:127.0.0.1:{port}", 40, 8)
     try:
         assert _until(lambda: m.system_count() == 2, 60, proc), "MAVSDK did not see both systems"
         systems = {s.get_system_id(): s for s in m.get_systems()}
@@ -96,7 +96,7 @@ def test_mavproxy_detects_both_vehicles_reads_parameters_and_home(tmp_path):
     reader.start()
     try:
         assert _until(lambda: any("Waiting for heartbeat" in x for x in lines), 60, mp), "".join(lines)
-        proc = _start_run(tmp_path / "run", f"udpout:127.0.0.1:{port}", 40, 4)
+        proc = _start_run(tmp_path / "run", f"udpout:127.0.0.1:{port}", 40, 8)
         assert proc.wait(timeout=180) == 0, proc.stderr.read()
         text = lambda: "".join(lines)                                            # noqa: E731
         assert _until(lambda: "Received 6 parameters" in text(), 30, mp), text()

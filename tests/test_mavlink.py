@@ -252,7 +252,7 @@ def test_udpin_serves_every_peer_or_only_the_first(tmp_path):
         sc = tmp_path / f"{peers}.yaml"
         sc.write_text(f"name: u\nmavlink: {{url: 'udpin:127.0.0.1:{port}', peers: {peers}}}\n")
         proc = subprocess.Popen([sys.executable, "-m", "harness", "run", str(sc), "--duration", "20", "--no-plots",
-                                 "--quiet", "--out", str(tmp_path / peers), "--realtime", "4"],
+                                 "--quiet", "--out", str(tmp_path / peers), "--realtime", "8"],
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         a, b = (socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2))
         hb = mav.MAVLink_heartbeat_message(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3).pack(

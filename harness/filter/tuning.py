@@ -4,9 +4,11 @@ sensor, or ``filter.imu`` to mis-tune it on purpose) and about the compensation 
 - Process noise Q_c (states.Q): white rate and specific-force noise (quantization included, a
   uniform error of W/sqrt(12) per increment), the bias states' random walks driven by the
   in-run instability's short-term growth (2 sigma^2 / tau of the Gauss-Markov process) and the
-  rate random walk, times ``filter.q_scale``. Bias states are random walks by default: a
-  decaying Gauss-Markov state would forget the unobserved part of the fixed and turn-on biases
-  and become over-confident in heading; ``filter.bias_tau_s`` sets a finite time constant.
+  rate random walk, times ``filter.q_scale``. Bias states are random walks unless
+  ``filter.bias_tau_s`` gives a time constant (by default per grade, sensors/grades.py: a
+  decaying Gauss-Markov state forgets the unobserved part of the fixed and turn-on biases and
+  becomes over-confident in heading, except for the navigation grade whose random walks were
+  under-confident).
 - Models without bias states (simplified9, psi9) are told what is left of the biases after
   compensation, and the accelerometers' scale-factor and misalignment errors under 1 g, as
   noise with a correlation time of BIAS_AS_NOISE_TAU_S (PSD 2 sigma^2 tau).

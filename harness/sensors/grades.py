@@ -111,7 +111,6 @@ GRADES = {
         _accel(3e5, 1000.0, 1e3, 1.0, 2.4e-4)),
 }
 
-# units of each term, for `harness grades` and the README
 # The filter's bias states by grade (filter.bias_tau_s: grade): random walks, except where
 # Gauss-Markov states at the grade's correlation time were consistent and random walks were
 # not. Measured over 20 seeds of the default flight with psi15 (README, "Bias states"): NEES
@@ -128,6 +127,7 @@ def filter_bias_tau_s(grade):
     return float(GRADES[grade].gyro["bias_corr_time_s"]) if grade in GM_BIAS_STATE_GRADES else None
 
 
+# units of each term, for `harness grades` and the README
 UNITS = {
     "bias_dph": "deg/h", "bias_turnon_dph": "deg/h (1-sigma)", "bias_instability_dph": "deg/h (GM sigma)",
     "bias_corr_time_s": "s", "rrw_dph_rth": "deg/h/sqrt(h)", "noise_dph_rthz": "deg/h/sqrt(Hz)",
