@@ -141,3 +141,19 @@ def test_the_flight_flown_while_the_workers_start_is_the_campaigns_flight():
     bad, path = config.load(None, [("truth.initial.speed_kts", 400.0)], duration_s=20)
     with pytest.raises(UserError, match="does not trim"):
         montecarlo.Flight(bad, path).result()
+
+
+def test_envelopes_of_runs_that_start_without_sigmas_warn_of_nothing(tmp_path):
+    # GIVEN two runs whose first epochs have no filter sigma yet (a navigator still aligning)
+    import warnings
+
+    from harness.outputs import plots
+    t = np.arange(50) * 0.1
+    sig = np.full((50, 9), 0.5)
+    sig[:10] = np.nan
+    series = [{"t": t, "abs_err": np.abs(np.random.default_rng(s).normal(size=(50, 9))), "sig": sig} for s in (1, 2)]
+    # THEN the envelope plot is drawn without a RuntimeWarning (an all-NaN mean) on stderr
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        plots.envelopes(tmp_path / "env.png", series, [], "t", 2)
+    assert (tmp_path / "env.png").stat().st_size > 0

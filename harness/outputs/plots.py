@@ -129,8 +129,11 @@ def envelopes(path, series, outages, title, n):
         ax.fill_between(t, np.maximum(mean - sd, 0), mean + sd, color="C0", alpha=0.25, label="mean ± 1σ of |error|")
         ax.plot(t, mean, "C0-", lw=0.9, label="mean |error|")
         ax.plot(t, np.percentile(ae[:, :, j], 95, axis=0) * k, "C1-", lw=0.9, label="95th percentile")
-        if np.isfinite(sg[:, :, j]).any():
-            ax.plot(t, 3 * np.nanmean(sg[:, :, j], axis=0) * k, "C3:", lw=1.0, label="filter's mean 3σ")
+        ok = np.isfinite(sg[:, :, j])
+        if ok.any():        # the runs' mean sigma where any has one (none while a navigator aligns)
+            cnt = ok.sum(0)
+            mean_sig = np.where(cnt > 0, np.where(ok, sg[:, :, j], 0.0).sum(0) / np.maximum(cnt, 1), np.nan)
+            ax.plot(t, 3 * mean_sig * k, "C3:", lw=1.0, label="filter's mean 3σ")
     axes[0, 0].legend(fontsize=7, loc="upper left")
     fig.suptitle(f"{title}: error envelopes over {n} runs")
     fig.tight_layout()
