@@ -46,6 +46,22 @@ def test_a_trajectory_jump_is_named_and_an_impossible_one_refused(tmp_path):
     assert_one_line_error(harness("validate", str(f)), "jump.csv", "truth.file", "t = 2.49 s")
 
 
+@pytest.mark.slow
+def test_groves_profile_4_with_a_commercial_mems_imu_is_consistent_over_10_seeds(tmp_path):
+    # GIVEN Groves' Profile_4 (300 s at 10 m/s, straight: heading weakly observable) with a
+    # commercial MEMS IMU and psi15, 10 seeds on one shared trajectory
+    f = tmp_path / "p4.yaml"
+    prof = SHARED / "data/groves/Profile_4.csv"
+    f.write_text(f"name: p4\nduration_s: 300\ntruth: {{source: trajectory, file: {prof}}}\n"
+                 "imu: {grade: commercial_mems, rate_hz: 100}\ngnss: {outages: []}\nfilter: {model: psi15}\n")
+    p = harness("montecarlo", str(f), "--runs", "10", "--workers", "2", "--quiet", "--out", str(tmp_path / "mc"))
+    assert p.returncode == 0, p.stderr
+    m = json.loads((tmp_path / "mc" / "montecarlo.json").read_text())
+    # THEN the average NEES lies inside its 95 % bounds (measured 7.5 in 6.6-11.8)
+    lo, hi = m["nees_bounds_95"]
+    assert lo <= m["nees_mean"] <= hi, (m["nees_mean"], lo, hi)
+
+
 def _nesc(tmp_path, case):
     f = sorted((SHARED / "data/nesc").glob(f"{case}*/{case}_sim_05.csv"))[0]
     hdr = f.open().readline().strip().split(",")
