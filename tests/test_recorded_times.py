@@ -118,3 +118,17 @@ def test_time_system_is_refused_where_it_cannot_act(tmp_path):
     f = tmp_path / "s.yaml"
     f.write_text("name: s\nimu: {time_system: unix}\n")
     assert_one_line_error(harness("validate", str(f)), f, "imu.time_system", "recorded")
+
+
+def test_an_outage_without_reference_reports_null_not_zero(tmp_path):
+    # GIVEN a reference that ends at 50 s of a 100 s log, and an outage at 60-80 s
+    f = _scenario(tmp_path, "filter: {init: truth}\n")
+    write_bench_truth(tmp_path / "truth.csv", 5001, t0=T0)
+    f.write_text(f.read_text().replace("gnss: {file: gnss.csv}\n",
+                                       "gnss: {file: gnss.csv, outages: [{start_s: 60, end_s: 80}]}\n"))
+    p, out = _run(f, tmp_path)
+    assert p.returncode == 0, p.stderr
+    s = json.loads((out / "summary.json").read_text())
+    # THEN its drift is null, with a warning saying why, and not 0.0
+    assert s["outages"][0]["horiz_drift_max_m"] is None
+    assert any("60-80 s has no reference" in w for w in s["warnings"])
