@@ -28,10 +28,10 @@ from harness.errors import UserError
 from harness.ins.earth import wrap_pi
 from harness.layout import FIX_R_POS, FIX_R_VEL, Fix, Nav9
 from harness.specs import GnssLogSpec, ImuLogSpec
+from harness.timescales import UNIX_TO_GPS_S
 from harness.units import DEG_TO_RAD, G0_MPS2
 
 GPS_EPOCH = datetime(1980, 1, 6, tzinfo=timezone.utc)
-UNIX_TO_GPS_S = 315964800.0
 IMU_KEYS = ("t", "wx", "wy", "wz", "fx", "fy", "fz")
 IMU_CSV_COLS = ("t_s", "wx_radps", "wy_radps", "wz_radps", "fx_mps2", "fy_mps2", "fz_mps2")
 GNSS_CSV_COLS = ("t_s", "valid", "lat_deg", "lon_deg", "alt_m", "vn_mps", "ve_mps", "vd_mps")

@@ -19,7 +19,6 @@ UNIX_TO_GPS_S = 315964800.0            # 1980-01-06T00:00:00Z in Unix seconds
 _LEAPS = ((1981, 7), (1982, 7), (1983, 7), (1985, 7), (1988, 1), (1990, 1), (1991, 1), (1992, 7), (1993, 7),
           (1994, 7), (1996, 1), (1997, 7), (1999, 1), (2006, 1), (2009, 1), (2012, 7), (2015, 7), (2017, 1))
 LEAP_UNIX_S = np.array([datetime(y, m, 1, tzinfo=timezone.utc).timestamp() for y, m in _LEAPS])
-ABSOLUTE = ("gps_1980", "unix")
 
 
 def leap_seconds(t_unix):

@@ -36,7 +36,3 @@ class EarthField:
             self.cell = cell
             self.ned_gauss = self.at(lat_rad, lon_rad, h_m)
         return self.ned_gauss
-
-    def declination_deg(self, lat_rad, lon_rad, h_m):
-        n, e, _ = self.at(lat_rad, lon_rad, h_m)
-        return math.degrees(math.atan2(e, n))
