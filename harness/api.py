@@ -53,6 +53,7 @@ class Result:
     pulses: Optional[np.ndarray] = None
     gnss_raw: Optional[np.ndarray] = None
     series: Optional[dict] = None          # decimated series (series_every_s), for campaigns
+    smoothed: Optional[dict] = None        # filter.smoother rts: nav, sig, err (as above), nees (NaN off the nodes)
 
     def table(self, name):
         """The named columns of one of the run's CSV files (truth, imu, nav, errors, gnss), in
@@ -129,4 +130,5 @@ def run_scenario(sc, path, *, out=None, plots=True, quiet=True, mavlink=None, tl
                                                                                            "err", "imu", "nees"))
         res.gnss, res.innov, res.pulses, res.gnss_raw = a["fixes"], a["innov"], a["pulses"], a["raw"]
     res.series = parts.series.arrays() if parts.series is not None else None
+    res.smoothed = parts.smoothed.series if parts.smoothed is not None else None
     return res

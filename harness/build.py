@@ -63,6 +63,7 @@ class Parts:
     collector: object = None
     series: object = None
     wall0: float = 0.0                     # perf_counter at the command's start
+    smoothed: object = None                # the smoother's sink (filter.smoother: rts)
 
 
 @contextmanager
@@ -151,7 +152,7 @@ def filter_spec(sc, path):
                       use_velocity=f.measurements == "pos_vel", gate_max_rejections=f.gate_max_rejections,
                       propagation_hz=f.propagation_hz, q_scale=f.q_scale, unmodelled_tau=f.unmodelled_tau_s,
                       bias_tau=None if f.bias_tau_s == "grade" else f.bias_tau_s, plugin=f.plugin, plugin_options=dict(f.plugin_options),
-                      plugin_dir=Path(path).parent)
+                      plugin_dir=Path(path).parent, smoother=f.smoother)
 
 
 def manoeuvres(items):
@@ -286,6 +287,9 @@ def _parts(sc, path, opts):
         nav = PluginNavigator(fspec, ins, frontend, dt, lever, rng, belief, cls, name)
     else:
         nav = EkfNavigator(fspec, ins, frontend, dt, lever, rng, belief)
+    if fspec.smoother == "rts" and not isinstance(nav, EkfNavigator):
+        raise ScenarioError("filter.smoother", "'rts' smooths the built-in EKF's error states; a plug-in navigator "
+                            "has none")
     if opts.ahead and sc.truth.source == "jsbsim" and opts.truth is None:
         from harness.truth import ahead
         if ahead.available():     # JSBSim flies in a child process ahead of the loop (before any thread starts)
@@ -321,6 +325,11 @@ def _parts(sc, path, opts):
     if opts.series_every_s:
         series = S.Series(int(round(opts.series_every_s / dt)))
         sinks.append(series)
+    smoothed = None
+    if fspec.smoother == "rts":
+        from harness.filter.smoother import node_dtype
+        smoothed = S.Smoothed(opts.folder, windows, node_dtype(nav.nx), keep=opts.keep)
+        sinks.append(smoothed)
     if opts.folder is not None:       # closed last: summary.json is the last byte, its wall_s the whole
         sinks.append(files_sink)
     # a recorded log's own rates (its IMU grid, the median interval of its fixes), not the scenario's defaults
@@ -330,7 +339,7 @@ def _parts(sc, path, opts):
               "filter_model": sc.filter.model, "wall_s": None, "loop_s": None, "speed_x_realtime": None,
               "truth": feed.description}
     return Parts(scenario=sc, feed=feed, navigator=nav, sinks=sinks, header=header, outages=windows,
-                 collector=collector, series=series, wall0=wall0)
+                 collector=collector, series=series, wall0=wall0, smoothed=smoothed)
 
 
 SCHEMA = 1

@@ -39,6 +39,12 @@ def _print_summary(s, out_dir):
         c = s["consistency"]
         lines.append(f"  consistency   NEES {_num(c['nees_mean'], '.2f')} (dof {c['nees_dof']})   "
                      f"NIS {_num(c['nis_mean'], '.2f')} (dof {c['nis_dof']})")
+    if s.get("smoothed"):
+        b = s["smoothed"]
+        lines.append(f"  smoothed      position RMS horiz {_num(b['pos_rms_m']['horiz'], '.3f')} m   3D "
+                     f"{_num(b['pos_rms_m']['3d'], '.3f')} m   NEES {_num(b['consistency']['nees_mean'], '.2f')}" +
+                     "".join(f"   outage {o['start_s']:g}-{o['end_s']:g} s drift {_num(o['horiz_drift_max_m'], '.2f')} m"
+                             for o in b["outages"]))
     lines.append(f"  outputs in {out_dir}/")
     print("\n".join(lines))
 

@@ -387,6 +387,7 @@ class Filter(Strict):
     # bias states: "grade" (the belief grade's choice, sensors/grades.py), None (random walks) or a
     # Gauss-Markov time constant in s
     bias_tau_s: Union[Range(0.1, TAU_MAX_S), Literal["grade"], None] = "grade"
+    smoother: Literal["none", "rts"] = "none"          # rts: a backward pass after the run (nav_smoothed.csv)
 
 
 NO_BIAS_STATE_MODELS = ("none", "simplified9", "psi9")   # filter.bias_tau_s cannot act on them
@@ -714,6 +715,9 @@ def check_consistency(sc, path):
         refuse("filter.bias_tau_s", f"filter.model {fl.model} has no bias states; used by psi15, psi21")
     if fl.model == "none" and fl.zupt:
         refuse("filter.zupt", "zero-velocity updates need a filter; filter.model is none")
+    if fl.smoother != "none" and fl.model in ("none", "plugin"):
+        refuse("filter.smoother", f"'{fl.smoother}' smooths the built-in EKF's error states; filter.model {fl.model} "
+               "has none; allowed with simplified9, psi9, psi15, psi21")
     init = fl.init
     if init in ("gnss", "align") and not gnss.enabled:
         refuse("filter.init", f"'{init}' starts from a GNSS fix and gnss.enabled is false; allowed: truth")

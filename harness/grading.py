@@ -18,7 +18,7 @@ import numpy as np
 from numba import njit
 
 from harness.ins import earth
-from harness.ins.mechanization import euler_321, rodrigues
+from harness.ins.mechanization import dcm_from_euler_into, euler_321, rodrigues
 from harness.layout import ATT, POS, VEL, Err9, Nav9
 
 _EPS = 1e-6
@@ -47,15 +47,6 @@ def grade(nav, truth, P9):
     if P9 is not None:
         _sigmas_nees(nav, truth, P9, err, sig, nees)
     return err, sig, nees
-
-
-@njit(cache=True)
-def _C_from_euler(roll, pitch, yaw, C):
-    """C_b_n of 3-2-1 Euler angles."""
-    cr, sr, cp, sp, cy, sy = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch), math.cos(yaw), math.sin(yaw)
-    C[0, 0], C[0, 1], C[0, 2] = cp * cy, sr * sp * cy - cr * sy, cr * sp * cy + sr * sy
-    C[1, 0], C[1, 1], C[1, 2] = cp * sy, sr * sp * sy + cr * cy, cr * sp * sy - sr * cy
-    C[2, 0], C[2, 1], C[2, 2] = -sp, sr * cp, cr * cp
 
 
 @njit(cache=True)
@@ -138,7 +129,7 @@ def _sigmas_nees(nav, truth, P9, err, sig, nees):
             continue
         for i in range(Err9.SIZE):
             sig[k, i] = math.sqrt(max(P9[k, i, i], 0.0))
-        _C_from_euler(nav[k, Nav9.ROLL], nav[k, Nav9.PITCH], nav[k, Nav9.YAW], C)
+        dcm_from_euler_into(nav[k, Nav9.ROLL], nav[k, Nav9.PITCH], nav[k, Nav9.YAW], C)
         for i in range(3):
             ang = np.zeros((2, 3))
             for side in range(2):
@@ -164,7 +155,7 @@ def _sigmas_nees(nav, truth, P9, err, sig, nees):
                 whole = False
         if not whole:
             continue
-        _C_from_euler(truth[k, Nav9.ROLL], truth[k, Nav9.PITCH], truth[k, Nav9.YAW], Ct)
+        dcm_from_euler_into(truth[k, Nav9.ROLL], truth[k, Nav9.PITCH], truth[k, Nav9.YAW], Ct)
         for r in range(3):
             for q in range(3):
                 Rd[r, q] = Ct[r, 0] * C[q, 0] + Ct[r, 1] * C[q, 1] + Ct[r, 2] * C[q, 2]   # C_true C_est^T
@@ -191,6 +182,7 @@ class Report:
     pulses: Optional[np.ndarray] = None
     raw: Optional[np.ndarray] = None
     has_cov: bool = False
+    nodes: Optional[np.ndarray] = None   # the navigator's smoother nodes (filter/smoother.py), if any
 
     @property
     def size(self):
@@ -203,4 +195,5 @@ def report(k0, t, truth, imu, est, fixes, fix_at, pulses=None, raw=None):
     nav[:, ATT] = wrap(nav[:, ATT])
     err, sig, nees = grade(nav, truth, est.P9)
     return Report(k0=k0, t=t, truth=truth, imu=imu, nav=nav, sig=sig, err=err, nees=nees, fixes=fixes,
-                  fix_at=fix_at, innov=est.innov, pulses=pulses, raw=raw, has_cov=est.P9 is not None)
+                  fix_at=fix_at, innov=est.innov, pulses=pulses, raw=raw, has_cov=est.P9 is not None,
+                  nodes=est.nodes)

@@ -217,27 +217,22 @@ def aggregate(out, seeds, failed, sc, wall_s):
     nis = [s["consistency"]["nis_mean"] for s in summaries if "consistency" in s]
     nis_dof = summaries[0].get("consistency", {}).get("nis_dof", 6)
 
-    def stat(vals):
-        """mean, p95 and max over the runs that have the figure (an outage beyond the run has none)."""
-        v = np.asarray([x for x in vals if x is not None], float)
-        if not v.size:
-            return {"mean": None, "p95": None, "max": None}
-        return {"mean": float(v.mean()), "p95": float(np.percentile(v, 95)), "max": float(v.max())}
-
     res = {
         "runs": n, "seeds": ok, "scenario": sc.name, "filter_model": sc.filter.model,
         "nees_mean": float(np.mean(nees)) if nees else None, "nees_dof": 9,
         "nees_bounds_95": _bounds_95(n * 9, n),
         "nis_mean": float(np.mean(nis)) if nis else None, "nis_dof": nis_dof,
         "nis_bounds_95": _bounds_95(n * nis_dof, n),
-        "pos_rms_m": {k: {kk: vv for kk, vv in stat([s["errors"]["pos_rms_m"][k] for s in summaries]).items()
-                          if kk != "max"} for k in ("horiz", "3d")},
-        "outages": [{"start_s": o["start_s"], "end_s": o["end_s"],
-                     "horiz_drift_max_m": stat([s["outages"][i]["horiz_drift_max_m"] for s in summaries])}
-                    for i, o in enumerate(summaries[0].get("outages", []))],
+        **_accuracy([s["errors"] for s in summaries], [s.get("outages", []) for s in summaries]),
         "failed": [{"seed": k, "error": v} for k, v in sorted(failed.items())],
         "wall_s": round(wall_s, 3),
     }
+    smoothed = [s["smoothed"] for s in summaries if s.get("smoothed")]
+    if smoothed:                     # filter.smoother rts: the same figures of the smoothed estimates
+        sn = [x["consistency"]["nees_mean"] for x in smoothed if x["consistency"]["nees_mean"] is not None]
+        res["smoothed"] = {"runs": len(smoothed), "nees_mean": float(np.mean(sn)) if sn else None, "nees_dof": 9,
+                           "nees_bounds_95": _bounds_95(max(len(sn), 1) * 9, max(len(sn), 1)),
+                           **_accuracy(smoothed, [x["outages"] for x in smoothed])}
     out = Path(out)
     write_json(out / "montecarlo.json", res)
     _runs_csv(out / "runs.csv", summaries)
@@ -250,6 +245,24 @@ def aggregate(out, seeds, failed, sc, wall_s):
         if o["horiz_drift_max_m"]["mean"] is not None:       # an outage beyond the run has nothing to draw
             plots.drift_histogram(out / f"outage_{i + 1}_drift.png", [d for d in drifts if d is not None], o, sc.name)
     return res
+
+
+def _stat(vals):
+    """mean, p95 and max over the runs that have the figure (an outage beyond the run has none)."""
+    v = np.asarray([x for x in vals if x is not None], float)
+    if not v.size:
+        return {"mean": None, "p95": None, "max": None}
+    return {"mean": float(v.mean()), "p95": float(np.percentile(v, 95)), "max": float(v.max())}
+
+
+def _accuracy(errors, outages):
+    """montecarlo.json's position RMS and outage drift over the runs, from each run's errors
+    block and outages list (summary.json's, or its smoothed block's)."""
+    return {"pos_rms_m": {k: {kk: vv for kk, vv in _stat([e["pos_rms_m"][k] for e in errors]).items() if kk != "max"}
+                          for k in ("horiz", "3d")},
+            "outages": [{"start_s": o["start_s"], "end_s": o["end_s"],
+                         "horiz_drift_max_m": _stat([r[i]["horiz_drift_max_m"] for r in outages])}
+                        for i, o in enumerate(outages[0] if outages else [])]}
 
 
 def _bounds_95(dof, runs):
@@ -397,14 +410,19 @@ def _safe(name):
 
 
 def _print(name, folder, r):
+    print(f"{name}: {r['runs']} runs, {_figures(r)}" + (f", {len(r['failed'])} failed" if r["failed"] else "")
+          + f"  -> {folder}/")
+    if "smoothed" in r:
+        print(f"{name} smoothed: {_figures(r['smoothed'])}")
+
+
+def _figures(r):
     lo, hi = r["nees_bounds_95"]
     nees = f"{r['nees_mean']:.2f} in [{lo:.2f}, {hi:.2f}]" if r["nees_mean"] is not None else "-"
-    print(f"{name}: {r['runs']} runs, NEES {nees}, horizontal RMS {r['pos_rms_m']['horiz']['mean']:.2f} m "
-          f"(p95 {r['pos_rms_m']['horiz']['p95']:.2f})" +
-          "".join(f", outage {o['start_s']:g}-{o['end_s']:g} s drift {o['horiz_drift_max_m']['mean']:.1f} m "
-                  f"(p95 {o['horiz_drift_max_m']['p95']:.1f})" for o in r["outages"]
-                  if o["horiz_drift_max_m"]["mean"] is not None) +
-          (f", {len(r['failed'])} failed" if r["failed"] else "") + f"  -> {folder}/")
+    return (f"NEES {nees}, horizontal RMS {r['pos_rms_m']['horiz']['mean']:.2f} m (p95 {r['pos_rms_m']['horiz']['p95']:.2f})"
+            + "".join(f", outage {o['start_s']:g}-{o['end_s']:g} s drift {o['horiz_drift_max_m']['mean']:.1f} m "
+                      f"(p95 {o['horiz_drift_max_m']['p95']:.1f})" for o in r["outages"]
+                      if o["horiz_drift_max_m"]["mean"] is not None))
 
 
 def _comparison(out, results):

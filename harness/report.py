@@ -38,6 +38,8 @@ class Run:
             self.err = _csv(self.dir / "errors.csv")
             self.nav = _csv(self.dir / "nav.csv")
             self.truth = _csv(self.dir / "truth.csv")
+            smoothed = self.dir / "nav_smoothed.csv"          # filter.smoother: rts
+            self.smoothed = _csv(smoothed) if smoothed.is_file() and self.summary.get("smoothed") else None
         except (ValueError, json.JSONDecodeError, yaml.YAMLError) as e:
             raise UserError(f"{folder}: a run file does not parse ({e})") from None
         self.name = self.summary.get("scenario", self.dir.name)
@@ -63,18 +65,24 @@ def table(runs):
     rows = []
     for r in runs:
         s, sc = r.summary, r.scenario
-        e = s["errors"]
-        att = "/".join(_num(v) for v in e["att_rms_deg"].values())
-        attm = "/".join(_num(v) for v in e.get("att_max_deg", {}).values()) or "-"
-        drift = ", ".join(_num(o["horiz_drift_max_m"], ".1f") for o in s.get("outages", [])) or "-"
-        rows.append([r.name, sc["imu"]["grade"], sc["ins"]["compensation"], r.model,
-                     _num(e["pos_rms_m"]["3d"]), _num(e["pos_max_m"]["3d"]), _num(e["vel_rms_mps"]["3d"], ".3f"),
-                     _num(e.get("vel_max_mps", {}).get("3d"), ".3f"), att, attm, drift,
-                     _num(s.get("filter_step_us")), _num(s.get("filter_propagate_us")),
-                     _num(s.get("consistency", {}).get("nees_mean"))])
+        rows.append(_row(r.name, sc, r.model, s["errors"], s.get("outages", []), s.get("filter_step_us"),
+                         s.get("filter_propagate_us"), s.get("consistency", {}).get("nees_mean")))
+        if s.get("smoothed"):                 # the smoother beside its forward filter
+            b = s["smoothed"]
+            rows.append(_row(f"{r.name}, smoothed", sc, f"{r.model} + RTS", b, b["outages"], None, None,
+                             b["consistency"]["nees_mean"]))
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     lines += ["| " + " | ".join(r) + " |" for r in rows]
     return lines
+
+
+def _row(name, sc, model, e, outages, step_us, propagate_us, nees):
+    att = "/".join(_num(v) for v in e["att_rms_deg"].values())
+    attm = "/".join(_num(v) for v in e.get("att_max_deg", {}).values()) or "-"
+    drift = ", ".join(_num(o["horiz_drift_max_m"], ".1f") for o in outages) or "-"
+    return [name, sc["imu"]["grade"], sc["ins"]["compensation"], model, _num(e["pos_rms_m"]["3d"]),
+            _num(e["pos_max_m"]["3d"]), _num(e["vel_rms_mps"]["3d"], ".3f"), _num(e.get("vel_max_mps", {}).get("3d"), ".3f"),
+            att, attm, drift, _num(step_us), _num(propagate_us), _num(nees)]
 
 
 def _num(v, fmt=".2f"):
@@ -134,7 +142,24 @@ def figures(runs, fig_dir):
             p = fig_dir / f"estimation_{r.dir.name}.png"
             _normalised(p, t, err, sig, outs, f"{r.name}: estimation error / σ (as fig. 10, 15)")
             out.append((f"{r.name}: the filter's estimation errors over its sigma", p))
+        if r.smoothed is not None:
+            p = fig_dir / f"smoothed_{r.dir.name}.png"
+            plots.forward_smoothed(p, t, err, sig, *_si_errors(r.smoothed, r.truth), outs,
+                                   f"{r.name}: forward filter and RTS smoother, |error| and 3σ")
+            out.append((f"{r.name}: forward and smoothed errors side by side", p))
     return out
+
+
+def _si_errors(nav, truth):
+    """Errors (SI, Err9) and sigmas of nav.csv-format rows against truth.csv's."""
+    err = np.empty((len(nav), 9))
+    err[:, 0:3] = earth.ned_error_m(np.radians(nav[:, 1]), np.radians(nav[:, 2]), nav[:, 3], np.radians(truth[:, 1]),
+                                    np.radians(truth[:, 2]), truth[:, 3])
+    err[:, 3:6] = nav[:, 4:7] - truth[:, 4:7]
+    err[:, 6:9] = earth.wrap_pi(np.radians(nav[:, 7:10] - truth[:, 7:10]))
+    sig = nav[:, 10:19].copy()
+    sig[:, 6:9] = np.radians(sig[:, 6:9])
+    return err, sig
 
 
 def _normalised(path, t, err, sig, outages, title):

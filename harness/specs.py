@@ -194,6 +194,7 @@ class FilterSpec:
     q_scale: float = 1.0
     unmodelled_tau: float = 10.0       # s
     bias_tau: Optional[float] = None   # s; None: random walks
+    smoother: str = "none"             # none | rts
     plugin: Optional[str] = None       # "package.module:Class" or "file.py:Class"
     plugin_options: dict = field(default_factory=dict)
     plugin_dir: Optional[Path] = None  # where a plug-in module is looked for first

@@ -120,30 +120,79 @@ def test_real_car_drive_outage_errors_inside_3_sigma(tmp_path):
     assert np.sqrt(np.mean(np.hypot(r.err[aided, 0], r.err[aided, 1]) ** 2)) < 0.5
 
 
+KF_GINS_SOW = 345600.0            # the files' GPS time of week at the flight's t = 0
+
+
+def _kf_gins_files(sim, dest, scenario):
+    """A run folder's imu.csv, gnss.csv and truth.csv written in KF-GINS's formats (IMU
+    increments, GNSS with sigmas N, E, U, a .nav reference) into ``dest``, with a scenario reading them."""
+    dest.mkdir(exist_ok=True)
+    imu = np.loadtxt(sim / "imu.csv", delimiter=",", skiprows=1)
+    tr = np.loadtxt(sim / "truth.csv", delimiter=",", skiprows=1)
+    gn = np.genfromtxt(sim / "gnss.csv", delimiter=",", skip_header=1)
+    gn = gn[gn[:, 1] > 0.5]
+    dt = imu[1, 0] - imu[0, 0]
+    np.savetxt(dest / "imu.txt", np.column_stack([KF_GINS_SOW + imu[1:, 0], imu[1:, 1:] * dt]), fmt="%.12f")
+    np.savetxt(dest / "truth.nav", np.column_stack([np.full(len(tr), 2400), KF_GINS_SOW + tr[:, 0], tr[:, 1:]]),
+               fmt="%.10f")
+    np.savetxt(dest / "gnss.txt", np.column_stack([KF_GINS_SOW + gn[:, 0], gn[:, 2:5],
+                                                   np.tile([1.5, 1.5, 3.0], (len(gn), 1))]), fmt="%.10f")
+    f = dest / "kf.yaml"
+    f.write_text(scenario)
+    return f
+
+
 def test_kf_gins_formats_round_trip(tmp_path):
     # GIVEN a simulated flight written out in KF-GINS's formats (IMU increments, GNSS, .nav)
     out = tmp_path / "sim"
     assert harness("run", "--duration", "120", "--no-plots", "--quiet", "--out", str(out),
                    "--set", "imu.grade=ideal", "--set", "gnss.outages=[]").returncode == 0
-    imu = np.loadtxt(out / "imu.csv", delimiter=",", skiprows=1)
-    tr = np.loadtxt(out / "truth.csv", delimiter=",", skiprows=1)
-    gn = np.loadtxt(out / "gnss.csv", delimiter=",", skiprows=1)
-    sow = 345600.0
-    dt = imu[1, 0] - imu[0, 0]
-    np.savetxt(tmp_path / "imu.txt", np.column_stack([sow + imu[1:, 0], imu[1:, 1:] * dt]), fmt="%.12f")
-    np.savetxt(tmp_path / "truth.nav", np.column_stack([np.full(len(tr), 2400), sow + tr[:, 0], tr[:, 1:]]),
-               fmt="%.10f")
-    np.savetxt(tmp_path / "gnss.txt", np.column_stack([sow + gn[:, 0], gn[:, 2:5], np.tile([1.5, 1.5, 3.0], (len(gn), 1))]),
-               fmt="%.10f")
-    f = tmp_path / "kf.yaml"
-    f.write_text("truth: {source: recorded, file: truth.nav}\n"
-                 "imu: {file: imu.txt, format: kf_gins, grade: ideal}\n"
-                 "gnss: {file: gnss.txt, outages: []}\nfilter: {model: psi15, init: truth, measurements: pos}\n")
+    f = _kf_gins_files(out, tmp_path / "kf", "truth: {source: recorded, file: truth.nav}\n"
+                       "imu: {file: imu.txt, format: kf_gins, grade: ideal}\n"
+                       "gnss: {file: gnss.txt, outages: []}\nfilter: {model: psi15, init: truth, measurements: pos}\n")
     p = harness("run", str(f), "--no-plots", "--quiet", "--out", str(tmp_path / "o"))
     assert p.returncode == 0, p.stderr
     err = np.loadtxt(tmp_path / "o" / "errors.csv", delimiter=",", skiprows=1)
     # THEN the filter on them is as good as on the simulation itself: metre-level
     assert np.sqrt(np.mean(err[:, 1] ** 2 + err[:, 2] ** 2)) < 2.0
+
+
+# Before this issue's work (commit 20b932a), the same KF-GINS files, psi21, 5 seeds: means of the
+# horizontal RMS, roll, pitch and yaw RMS and the 60 s outage's drift
+KF_GINS_BEFORE = {"tactical": {"horiz": 4.8767, "roll": 0.0592, "pitch": 0.0454, "yaw": 0.3034, "outage": 20.540},
+                  "commercial_mems": {"horiz": 27.9877, "roll": 0.5177, "pitch": 0.5051, "yaw": 7.5549,
+                                      "outage": 137.123}}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("grade", ["tactical", "commercial_mems"])
+def test_on_kf_gins_files_the_filter_is_at_least_as_accurate_as_before(tmp_path, grade):
+    # GIVEN five seeded 300 s flights written in KF-GINS's formats, psi21 with position updates
+    # (KF-GINS's own setting) and a 60 s outage
+    got = {k: [] for k in KF_GINS_BEFORE[grade]}
+    nees = []
+    for seed in range(1, 6):
+        sim = tmp_path / f"sim{seed}"
+        api.run(None, overrides={"imu.grade": grade}, seed=seed, duration_s=300, out=sim, plots=False,
+                keep_series=False)
+        f = _kf_gins_files(sim, tmp_path / f"kf{seed}", "truth: {source: recorded, file: truth.nav}\n"
+                           f"imu: {{file: imu.txt, format: kf_gins, grade: {grade}}}\n"
+                           "gnss: {file: gnss.txt, outages: [{start_s: 150, end_s: 210}]}\n"
+                           "filter: {model: psi21, init: truth, measurements: pos}\n")
+        s = api.run(f, seed=seed, plots=False, keep_series=False).summary
+        got["horiz"].append(s["errors"]["pos_rms_m"]["horiz"])
+        for axis in ("roll", "pitch", "yaw"):
+            got[axis].append(s["errors"]["att_rms_deg"][axis])
+        got["outage"].append(s["outages"][0]["horiz_drift_max_m"])
+        nees.append(s["consistency"]["nees_mean"])
+    mean = {k: float(np.mean(v)) for k, v in got.items()}
+    print(f"\n{grade}: now {mean}, before {KF_GINS_BEFORE[grade]}, NEES {np.mean(nees):.2f}")
+    # THEN position, roll and pitch are at least as accurate as before (within 0.5 %, the last digits
+    # of the seeds' means); heading, weakly observable on the first straight legs, within 3 %
+    for k, before in KF_GINS_BEFORE[grade].items():
+        assert mean[k] <= before * (1.03 if k == "yaw" else 1.005), (k, mean[k], before)
+    # and the filter is consistent on them: NEES inside the 95 % bounds of 5 runs (chi-square 45 dof / 5)
+    assert 5.67 <= np.mean(nees) <= 13.08, nees
 
 
 def _imu_csv(tmp_path, t):

@@ -434,3 +434,38 @@ def test_navigation_grade_with_its_gauss_markov_bias_states_is_consistent_over_2
     # THEN the average NEES lies inside its 95 % bounds (random walks gave 6.55, below them)
     lo, hi = m["nees_bounds_95"]
     assert lo <= m["nees_mean"] <= hi, (m["nees_mean"], lo, hi)
+
+
+def test_the_heading_term_is_the_covariance_of_what_the_first_order_model_leaves_out():
+    # GIVEN a heading error drawn with a 5.7 deg sigma (roll and pitch known) and a horizontal specific force
+    rng = np.random.default_rng(4)
+    s, f = 0.1, np.array([2.0, -1.0, -9.8])
+    P = np.zeros((15, 15))
+    P[Idx.PSI, Idx.PSI] = np.diag([1e-6, 1e-6, s * s])
+    Q = np.zeros((3, 3))
+    ekf.heading_second_order(P, f, 1.0, Q)
+    # WHEN the estimate's specific force is rotated by the exact error rotation and the first order removed
+    psi = rng.normal(0.0, s, 400_000)
+    c, sn = np.cos(psi), np.sin(psi)
+    exact = np.column_stack([c * f[0] + sn * f[1], -sn * f[0] + c * f[1], np.full_like(psi, f[2])])   # R_z(-psi) f
+    first = f + np.cross(f, np.column_stack([np.zeros_like(psi), np.zeros_like(psi), psi]))
+    rest = exact - first
+    # THEN the term is the covariance of the rest (but for its higher orders: 1 % here, 4 % at 11 deg)
+    np.testing.assert_allclose(Q, np.cov(rest.T), rtol=0.03, atol=1e-9)
+    # and a well-known heading (0.2 deg) adds nothing that matters
+    P[Idx.PSI, Idx.PSI] = np.diag([1e-6, 1e-6, math.radians(0.2) ** 2])
+    ekf.heading_second_order(P, f, 1.0, Q)
+    assert np.abs(Q).max() < 1e-9 * f @ f
+
+
+@pytest.mark.slow
+def test_a_60_deg_heading_sigma_does_not_collapse_and_stays_consistent_over_20_seeds(tmp_path):
+    # GIVEN 20 seeds of the default flight, commercial MEMS, started with a 60 deg heading sigma (errors drawn from it)
+    p = harness("montecarlo", "--runs", "20", "--workers", "2", "--quiet", "--set", "imu.grade=commercial_mems",
+                "--set", "filter.initial_sigma.att_deg=[2, 2, 60]", "--out", str(tmp_path / "mc"))
+    assert p.returncode == 0, p.stderr
+    m = json.loads((tmp_path / "mc" / "montecarlo.json").read_text())
+    # THEN the average NEES lies inside its 95 % bounds (25.8 without the heading term: the yaw sigma fell
+    # to 10 deg within 5 s while the error stayed at 30-60 deg)
+    lo, hi = m["nees_bounds_95"]
+    assert lo <= m["nees_mean"] <= hi, (m["nees_mean"], lo, hi)

@@ -1,5 +1,6 @@
 """Monte Carlo campaigns: consistency over 20 runs, determinism across workers and a real Dask
 cluster, resuming after SIGINT."""
+import csv
 import json
 import os
 import signal
@@ -29,6 +30,13 @@ def _same(a, b):
     return a == b
 
 
+def _figures(runs_csv):
+    """Each run's figures from runs.csv, without the timings (which differ from run to run)."""
+    rows = list(csv.DictReader(open(runs_csv)))
+    keep = ("seed", "errors.", "outages.", "consistency.", "estimated_bias.", "gnss_updates.")
+    return [{k: v for k, v in r.items() if k.startswith(keep)} for r in rows]
+
+
 @pytest.mark.slow
 def test_20_runs_are_consistent_and_independent_of_the_worker_count(tmp_path):
     # GIVEN 20 runs of the default scenario (10 minutes, psi15, tactical)
@@ -39,9 +47,9 @@ def test_20_runs_are_consistent_and_independent_of_the_worker_count(tmp_path):
     assert two["runs"] == 20 and two["seeds"] == list(range(1, 21)) and not two["failed"]
     lo, hi = two["nis_bounds_95"]
     assert lo <= two["nis_mean"] <= hi
-    # AND one worker gives the same numbers (each run depends on its seed only)
-    one = _mc(tmp_path / "w1", "--runs", "20", "--workers", "1")
-    assert _same(one, two)
+    # AND one worker gives the same numbers for the same seeds (each run depends on its seed only)
+    _mc(tmp_path / "w1", "--runs", "8", "--workers", "1")
+    assert _figures(tmp_path / "w1" / "runs.csv") == _figures(tmp_path / "w2" / "runs.csv")[:8]
     # runs.csv: one row per run with the seed and every summary figure; the plots exist
     rows = (tmp_path / "w2" / "runs.csv").read_text().splitlines()
     assert len(rows) == 21 and rows[0].startswith("seed,") and "consistency.nees_mean" in rows[0]

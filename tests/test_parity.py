@@ -45,16 +45,18 @@ def test_every_command_line_option_works_on_every_source(tmp_path, source):
     f = _scenario(tmp_path, source)
     out = tmp_path / "run"
     # GIVEN a run with progress (no --quiet), plots, MAVLink to a port nobody listens on, a tlog, the
-    # truth as system 2, HIL messages, zero-velocity updates, compensation and injected outliers
+    # truth as system 2, HIL messages, zero-velocity updates, compensation, injected outliers and the smoother
     p = harness("run", str(f), "--out", str(out), "--mavlink", f"udpout:127.0.0.1:{free_udp_port()}", "--realtime",
                 "0", "--tlog", str(tmp_path / "x.tlog"), "--set", "mavlink.truth=true", "--set", "mavlink.hil=true",
-                "--set", "filter.zupt=true", "--set", "ins.compensation=bias", "--set", "gnss.outliers.every_s=5")
+                "--set", "filter.zupt=true", "--set", "ins.compensation=bias", "--set", "gnss.outliers.every_s=5",
+                "--set", "filter.smoother=rts")
     # THEN it works: the summary printed, the progress bar shown, plots drawn, the stream recorded
     assert p.returncode == 0, p.stderr[-3000:]
     assert "position RMS" in p.stdout and "sim-s" in p.stderr
     assert {x.name for x in (out / "plots").iterdir()} >= {"trajectory.png", "errors.png"}
     s = json.loads((out / "summary.json").read_text())
     assert s["mavlink"]["messages_sent"] > 100 and s["gnss_updates"]["rejected"] >= 1
+    assert s["smoothed"]["consistency"]["nees_epochs"] > 0 and (out / "nav_smoothed.csv").is_file()
     tl = read_tlog(tmp_path / "x.tlog")
     par = mavlink2.MAVLink(None)
     msgs = [par.decode(bytearray(b)) for _, b in tl]
@@ -103,6 +105,7 @@ KEYS = [
     ("truth.manoeuvres=[{type: hold, duration_s: 5}]", {s: ("truth.manoeuvres", "[]") for s in
                                                         ("script", "static", "trajectory", "recorded")}),
     ("filter.align_speed_mps=5", {s: ("filter.align_speed_mps", "filter.init align") for s in SOURCES}),
+    ("filter.smoother=rts", {}),
 ]
 
 
@@ -121,7 +124,10 @@ def test_every_scenario_key_works_or_is_refused_in_one_line(tmp_path, source):
             assert not out.exists()
         else:
             assert p.returncode == 0, (kv, p.stderr[-2000:])
-            assert json.loads((out / "summary.json").read_text())["duration_s"] > 7.9
+            s = json.loads((out / "summary.json").read_text())
+            assert s["duration_s"] > 7.9
+            if kv == "filter.smoother=rts":
+                assert s["smoothed"]["pos_rms_m"]["horiz"] is not None and (out / "nav_smoothed.csv").is_file()
 
 
 def test_zero_velocity_updates_hold_a_simulated_bench_still(tmp_path):

@@ -26,6 +26,10 @@ from harness.ins.mechanization import Nav, Work, rodrigues, step, write_nav_row
 from harness.layout import Fix, Innov
 
 NAV_BLOCK = slice(Err.DR, Err.PSI + 3)      # the navigation states, reported per epoch
+# how long the heading's second-order error acts (heading_second_order), measured over 1, 2, 5 and 20 s
+# (README): 5 s keeps a 60 deg initial heading sigma (NEES 12.4, 12.0, 10.7, 9.6 over 20 seeds, bounds
+# 7.2-11.0) and Groves' slow straight Profile_4 (7.7 at 2 s, 7.9 at 5 s, 4.2 at 20 s; bounds 6.6-11.8) consistent
+HEADING_TERM_TAU_S = 5.0
 WORK_N, Q_N = int(Work.N), int(Q.N)        # numba allocates with plain ints
 
 
@@ -80,8 +84,28 @@ def _rotated_density(GQG, C, qc, blk, q0):
 
 
 @njit(cache=True)
-def propagate(P, F, Phi, GQG, nav, nx, model, T, qc, tmp):
-    """P <- Phi P Phi^T + Qd with G Qc G^T built from the noise densities ``qc`` (states.Q)."""
+def heading_second_order(P, f_n, tau, Q2):
+    """The velocity-error density (NED, (3, 3) into Q2) of what the first-order model f_n x psi
+    leaves out when the heading is poorly known (the small-angle model fails with a large heading
+    error; Groves 2nd ed. sec. 14.2.5): a heading error psi_D rotates the horizontal specific
+    force by psi_D, where the model rotates it by the first order only; the rest is, to second
+    order, e = -psi_D^2 f_h / 2. For psi_D ~ N(0, s^2), Cov(e) = s^4 f_h f_h^T / 2 (Isserlis). It
+    is an error the model has no state for, so it enters as noise: a constant acting over ``tau``
+    adds Cov tau^2 to the velocity's variance, white noise of density Cov tau as much. Nothing for a
+    known heading (0.2 deg: 1e-10 of f_h^2); for a 60 deg heading sigma as large as the
+    first-order term, so that the filter does not take a heading from the linear model faster
+    than it is right. Roll and pitch are left out: gravity makes them well observed, and where
+    they are not (an uncompensated MEMS part) the term only slows a filter that is lost anyway."""
+    s2 = P[Err.PSI + 2, Err.PSI + 2]
+    k = 0.5 * s2 * s2 * tau
+    Q2[0, 0], Q2[0, 1], Q2[1, 1] = k * f_n[0] * f_n[0], k * f_n[0] * f_n[1], k * f_n[1] * f_n[1]
+    Q2[1, 0] = Q2[0, 1]
+
+
+@njit(cache=True)
+def propagate(P, F, Phi, GQG, nav, nx, model, T, qc, tmp, q_dv):
+    """P <- Phi P Phi^T + Qd with G Qc G^T built from the noise densities ``qc`` (states.Q) and
+    the navigation-frame velocity density ``q_dv`` (3, 3)."""
     C = nav[Nav.C:Nav.C_END].reshape(3, 3)
     for i in range(nx):
         for j in range(nx):
@@ -96,6 +120,9 @@ def propagate(P, F, Phi, GQG, nav, nx, model, T, qc, tmp):
     # gyro white noise drives psi through -C, accelerometer white noise drives dv through C
     _rotated_density(GQG, C, qc, Err.PSI, Q.G)
     _rotated_density(GQG, C, qc, Err.DV, Q.A)
+    for i in range(3):
+        for j in range(3):
+            GQG[Err.DV + i, Err.DV + j] += q_dv[i, j]
     if model >= Model.PSI15:
         for i in range(3):
             GQG[Err.BG + i, Err.BG + i] = qc[Q.BG + i]
@@ -213,7 +240,7 @@ def feedback(nav, xb, x, model):
 @njit(cache=True)
 def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau_g, tau_a, qc, un, tau_u,
               fix_at, fixes, use_vel, lever, gate, stats, zupt, zupt_var, zupt_gate, zstats, acc, f_lp, out_nav, out_P9,
-              innov):
+              innov, smooth, node_at, phi_acc, node_dx, node_p_prior, node_p_post, node_phi):
     """Navigate the intervals of one chunk with the filter; row k of out_nav / out_P9 gets the
     state after interval k, row m of ``innov`` (layout.Innov) the m-th fix's update.
 
@@ -223,6 +250,11 @@ def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau
     unaccelerated flight looks like rest to the IMU; the estimate's own velocity tells).
     acc (states.Acc): running sums for F between propagations; f_lp: the specific force's slow
     mean (for the unmodelled errors).
+
+    With ``smooth``, node_at[k] >= 0 makes the end of interval k a smoother node (smoother.py):
+    node_phi[n] gets the product of the transition matrices since the previous node (phi_acc,
+    kept across chunks), node_p_prior[n] and node_p_post[n] the covariance before and after the
+    epoch's updates, node_dx[n] the sum of the corrections fed back there.
     """
     work = np.zeros((WORK_N, 3, 3))
     F = np.zeros((nx, nx))
@@ -240,7 +272,10 @@ def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau
     fd = np.empty(3)
     lc = np.empty(3)
     lv = np.empty(3)
+    fn = np.empty(3)
+    q_dv = np.zeros((3, 3))
     qeff = np.empty(Q_N)
+    C = nav[Nav.C:Nav.C_END].reshape(3, 3)
     for k in range(dth.shape[0]):
         for i in range(3):
             th[i] = (dth[k, i] - xb[Est.BG + i] * dt) / (1.0 + xb[Est.SG + i])
@@ -272,8 +307,18 @@ def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau
                     sa += un[Unmod.A_FORCE, i, j] * fd[j] * fd[j]
                 qeff[Q.G + i] += 2.0 * tau_u * sg
                 qeff[Q.A + i] += 2.0 * tau_u * sa
-            propagate(P, F, Phi, GQG, nav, nx, model, T, qeff, tmp)
+            for i in range(3):
+                fn[i] = C[i, 0] * fb[0] + C[i, 1] * fb[1] + C[i, 2] * fb[2]
+            heading_second_order(P, fn, HEADING_TERM_TAU_S, q_dv)
+            propagate(P, F, Phi, GQG, nav, nx, model, T, qeff, tmp, q_dv)
             acc[:] = 0.0
+            if smooth:
+                tmp[:, :] = Phi @ phi_acc
+                phi_acc[:, :] = tmp
+        node = node_at[k] if smooth else -1
+        if node >= 0:
+            node_p_prior[node, :, :] = P
+            node_dx[node, :] = 0.0
         m = fix_at[k]
         if m >= 0:
             fix = fixes[m]
@@ -295,12 +340,22 @@ def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau
                     innov[m, Innov.USED] = 1.0
                     innov[m, Innov.FORCED] = 1.0 if forced else 0.0
                     feedback(nav, xb, x, model)
+                    if node >= 0:
+                        node_dx[node, :] += x
         if zupt[k]:
             # zero-velocity update: the vehicle is at rest, so the IMU's velocity is zero; gated, never forced
             n = zero_velocity(nav, zupt_var, z, H, R, 0)
             nis, used, forced = update(P, z, H, R, n, nx, zupt_gate, zstats, x)
             if used:
                 feedback(nav, xb, x, model)
+                if node >= 0:
+                    node_dx[node, :] += x
+        if node >= 0:
+            node_p_post[node, :, :] = P
+            node_phi[node, :, :] = phi_acc
+            phi_acc[:, :] = 0.0
+            for i in range(nx):
+                phi_acc[i, i] = 1.0
         write_nav_row(nav, out_nav, k)
         out_P9[k, :, :] = P[NAV_BLOCK, NAV_BLOCK]
 
@@ -316,7 +371,9 @@ def bench_propagation(nav, model, nx, qc, n):
     fb = np.array([0.1, 0.2, -9.8])
     wb = np.array([0.01, -0.02, 0.03])
     qeff = qc.copy()
+    q_dv = np.zeros((3, 3))
     for _ in range(n):
         build_F(F, model, nav, fb, wb, 1e12, 1e12, 0)
-        propagate(P, F, Phi, GQG, nav, nx, model, 0.01, qeff, tmp)
+        heading_second_order(P, fb, HEADING_TERM_TAU_S, q_dv)
+        propagate(P, F, Phi, GQG, nav, nx, model, 0.01, qeff, tmp, q_dv)
     return P[0, 0]

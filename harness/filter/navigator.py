@@ -22,7 +22,7 @@ from typing import Optional
 import numpy as np
 
 from harness.errors import ScenarioError
-from harness.filter import ekf
+from harness.filter import ekf, smoother
 from harness.filter.align import Aligner, RestDetector
 from harness.filter.states import MODELS, Acc, Est, Idx, Stat
 from harness.filter.tuning import tuning
@@ -45,6 +45,7 @@ class Estimate:
     nav: np.ndarray                    # (c, Nav9) SI; NaN rows before the start
     P9: Optional[np.ndarray] = None    # (c, 9, 9) covariance of dr (NED m), dv (NED m/s), psi (rad)
     innov: Optional[np.ndarray] = None   # (m, layout.Innov) one row per fix of the chunk
+    nodes: Optional[np.ndarray] = None   # smoother.node_dtype records of the chunk (filter.smoother: rts)
 
 
 def chi2_sf(x, dof):
@@ -282,6 +283,11 @@ class EkfNavigator(Navigator):
         self.xb = np.zeros(Est.N)
         self.rest = RestDetector(dt) if spec.zupt else None
         self.zupt_every = max(1, int(round(1.0 / (ZUPT_HZ * dt))))
+        self.smooth = spec.smoother == "rts"
+        self.node_every = max(1, int(round(smoother.NODE_EVERY_S / dt)))
+        self.phi_acc = np.eye(self.nx)
+        self.nodes = None                          # the start's node, until a chunk reports it
+        self._no_nodes = np.full(1, -1, np.int64), np.zeros((1, 1)), np.zeros((1, 1, 1))
 
     def on_start(self, sp, sv, sa):
         self.P = np.diag(np.concatenate([sp, sv, sa, self.tune.sensor_sigma])[:self.nx] ** 2)
@@ -290,6 +296,25 @@ class EkfNavigator(Navigator):
     def _write_start(self, nav, P9, j):
         mechanization.write_nav_row(self.nav, nav, j)
         P9[j] = self.P[Idx.NAV, Idx.NAV]
+        if self.smooth:                            # the first node: the initial covariance, nothing fed back
+            self.nodes = np.zeros(1, smoother.node_dtype(self.nx))
+            self.nodes["k"] = self.k_first + j
+            self.nodes["p_prior"] = self.nodes["p_post"] = self.P
+            self.nodes["phi"] = np.eye(self.nx)
+
+    def start(self, init):
+        self.k_first = 0
+        return self._with_nodes(super().start(init))
+
+    def step(self, chunk):
+        self.k_first = chunk.k0 + 1
+        return self._with_nodes(super().step(chunk))
+
+    def _with_nodes(self, est):
+        """The chunk's node records into its Estimate (filter.smoother: rts)."""
+        if self.smooth and self.nodes is not None:
+            est.nodes, self.nodes = self.nodes, None
+        return est
 
     def _see(self, chunk, dth, dv):
         """Zero-velocity updates where the IMU stands still (the detector sees every sample)."""
@@ -299,12 +324,28 @@ class EkfNavigator(Navigator):
             self._zupt = rest & ((chunk.k0 + np.arange(chunk.size)) % self.zupt_every == 0)
 
     def _navigate(self, chunk, dth, dv, lo, nav, P9, innov):
+        zupt = self._zupt[lo:]
+        if self.smooth:
+            node_at = smoother.node_epochs(chunk.k0 + 1 + np.arange(lo, chunk.size), chunk.fix_at[lo:], zupt,
+                                           self.node_every)
+            n = int(node_at.max()) + 1 if node_at.size else 0
+            rec = np.zeros(n, smoother.node_dtype(self.nx))
+            dx = np.zeros((max(n, 1), self.nx))
+            p_prior, p_post, phi = (np.zeros((max(n, 1), self.nx, self.nx)) for _ in range(3))
+        else:
+            n, node_at, dx, p_prior = 0, *self._no_nodes
+            p_post = phi = p_prior
         ekf.run_chunk(self.nav, self.xb, self.P, dth, dv, self.dt, self.gravity, self.model, self.nx,
                       self.prop_every, self.tune.tau_g, self.tune.tau_a, self.tune.qc, self.tune.un,
                       self.spec.unmodelled_tau, chunk.fix_at[lo:],
                       chunk.fixes if len(chunk.fixes) else np.zeros((1, Fix.N)), self.use_vel, self.lever,
-                      self.gate, self.stats, self._zupt[lo:], ZUPT_SIGMA_MPS ** 2, self.zupt_gate, self.zstats, self.acc, self.f_lp,
-                      nav[lo:], P9[lo:], innov if len(innov) else np.zeros((1, Innov.N)))
+                      self.gate, self.stats, zupt, ZUPT_SIGMA_MPS ** 2, self.zupt_gate, self.zstats, self.acc, self.f_lp,
+                      nav[lo:], P9[lo:], innov if len(innov) else np.zeros((1, Innov.N)), self.smooth, node_at,
+                      self.phi_acc, dx, p_prior, p_post, phi)
+        if n:
+            rec["k"] = chunk.k0 + 1 + lo + np.flatnonzero(node_at >= 0)
+            rec["dx"], rec["p_prior"], rec["p_post"], rec["phi"] = dx[:n], p_prior[:n], p_post[:n], phi[:n]
+            self.nodes = rec if self.nodes is None else np.concatenate([self.nodes, rec])
 
     def propagate_us(self, n=10000):
         """CPU time of one covariance propagation (F, Phi, Q, P) of this model, by a timed loop

@@ -76,6 +76,15 @@ def dcm_from_euler(roll, pitch, yaw):
                      np.stack([-sp, sr * cp, cr * cp], -1)], -2)
 
 
+@njit(cache=True)
+def dcm_from_euler_into(roll, pitch, yaw, C):
+    """C_b_n of 3-2-1 Euler angles into the (3, 3) array C (dcm_from_euler in a kernel)."""
+    cr, sr, cp, sp, cy, sy = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch), math.cos(yaw), math.sin(yaw)
+    C[0, 0], C[0, 1], C[0, 2] = cp * cy, sr * sp * cy - cr * sy, cr * sp * cy + sr * sy
+    C[1, 0], C[1, 1], C[1, 2] = cp * sy, sr * sp * sy + cr * cy, cr * sp * sy - sr * cy
+    C[2, 0], C[2, 1], C[2, 2] = -sp, sr * cp, cr * cp
+
+
 def attitude(nav):
     """C_b_n of a navigation state, (3, 3) view."""
     return nav[NAV_C].reshape(3, 3)

@@ -82,6 +82,7 @@ FILES = {  # name: (columns, formats)
     "truth.csv": (TRUTH_COLS, NAV_FMT), "imu.csv": (IMU_COLS, IMU_FMT), "nav.csv": (NAV_COLS, NAV_FMT + SIG_FMT),
     "errors.csv": (ERR_COLS, ERR_FMT), "gnss.csv": (GNSS_COLS, GNSS_FMT), "imu_pulses.csv": (PULSE_COLS, PULSE_FMT),
     "gnss_raw.csv": (GNSS_RAW_COLS, RAW_FMT),
+    "nav_smoothed.csv": (NAV_COLS, NAV_FMT + SIG_FMT),
 }
 
 

@@ -185,3 +185,24 @@ def drift_histogram(path, drifts, outage, title):
     ax.set_title(f"{title}: outage {outage['start_s']:g}-{outage['end_s']:g} s over {len(drifts)} runs", fontsize=9)
     fig.tight_layout()
     save(fig, path)
+
+
+def forward_smoothed(path, t, err_f, sig_f, err_s, sig_s, outages, title):
+    """The forward filter's and the smoother's errors side by side, each with its 3 sigma
+    (dashed): horizontal and vertical position, 3-D velocity, yaw (SI in, metres and degrees out)."""
+    fig, axes = plt.subplots(4, 1, figsize=(12, 10), sharex=True)
+    panels = (("horizontal position [m]", lambda e: np.hypot(e[:, 0], e[:, 1]), 1.0),
+              ("vertical position [m]", lambda e: np.abs(e[:, 2]), 1.0),
+              ("velocity 3D [m/s]", lambda e: np.linalg.norm(e[:, 3:6], axis=1), 1.0),
+              ("yaw [deg]", lambda e: np.abs(e[:, 8]), RAD_TO_DEG))
+    for ax, (name, size, scale) in zip(axes, panels):
+        _shade(ax, outages)
+        for err, sig, c, what in ((err_f, sig_f, "C0", "forward"), (err_s, sig_s, "C2", "smoothed")):
+            ax.plot(t, size(err) * scale, f"{c}-", lw=0.8, label=f"{what} |error|")
+            ax.plot(t, 3 * size(sig) * scale, f"{c}--", lw=0.8, label=f"{what} 3σ")
+        ax.set_ylabel(name); ax.grid(True); ax.set_yscale("log")
+        ax.legend(fontsize=7, loc="upper right", ncol=2)
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle(title)
+    fig.tight_layout()
+    save(fig, path)
