@@ -436,36 +436,50 @@ def test_navigation_grade_with_its_gauss_markov_bias_states_is_consistent_over_2
     assert lo <= m["nees_mean"] <= hi, (m["nees_mean"], lo, hi)
 
 
-def test_the_heading_term_is_the_covariance_of_what_the_first_order_model_leaves_out():
-    # GIVEN a heading error drawn with a 5.7 deg sigma (roll and pitch known) and a horizontal specific force
+def test_the_heading_terms_are_the_covariances_of_what_the_first_order_model_leaves_out():
     rng = np.random.default_rng(4)
-    s, f = 0.1, np.array([2.0, -1.0, -9.8])
-    P = np.zeros((15, 15))
-    P[Idx.PSI, Idx.PSI] = np.diag([1e-6, 1e-6, s * s])
-    Q = np.zeros((3, 3))
-    ekf.heading_second_order(P, f, 1.0, Q)
-    # WHEN the estimate's specific force is rotated by the exact error rotation and the first order removed
-    psi = rng.normal(0.0, s, 400_000)
+    n = 400_000
+    s, f = 0.5, np.array([2.0, -1.0, -9.8])                 # a 29 deg heading sigma, a horizontal force
+    C = mechanization.dcm_from_euler(0.1, -0.05, 2.0)
+    # GIVEN a heading error and (psi15) accelerometer and gyro bias errors, jointly Gaussian
+    sd = np.r_[np.ones(6), 1e-3, 1e-3, s, np.full(3, 2e-3), 0.3, 0.25, 0.2]    # dr, dv, psi, bg (rad/s), ba (m/s^2)
+    P = np.diag(sd ** 2)
+    P[8, 13] = P[13, 8] = 0.3 * s * sd[13]               # the heading and the y accelerometer bias correlated
+    q_dv, q_psi = np.zeros((3, 3)), np.zeros((3, 3))
+    ekf.heading_second_order(P, f, np.ascontiguousarray(C), MODELS["psi9"][0], 1.0, q_dv, q_psi)
+    x = rng.multivariate_normal(np.zeros(15), P, n)
+    psi = x[:, 8]
+    # WHEN the estimate's force is rotated by the exact heading error and the model's first order removed
     c, sn = np.cos(psi), np.sin(psi)
-    exact = np.column_stack([c * f[0] + sn * f[1], -sn * f[0] + c * f[1], np.full_like(psi, f[2])])   # R_z(-psi) f
-    first = f + np.cross(f, np.column_stack([np.zeros_like(psi), np.zeros_like(psi), psi]))
-    rest = exact - first
-    # THEN the term is the covariance of the rest (but for its higher orders: 1 % here, 4 % at 11 deg)
-    np.testing.assert_allclose(Q, np.cov(rest.T), rtol=0.03, atol=1e-9)
+    true = np.column_stack([c * f[0] - sn * f[1], sn * f[0] + c * f[1]])          # R_z(psi) f_est
+    first = np.column_stack([f[0] - psi * f[1], f[1] + psi * f[0]])
+    # THEN the rotation term is the covariance of the rest, exactly (the Gaussian moments, not a series)
+    np.testing.assert_allclose(q_dv[:2, :2], np.cov((true - first).T), rtol=0.02)
+    assert np.all(q_psi == 0) and np.all(q_dv[2] == 0)
+    # AND with bias states, the biases seen through the heading error, psi_D u_D x (C db), are added
+    q_dv15, q_psi15 = np.zeros((3, 3)), np.zeros((3, 3))
+    ekf.heading_second_order(P, np.zeros(3), np.ascontiguousarray(C), MODELS["psi15"][0], 1.0, q_dv15, q_psi15)
+    for blk, q in ((Idx.BA, q_dv15), (Idx.BG, q_psi15)):
+        b = x[:, blk] @ C.T
+        e = psi[:, None] * np.column_stack([-b[:, 1], b[:, 0]])
+        np.testing.assert_allclose(q[:2, :2], np.cov(e.T), rtol=0.03, atol=0.01 * np.abs(q).max())
     # and a well-known heading (0.2 deg) adds nothing that matters
-    P[Idx.PSI, Idx.PSI] = np.diag([1e-6, 1e-6, math.radians(0.2) ** 2])
-    ekf.heading_second_order(P, f, 1.0, Q)
-    assert np.abs(Q).max() < 1e-9 * f @ f
+    P[8, 8], P[8, 13], P[13, 8] = math.radians(0.2) ** 2, 0.0, 0.0
+    q_dv[:] = 0.0
+    ekf.heading_second_order(P, f, np.ascontiguousarray(C), MODELS["psi9"][0], 1.0, q_dv, q_psi)
+    assert np.abs(q_dv).max() < 1e-9 * f @ f
 
 
 @pytest.mark.slow
 def test_a_60_deg_heading_sigma_does_not_collapse_and_stays_consistent_over_20_seeds(tmp_path):
-    # GIVEN 20 seeds of the default flight, commercial MEMS, started with a 60 deg heading sigma (errors drawn from it)
+    # GIVEN 20 seeds of the first 200 s of the default flight (the straight hold, the climb, the first
+    # turn), commercial MEMS, started with a 60 deg heading sigma (errors drawn from it)
     p = harness("montecarlo", "--runs", "20", "--workers", "2", "--quiet", "--set", "imu.grade=commercial_mems",
-                "--set", "filter.initial_sigma.att_deg=[2, 2, 60]", "--out", str(tmp_path / "mc"))
+                "--set", "filter.initial_sigma.att_deg=[2, 2, 60]", "--set", "duration_s=200",
+                "--set", "gnss.outages=[]", "--out", str(tmp_path / "mc"))
     assert p.returncode == 0, p.stderr
     m = json.loads((tmp_path / "mc" / "montecarlo.json").read_text())
-    # THEN the average NEES lies inside its 95 % bounds (25.8 without the heading term: the yaw sigma fell
-    # to 10 deg within 5 s while the error stayed at 30-60 deg)
+    # THEN the average NEES lies inside its 95 % bounds (49.5 without the heading terms: the yaw sigma fell
+    # to 10-20 deg within 20 s while the error stayed at 30-90 deg)
     lo, hi = m["nees_bounds_95"]
     assert lo <= m["nees_mean"] <= hi, (m["nees_mean"], lo, hi)

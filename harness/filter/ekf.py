@@ -20,16 +20,17 @@ import numpy as np
 from numba import njit
 
 from harness.filter.measurements import antenna_offsets, gnss_position, gnss_velocity, skew_into, zero_velocity
-from harness.filter.states import MAX_ROWS, Acc, Err, Est, Model, Q, Stat, Unmod
+from harness.filter.states import MAX_ROWS, Acc, Err, Est, Lp, Model, Q, Stat, Unmod
 from harness.ins.earth import gravity_n, radii, OMEGA_IE
 from harness.ins.mechanization import Nav, Work, rodrigues, step, write_nav_row
 from harness.layout import Fix, Innov
 
 NAV_BLOCK = slice(Err.DR, Err.PSI + 3)      # the navigation states, reported per epoch
-# how long the heading's second-order error acts (heading_second_order), measured over 1, 2, 5 and 20 s
-# (README): 5 s keeps a 60 deg initial heading sigma (NEES 12.4, 12.0, 10.7, 9.6 over 20 seeds, bounds
-# 7.2-11.0) and Groves' slow straight Profile_4 (7.7 at 2 s, 7.9 at 5 s, 4.2 at 20 s; bounds 6.6-11.8) consistent
-HEADING_TERM_TAU_S = 5.0
+# how long what a poorly known heading leaves out lasts (heading_second_order): measured over 5, 20, 60 and
+# 300 s in the README's table; 60 s keeps a 60 deg initial heading sigma and Groves' slow, straight
+# Profile_4 consistent, 300 s makes the filter under-confident
+HEADING_TERM_TAU_S = 60.0
+HEADING_FORCE_MEAN_S = 1.0                  # the specific force's mean for it: the motion, not the sensor noise
 WORK_N, Q_N = int(Work.N), int(Q.N)        # numba allocates with plain ints
 
 
@@ -84,28 +85,67 @@ def _rotated_density(GQG, C, qc, blk, q0):
 
 
 @njit(cache=True)
-def heading_second_order(P, f_n, tau, Q2):
-    """The velocity-error density (NED, (3, 3) into Q2) of what the first-order model f_n x psi
-    leaves out when the heading is poorly known (the small-angle model fails with a large heading
-    error; Groves 2nd ed. sec. 14.2.5): a heading error psi_D rotates the horizontal specific
-    force by psi_D, where the model rotates it by the first order only; the rest is, to second
-    order, e = -psi_D^2 f_h / 2. For psi_D ~ N(0, s^2), Cov(e) = s^4 f_h f_h^T / 2 (Isserlis). It
-    is an error the model has no state for, so it enters as noise: a constant acting over ``tau``
-    adds Cov tau^2 to the velocity's variance, white noise of density Cov tau as much. Nothing for a
-    known heading (0.2 deg: 1e-10 of f_h^2); for a 60 deg heading sigma as large as the
-    first-order term, so that the filter does not take a heading from the linear model faster
-    than it is right. Roll and pitch are left out: gravity makes them well observed, and where
-    they are not (an uncompensated MEMS part) the term only slows a filter that is lost anyway."""
-    s2 = P[Err.PSI + 2, Err.PSI + 2]
-    k = 0.5 * s2 * s2 * tau
-    Q2[0, 0], Q2[0, 1], Q2[1, 1] = k * f_n[0] * f_n[0], k * f_n[0] * f_n[1], k * f_n[1] * f_n[1]
-    Q2[1, 0] = Q2[0, 1]
+def _heading_product(P, C, s2, blk, tau, Q):
+    """Adds to the horizontal (2, 2) of Q tau times the covariance of psi_D u_D x (C x), x the
+    three states from ``blk`` (body axes): e = psi_D (-x_E, x_N), and by Isserlis
+    Cov(psi x_a, psi x_b) = s^2 S_ab + c_a c_b with S = C P_x C^T and c = E[psi_D C x]."""
+    sn = np.zeros((2, 2))
+    c = np.zeros(2)
+    for a in range(2):
+        for j in range(3):
+            c[a] += C[a, j] * P[Err.PSI + 2, blk + j]
+            for k in range(3):
+                for q in range(2):
+                    sn[a, q] += C[a, j] * P[blk + j, blk + k] * C[q, k]
+    Q[0, 0] += (s2 * sn[1, 1] + c[1] * c[1]) * tau
+    Q[1, 1] += (s2 * sn[0, 0] + c[0] * c[0]) * tau
+    Q[0, 1] -= (s2 * sn[0, 1] + c[0] * c[1]) * tau
+    Q[1, 0] = Q[0, 1]
 
 
 @njit(cache=True)
-def propagate(P, F, Phi, GQG, nav, nx, model, T, qc, tmp, q_dv):
+def heading_second_order(P, f_n, C, model, tau, Q_dv, Q_psi):
+    """The velocity and attitude densities (NED, (3, 3), added into Q_dv and Q_psi) of what the
+    first-order model leaves out when the heading is poorly known: the small-angle model fails
+    with a large heading error (Groves 2nd ed. sec. 14.2.5), and a 60 deg heading sigma let
+    the filter take a heading from it within seconds while the error stayed at 30-90 deg.
+    For psi_D ~ N(0, s^2), by the Gaussian moments and Isserlis' theorem:
+    - the rotation of the horizontal specific force f_h (its 1 s mean ``f_n``: the motion, not
+      the sensor noise) beyond the first order the model holds: along f_h cos psi_D - 1
+      (variance (1 + e^(-2 s^2)) / 2 - e^(-s^2), s^4 / 2 for a small s), across it
+      sin psi_D - psi_D (variance (1 - e^(-2 s^2)) / 2 - 2 s^2 e^(-s^2/2) + s^2, 5 s^6 / 12);
+    - with bias states, the bias errors mapped into the navigation frame through the wrong
+      heading, psi_D u_D x (C db): the accelerometer's into dv (its f x psi also takes the not
+      yet estimated bias for motion), the gyro's into psi (_heading_product).
+    They last as long as the heading error and the bias errors do, so they enter as errors
+    acting over ``tau`` (HEADING_TERM_TAU_S: a constant acting over tau adds Cov tau^2 to a
+    variance, white noise of density Cov tau as much). Nothing for a known heading (0.2 deg:
+    1e-10 of f_h^2). Roll and pitch errors are left out: gravity keeps them well observed, and
+    where it does not (an uncompensated MEMS part) the terms only slow a filter lost anyway."""
+    s2 = P[Err.PSI + 2, Err.PSI + 2]
+    if model >= Model.PSI15:
+        # the sensor-bias errors seen through the wrong heading: the model maps them into the
+        # navigation frame with the estimate's heading (the accelerometer's into dv, whose f x psi
+        # also takes the not yet estimated bias for motion; the gyro's into psi)
+        _heading_product(P, C, s2, Err.BA, tau, Q_dv)
+        _heading_product(P, C, s2, Err.BG, tau, Q_psi)
+    e1, e2 = math.exp(-0.5 * s2), math.exp(-2.0 * s2)
+    var_along = 0.5 * (1.0 + e2) - e1 * e1
+    var_across = 0.5 * (1.0 - e2) - 2.0 * s2 * e1 + s2
+    if s2 < 1e-4:                          # the series, where the closed forms cancel to rounding
+        var_along = 0.5 * s2 * s2
+        var_across = 5.0 / 12.0 * s2 * s2 * s2
+    fx, fy = f_n[0], f_n[1]
+    Q_dv[0, 0] += (var_along * fx * fx + var_across * fy * fy) * tau
+    Q_dv[1, 1] += (var_along * fy * fy + var_across * fx * fx) * tau
+    Q_dv[0, 1] += (var_along - var_across) * fx * fy * tau
+    Q_dv[1, 0] = Q_dv[0, 1]
+
+
+@njit(cache=True)
+def propagate(P, F, Phi, GQG, nav, nx, model, T, qc, tmp, q_dv, q_psi):
     """P <- Phi P Phi^T + Qd with G Qc G^T built from the noise densities ``qc`` (states.Q) and
-    the navigation-frame velocity density ``q_dv`` (3, 3)."""
+    the navigation-frame velocity and attitude densities ``q_dv``, ``q_psi`` (3, 3)."""
     C = nav[Nav.C:Nav.C_END].reshape(3, 3)
     for i in range(nx):
         for j in range(nx):
@@ -123,6 +163,7 @@ def propagate(P, F, Phi, GQG, nav, nx, model, T, qc, tmp, q_dv):
     for i in range(3):
         for j in range(3):
             GQG[Err.DV + i, Err.DV + j] += q_dv[i, j]
+            GQG[Err.PSI + i, Err.PSI + j] += q_psi[i, j]
     if model >= Model.PSI15:
         for i in range(3):
             GQG[Err.BG + i, Err.BG + i] = qc[Q.BG + i]
@@ -248,8 +289,9 @@ def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau
     fix_at[k] >= 0 marks a GNSS fix (a row of ``fixes``, layout.Fix) at the end of interval k;
     zupt[k] a zero-velocity update there, refused when its NIS exceeds zupt_gate (steady
     unaccelerated flight looks like rest to the IMU; the estimate's own velocity tells).
-    acc (states.Acc): running sums for F between propagations; f_lp: the specific force's slow
-    mean (for the unmodelled errors).
+    acc (states.Acc): running sums for F between propagations; f_lp (states.Lp): the specific
+    force's slow mean in body axes (for the unmodelled errors) and its 1 s mean in navigation
+    axes (for a poorly known heading).
 
     With ``smooth``, node_at[k] >= 0 makes the end of interval k a smoother node (smoother.py):
     node_phi[n] gets the product of the transition matrices since the previous node (phi_acc,
@@ -274,6 +316,7 @@ def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau
     lv = np.empty(3)
     fn = np.empty(3)
     q_dv = np.zeros((3, 3))
+    q_psi = np.zeros((3, 3))
     qeff = np.empty(Q_N)
     C = nav[Nav.C:Nav.C_END].reshape(3, 3)
     for k in range(dth.shape[0]):
@@ -295,8 +338,8 @@ def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau
             # size at the current rate and at the specific force's departure from its slow mean
             a = T / (T + 60.0)
             for i in range(3):
-                f_lp[i] += a * (fb[i] - f_lp[i])
-                fd[i] = fb[i] - f_lp[i]
+                f_lp[Lp.F_BODY_SLOW + i] += a * (fb[i] - f_lp[Lp.F_BODY_SLOW + i])
+                fd[i] = fb[i] - f_lp[Lp.F_BODY_SLOW + i]
             for i in range(Q_N):
                 qeff[i] = qc[i]
             for i in range(3):
@@ -307,10 +350,16 @@ def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau
                     sa += un[Unmod.A_FORCE, i, j] * fd[j] * fd[j]
                 qeff[Q.G + i] += 2.0 * tau_u * sg
                 qeff[Q.A + i] += 2.0 * tau_u * sa
+            # a poorly known heading: what the linear model leaves out, sized by the persistent
+            # force (its 1 s mean, not the sensor noise)
+            a = T / (T + HEADING_FORCE_MEAN_S)
             for i in range(3):
                 fn[i] = C[i, 0] * fb[0] + C[i, 1] * fb[1] + C[i, 2] * fb[2]
-            heading_second_order(P, fn, HEADING_TERM_TAU_S, q_dv)
-            propagate(P, F, Phi, GQG, nav, nx, model, T, qeff, tmp, q_dv)
+                f_lp[Lp.F_NAV_FAST + i] += a * (fn[i] - f_lp[Lp.F_NAV_FAST + i])
+            q_dv[:, :] = 0.0
+            q_psi[:, :] = 0.0
+            heading_second_order(P, f_lp[Lp.F_NAV_FAST:Lp.F_NAV_FAST + 3], C, model, HEADING_TERM_TAU_S, q_dv, q_psi)
+            propagate(P, F, Phi, GQG, nav, nx, model, T, qeff, tmp, q_dv, q_psi)
             acc[:] = 0.0
             if smooth:
                 tmp[:, :] = Phi @ phi_acc
@@ -372,8 +421,11 @@ def bench_propagation(nav, model, nx, qc, n):
     wb = np.array([0.01, -0.02, 0.03])
     qeff = qc.copy()
     q_dv = np.zeros((3, 3))
+    q_psi = np.zeros((3, 3))
     for _ in range(n):
         build_F(F, model, nav, fb, wb, 1e12, 1e12, 0)
-        heading_second_order(P, fb, HEADING_TERM_TAU_S, q_dv)
-        propagate(P, F, Phi, GQG, nav, nx, model, 0.01, qeff, tmp, q_dv)
+        q_dv[:, :] = 0.0
+        q_psi[:, :] = 0.0
+        heading_second_order(P, fb, nav[Nav.C:Nav.C_END].reshape(3, 3), model, HEADING_TERM_TAU_S, q_dv, q_psi)
+        propagate(P, F, Phi, GQG, nav, nx, model, 0.01, qeff, tmp, q_dv, q_psi)
     return P[0, 0]

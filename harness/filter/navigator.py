@@ -24,7 +24,7 @@ import numpy as np
 from harness.errors import ScenarioError
 from harness.filter import ekf, smoother
 from harness.filter.align import Aligner, RestDetector
-from harness.filter.states import MODELS, Acc, Est, Idx, Stat
+from harness.filter.states import MODELS, Acc, Est, Idx, Lp, Stat
 from harness.filter.tuning import tuning
 from harness.ins import earth, mechanization
 from harness.layout import ATT, FIX_R_POS, FIX_R_VEL, FIX_VEL, POS, VEL, Err9, Fix, Innov, Nav9
@@ -291,7 +291,9 @@ class EkfNavigator(Navigator):
 
     def on_start(self, sp, sv, sa):
         self.P = np.diag(np.concatenate([sp, sv, sa, self.tune.sensor_sigma])[:self.nx] ** 2)
-        self.f_lp = self.f0.copy()
+        self.f_lp = np.zeros(Lp.N)
+        self.f_lp[Lp.F_BODY_SLOW:Lp.F_BODY_SLOW + 3] = self.f0
+        self.f_lp[Lp.F_NAV_FAST:Lp.F_NAV_FAST + 3] = mechanization.attitude(self.nav) @ self.f0
 
     def _write_start(self, nav, P9, j):
         mechanization.write_nav_row(self.nav, nav, j)

@@ -78,6 +78,14 @@ class Acc(IntEnum):
     N = 8
 
 
+class Lp(IntEnum):
+    """Low-passed specific forces (``f_lp``): body axes over 60 s (the unmodelled errors' slow
+    mean), navigation axes over 1 s (the force a heading error keeps rotating, without the noise)."""
+    F_BODY_SLOW = 0
+    F_NAV_FAST = 3
+    N = 6
+
+
 class Stat(IntEnum):
     """Update counters (``stats``): NIS sum and counts of the accepted, rejected, forced updates."""
     NIS_SUM = 0
