@@ -2,13 +2,11 @@
 outages, outliers and bad samples."""
 import json
 import math
-from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 import pytest
 from scipy.optimize import curve_fit
 from scipy.spatial.transform import Rotation
-from scipy.stats import chi2
 
 from harness import api, cli, config
 from harness.errors import RunError
@@ -188,35 +186,31 @@ def test_simplified9_drops_only_the_terms_of_eq_4_to_6():
 
 
 # ---------------------------------------------------------------- consistency over seeds
-def _consistency(args):
-    seed, ov = args
-    r = _run(ov, seed=seed)
-    c = r.summary["consistency"]
-    return c["nees_mean"], c["nis_mean"], float(np.sqrt(np.mean(r.err[:, 0] ** 2 + r.err[:, 1] ** 2)))
-
-
 @pytest.mark.slow
-def test_psi15_is_consistent_over_20_seeds_and_simplified9_is_documented(record_property):
-    # GIVEN 20 seeded runs of the default scenario (tactical, psi15, GNSS white errors)
-    with ProcessPoolExecutor(2) as ex:
-        res = np.array(list(ex.map(_consistency, [(s, []) for s in range(1, 21)])))
-        simp = np.array(list(ex.map(_consistency, [(s, [("filter.model", "simplified9")]) for s in range(1, 5)])))
-    n = len(res)
-    nees_lo, nees_hi = chi2.ppf([0.025, 0.975], n * 9) / n
-    nis_lo, nis_hi = chi2.ppf([0.025, 0.975], n * 6) / n
+def test_psi15_is_consistent_over_20_seeds_and_simplified9_is_documented(tmp_path, record_property):
+    # GIVEN 20 seeded runs of the default scenario (tactical, psi15, GNSS white errors), and the same with
+    # simplified9, through harness montecarlo (one shared flight)
+    p = harness("montecarlo", "--runs", "20", "--workers", "2", "--quiet", "--out", str(tmp_path / "mc"),
+                "--sweep", "filter.model=psi15,simplified9")
+    assert p.returncode == 0, p.stderr
+    res, simp = (json.loads((tmp_path / "mc" / f"filter.model={m}" / "montecarlo.json").read_text())
+                 for m in ("psi15", "simplified9"))
     # THEN the average NEES (9 dof) and NIS (6 dof) lie inside their two-sided 95 % intervals
-    assert nees_lo <= res[:, 0].mean() <= nees_hi, res[:, 0]
-    assert nis_lo <= res[:, 1].mean() <= nis_hi, res[:, 1]
+    nees_lo, nees_hi = res["nees_bounds_95"]
+    nis_lo, nis_hi = res["nis_bounds_95"]
+    assert nees_lo <= res["nees_mean"] <= nees_hi, res["nees_mean"]
+    assert nis_lo <= res["nis_mean"] <= nis_hi, res["nis_mean"]
     # simplified9 on an uncompensated tactical IMU has no bias states and no Earth-rate,
     # Coriolis or gravity terms; the biases enter it as noise (filter/tuning.py, BIAS_AS_NOISE_TAU_S).
-    # Documented, not asserted: measured over 4 seeds NEES about 6 (conservative), NIS about 5,
-    # horizontal RMS about 11 m against psi15's 1 m
-    record_property("simplified9_nees_mean", float(simp[:, 0].mean()))
-    record_property("simplified9_nis_mean", float(simp[:, 1].mean()))
-    print(f"\npsi15 NEES {res[:, 0].mean():.2f} in [{nees_lo:.2f}, {nees_hi:.2f}], NIS {res[:, 1].mean():.2f} "
-          f"in [{nis_lo:.2f}, {nis_hi:.2f}]; simplified9 NEES {simp[:, 0].mean():.1f}, NIS {simp[:, 1].mean():.2f}, "
-          f"horiz RMS {simp[:, 2].mean():.1f} m vs {res[:, 2].mean():.2f} m")
-    assert res[:4, 2].mean() < 0.5 * simp[:, 2].mean()     # what the bias states buy on this IMU
+    # Documented, not asserted: NEES about 6 (conservative), NIS about 5, horizontal RMS about 11 m
+    # against psi15's 1 m
+    record_property("simplified9_nees_mean", simp["nees_mean"])
+    record_property("simplified9_nis_mean", simp["nis_mean"])
+    h, hs = res["pos_rms_m"]["horiz"]["mean"], simp["pos_rms_m"]["horiz"]["mean"]
+    print(f"\npsi15 NEES {res['nees_mean']:.2f} in [{nees_lo:.2f}, {nees_hi:.2f}], NIS {res['nis_mean']:.2f} "
+          f"in [{nis_lo:.2f}, {nis_hi:.2f}]; simplified9 NEES {simp['nees_mean']:.1f}, NIS {simp['nis_mean']:.2f}, "
+          f"horiz RMS {hs:.1f} m vs {h:.2f} m")
+    assert h < 0.5 * hs     # what the bias states buy on this IMU
 
 
 # ---------------------------------------------------------------- accuracy and outages

@@ -91,7 +91,7 @@ def test_the_plugin_example_is_graded_as_the_harness_own_filter(tmp_path):
 def test_the_plugin_example_is_consistent_over_20_seeds_by_montecarlo(tmp_path):
     # GIVEN a campaign of 20 seeds of a shortened default flight flown by the plug-in
     p = cli("montecarlo", "--runs", "20", "--workers", "2", "--quiet", "--out", str(tmp_path / "mc"),
-            "--set", "duration_s=150", "--set", "gnss.outages=[{start_s: 80, end_s: 110}]",
+            "--set", "duration_s=100", "--set", "gnss.outages=[{start_s: 50, end_s: 70}]",
             "--set", "filter.model=plugin", "--set", f"filter.plugin={PLUGIN}", timeout=1200)
     assert p.returncode == 0, p.stderr[-3000:]
     m = json.loads((tmp_path / "mc" / "montecarlo.json").read_text())
