@@ -158,6 +158,20 @@ def test_the_smoother_on_a_recorded_log(tmp_path):
     assert (out / "nav_smoothed.csv").is_file()
 
 
+def test_checking_a_smoothed_scenario_leaves_no_scratch_files(tmp_path, monkeypatch):
+    # GIVEN the system's temporary folder pointed at an empty one
+    import tempfile
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    f = tmp_path / "s.yaml"
+    f.write_text("filter: {smoother: rts}\n")
+    from harness import api, config
+    # WHEN a scenario with the smoother is checked (built, never run) and run without a folder
+    api.check(*config.load(f))
+    api.run(f, duration_s=3, plots=False, keep_series=False)
+    # THEN no scratch folder of the smoother is left
+    assert not [p.name for p in tmp_path.iterdir() if p.name.startswith(".smoother")]
+
+
 @pytest.mark.parametrize("model", ["none", "plugin"])
 def test_the_smoother_needs_the_builtin_filter(tmp_path, model):
     f = tmp_path / "s.yaml"

@@ -84,12 +84,16 @@ class Smoothed(Sink):
 
     def __init__(self, folder, outages, node_dtype, keep=False):
         self.folder = Path(folder) if folder is not None else None
+        self.node_dtype, self.outages, self.keep = node_dtype, outages, keep
+        self.scratch = self.rows_fh = self.nodes_fh = None
+        self.series = None
+
+    def open(self, first):
         # inside the run's own (temporary) folder, or the system's temporary folder; removed at close
-        self.scratch = Path(tempfile.mkdtemp(prefix=".smoother-", dir=folder))
+        self.scratch = Path(tempfile.mkdtemp(prefix=".smoother-", dir=self.folder))
         self.rows_fh = open(self.scratch / "rows.bin", "wb")
         self.nodes_fh = open(self.scratch / "nodes.bin", "wb")
-        self.node_dtype, self.outages, self.keep = node_dtype, outages, keep
-        self.series = None
+        self.write(first)
 
     def write(self, rep):
         r = np.empty(rep.size, self.ROW)
@@ -98,8 +102,6 @@ class Smoothed(Sink):
         r.tofile(self.rows_fh)
         if rep.nodes is not None and len(rep.nodes):
             rep.nodes.tofile(self.nodes_fh)
-
-    open = write
 
     def finish(self):
         from harness import grading
@@ -149,6 +151,8 @@ class Smoothed(Sink):
         return {"smoothed": block}
 
     def close(self, summary):
+        if self.scratch is None:           # never opened (a run that failed before its first report)
+            return
         for fh in (self.rows_fh, self.nodes_fh):
             fh.close()
         shutil.rmtree(self.scratch, ignore_errors=True)
