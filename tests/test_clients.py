@@ -19,6 +19,8 @@ from conftest import ROOT, free_udp_port  # noqa: E402
 mav = mavutil.mavlink
 PARAMS = {"HRN_SEED": 1.0, "HRN_DURATION": 40.0, "HRN_IMU_RATE": 100.0, "HRN_GNSS_RATE": 1.0}
 
+CONSUMER_LAG = "Dropping subscription callbacks"       # MAVSDK: a subscriber is not keeping up
+
 
 def _until(cond, timeout_s, proc=None):
     """Poll cond() until true or the deadline (or the process ended, then one last look)."""
@@ -82,7 +84,10 @@ def test_mavsdk_reads_telemetry_home_and_parameters_of_both_systems(tmp_path):
         m.destroy()
     answers = json.loads((tmp_path / "run" / "summary.json").read_text())["mavlink"]["answers"]
     assert answers["param_list"] == 2 and answers["param_read"] == 0      # one list per system: no retries
-    assert not [msg for lvl, msg in logs if lvl >= 2], [msg for lvl, msg in logs if lvl >= 2]     # no warnings
+    # no warnings about what it received; MAVSDK's note that this test's own Python callbacks fell behind
+    # (a busy machine: the consumer, not the stream) says nothing of the stream
+    warned = [msg for lvl, msg in logs if lvl >= 2 and not msg.startswith(CONSUMER_LAG)]
+    assert not warned, warned
 
 
 def test_mavproxy_detects_both_vehicles_reads_parameters_and_home(tmp_path):
