@@ -2,7 +2,10 @@
 one line, warnings say when a flight is not what was asked, Monte Carlo's figures agree with its
 JSON, harness check finds its goldens from anywhere."""
 import json
+import os
 import shutil
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -161,3 +164,15 @@ def test_wall_s_is_the_whole_command_and_summary_json_the_last_file(tmp_path):
     others = [f.stat().st_mtime_ns for f in out.rglob("*") if f.is_file() and f.name != "summary.json"]
     assert any(f.suffix == ".png" for f in out.rglob("*"))
     assert (out / "summary.json").stat().st_mtime_ns >= max(others)
+
+
+def test_a_run_leaves_nothing_in_the_temporary_folder(tmp_path):
+    # GIVEN an empty temporary folder for the command (JSBSim's output directives create files as models load)
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    env = dict(os.environ, TMPDIR=str(tmp), PYTHONWARNINGS="ignore")
+    p = subprocess.run([sys.executable, "-m", "harness", "run", "--duration", "3", "--quiet", "--no-plots",
+                        "--out", str(tmp_path / "o")], capture_output=True, text=True, cwd=ROOT, env=env, timeout=600)
+    assert p.returncode == 0, p.stderr
+    # THEN nothing of it is left there
+    assert sorted(x.name for x in tmp.iterdir()) == []

@@ -62,12 +62,24 @@ def root_dir():
     return Path(jsbsim.get_default_root_dir())
 
 
+_OUTPUT_DIR = []     # this process's folder for what JSBSim's output directives create, removed at exit
+
+
+def _output_dir():
+    """A private temporary folder for the files an aircraft's or a script's output directive
+    creates as it loads (c172x: a header-only JSBout172B.csv), so that runs neither leave them in
+    the system's temporary folder nor share one file between processes."""
+    if not _OUTPUT_DIR:
+        _OUTPUT_DIR.append(tempfile.TemporaryDirectory(prefix="harness-jsbsim-"))
+    return _OUTPUT_DIR[0].name
+
+
 def new_fdm(model_dir=None):
     """A silent FGFDMExec writing nothing into the working directory."""
     jsbsim.set_logger(_QUIET)
     fdm = jsbsim.FGFDMExec(str(root_dir()))
     fdm.set_debug_level(0)
-    fdm.set_output_path(tempfile.gettempdir())
+    fdm.set_output_path(_output_dir())
     fdm.disable_output()
     if model_dir is not None:
         fdm.set_aircraft_path(str(model_dir))
