@@ -9,6 +9,9 @@ Dynamic models (Li & Landry; Savage, Strapdown Analytics II; Groves ch. 14):
 - ``psi15``: psi9 plus gyro and accelerometer biases as first-order Gauss-Markov states
   (dw = bg, df = ba); ``psi21``: plus scale factors (dw += diag(omega_b) sg, df += diag(f_b) sa).
 Phi = I + F T + (F T)^2 / 2 over the propagation interval T; Qd = (Phi G Qc G^T + G Qc G^T Phi^T) T / 2.
+G Qc G^T also holds what the linear model leaves out while the heading is poorly known
+(``heading_second_order``). With filter.smoother rts the kernel records the smoother's nodes
+(smoother.py).
 
 Measurements are peers (``measurements.py``): each fills rows of one stacked (z, H, R); ``update``
 applies them (chi-square gate on the NIS, Joseph form) and ``feedback`` moves the correction into
