@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from harness import grading
 from harness.errors import UserError
 from harness.ins import earth
 
@@ -131,8 +132,7 @@ def figures(runs, fig_dir):
         t = r.err[:, 0]
         err = r.err[:, 1:10].copy()
         err[:, 6:9] = np.radians(err[:, 6:9])
-        sig = r.nav[:, 10:19].copy()
-        sig[:, 6:9] = np.radians(sig[:, 6:9])
+        sig = _sigmas(r.nav)
         outs = [(o["start_s"], o["end_s"]) for o in r.scenario["gnss"]["outages"]] if r.scenario["gnss"]["enabled"] else []
         p = fig_dir / f"errors_{r.dir.name}.png"
         what = "errors with ±3σ" if np.isfinite(sig).any() else "errors"
@@ -150,16 +150,23 @@ def figures(runs, fig_dir):
     return out
 
 
-def _si_errors(nav, truth):
-    """Errors (SI, Err9) and sigmas of nav.csv-format rows against truth.csv's."""
-    err = np.empty((len(nav), 9))
-    err[:, 0:3] = earth.ned_error_m(np.radians(nav[:, 1]), np.radians(nav[:, 2]), nav[:, 3], np.radians(truth[:, 1]),
-                                    np.radians(truth[:, 2]), truth[:, 3])
-    err[:, 3:6] = nav[:, 4:7] - truth[:, 4:7]
-    err[:, 6:9] = earth.wrap_pi(np.radians(nav[:, 7:10] - truth[:, 7:10]))
+def _nav9(rows):
+    """A Nav9 array (SI, radians) of truth.csv- or nav.csv-format rows."""
+    a = rows[:, 1:10].copy()
+    a[:, [0, 1, 6, 7, 8]] = np.radians(a[:, [0, 1, 6, 7, 8]])
+    return a
+
+
+def _sigmas(nav):
+    """The 1-sigma columns of nav.csv-format rows, SI (attitude in radians)."""
     sig = nav[:, 10:19].copy()
     sig[:, 6:9] = np.radians(sig[:, 6:9])
-    return err, sig
+    return sig
+
+
+def _si_errors(nav, truth):
+    """Errors (SI, Err9, as grading computes them) and sigmas of nav.csv-format rows against truth.csv's."""
+    return grading.errors(_nav9(nav), _nav9(truth)), _sigmas(nav)
 
 
 def _normalised(path, t, err, sig, outages, title):

@@ -108,7 +108,7 @@ def _heading_product(P, C, s2, blk, tau, Q):
 
 @njit(cache=True)
 def heading_second_order(P, f_n, C, model, tau, Q_dv, Q_psi):
-    """The velocity and attitude densities (NED, (3, 3), added into Q_dv and Q_psi) of what the
+    """The velocity and attitude densities (NED, (3, 3), into Q_dv and Q_psi) of what the
     first-order model leaves out when the heading is poorly known: the small-angle model fails
     with a large heading error (Groves 2nd ed. sec. 14.2.5), and a 60 deg heading sigma let
     the filter take a heading from it within seconds while the error stayed at 30-90 deg.
@@ -125,6 +125,8 @@ def heading_second_order(P, f_n, C, model, tau, Q_dv, Q_psi):
     variance, white noise of density Cov tau as much). Nothing for a known heading (0.2 deg:
     1e-10 of f_h^2). Roll and pitch errors are left out: gravity keeps them well observed, and
     where it does not (an uncompensated MEMS part) the terms only slow a filter lost anyway."""
+    Q_dv[:, :] = 0.0
+    Q_psi[:, :] = 0.0
     s2 = P[Err.PSI + 2, Err.PSI + 2]
     if model >= Model.PSI15:
         # the sensor-bias errors seen through the wrong heading: the model maps them into the
@@ -359,8 +361,6 @@ def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau
             for i in range(3):
                 fn[i] = C[i, 0] * fb[0] + C[i, 1] * fb[1] + C[i, 2] * fb[2]
                 f_lp[Lp.F_NAV_FAST + i] += a * (fn[i] - f_lp[Lp.F_NAV_FAST + i])
-            q_dv[:, :] = 0.0
-            q_psi[:, :] = 0.0
             heading_second_order(P, f_lp[Lp.F_NAV_FAST:Lp.F_NAV_FAST + 3], C, model, HEADING_TERM_TAU_S, q_dv, q_psi)
             propagate(P, F, Phi, GQG, nav, nx, model, T, qeff, tmp, q_dv, q_psi)
             acc[:] = 0.0
@@ -427,8 +427,6 @@ def bench_propagation(nav, model, nx, qc, n):
     q_psi = np.zeros((3, 3))
     for _ in range(n):
         build_F(F, model, nav, fb, wb, 1e12, 1e12, 0)
-        q_dv[:, :] = 0.0
-        q_psi[:, :] = 0.0
         heading_second_order(P, fb, nav[Nav.C:Nav.C_END].reshape(3, 3), model, HEADING_TERM_TAU_S, q_dv, q_psi)
         propagate(P, F, Phi, GQG, nav, nx, model, 0.01, qeff, tmp, q_dv, q_psi)
     return P[0, 0]

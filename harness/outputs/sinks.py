@@ -143,11 +143,10 @@ class Smoothed(Sink):
             del rows
         if self.keep:
             self.series = {k: np.concatenate(v) for k, v in kept.items()}
-        nees_sum, nees_n = stats.nees_acc
+        nees_mean, nees_n = stats.nees()
         block = stats.errors()
         block["outages"] = stats.outage_block()
-        block["consistency"] = {"nees_mean": float(nees_sum / nees_n) if nees_n else None, "nees_dof": int(Err9.SIZE),
-                                "nees_epochs": int(nees_n)}
+        block["consistency"] = {"nees_mean": nees_mean, "nees_dof": int(Err9.SIZE), "nees_epochs": nees_n}
         return {"smoothed": block}
 
     def close(self, summary):

@@ -159,10 +159,14 @@ class Statistics:
                                                        "has no reference to grade against") + f" ({t_end:g} s): "
                 "its drift is null" for w, (start, end) in enumerate(self.outages) if self.wmax[w, 0] == -np.inf]
 
+    def nees(self):
+        """The mean NEES over the finite samples (None without one) and their count."""
+        nees_sum, nees_n = self.nees_acc
+        return (float(nees_sum / nees_n) if nees_n else None), int(nees_n)
+
     def consistency(self, nis_dof_default):
         dof = self.nis_dof or nis_dof_default
-        nees_sum, nees_n = self.nees_acc
-        return {"nees_mean": float(nees_sum / nees_n) if nees_n else None, "nees_dof": int(Err9.SIZE),
+        return {"nees_mean": self.nees()[0], "nees_dof": int(Err9.SIZE),
                 "nis_mean": self.nis_sum / self.nis_used if self.nis_used else 0.0, "nis_dof": dof}
 
     def updates(self):
