@@ -6,6 +6,7 @@ raises about a scenario key (errors.ScenarioError) get the scenario file's name 
 """
 from __future__ import annotations
 
+import math
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -23,7 +24,7 @@ from harness.specs import (BenchSpec, FilterSpec, FlightSpec, GnssLogSpec, GnssS
                            MavlinkSpec, PseudorangeSpec, TrajectorySpec)
 from harness.units import DEG_TO_RAD, DPH_TO_RADPS, FT_TO_M, G0_MPS2, KTS_TO_MPS
 
-RNG_IMU, RNG_GNSS, RNG_FILTER = 1, 2, 3          # the run's random streams: default_rng([seed, n])
+RNG_IMU, RNG_GNSS, RNG_FILTER, RNG_TURBULENCE = 1, 2, 3, 4     # the run's random streams: default_rng([seed, n])
 RATE = {"rad/s": 1.0, "deg/s": DEG_TO_RAD, "deg/h": DPH_TO_RADPS}             # imu.units: file -> SI
 ACCEL = {"m/s^2": 1.0, "g": G0_MPS2, "mg": 1e-3 * G0_MPS2, "ft/s^2": FT_TO_M}
 TIME = {"s": 1.0, "ms": 1e-3, "us": 1e-6}
@@ -161,9 +162,13 @@ def manoeuvres(items):
         d = {"kind": m.type}
         for src, dst, k in (("duration_s", "duration", 1.0), ("heading_deg", "heading", DEG_TO_RAD),
                             ("bank_deg", "bank", DEG_TO_RAD), ("alt_m", "alt", 1.0), ("rate_mps", "rate", 1.0),
-                            ("half_period_s", "half_period", 1.0)):
-            if hasattr(m, src):
+                            ("half_period_s", "half_period", 1.0), ("climb_m", "climb", 1.0),
+                            ("glide_deg", "glide", DEG_TO_RAD), ("touchdown_m", "touchdown", 1.0),
+                            ("brake", "brake", 1.0), ("distance_m", "distance", 1.0), ("speed_mps", "speed", 1.0)):
+            if getattr(m, src, None) is not None and not (m.type == "approach" and src == "heading_deg"):
                 d[dst] = getattr(m, src) * k
+        if m.type == "approach" and m.lat_deg is not None:
+            d["runway"] = (m.lat_deg * DEG_TO_RAD, m.lon_deg * DEG_TO_RAD, m.height_m, m.heading_deg * DEG_TO_RAD)
         for name in ("direction", "count"):
             if hasattr(m, name):
                 d[name] = getattr(m, name)
@@ -194,7 +199,36 @@ def truth_source(sc, path):
     return JsbsimTruth(FlightSpec(aircraft=tr.aircraft, script=script, rate_hz=tr.rate_hz, lat=ini.lat_deg * DEG_TO_RAD,
                                   lon=ini.lon_deg * DEG_TO_RAD, alt=ini.alt_m, heading=ini.heading_deg * DEG_TO_RAD,
                                   speed=ini.speed_kts * KTS_TO_MPS, manoeuvres=manoeuvres(tr.manoeuvres),
-                                  autopilot_hz=tr.autopilot_hz, search_dir=Path(path).parent))
+                                  on_ground=ini.on_ground,
+                                  runway_heading=(ini.runway_heading_deg if ini.runway_heading_deg is not None
+                                                  else ini.heading_deg) * DEG_TO_RAD,
+                                  autopilot_hz=tr.autopilot_hz, search_dir=Path(path).parent,
+                                  environment=environment(tr.environment, sc.seed)))
+
+
+def environment(env, seed):
+    """The scenario's truth.environment as an EnvironmentSpec; what is left at its default leaves
+    JSBSim's (or a script's) own."""
+    from harness.specs import EnvironmentSpec, GustSpec
+    from harness.truth.environment import SEVERITY, WIND_AT_20FT_MPS
+
+    def toward(from_deg, speed, up=0.0):
+        a = from_deg * DEG_TO_RAD
+        return (-speed * math.cos(a), -speed * math.sin(a), -up)
+
+    w, tu = env.wind, env.turbulence
+    wind = config.changed(w, "from_deg", "speed_mps", "shear_mps_per_km", "ref_height_m")
+    sev = SEVERITY[tu.severity] if isinstance(tu.severity, str) else tu.severity
+    w20 = tu.wind_at_20ft_mps if tu.wind_at_20ft_mps is not None else \
+        WIND_AT_20FT_MPS[tu.severity if isinstance(tu.severity, str) else
+                         ("light" if sev <= 3 else "moderate" if sev <= 4 else "severe")]
+    return EnvironmentSpec(
+        wind_ned=toward(w.from_deg, w.speed_mps) if wind else None, shear_per_m=w.shear_mps_per_km / 1000.0,
+        ref_height=w.ref_height_m,
+        gusts=tuple(GustSpec(start=g.start_s, duration=g.duration_s, ned=toward(g.from_deg, g.speed_mps, g.up_mps))
+                    for g in env.gusts),
+        turbulence=None if tu.model == "none" else tu.model, severity=sev, wind_at_20ft=w20,
+        seed=int(np.random.default_rng([seed, RNG_TURBULENCE]).integers(1, 2**31 - 1)))
 
 
 def recorded_feed(sc, path, chunk_s):

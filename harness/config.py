@@ -102,7 +102,9 @@ class StrictManoeuvre(BaseModel):
     model_config = ConfigDict(extra="forbid", validate_default=True, allow_inf_nan=False)
 
     _no_boolean_as_number = field_validator("duration_s", "heading_deg", "bank_deg", "direction", "alt_m", "rate_mps",
-                                            "half_period_s", "count", mode="before",
+                                            "half_period_s", "count", "climb_m", "glide_deg", "touchdown_m",
+                                            "lat_deg", "lon_deg", "height_m", "brake", "distance_m", "speed_mps",
+                                            mode="before",
                                             check_fields=False)(classmethod(_no_boolean))
 
 
@@ -143,7 +145,42 @@ class RollDoublet(StrictManoeuvre):
     duration_s: Range(hi=3600.0, gt=0) = 6.0
 
 
-Manoeuvre = Annotated[Union[Hold, Turn, Altitude, STurns, RollDoublet], Field(discriminator="type")]
+class Takeoff(StrictManoeuvre):
+    """From where the aircraft stands: full power, a roll along the runway heading, rotation at
+    the aircraft's rotation speed, a climb-out at its climb speed to climb_m above the runway."""
+    type: Literal["takeoff"]
+    climb_m: Range(10.0, 3000.0) = 150.0
+
+
+class Approach(StrictManoeuvre):
+    """Onto the runway's centreline and down a glide path of glide_deg to a point touchdown_m past
+    the runway's start, at the aircraft's approach speed, to its flare height. The runway: the one
+    the flight started on, or the point given (lat_deg, lon_deg, height_m above the ellipsoid, heading_deg)."""
+    type: Literal["approach"]
+    glide_deg: Annotated[float, Field(ge=1.0, le=8.0)] = 3.0
+    touchdown_m: Range(0.0, 5000.0) = 300.0
+    lat_deg: Optional[Annotated[float, Field(ge=-89.9, le=89.9)]] = None
+    lon_deg: Optional[Annotated[float, Field(ge=-180, le=360)]] = None
+    height_m: Optional[Altitude_m] = None
+    heading_deg: Optional[Heading] = None
+
+
+class Land(StrictManoeuvre):
+    """Flare, touch down, and roll out on the centreline braking to a stop."""
+    type: Literal["land"]
+    brake: Annotated[float, Field(gt=0, le=1.0)] = 0.6
+
+
+class Taxi(StrictManoeuvre):
+    """On the ground: turn to heading_deg and roll distance_m at speed_mps, then stop."""
+    type: Literal["taxi"]
+    heading_deg: Heading
+    distance_m: Range(1.0, 20000.0) = 100.0
+    speed_mps: Annotated[float, Field(gt=0, le=15.0)] = 5.0
+
+
+Manoeuvre = Annotated[Union[Hold, Turn, Altitude, STurns, RollDoublet, Takeoff, Approach, Land, Taxi],
+                      Field(discriminator="type")]
 
 
 # ---------------------------------------------------------------- truth
@@ -153,6 +190,42 @@ class Initial(Strict):
     alt_m: Altitude_m = 1000.0
     heading_deg: Heading = 90.0
     speed_kts: Range(0, 1500.0) = 100.0
+    on_ground: bool = False                        # standing on a runway whose height is alt_m
+    runway_heading_deg: Optional[Heading] = None   # on the ground: None is heading_deg
+
+
+class Wind(Strict):
+    """Steady wind (JSBSim's atmosphere), named by where it blows from, with an optional linear
+    shear: speed_mps at ref_height_m, changing by shear_mps_per_km per km of height (never below 0)."""
+    from_deg: Heading = 0.0
+    speed_mps: Range(0, 100.0) = 0.0
+    shear_mps_per_km: Range(-100.0, 100.0) = 0.0
+    ref_height_m: Optional[Altitude_m] = None           # None: the flight's starting height
+
+
+class Gust(Strict):
+    """A discrete 1-cosine gust on top of the wind: from start_s over duration_s, peak speed_mps
+    from from_deg (horizontal) and up_mps (vertical, positive upwards)."""
+    start_s: Range(0, DURATION_MAX_S)
+    duration_s: Range(hi=600.0, gt=0) = 5.0
+    speed_mps: Range(0, 50.0) = 5.0
+    from_deg: Heading = 0.0
+    up_mps: Range(-30.0, 30.0) = 0.0
+
+
+class Turbulence(Strict):
+    """JSBSim's Dryden turbulence (MIL-F-8785C): ``milspec`` or ``tustin``. Severity by name
+    (light, moderate, severe: probabilities of exceedance 1e-2, 1e-3, 1e-5) or JSBSim's index
+    1-7; wind_at_20ft_mps sets the low-altitude intensity (default MIL-F-8785C's 15, 30, 45 kts)."""
+    model: Literal["none", "milspec", "tustin"] = "none"
+    severity: Union[Literal["light", "moderate", "severe"], Annotated[int, Field(ge=1, le=7)]] = "moderate"
+    wind_at_20ft_mps: Optional[Range(0, 50.0)] = None
+
+
+class Environment(Strict):
+    wind: Wind = Wind()
+    gusts: list[Gust] = []
+    turbulence: Turbulence = Turbulence()
 
 
 class Truth(Strict):
@@ -164,6 +237,7 @@ class Truth(Strict):
     initial: Initial = Initial()
     manoeuvres: list[Manoeuvre] = []
     autopilot_hz: Annotated[float, Field(gt=0, le=1000)] = 50.0
+    environment: Environment = Environment()
 
     @field_validator("aircraft", mode="before")
     @classmethod
@@ -611,6 +685,35 @@ SOURCE_RATE_WHY = {"script": "the script's own time step applies",
                    "recorded": "a recorded log has no truth rate (imu.rate_hz sets the log's nominal rate)"}
 
 
+GROUND_KINDS = ("takeoff", "taxi")
+
+
+def _check_phases(tr, refuse):
+    """The flight plan in order: ground manoeuvres on the ground, air ones in the air, a landing
+    after an approach, an approach to a runway that is known."""
+    on_ground = tr.initial.on_ground
+    for i, m in enumerate(tr.manoeuvres):
+        key = f"truth.manoeuvres.{i}"
+        if m.type in GROUND_KINDS and not on_ground:
+            refuse(key, f"{m.type}: the aircraft is in the air here (start with truth.initial.on_ground: true, or land "
+                   "first)")
+        if m.type not in GROUND_KINDS and on_ground:
+            refuse(key, f"{m.type}: the aircraft is on the ground here (take off first)")
+        if m.type == "approach":
+            given = [m.lat_deg, m.lon_deg, m.height_m, m.heading_deg]
+            if any(v is not None for v in given) and None in given:
+                refuse(key, "approach: give all of lat_deg, lon_deg, height_m, heading_deg for its runway, or none")
+            if None in given and not tr.initial.on_ground:
+                refuse(key, "approach: which runway? start on it (truth.initial.on_ground: true) or give lat_deg, "
+                       "lon_deg, height_m, heading_deg")
+        if m.type == "land" and (i == 0 or tr.manoeuvres[i - 1].type != "approach"):
+            refuse(key, "land: comes right after an approach (which brings the aircraft to the flare)")
+        if m.type == "takeoff":
+            on_ground = False
+        if m.type == "land":
+            on_ground = True
+
+
 def check_consistency(sc, path):
     """Cross-key checks pydantic cannot express field by field, and which keys apply to which
     source: a key set where it cannot act is refused, naming why."""
@@ -633,6 +736,18 @@ def check_consistency(sc, path):
                    "only flown with truth.source jsbsim") + "; allowed: [] (--set 'truth.manoeuvres=[]')")
         if changed(tr, "autopilot_hz"):
             refuse("truth.autopilot_hz", "only used to fly truth.manoeuvres (truth.source jsbsim, no script)")
+    ini = tr.initial
+    if ini.runway_heading_deg is not None and not ini.on_ground:
+        refuse("truth.initial.runway_heading_deg", "only used with truth.initial.on_ground: true")
+    if ini.on_ground and kind == "static":
+        refuse("truth.initial.on_ground", "a static bench stands where it is (alt_m is its height)")
+    if ini.on_ground and changed(ini, "speed_kts"):
+        refuse("truth.initial.speed_kts", "an aircraft on the ground starts at rest; allowed: the default (or remove it)")
+    if kind == "jsbsim":
+        _check_phases(tr, refuse)
+    if src != "jsbsim" and changed(tr, "environment"):
+        k = changed(tr.environment, "wind", "gusts", "turbulence")
+        refuse(f"truth.environment.{k}", "wind, gusts and turbulence act on a JSBSim flight (truth.source jsbsim)")
     if kind in SOURCE_RATE_WHY and changed(tr, "rate_hz"):
         refuse("truth.rate_hz", SOURCE_RATE_WHY[kind])
     if kind in ("script", "trajectory", "recorded") and changed(tr, "initial"):

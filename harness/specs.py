@@ -105,6 +105,34 @@ class Manoeuvre:
     rate: float = 0.0                  # m/s
     half_period: float = 0.0           # s (s_turns)
     count: int = 0
+    climb: float = 0.0                 # m above the runway (takeoff)
+    glide: float = 0.0                 # rad (approach)
+    touchdown: float = 0.0             # m past the runway's start (approach)
+    runway: Optional[tuple] = None     # (lat rad, lon rad, height m, heading rad) (approach; None: the start's)
+    brake: float = 0.0                 # 0-1 (land)
+    distance: float = 0.0              # m (taxi)
+    speed: float = 0.0                 # m/s (taxi)
+
+
+@dataclass(frozen=True)
+class GustSpec:
+    start: float                       # s
+    duration: float                    # s
+    ned: tuple                         # peak gust velocity, NED, m/s (where the air goes)
+
+
+@dataclass(frozen=True)
+class EnvironmentSpec:
+    """Wind, gusts and turbulence for a JSBSim flight (SI, rad). ``None`` fields: leave JSBSim's
+    (or a script's) own."""
+    wind_ned: Optional[tuple] = None   # steady wind at ref_height, NED, m/s (where the air goes)
+    shear_per_m: float = 0.0           # change of the wind speed per m of height, 1/s
+    ref_height: Optional[float] = None # m above the ellipsoid; None: the flight's start
+    gusts: tuple = ()
+    turbulence: Optional[str] = None   # milspec | tustin
+    severity: int = 0                  # JSBSim's index, 1-7
+    wind_at_20ft: float = 0.0          # m/s
+    seed: int = 0                      # JSBSim's atmosphere/randomseed
 
 
 @dataclass(frozen=True)
@@ -119,8 +147,11 @@ class FlightSpec:
     heading: float                     # rad
     speed: float                       # calibrated airspeed, m/s
     manoeuvres: tuple = ()
+    on_ground: bool = False            # at rest on a runway at height alt, heading runway_heading
+    runway_heading: Optional[float] = None
     autopilot_hz: float = 50.0
     search_dir: Optional[Path] = None  # where aircraft/ folders are looked for first
+    environment: EnvironmentSpec = EnvironmentSpec()
 
 
 @dataclass(frozen=True)

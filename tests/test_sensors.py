@@ -223,11 +223,14 @@ def test_gnss_antenna_lever_arm_and_latency():
     r = api.run_scenario(sc, p)
     g = r.gnss
     idx = np.searchsorted(r.t, g[:, Fix.T])
-    # the IMU is at the CG here, so the antenna truth is the IMU truth moved by the lever arm
-    ant = lever.at_point(r.truth[idx], r.imu[idx, IMU_W], [1.0, 0.0, -1.5])
+    # the IMU is at the CG here, so the antenna truth is the IMU truth moved by the lever arm; the
+    # rate at a fix is the mean of the IMU intervals either side (each holds its interval's mean)
+    w_at = 0.5 * (r.imu[idx, IMU_W] + r.imu[np.minimum(idx + 1, len(r.t) - 1), IMU_W])
+    ant = lever.at_point(r.truth[idx], w_at, [1.0, 0.0, -1.5])
     d = earth.ned_error_m(g[:, Fix.LAT], g[:, Fix.LON], g[:, Fix.H], ant[:, 0], ant[:, 1], ant[:, 2])
     assert np.abs(d).max() < 1e-6
-    assert np.abs(g[:, FIX_VEL] - ant[:, 3:6]).max() < 0.02       # velocity incl. omega x r (rates ~0.2 rad/s)
+    # velocity incl. omega x r (rates up to 0.5 rad/s, roll accelerations up to 4 rad/s^2 in the roll-outs)
+    assert np.abs(g[:, FIX_VEL] - ant[:, 3:6]).max() < 0.02
     # latency: the fix at t shows the antenna at t - 0.2 s
     sc, p = config.load(None, ov + [("gnss.latency_s", 0.2)], duration_s=120)
     rl = api.run_scenario(sc, p)
@@ -377,12 +380,53 @@ def test_ideal_imu_unchanged_by_the_error_model():
     assert g is dth and a is dv and p is None
 
 
+def _ins_velocity_increment(dtheta, dv):
+    """What the INS makes of the increments (ins/mechanization.py): dv + dtheta x dv / 2 +
+    (dtheta_prev x dv + dv_prev x dtheta) / 12, in each interval's start axes."""
+    out = np.empty_like(dv)
+    tp, vp = np.zeros(3), np.zeros(3)
+    for k in range(dv.shape[0]):
+        out[k] = dv[k] + 0.5 * np.cross(dtheta[k], dv[k]) + (np.cross(tp, dv[k]) + np.cross(vp, dtheta[k])) / 12.0
+        tp, vp = dtheta[k], dv[k]
+    return out
+
+
 def test_increments_from_truth_include_imu_lever_arm():
     # a body spinning at a constant 1 rad/s about z with the IMU 0.5 m forward of the CG
     n, dt = 4, 0.005
     rows = np.zeros((4 * n + 1, Truth.N))
     rows[:, Truth.WZ] = 1.0
     ideal = IdealImu(n, dt, (0.5, 0.0, 0.0))
-    _, dv, dw = ideal.increments(rows)
-    np.testing.assert_allclose(dv[:, 0], -1.0 * 0.5 * n * dt, rtol=1e-12)     # centripetal, -w^2 r
+    dtheta, dv, dw = ideal.increments(rows)
+    # the centripetal -w^2 r, constant in body axes, turning with the body: in each interval's start
+    # axes, JSBSim's steps give sum_i -w^2 r (cos, sin)(w (i + 1/2) dt) dt
+    got = _ins_velocity_increment(dtheta, dv)
+    th = (np.arange(n) + 0.5) * dt
+    np.testing.assert_allclose(got[:, 0], -0.5 * np.cos(th).sum() * dt, rtol=1e-12)
+    np.testing.assert_allclose(got[:, 1], -0.5 * np.sin(th).sum() * dt, rtol=1e-9)
     np.testing.assert_allclose(dw, 0.0)
+
+
+def test_ideal_increments_give_the_ins_jsbsims_exact_velocity_step_through_a_touchdown():
+    # GIVEN JSBSim-like steps whose force and rate jump (a touchdown: 30 g and 2 rad/s in a step)
+    rng = np.random.default_rng(3)
+    n, dt, k = 2, 1.0 / 120, 40
+    rows = np.zeros((k * n + 1, Truth.N))
+    rows[:, Truth.WX:Truth.WZ + 1] = rng.normal(0.0, 0.3, (k * n + 1, 3))
+    rows[:, Truth.FX:Truth.FZ + 1] = rng.normal(0.0, 3.0, (k * n + 1, 3)) + [0.0, 0.0, -9.8]
+    rows[37, Truth.WY], rows[37, Truth.FZ] = 2.1, -330.0
+    dtheta, dv, _ = IdealImu(n, dt).increments(rows)
+    # WHEN the INS turns them into start-axis increments
+    got = _ins_velocity_increment(dtheta, dv)
+    # THEN they are sum R_i f_i dt: each step's force (held over the step in its mid-step axes)
+    # turned into the interval's start axes by the exact rotation of the steps before it
+    from scipy.spatial.transform import Rotation
+    want = np.zeros_like(got)
+    for j in range(k):
+        R = Rotation.identity()
+        for i in range(n):
+            a = rows[j * n + i, Truth.WX:Truth.WZ + 1] * dt
+            mid = R * Rotation.from_rotvec(0.5 * a)
+            want[j] += mid.apply(rows[j * n + i, Truth.FX:Truth.FZ + 1]) * dt
+            R = R * Rotation.from_rotvec(a)
+    np.testing.assert_allclose(got, want, atol=1e-6)        # second order in the sculling terms: 1e-6 of 3 m/s

@@ -57,8 +57,11 @@ def test_specific_force_equals_gravity_in_level_flight():
     rows = _fly([{"type": "hold", "duration_s": 100}], 20)
     f = np.linalg.norm(rows[:, TRUTH_F], axis=1)
     g = np.array([np.linalg.norm(earth.gravity_n_py(la, h)) for la, h in zip(rows[:, Truth.LAT], rows[:, Truth.H])])
-    # straight and level: the accelerometers carry the aircraft's weight only
-    assert np.mean(f / g) == pytest.approx(1.0, rel=1e-3)
+    # straight and level: the accelerometers carry the aircraft's weight, plus what accelerates it
+    # vertically (the autopilot's gentle phugoid: a few cm/s^2)
+    a_down = np.gradient(rows[:, Truth.VD], rows[:, Truth.T])
+    assert np.mean(f / (g - a_down)) == pytest.approx(1.0, rel=1e-3)
+    assert np.mean(f / g) == pytest.approx(1.0, rel=5e-3)
 
 
 def test_specific_force_in_level_turn_is_g_over_cos_bank():

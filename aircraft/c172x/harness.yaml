@@ -21,3 +21,12 @@ autopilot:
   max_bank_deg: 30.0
 # clean stall, calibrated airspeed (the POH's 48 KCAS, flaps up); below 1.1x of it a run warns
 stall_speed_kts: 48
+# a whole flight's ends (truth/ground.py): the POH's speeds (KIAS ~ KCAS here), pitch and heights
+ground:
+  rotate_kts: 55
+  climb_kts: 74
+  approach_kts: 65
+  circuit_kts: 85
+  rotate_pitch_deg: 8
+  climb_rate_mps: 3.0
+  flare_height_m: 6

@@ -9,6 +9,12 @@ Ideal increments over one IMU interval of N truth steps:
   dtheta_prev x dtheta / 12; the ideal IMU gives dtheta = phi - phi_prev x phi / 12 so that
   the INS's coning-corrected rotation equals JSBSim's exactly (to second order). The
   difference from sum omega dt is below 1e-7 rad per interval even in a roll doublet.
+- sculling likewise: the INS turns dv into the interval's start axes by
+  dv + dtheta x dv / 2 + (dtheta_prev x dv + dv_prev x dtheta) / 12, which assumes rate and force
+  vary linearly. JSBSim holds both constant over a step (each f_i in its mid-step axes), so the
+  exact start-axis increment is sum R_i f_i dt, R_i the rotation from the interval's start to
+  step i's middle. The ideal IMU gives the dv for which the INS's formula returns exactly that. It matters where force and rate jump, as at touchdown: c3105's main wheels
+  (34 g, pitch rate 2.1 rad/s in one step) cost 7 mm/s of velocity with the raw sum.
 """
 from __future__ import annotations
 
@@ -29,6 +35,7 @@ class IdealImu:
         self.n = n_per_imu
         self.dt = dt_truth
         self.phi_prev = np.zeros(3)
+        self.prev = np.zeros((2, 3))          # the previous interval's dtheta and dv as given to the INS
         self.r = np.asarray(lever_arm_m, float)
 
     def increments(self, rows):
@@ -55,13 +62,70 @@ class IdealImu:
         if np.any(self.r):
             wr = np.cross(W, self.r)
             f = f + (wr[1:] - wr[:-1]) / self.dt + np.cross(W[:-1], wr[:-1])
-        dv = f.reshape(k, n, 3).sum(axis=1) * self.dt
         dw = W[n::n] - W[:-1:n]
         phi = a[:, 0, :].copy() if n == 1 else _compose(a)
         prev = np.vstack([self.phi_prev[None, :], phi[:-1]])
         dtheta = phi - np.cross(prev, phi) / 12.0
         self.phi_prev = phi[-1].copy()
+        dv = np.empty((k, 3))
+        _sculling_free(np.ascontiguousarray(f.reshape(k, n, 3)), a, dtheta, self.dt, self.prev, dv)
         return dtheta, dv, dw
+
+
+@njit(cache=True)
+def _sculling_free(f, a, dtheta, dt, prev, dv):
+    """dv (K, 3) for which the INS's velocity increment dv + dtheta x dv / 2 + (dtheta_prev x dv
+    + dv_prev x dtheta) / 12 (ins/mechanization.py) equals the exact start-axis increment
+    sum R_i f_i dt of JSBSim's steps, R_i the rotation from the interval's start to step i's
+    middle, where f_i is resolved (truth/jsbsim.py). f (K, n, 3) specific force per step, a
+    (K, n, 3) rotation vector per step, dtheta (K, 3) the angle increments given. ``prev`` (2, 3):
+    the dtheta and dv given for the interval before, updated."""
+    tp0, tp1, tp2 = prev[0, 0], prev[0, 1], prev[0, 2]
+    vp0, vp1, vp2 = prev[1, 0], prev[1, 1], prev[1, 2]
+    for r in range(f.shape[0]):
+        sx = sy = sz = 0.0
+        qw, qx, qy, qz = 1.0, 0.0, 0.0, 0.0            # body at the current step's start, from the interval's
+        for i in range(f.shape[1]):
+            hw, hx, hy, hz = _mul(qw, qx, qy, qz, *_exp(0.5 * a[r, i, 0], 0.5 * a[r, i, 1], 0.5 * a[r, i, 2]))
+            ux, uy, uz = _rotate(hw, hx, hy, hz, f[r, i, 0], f[r, i, 1], f[r, i, 2])
+            sx, sy, sz = sx + ux * dt, sy + uy * dt, sz + uz * dt
+            qw, qx, qy, qz = _mul(qw, qx, qy, qz, *_exp(a[r, i, 0], a[r, i, 1], a[r, i, 2]))
+        dx, dy, dz = dtheta[r, 0], dtheta[r, 1], dtheta[r, 2]
+        bx = sx - (vp1 * dz - vp2 * dy) / 12.0
+        by = sy - (vp2 * dx - vp0 * dz) / 12.0
+        bz = sz - (vp0 * dy - vp1 * dx) / 12.0
+        # (I + [c x]) dv = b with c = dtheta / 2 + dtheta_prev / 12: dv = (b - c x b + (c.b) c) / (1 + c.c)
+        cx, cy, cz = 0.5 * dx + tp0 / 12.0, 0.5 * dy + tp1 / 12.0, 0.5 * dz + tp2 / 12.0
+        cb = cx * bx + cy * by + cz * bz
+        k = 1.0 / (1.0 + cx * cx + cy * cy + cz * cz)
+        dv[r, 0] = (bx - (cy * bz - cz * by) + cb * cx) * k
+        dv[r, 1] = (by - (cz * bx - cx * bz) + cb * cy) * k
+        dv[r, 2] = (bz - (cx * by - cy * bx) + cb * cz) * k
+        tp0, tp1, tp2 = dx, dy, dz
+        vp0, vp1, vp2 = dv[r, 0], dv[r, 1], dv[r, 2]
+    prev[0, 0], prev[0, 1], prev[0, 2] = tp0, tp1, tp2
+    prev[1, 0], prev[1, 1], prev[1, 2] = vp0, vp1, vp2
+
+
+@njit(cache=True)
+def _exp(ax, ay, az):
+    """The unit quaternion (w, x, y, z) of rotation vector a."""
+    th = math.sqrt(ax * ax + ay * ay + az * az)
+    sc = 0.5 - th * th / 48.0 if th < 1e-4 else math.sin(0.5 * th) / th
+    return math.cos(0.5 * th), ax * sc, ay * sc, az * sc
+
+
+@njit(cache=True)
+def _mul(w, x, y, z, bw, bx, by, bz):
+    return (w * bw - x * bx - y * by - z * bz, w * bx + x * bw + y * bz - z * by,
+            w * by - x * bz + y * bw + z * bx, w * bz + x * by - y * bx + z * bw)
+
+
+@njit(cache=True)
+def _rotate(w, x, y, z, vx, vy, vz):
+    """q v q*: a vector resolved in the turned axes, resolved in the first ones."""
+    tx, ty, tz = 2.0 * (y * vz - z * vy), 2.0 * (z * vx - x * vz), 2.0 * (x * vy - y * vx)
+    return (vx + w * tx + (y * tz - z * ty), vy + w * ty + (z * tx - x * tz), vz + w * tz + (x * ty - y * tx))
 
 
 @njit(cache=True)
@@ -72,13 +136,7 @@ def _compose(a):
     for r in range(k):
         w, x, y, z = 1.0, 0.0, 0.0, 0.0
         for i in range(n):
-            ax, ay, az = a[r, i, 0], a[r, i, 1], a[r, i, 2]
-            th = math.sqrt(ax * ax + ay * ay + az * az)
-            c = math.cos(0.5 * th)
-            sc = 0.5 - th * th / 48.0 if th < 1e-4 else math.sin(0.5 * th) / th
-            bw, bx, by, bz = c, ax * sc, ay * sc, az * sc
-            w, x, y, z = (w * bw - x * bx - y * by - z * bz, w * bx + x * bw + y * bz - z * by,
-                          w * by - x * bz + y * bw + z * bx, w * bz + x * by - y * bx + z * bw)
+            w, x, y, z = _mul(w, x, y, z, *_exp(a[r, i, 0], a[r, i, 1], a[r, i, 2]))
         if w < 0.0:
             w, x, y, z = -w, -x, -y, -z
         sn = math.sqrt(x * x + y * y + z * z)

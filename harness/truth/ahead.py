@@ -2,7 +2,7 @@
 the run as they come, so that JSBSim and everything after it (sensors, INS, filter, grading,
 files) use two cores instead of one. The rows are those the source gives in process, bit for
 bit: the child steps the same source object (``fly``) in the feed's own blocks, and the run
-turns the raw rows into truth (``convert``, with its checks) in flight order, as in process.
+turns the raw rows into truth (``to_truth``, with its checks) in flight order, as in process.
 
 The pipe is the only link, and it bounds how far ahead the child runs (PIPE_BYTES, a few blocks).
 The child ignores Ctrl-C (the terminal sends it to both; the run answers it) and dies with the
@@ -28,13 +28,13 @@ import weakref
 import numpy as np
 
 from harness.errors import RunError, Terminated
-from harness.truth.jsbsim import READ
+from harness.truth.jsbsim import Raw
 
 HEADER = struct.Struct("<qqqq")           # kind, rows, ended, payload bytes
 ROWS, WARNINGS, FAILED = 1, 2, 3
 PIPE_BYTES = 1 << 20                      # Linux's largest pipe without privileges
 F_SETPIPE_SZ = getattr(fcntl, "F_SETPIPE_SZ", 1031)
-RAW_COLUMNS = len(READ)
+RAW_COLUMNS = int(Raw.N)
 
 
 def available():
@@ -172,8 +172,12 @@ class AheadTruth:
         if kind == FAILED:
             self.close()
             raise pickle.loads(payload)
-        if kind == ROWS:                   # raw rows: converted here, in flight order, as in process
-            return self.source.convert(np.frombuffer(payload, float).reshape(rows, RAW_COLUMNS)), bool(ended)
+        if kind == ROWS:                   # raw rows: turned into truth here, in flight order, as in process
+            truth, stop = self.source.to_truth(np.frombuffer(payload, float).reshape(rows, RAW_COLUMNS), bool(ended))
+            if stop and not ended:         # the truth ended at a jump: the rest of the flight is not wanted
+                self._warnings = []
+                self.close()
+            return truth, stop
         self._warnings = pickle.loads(payload)
         self.close()
         return None, True
@@ -192,7 +196,7 @@ class AheadTruth:
         """The flight's warnings (after its last block); the child has ended by then."""
         while self._warnings is None and self._stop.alive:
             self._message()
-        return list(self._warnings or [])
+        return list(self.source.jump_warnings) + list(self._warnings or [])
 
     def close(self):
         self._stop()

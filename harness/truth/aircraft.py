@@ -7,9 +7,12 @@ from there.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from types import SimpleNamespace
 from pathlib import Path
 
 import yaml
+
+from harness.units import DEG_TO_RAD, KTS_TO_MPS
 
 PROJECT_AIRCRAFT = Path(__file__).resolve().parents[2] / "aircraft"
 
@@ -32,6 +35,41 @@ class Gains:
     yaw_damper: float = 0.5       # rudder per rad/s of yaw rate (washed out)
     max_bank_deg: float = 30.0
     max_pitch_deg: float = 15.0
+    steer_kp: float = 2.0         # nose wheel and rudder per rad of heading error, on the ground
+    steer_kd: float = 1.0         # per rad/s of yaw rate
+    taxi_kp: float = 0.1          # throttle per m/s of ground-speed error
+    taxi_ki: float = 0.05
+    diff_brake: float = 0.3       # brake on the inner side per unit of steering
+    max_diff_brake: float = 0.3
+
+
+@dataclass(frozen=True)
+class GroundParams:
+    """The speeds and heights of a whole flight's ends (SI; harness.yaml ``ground`` in kts, deg, m).
+    None: derived from the stall speed (rotate 1.15, climb 1.5, approach 1.3 times it)."""
+    rotate_kts: float | None = None
+    climb_kts: float | None = None
+    approach_kts: float | None = None
+    rotate_pitch_deg: float = 8.0
+    climb_rate_mps: float = 3.0
+    flare_height_m: float = 6.0
+    cg_height_m: float | None = None      # CG above the ground on the wheels; None: measured at a ground start
+    circuit_kts: float | None = None      # the airspeed held after a takeoff; None: the climb speed
+    taxi_decel_mps2: float = 1.0
+
+    def resolved(self, stall_kts, cg_height_m):
+        """SI values (m/s, rad, m), or None when a speed is neither given nor derivable."""
+        def speed(v, k):
+            if v is not None:
+                return v * KTS_TO_MPS
+            return None if stall_kts is None else k * stall_kts * KTS_TO_MPS
+        out = SimpleNamespace(rotate_speed=speed(self.rotate_kts, 1.15), climb_speed=speed(self.climb_kts, 1.5),
+                              approach_speed=speed(self.approach_kts, 1.3),
+                              rotate_pitch=self.rotate_pitch_deg * DEG_TO_RAD,
+                              climb_rate=self.climb_rate_mps, flare_height=self.flare_height_m,
+                              cg_height=self.cg_height_m if self.cg_height_m is not None else cg_height_m,
+                              taxi_decel=self.taxi_decel_mps2)
+        return out
 
 
 @dataclass(frozen=True)
@@ -42,6 +80,7 @@ class AircraftInfo:
     gnss_lever_arm_m: tuple = (0.0, 0.0, 0.0)       # GNSS antenna from CG, body axes
     gains: Gains = field(default_factory=Gains)
     stall_speed_kts: float | None = None            # clean stall, calibrated; None: unknown
+    ground: GroundParams = field(default_factory=GroundParams)
 
 
 def search_dirs(scenario_dir=None):
@@ -81,4 +120,5 @@ def find(name, jsbsim_root, scenario_dir=None):
     return AircraftInfo(name=name, model_dir=model_dir,
                         imu_lever_arm_m=tuple(meta.get("imu_lever_arm_m", (0.0, 0.0, 0.0))),
                         gnss_lever_arm_m=tuple(meta.get("gnss_lever_arm_m", (0.0, 0.0, 0.0))),
-                        gains=gains, stall_speed_kts=meta.get("stall_speed_kts"))
+                        gains=gains, stall_speed_kts=meta.get("stall_speed_kts"),
+                        ground=GroundParams(**meta.get("ground", {})))

@@ -1,12 +1,18 @@
-"""Flight plan guidance and a small Python-side autopilot (bank, climb rate, airspeed holds).
+"""Flight plan guidance and a small Python-side autopilot (bank, climb rate, airspeed holds in the
+air; steering, brakes and throttle on the ground).
 
-Guidance turns the manoeuvre list into three commands (bank angle, climb rate, airspeed);
-the autopilot closes PID loops on aileron, elevator, throttle and a yaw damper on the rudder.
-It runs at ``truth.autopilot_hz``, a divisor of the truth rate. SI units and radians inside.
+Guidance turns the manoeuvre list into a ``Command`` per autopilot step (bank angle, climb rate,
+airspeed in the air; a heading to steer, a ground speed or throttle, brakes on the ground); the
+takeoff, approach, landing and taxi manoeuvres are ground.Phases'. The autopilot closes PID loops
+on aileron, elevator, throttle and a yaw damper on the rudder, and on the ground steers the nose
+wheel and rudder. It runs at ``truth.autopilot_hz``, a divisor of the truth rate. SI units and
+radians inside.
 """
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+from typing import Optional
 
 from harness.units import DEG_TO_RAD
 
@@ -16,11 +22,51 @@ def wrap_angle(a):
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
+@dataclass
+class State:
+    """What the autopilot sees of the aircraft (SI, rad)."""
+    t: float
+    lat: float
+    lon: float
+    h: float                  # m above the ellipsoid
+    agl: float                # CG above the terrain, m
+    agl_wheels: float         # wheels above the terrain (agl less the CG's height on its wheels), m
+    phi: float
+    theta: float
+    psi: float
+    p: float
+    q: float
+    r: float
+    climb: float              # m/s, up
+    speed: float              # calibrated airspeed, m/s
+    gs: float                 # ground speed, m/s
+    track: float              # rad
+    on_ground: bool           # a wheel carries load
+
+
+@dataclass
+class Command:
+    """One autopilot step's targets. In the air: bank, climb rate, airspeed (None: the trim's),
+    throttle (None: the speed loop's), pitch (None: the climb loop's). On the ground: the heading
+    to steer, the ground speed (None: throttle as given), the brakes, the pitch (None: elevator
+    neutral)."""
+    bank: float = 0.0
+    climb: float = 0.0
+    speed: Optional[float] = None
+    throttle: Optional[float] = None
+    pitch: Optional[float] = None
+    ground: bool = False
+    heading: float = 0.0
+    ground_speed: Optional[float] = None
+    brake: float = 0.0
+    flare: bool = False
+
+
 class Guidance:
     """Walks the manoeuvre list (specs.Manoeuvre, SI); ``update`` returns (bank_cmd rad,
     climb_cmd m/s, done flag)."""
 
-    def __init__(self, manoeuvres, gains, heading0, alt0):
+    def __init__(self, manoeuvres, gains, heading0, alt0, phases, dt, on_ground=False):
         self.plan = list(manoeuvres)
         self.g = gains
         self.i = -1
@@ -29,13 +75,24 @@ class Guidance:
         self.t_start = 0.0
         self.phase = 0
         self.max_bank = gains.max_bank_deg * DEG_TO_RAD
+        self.phases = phases
+        self.dt = dt
+        self.on_ground = on_ground          # where the plan is: the last ground manoeuvre's end, or the start
 
-    def _next(self, t, heading, alt):
+    def bank_for_track(self, course, st):
+        """Bank (rad) that turns the ground track towards ``course``."""
+        return max(-self.max_bank, min(self.max_bank, self.g.heading_kp * wrap_angle(course - st.track)))
+
+    def _next(self, st):
+        t, heading, alt = st.t, st.psi, st.h
         self.i += 1
         self.t_start = t
         self.phase = 0
         if self.i < len(self.plan):
             m = self.plan[self.i]
+            if m.kind in self.phases.KINDS:
+                self.phases.start(m, st)
+                self.on_ground = m.kind in ("land", "taxi")
             if m.kind in ("hold", "climb", "descend"):
                 self.heading_hold = heading if m.kind == "hold" else self.heading_hold
             if m.kind == "hold":
@@ -57,59 +114,70 @@ class Guidance:
     def _hold_alt(self, alt, rate=3.0):
         return max(-rate, min(rate, self.g.alt_kp * (self.alt_hold - alt)))
 
-    def update(self, t, heading, alt, bank):
+    def update(self, st):
+        """The Command for state ``st`` (State), and whether the plan is done."""
+        t, heading, alt = st.t, st.psi, st.h
         if self.i < 0:
-            self._next(t, heading, alt)
+            self._next(st)
         while True:
             if self.i >= len(self.plan):
-                return self._hold_heading(heading), self._hold_alt(alt), True
+                if self.on_ground:             # parked: brakes on, idle
+                    return Command(ground=True, heading=heading, throttle=0.0, brake=1.0), True
+                return Command(bank=self._hold_heading(heading), climb=self._hold_alt(alt)), True
             m = self.plan[self.i]
             el = t - self.t_start
+            if m.kind in self.phases.KINDS:
+                cmd, finished = self.phases.step(m, st, self)
+                if finished:
+                    self._next(st)
+                    continue
+                return cmd, False
             if m.kind == "hold":
                 if el >= m.duration:
-                    self._next(t, heading, alt)
+                    self._next(st)
                     continue
-                return self._hold_heading(heading), self._hold_alt(alt), False
+                return Command(bank=self._hold_heading(heading), climb=self._hold_alt(alt)), False
             if m.kind == "turn":
                 self.turn_left -= self.turn_sign * wrap_angle(heading - self.last_heading)
                 self.last_heading = heading
                 if self.turn_left <= 2.0 * DEG_TO_RAD:
                     self.heading_hold = m.heading
-                    self._next(t, heading, alt)
+                    self._next(st)
                     continue
                 # roll out proportionally over the last ~ (bank in deg / 2) degrees of heading
                 b = m.bank
                 lead = 0.5 * m.bank
                 cmd = b * min(1.0, max(0.2, self.turn_left / lead))
-                return self.turn_sign * cmd, self._hold_alt(alt), False
+                return Command(bank=self.turn_sign * cmd, climb=self._hold_alt(alt)), False
             if m.kind in ("climb", "descend"):
                 err = m.alt - alt
                 if abs(err) < 2.0:
                     self.alt_hold = m.alt
-                    self._next(t, heading, alt)
+                    self._next(st)
                     continue
                 rate = max(-m.rate, min(m.rate, self.g.alt_kp * err))
-                return self._hold_heading(heading), rate, False
+                return Command(bank=self._hold_heading(heading), climb=rate), False
             if m.kind == "s_turns":
                 n = int(el // m.half_period)
                 if n >= 2 * m.count:
-                    self._next(t, heading, alt)
+                    self._next(st)
                     continue
                 sign = 1.0 if n % 2 == 0 else -1.0
-                return sign * m.bank, self._hold_alt(alt), False
+                return Command(bank=sign * m.bank, climb=self._hold_alt(alt)), False
             if m.kind == "roll_doublet":
                 if el >= m.duration + 5.0:
                     self.heading_hold = heading
-                    self._next(t, heading, alt)
+                    self._next(st)
                     continue
                 half = 0.5 * m.duration
                 sign = 1.0 if el < half else (-1.0 if el < m.duration else 0.0)
-                return sign * m.bank, self._hold_alt(alt), False
+                return Command(bank=sign * m.bank, climb=self._hold_alt(alt)), False
             raise AssertionError(m.kind)
 
 
 class Autopilot:
-    """PID inner loops. ``update`` returns (aileron, elevator, rudder, throttle) commands."""
+    """PID inner loops. ``update`` returns (aileron, elevator, rudder, throttle, steering, left
+    brake, right brake), JSBSim's normalised commands."""
 
     def __init__(self, gains, dt, theta_trim, elevator_trim, throttle_trim, speed_cmd):
         self.g = gains
@@ -118,27 +186,72 @@ class Autopilot:
         self.elev0 = elevator_trim
         self.thr0 = throttle_trim
         self.speed_cmd = speed_cmd
-        self.i_roll = self.i_pitch = self.i_climb = self.i_speed = 0.0
+        self.i_roll = self.i_pitch = self.i_climb = self.i_speed = self.i_gs = 0.0
         self.r_wash = 0.0
         self.max_pitch = gains.max_pitch_deg * DEG_TO_RAD
 
-    def update(self, bank_cmd, climb_cmd, phi, theta, p, q, r, climb, speed):
+    def update(self, cmd, st):
+        if cmd.ground:
+            return self._ground(cmd, st)
         g, dt = self.g, self.dt
-        e = bank_cmd - phi
+        e = cmd.bank - st.phi
         self.i_roll = max(-0.3, min(0.3, self.i_roll + g.roll_ki * e * dt))
-        ail = g.roll_kp * e - g.roll_kd * p + self.i_roll
-        ec = climb_cmd - climb
-        self.i_climb = max(-0.2, min(0.2, self.i_climb + g.climb_ki * ec * dt))
-        # more pitch in a bank to hold the climb rate: the climb loop's integrator does the rest
-        theta_cmd = self.theta0 + g.climb_kp * ec + self.i_climb
+        ail = g.roll_kp * e - g.roll_kd * st.p + self.i_roll
+        if cmd.pitch is None:
+            ec = cmd.climb - st.climb
+            self.i_climb = max(-0.2, min(0.2, self.i_climb + g.climb_ki * ec * dt))
+            # more pitch in a bank to hold the climb rate: the climb loop's integrator does the rest
+            theta_cmd = self.theta0 + g.climb_kp * ec + self.i_climb
+        else:
+            theta_cmd = cmd.pitch
         theta_cmd = max(-self.max_pitch, min(self.max_pitch, theta_cmd))
-        ep = theta_cmd - theta
-        self.i_pitch = max(-0.5, min(0.5, self.i_pitch + g.pitch_ki * ep * dt))
-        elev = self.elev0 - (g.pitch_kp * ep - g.pitch_kd * q + self.i_pitch)
-        self.r_wash += (r - self.r_wash) * min(1.0, dt / 2.0)   # 2 s washout: leave steady turn rate
-        rud = -g.yaw_damper * (r - self.r_wash)
-        es = self.speed_cmd - speed
-        self.i_speed = max(-0.5, min(0.5, self.i_speed + g.speed_ki * es * dt))
-        thr = self.thr0 + g.speed_kp * es + self.i_speed
-        clip = lambda x, lo=-1.0, hi=1.0: lo if x < lo else (hi if x > hi else x)
-        return clip(ail), clip(elev), clip(rud), clip(thr, 0.0, 1.0)
+        elev = self._pitch(theta_cmd, st)
+        self.r_wash += (st.r - self.r_wash) * min(1.0, dt / 2.0)   # 2 s washout: leave steady turn rate
+        # JSBSim's positive rudder yaws the nose left (trailing edge left): oppose the yaw rate
+        rud = g.yaw_damper * (st.r - self.r_wash)
+        if cmd.throttle is None:
+            es = (cmd.speed if cmd.speed is not None else self.speed_cmd) - st.speed
+            self.i_speed = max(-0.5, min(0.5, self.i_speed + g.speed_ki * es * dt))
+            thr = self.thr0 + g.speed_kp * es + self.i_speed
+        else:
+            thr = cmd.throttle
+        return _clip(ail), _clip(elev), _clip(rud), _clip(thr, 0.0, 1.0), 0.0, 0.0, 0.0
+
+    def _pitch(self, theta_cmd, st):
+        ep = theta_cmd - st.theta
+        self.i_pitch = max(-0.5, min(0.5, self.i_pitch + self.g.pitch_ki * ep * self.dt))
+        return self.elev0 - (self.g.pitch_kp * ep - self.g.pitch_kd * st.q + self.i_pitch)
+
+    def _ground(self, cmd, st):
+        """On the wheels: steer (nose wheel and rudder) to the heading, wings level, throttle to the
+        ground speed, brakes as commanded (and when too fast), elevator neutral or to a pitch."""
+        g, dt = self.g, self.dt
+        turn = g.steer_kp * wrap_angle(cmd.heading - st.psi) - g.steer_kd * st.r     # > 0: to the right
+        ail = -g.roll_kp * st.phi - g.roll_kd * st.p
+        brake = cmd.brake
+        if cmd.ground_speed is not None:
+            es = cmd.ground_speed - st.gs
+            self.i_gs = max(-0.3, min(0.6, self.i_gs + g.taxi_ki * es * dt))
+            thr = g.taxi_kp * es + self.i_gs
+            if es < -1.5:
+                brake = max(brake, min(1.0, 0.2 * -es))
+        else:
+            thr = cmd.throttle if cmd.throttle is not None else 0.0
+        if cmd.pitch is not None:
+            elev = self._pitch(cmd.pitch, st)
+        else:
+            self.i_pitch = 0.0
+            elev = 0.0
+        # the air loops start afresh from what the ground left
+        self.i_roll = self.i_climb = self.i_speed = 0.0
+        self.r_wash = st.r
+        # nose wheel (where the model steers it), rudder (positive yaws left), and the brake on the
+        # side to turn to, which is what turns a light aircraft at walking pace
+        diff = min(g.max_diff_brake, g.diff_brake * abs(turn)) * min(1.0, st.gs / 2.0)    # none at rest: pinned
+        left, right = (brake + diff, brake) if turn < 0 else (brake, brake + diff)
+        return (_clip(ail), _clip(elev), _clip(-turn), _clip(thr, 0.0, 1.0), _clip(turn),
+                _clip(left, 0.0, 1.0), _clip(right, 0.0, 1.0))
+
+
+def _clip(x, lo=-1.0, hi=1.0):
+    return lo if x < lo else (hi if x > hi else x)

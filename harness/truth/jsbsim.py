@@ -15,9 +15,12 @@ accelerometer would see it, in the F columns; the ideal IMU sums it (sensors/imu
 """
 from __future__ import annotations
 
+import math
 import os
 import re
 import tempfile
+import xml.etree.ElementTree as ET
+from enum import IntEnum
 from pathlib import Path
 
 import numpy as np
@@ -26,23 +29,70 @@ from harness.errors import RunError, ScenarioError
 from harness.layout import TRUTH_F, TRUTH_W, Truth
 from harness.specs import FlightSpec
 from harness.truth import aircraft as aircraft_db
-from harness.truth.autopilot import Autopilot, Guidance
+from harness.truth import multistep
+from harness.truth.autopilot import Autopilot, Guidance, State
+from harness.truth.environment import UPDATE_HZ, Environment
+from harness.truth.ground import Phases, Runway
 from harness.truth.monitor import FlightMonitor
 from harness.units import FT_TO_M, KTS_TO_MPS, LBF_TO_N, RAD_TO_DEG, SLUG_TO_KG
 
 os.environ.setdefault("JSBSIM_DEBUG", "0")
 import jsbsim  # noqa: E402
 
-# read after every step, in the truth record's order (layout.Truth), then the mass: the raw row
+class Raw(IntEnum):
+    """A raw row as ``fly`` reads it: the truth record's columns (layout.Truth, JSBSim's units)
+    then what the conventions and the continuity check need."""
+    MASS = Truth.N
+    ECI_R = Truth.N + 1           # ECI position, ft (3)
+    ECI_V = Truth.N + 4           # ECI velocity, ft/s (3)
+    ACC_I = Truth.N + 7           # ECI-axis inertial acceleration uidot, ft/s^2 (3)
+    CG = Truth.N + 10             # centre of gravity in the structural frame, in (3)
+    RULE_VEL = Truth.N + 13       # simulation/integrator/rate/translational
+    RULE_POS = Truth.N + 14       # simulation/integrator/position/translational
+    RULE_ATT = Truth.N + 15       # simulation/integrator/position/rotational
+    HOLD = Truth.N + 16           # forces/hold-down
+    N = Truth.N + 17
+
+
 READ = ["simulation/sim-time-sec", "position/lat-geod-rad", "position/long-gc-rad", "position/geod-alt-ft",
         "velocities/v-north-fps", "velocities/v-east-fps", "velocities/v-down-fps",
         "attitude/phi-rad", "attitude/theta-rad", "attitude/psi-rad",
         "velocities/pi-rad_sec", "velocities/qi-rad_sec", "velocities/ri-rad_sec",
         "forces/fbx-total-lbs", "forces/fby-total-lbs", "forces/fbz-total-lbs",
-        "inertia/mass-slugs"]
-RAW_MASS = Truth.N                 # the mass column after the record's own
+        "inertia/mass-slugs",
+        "position/eci-x-ft", "position/eci-y-ft", "position/eci-z-ft",
+        "velocities/eci-x-fps", "velocities/eci-y-fps", "velocities/eci-z-fps",
+        "accelerations/uidot-ft_sec2", "accelerations/vidot-ft_sec2", "accelerations/widot-ft_sec2",
+        "inertia/cg-x-in", "inertia/cg-y-in", "inertia/cg-z-in",
+        "simulation/integrator/rate/translational", "simulation/integrator/position/translational",
+        "simulation/integrator/position/rotational", "forces/hold-down"]
+assert len(READ) == Raw.N
+ECI_R, ECI_V, ACC_I = (slice(c, c + 3) for c in (Raw.ECI_R, Raw.ECI_V, Raw.ACC_I))
+CG = slice(Raw.CG, Raw.CG + 3)
 FT_COLUMNS = [Truth.H, Truth.VN, Truth.VE, Truth.VD]
+IN_TO_M = 0.0254
+CG_MOVE_M = 1e-3                # a centre of gravity moving more than this in a step names the cause
+SETTLE_S = 1.0                  # a script's state jumps this early are its setup: the truth starts after them
 LBS_PER_SLUG_TO_MPS2 = LBF_TO_N / SLUG_TO_KG
+
+
+def _turned(v, a):
+    """Rows of v resolved in axes turned by the rotation vectors a (rows): exp(-[a x]) v, exact
+    (at touchdown the body turns 0.02 rad in a step under 30 g, where first order costs 0.1 mm/s)."""
+    th = np.linalg.norm(a, axis=1, keepdims=True)
+    small = th < 1e-8
+    th_safe = np.where(small, 1.0, th)
+    s = np.where(small, 1.0 - th * th / 6.0, np.sin(th) / th_safe)                    # sin th / th
+    c = np.where(small, 0.5 - th * th / 24.0, (1.0 - np.cos(th)) / (th_safe * th_safe))  # (1 - cos th) / th^2
+    return v - s * np.cross(a, v) + c * np.cross(a, np.cross(a, v))
+
+
+# what the autopilot writes (its update's order), then reads
+AP_NODES = ["fcs/aileron-cmd-norm", "fcs/elevator-cmd-norm", "fcs/rudder-cmd-norm", "fcs/throttle-cmd-norm",
+            "fcs/steer-cmd-norm", "fcs/left-brake-cmd-norm", "fcs/right-brake-cmd-norm",
+            "velocities/vc-kts", "position/h-agl-ft", "forces/fbz-gear-lbs"]
+AP_OUT, AP_VC, AP_AGL, AP_GEAR = 7, 7, 8, 9
+GROUND_DROP_FT = 10.0           # a ground start is placed this high, then JSBSim's ground trim sets it on its gear
 
 
 class _Quiet(jsbsim.FGLogger):
@@ -96,6 +146,24 @@ def resolve_script(script, scenario_dir):
     return None
 
 
+STATE_SETTERS = re.compile(r"simulation/(do_simple_trim|do_trim|reset)|^ic/|^position/|^velocities/|^attitude/"
+                           r"|propulsion/tank|inertia/pointmass")
+
+
+def _state_events(path):
+    """The script's events that set the state or the mass ("'name' (property)"), for messages."""
+    try:
+        root = ET.parse(path).getroot()
+    except (ET.ParseError, OSError):
+        return []
+    out = []
+    for ev in root.iter("event"):
+        props = sorted({st.get("name", "") for st in ev.iter("set") if STATE_SETTERS.search(st.get("name", ""))})
+        if props:
+            out.append(f"'{ev.get('name', '?')}' ({', '.join(props)})")
+    return out
+
+
 def _script_trims(path):
     text = Path(path).read_text(errors="replace")
     return re.search(r"do_simple_trim|simulation/do_trim", text) is not None
@@ -121,6 +189,7 @@ class JsbsimTruth:
             self.fdm.run_ic()
             dt = self.fdm.get_delta_t()
             self.rate_hz = 1.0 / dt
+            self.ap_every = max(1, int(round(self.rate_hz / UPDATE_HZ)))
             self.aircraft = self.fdm.get_aircraft().get_aircraft_name() if hasattr(self.fdm, "get_aircraft") else "?"
             if _script_trims(spath):
                 for _ in range(int(60.0 / dt)):
@@ -130,8 +199,12 @@ class JsbsimTruth:
                         break
                 else:
                     raise RunError(f"{spath.name}: trim did not complete within 60 s of script time")
+            self.env = Environment(spec.environment, self.fdm["position/geod-alt-ft"] * FT_TO_M)
+            self.env.started(self.fdm)
+            self.env.after_trim(self.fdm)
             self.t0 = self.fdm["simulation/sim-time-sec"]
             self.script = spath
+            self.state_events = _state_events(spath)
             self.info = aircraft_db.find(self.aircraft, root_dir(), spec.search_dir)
             self.description = f"JSBSim script {spath.name}"
         else:
@@ -147,87 +220,186 @@ class JsbsimTruth:
             self.rate_hz = spec.rate_hz
             self.fdm.set_dt(1.0 / spec.rate_hz)
             f = self.fdm
-            # JSBSim's initial conditions take degrees, feet and knots
-            f["ic/lat-geod-deg"] = spec.lat * RAD_TO_DEG
-            f["ic/long-gc-deg"] = spec.lon * RAD_TO_DEG
-            f["ic/psi-true-deg"] = spec.heading * RAD_TO_DEG
-            f["ic/vc-kts"] = spec.speed / KTS_TO_MPS
-            f["ic/gamma-deg"] = 0.0
-            # ic/geod-alt-ft does not take; h-sl-ft does, so correct it to the ellipsoidal height
-            h_sl_ft = spec.alt / FT_TO_M
-            for _ in range(2):
-                f["ic/h-sl-ft"] = h_sl_ft
-                f.run_ic()
-                h_sl_ft += spec.alt / FT_TO_M - f["position/geod-alt-ft"]
-            f["propulsion/set-running"] = -1
-            try:
-                f["simulation/do_simple_trim"] = 1
-            except Exception as e:  # jsbsim.TrimFailureError
-                raise ScenarioError("truth.initial", f"{spec.aircraft} does not trim at {spec.alt:g} m, "
-                                    f"{spec.speed / KTS_TO_MPS:g} kts ({type(e).__name__})") from None
-            self.t0 = f["simulation/sim-time-sec"]
             self.aircraft = spec.aircraft
             self.script = None
+            self.state_events = []
+            self.env = Environment(spec.environment, spec.alt)
+            cg_height = self._start_on_ground(spec) if spec.on_ground else self._start_in_air(spec)
+            self.env.after_trim(f)
+            self.t0 = f["simulation/sim-time-sec"]
             g = info.gains
+            params = info.ground.resolved(info.stall_speed_kts, cg_height)
+            self.cg_height = params.cg_height if params.cg_height is not None else 2.0
+            kinds = sorted({m.kind for m in spec.manoeuvres if m.kind in Phases.KINDS})
+            if kinds and None in (params.rotate_speed, params.climb_speed, params.approach_speed):
+                raise ScenarioError("truth.manoeuvres", f"{kinds[0]}: the {spec.aircraft}'s rotation, climb and approach "
+                                    f"speeds are unknown: give ground: rotate_kts, climb_kts, approach_kts (or "
+                                    f"stall_speed_kts) in aircraft/{spec.aircraft}/harness.yaml")
             self.ap_every = max(1, int(round(spec.rate_hz / spec.autopilot_hz)))
-            self.guidance = Guidance(spec.manoeuvres, g, f["attitude/psi-rad"], f["position/geod-alt-ft"] * FT_TO_M)
-            self.autopilot = Autopilot(g, self.ap_every / spec.rate_hz, f["attitude/theta-rad"],
-                                       f["fcs/elevator-cmd-norm"], f["fcs/throttle-cmd-norm"],
+            dt_ap = self.ap_every / spec.rate_hz
+            runway = (Runway(spec.lat, spec.lon, spec.alt, spec.runway_heading) if spec.on_ground else None)
+            self.guidance = Guidance(spec.manoeuvres, g, f["attitude/psi-rad"], f["position/geod-alt-ft"] * FT_TO_M,
+                                     Phases(params, runway), dt_ap, on_ground=spec.on_ground)
+            cruise = (info.ground.circuit_kts * KTS_TO_MPS if info.ground.circuit_kts is not None else
+                      (params.climb_speed if spec.on_ground else f["velocities/vc-kts"] * KTS_TO_MPS))
+            self.autopilot = Autopilot(g, dt_ap, f["attitude/theta-rad"], f["fcs/elevator-cmd-norm"],
+                                       f["fcs/throttle-cmd-norm"], cruise if spec.on_ground else
                                        f["velocities/vc-kts"] * KTS_TO_MPS)
             self.description = f"JSBSim {spec.aircraft}, {len(spec.manoeuvres)} manoeuvres"
-            self.monitor = FlightMonitor(spec.aircraft, info.stall_speed_kts, f["velocities/vc-kts"] * KTS_TO_MPS)
+            self.monitor = FlightMonitor(spec.aircraft, info.stall_speed_kts,
+                                         cruise if spec.on_ground else f["velocities/vc-kts"] * KTS_TO_MPS)
         # IMU and GNSS antenna positions from the CG (body axes, m): the aircraft's harness.yaml
         self.lever_arms = ((self.info.imu_lever_arm_m, self.info.gnss_lever_arm_m) if self.info is not None
                            else ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
         pm = self.fdm.get_property_manager()
         self._nodes = [pm.get_node(n, False) for n in READ]
         self._get = [n.get_double_value for n in self._nodes]
-        ap = ["fcs/aileron-cmd-norm", "fcs/elevator-cmd-norm", "fcs/rudder-cmd-norm", "fcs/throttle-cmd-norm",
-              "velocities/vc-kts", "position/h-agl-ft"]
-        self._ap_nodes = [pm.get_node(n, False) for n in ap]
+        self._ap_nodes = [pm.get_node(n, True) for n in AP_NODES]
         self._step = 0
-        self._prev = None           # previous raw row (omega, f) for the AB2 effective force
+        self._w_past, self._f_past = multistep.Past(), multistep.Past()
+        self._a_past = multistep.Past(zero=True)        # JSBSim's history starts in the first body axes
+        self.continuity = multistep.Continuity()
+        self._last_raw = None
+        self._rows_out = 0
+        self.jump_warnings = []     # where the truth ended early (``to_truth``, run side)
+        self._start = self._pending = None
         self.dt = 1.0 / self.rate_hz
+        if self.script is not None:
+            self._settle()
+
+    def _start_in_air(self, spec):
+        """Trimmed in level flight at the spec's position, heading, height and airspeed."""
+        f = self.fdm
+        # JSBSim's initial conditions take degrees, feet and knots
+        f["ic/lat-geod-deg"] = spec.lat * RAD_TO_DEG
+        f["ic/long-gc-deg"] = spec.lon * RAD_TO_DEG
+        f["ic/psi-true-deg"] = spec.heading * RAD_TO_DEG
+        f["ic/vc-kts"] = spec.speed / KTS_TO_MPS
+        f["ic/gamma-deg"] = 0.0
+        self.env.initial(f)
+        # ic/geod-alt-ft does not take; h-sl-ft does, so correct it to the ellipsoidal height
+        h_sl_ft = spec.alt / FT_TO_M
+        for _ in range(2):
+            f["ic/h-sl-ft"] = h_sl_ft
+            f.run_ic()
+            h_sl_ft += spec.alt / FT_TO_M - f["position/geod-alt-ft"]
+        f["propulsion/set-running"] = -1
+        try:
+            f["simulation/do_simple_trim"] = 1
+        except Exception as e:  # jsbsim.TrimFailureError
+            raise ScenarioError("truth.initial", f"{spec.aircraft} does not trim at {spec.alt:g} m, "
+                                f"{spec.speed / KTS_TO_MPS:g} kts ({type(e).__name__})") from None
+        return None
+
+    def _start_on_ground(self, spec):
+        """At rest on its wheels on a runway of height spec.alt (above the ellipsoid), heading along
+        it, engine running at idle, brakes set; returns the CG's height above the ground."""
+        f = self.fdm
+        f["ic/lat-geod-deg"] = spec.lat * RAD_TO_DEG
+        f["ic/long-gc-deg"] = spec.lon * RAD_TO_DEG
+        f["ic/psi-true-deg"] = spec.runway_heading * RAD_TO_DEG
+        f["ic/terrain-elevation-ft"] = spec.alt / FT_TO_M
+        f["ic/h-agl-ft"] = GROUND_DROP_FT
+        f["ic/vc-kts"] = 0.0
+        self.env.initial(f)
+        f.run_ic()
+        f["propulsion/set-running"] = -1
+        try:
+            f["simulation/do_simple_trim"] = 2          # JSBSim's ground trim: at rest on the gear
+        except Exception as e:  # jsbsim.TrimFailureError
+            raise ScenarioError("truth.initial.on_ground", f"{spec.aircraft} does not settle on its gear "
+                                f"({type(e).__name__})") from None
+        for name, value in (("fcs/throttle-cmd-norm", 0.0), ("fcs/mixture-cmd-norm", 1.0),
+                            ("fcs/left-brake-cmd-norm", 1.0), ("fcs/right-brake-cmd-norm", 1.0)):
+            f[name] = value
+        return f["position/h-agl-ft"] * FT_TO_M
 
     def fly(self, n, first=False):
-        """n JSBSim steps (none with ``first``: the state as it is); raw rows in READ's order
-        (JSBSim's units, t0 not yet removed), and whether a script ended."""
-        raw = np.empty((n, len(READ)))
+        """n JSBSim steps (none with ``first``: the state as it is); raw rows (``Raw``, JSBSim's
+        units, t0 not yet removed), and whether a script ended."""
+        raw = np.empty((n, Raw.N))
+        if first and self._start is not None:
+            raw[0] = self._start
+            return raw[:1], False
+        i0 = 0
+        if self._pending is not None and n > 0 and not first:
+            raw[0], self._pending, i0 = self._pending, None, 1
         run = self.fdm.run
         get = self._get
-        ap_every = self.ap_every if self.guidance is not None else 0
+        ap_every = self.ap_every if (self.guidance is not None or self.env.varies) else 0
         step = self._step
-        for i in range(n):
+        for i in range(i0, n):
             if not first:
                 if ap_every and step % ap_every == 0:
                     self._step = step
-                    self._fly()
+                    self._update()
                 if not run():
                     self._step = step
                     return raw[:i], True
                 step += 1
             raw[i] = [f() for f in get]
+            if raw[i, Raw.HOLD]:
+                raw[i, TRUTH_F] = self._held_force(raw[i])
         self._step = step
         return raw, False
 
+    def _settle(self):
+        """A script's setup may set the state in its first steps (x151 a velocity, an airship's
+        mooring its mass): the truth starts after the last such step within SETTLE_S of script
+        time, not at the jump. Leaves the start row and the row after it for ``fly``."""
+        start, ended = self.fly(1, first=True)
+        for _ in range(int(round(SETTLE_S / self.dt))):
+            nxt, ended = self.fly(1)
+            if ended:
+                break
+            check = multistep.Continuity()
+            both = np.vstack([start, nxt])
+            if check.check(both[:, ECI_R], both[:, ECI_V], both[:, ACC_I], self.dt, both[:, Raw.RULE_POS],
+                           both[:, Raw.RULE_VEL]) is None:
+                self._pending = nxt[0]
+                break
+            start = nxt
+        self._start = start[0]
+        self.t0 = self._start[Truth.T]
+
+    def _held_force(self, row):
+        """Force (lbs, body axes) whose quotient by the mass is the specific force while JSBSim
+        holds the vehicle down: its force totals then are not what accelerates it, so take the
+        specific force from the motion, C_i2b a_i minus gravitation (the weight over the mass)."""
+        f = self.fdm
+        epa = f["position/epa-rad"]
+        c, s = np.cos(epa), np.sin(epa)
+        tec2b = np.array(f.get_propagate().get_Tec2b())
+        a_ec = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]]) @ row[ACC_I]
+        weight = np.array([f["forces/fbx-weight-lbs"], f["forces/fby-weight-lbs"], f["forces/fbz-weight-lbs"]])
+        return row[Raw.MASS] * (tec2b @ a_ec) - weight
+
+    def _update(self):
+        """Every ap_every steps: the environment's varying wind, then the autopilot."""
+        if self.env.varies:
+            g = self._get
+            self.env.update(self.fdm, g[Truth.T]() - self.t0, g[Truth.H]() * FT_TO_M)
+        if self.guidance is not None:
+            self._fly()
+
     def _fly(self):
-        g = self._get
-        phi, theta, psi = g[Truth.ROLL](), g[Truth.PITCH](), g[Truth.YAW]()
-        alt = g[Truth.H]() * FT_TO_M
-        t = g[Truth.T]() - self.t0
-        if self._ap_nodes[5].get_double_value() < 5.0:     # CG within 5 ft of the terrain
-            raise RunError(f"the aircraft hit the ground at t = {t:.2f} s (flight plan below terrain?)")
-        bank_cmd, climb_cmd, _ = self.guidance.update(t, psi, alt, phi)
-        n = self._ap_nodes
-        climb, speed = -g[Truth.VD]() * FT_TO_M, n[4].get_double_value() * KTS_TO_MPS
-        self.monitor.step(t, self.guidance, phi, theta, psi, alt, climb, speed)
-        self.last = (t, alt, psi)
-        ail, elev, rud, thr = self.autopilot.update(bank_cmd, climb_cmd, phi, theta, g[Truth.WX](), g[Truth.WY](),
-                                                    g[Truth.WZ](), climb, speed)
-        n[0].set_double_value(ail)
-        n[1].set_double_value(elev)
-        n[2].set_double_value(rud)
-        n[3].set_double_value(thr)
+        g, n = self._get, self._ap_nodes
+        vn, ve = g[Truth.VN]() * FT_TO_M, g[Truth.VE]() * FT_TO_M
+        agl = n[AP_AGL].get_double_value() * FT_TO_M
+        st = State(t=g[Truth.T]() - self.t0, lat=g[Truth.LAT](), lon=g[Truth.LON](), h=g[Truth.H]() * FT_TO_M,
+                   agl=agl, agl_wheels=agl - self.cg_height, phi=g[Truth.ROLL](), theta=g[Truth.PITCH](),
+                   psi=g[Truth.YAW](), p=g[Truth.WX](), q=g[Truth.WY](), r=g[Truth.WZ](), climb=-g[Truth.VD]() * FT_TO_M,
+                   speed=n[AP_VC].get_double_value() * KTS_TO_MPS, gs=math.hypot(vn, ve), track=math.atan2(ve, vn),
+                   on_ground=n[AP_GEAR].get_double_value() != 0.0)
+        gd = self.guidance
+        kind = gd.plan[gd.i].kind if 0 <= gd.i < len(gd.plan) else None
+        if agl < 5.0 * FT_TO_M and not gd.on_ground and kind not in Phases.KINDS:
+            raise RunError(f"the aircraft hit the ground at t = {st.t:.2f} s (flight plan below terrain?)")
+        cmd, _ = gd.update(st)
+        self.monitor.step(st.t, gd, st.phi, st.theta, st.psi, st.h, st.climb, st.speed)
+        self.last = (st.t, st.h, st.psi)
+        for node, value in zip(n[:AP_OUT], self.autopilot.update(cmd, st)):
+            node.set_double_value(value)
 
     def convert(self, raw):
         """Truth rows (layout.Truth, SI) of raw rows (``fly``), in flight order."""
@@ -236,47 +408,92 @@ class JsbsimTruth:
         out = raw[:, :Truth.N].copy()
         out[:, Truth.T] -= self.t0
         out[:, FT_COLUMNS] *= FT_TO_M
-        out[:, TRUTH_F] = raw[:, TRUTH_F] / raw[:, RAW_MASS:RAW_MASS + 1] * LBS_PER_SLUG_TO_MPS2
+        out[:, TRUTH_F] = raw[:, TRUTH_F] / raw[:, Raw.MASS:Raw.MASS + 1] * LBS_PER_SLUG_TO_MPS2
         if not np.all(np.isfinite(out)) or np.any(out[:, Truth.H] < -500.0):
             bad = np.argmax(~np.all(np.isfinite(out), axis=1) | (out[:, Truth.H] < -500.0))
             raise RunError(f"JSBSim truth left the envelope at t = {out[bad, Truth.T]:.2f} s "
                            f"(height {out[bad, Truth.H]:.0f} m)")
-        # effective specific force over [t_k, t_k+1]: AB2 on the inertial acceleration
-        f = out[:, TRUTH_F].copy()
-        w = out[:, TRUTH_W]
-        prev_f = np.empty_like(f)
-        prev_w = np.empty_like(w)
-        if self._prev is None:
-            prev_f[0], prev_w[0] = f[0], 0.0
-        else:
-            prev_w[0], prev_f[0] = self._prev
-        prev_f[1:], prev_w[1:] = f[:-1], w[:-1]
-        rot = np.cross(prev_w * self.dt, prev_f)         # f_{k-1} resolved in b_k: f - (w dt) x f
-        f_eff = 1.5 * f - 0.5 * (prev_f - rot)          # resolved in b_k
-        # a rate-integrating sensor sees it in the body axes of mid-interval, b_k+1/2
-        out[:, TRUTH_F] = f_eff - np.cross(0.5 * w * self.dt, f_eff)
-        # rectangular Euler on the quaternion, then normalisation, turns the body by
-        # 2 atan(|w| dt / 2) about w in one step: give the rate that turns it by exactly that
+        k, depth = raw.shape[0], multistep.DEPTH
+        # the attitude rule (rectangular Euler by default) on the rates, then normalisation, turns
+        # the body by 2 atan(|w| dt / 2) about w in one step: give the rate that turns it by that
+        past_w = self._w_past.full(out[:, TRUTH_W])
+        self._w_past.keep(past_w)
+        w = multistep.combine(past_w, raw[:, Raw.RULE_ATT])
         wn = np.linalg.norm(w, axis=1)
         x = wn * self.dt
         scale = np.ones_like(wn)
         big = x > 1e-9
         scale[big] = 2.0 * np.arctan(0.5 * x[big]) / x[big]
-        out[:, TRUTH_W] = w * scale[:, None]
-        self._prev = (w[-1].copy(), f[-1].copy())
+        w *= scale[:, None]
+        # effective specific force over [t_k, t_k+1]: the velocity rule (Adams-Bashforth 2 by
+        # default) on the inertial acceleration, each past force resolved in b_k
+        f = out[:, TRUTH_F]
+        past_f, past_a = self._f_past.full(f), self._a_past.full(w * self.dt)
+        self._f_past.keep(past_f)
+        self._a_past.keep(past_a)
+        c = multistep.coefficients(raw[:, Raw.RULE_VEL])
+        f_eff = c[:, :1] * f
+        turn = np.zeros_like(f)
+        for j in range(1, depth):
+            if not np.any(c[:, j]):
+                break
+            turn += past_a[depth - j:depth - j + k]
+            f_eff += c[:, j:j + 1] * _turned(past_f[depth - j:depth - j + k], turn)
+        # a rate-integrating sensor sees it in the body axes of mid-interval, b_k+1/2
+        out[:, TRUTH_F] = _turned(f_eff, 0.5 * w * self.dt)
+        out[:, TRUTH_W] = w
         return out
 
+    def to_truth(self, raw, ended):
+        """Truth rows (``convert``) of raw rows (``fly``) up to the first step JSBSim's equations of
+        motion do not explain, and whether the truth ended (the script, or such a step)."""
+        raw, jumped = self._checked(raw)
+        return self.convert(raw), ended or jumped
+
+    def _checked(self, raw):
+        """raw up to the first step that JSBSim's equations of motion do not explain (and whether
+        one was found); refuses integrators the conventions do not reproduce."""
+        for col, what in ((Raw.RULE_VEL, "rate/translational"), (Raw.RULE_ATT, "position/rotational")):
+            for kind in np.unique(raw[:, col]):
+                if int(kind) not in multistep.RULES:
+                    raise ScenarioError("truth.script", f"the script selects {multistep.rule_name(kind)} for "
+                                        f"simulation/integrator/{what}; the truth conventions reproduce "
+                                        f"{', '.join(str(i) for i in multistep.RULES)} only")
+        jump = self.continuity.check(raw[:, ECI_R], raw[:, ECI_V], raw[:, ACC_I], self.dt,
+                                     raw[:, Raw.RULE_POS], raw[:, Raw.RULE_VEL])
+        if jump is None:
+            self._rows_out += raw.shape[0]
+            self._last_raw = raw[-1].copy() if raw.shape[0] else self._last_raw
+            return raw, False
+        i, dr, dv = jump
+        before = raw[i - 1] if i > 0 else self._last_raw
+        t = before[Truth.T] - self.t0 + self.dt          # a reset also resets JSBSim's clock
+        moved = np.linalg.norm(raw[i, CG] - before[CG]) * IN_TO_M
+        if moved > CG_MOVE_M and abs(moved - dr) < 0.1 * dr and dv < multistep.JUMP_VELOCITY_MPS:
+            cause = f"its centre of gravity moved {moved:.3g} m in that step (a mass change)"
+        elif self.state_events:
+            cause = "the script's events that can do this: " + ", ".join(self.state_events)
+        else:
+            cause = "a re-trim, a reset or a script setting the state"
+        msg = (f"truth ends at t = {t:.2f} s (script time {t + self.t0:.2f} s): the state stepped outside JSBSim's equations of motion "
+               f"({dr:.3g} m in position, {dv:.3g} m/s in velocity beyond the integrator's step); {cause}")
+        if self._rows_out + i < 2:
+            raise ScenarioError("truth.script", msg.replace("truth ends at", "no truth: at", 1))
+        self.jump_warnings.append(msg)
+        return raw[:i], True
+
     def warnings(self):
-        """Where the flight was not what was asked (truth/monitor.py); call once, at the end."""
+        """Where the flight was not what was asked (truth/monitor.py) and where the truth ended
+        early; call once, at the end."""
         if self.monitor is None or self.last is None:
-            return []
-        return self.monitor.finish(*self.last)
+            return list(self.jump_warnings)
+        return list(self.jump_warnings) + self.monitor.finish(*self.last)
 
     def initial_row(self):
         raw, _ = self.fly(1, first=True)
-        return self.convert(raw)
+        return self.to_truth(raw, False)[0]
 
     def advance(self, n):
-        """The next ``n`` truth rows (fewer, with ``ended`` True, when a script ends)."""
-        raw, ended = self.fly(n)
-        return self.convert(raw), ended
+        """The next ``n`` truth rows (fewer, with ``ended`` True, when a script ends or the truth
+        steps outside the equations of motion)."""
+        return self.to_truth(*self.fly(n))

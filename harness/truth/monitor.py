@@ -8,6 +8,8 @@ BANK_TOL_DEG, or a turn not finished; a held heading that drifts by more than
 HEADING_TOL_DEG once settled; an airspeed below STALL_MARGIN times the aircraft's stall speed
 (aircraft/<name>/harness.yaml ``stall_speed_kts``), else below LOW_SPEED_FRACTION of the trim
 speed; a pitch that swings more than PITCH_SWING_DEG peak to peak over PITCH_WINDOW_S in a hold.
+The ends of a flight (takeoff, approach, landing, taxi, parked) are slow, on wheels and not level
+by design: they are not watched.
 """
 from __future__ import annotations
 
@@ -24,6 +26,7 @@ LOW_SPEED_FRACTION = 0.6
 PITCH_SWING_DEG = 4.0
 PITCH_WINDOW_S = 20.0
 RATE_FRACTION = 0.5
+UNWATCHED = ("takeoff", "approach", "land", "taxi", "parked")    # the ends of a flight: slow, on wheels, not level
 
 
 class FlightMonitor:
@@ -48,7 +51,9 @@ class FlightMonitor:
             self._close(t, alt, psi, ended=False)
             self._open(t, g, alt)
         m = g.plan[g.i] if g.i < len(g.plan) else None
-        kind = m.kind if m is not None else "hold"
+        kind = m.kind if m is not None else ("parked" if g.on_ground else "hold")
+        if kind in UNWATCHED:
+            return
         self.max_bank = max(self.max_bank, abs(phi))
         if kind in ("hold", "climb", "descend") and t - self.t0 > SETTLE_S:
             self.max_heading_dev = max(self.max_heading_dev, abs(wrap_angle(psi - g.heading_hold)))
