@@ -199,7 +199,8 @@ def truth_source(sc, path):
     return JsbsimTruth(FlightSpec(aircraft=tr.aircraft, script=script, rate_hz=tr.rate_hz, lat=ini.lat_deg * DEG_TO_RAD,
                                   lon=ini.lon_deg * DEG_TO_RAD, alt=ini.alt_m, heading=ini.heading_deg * DEG_TO_RAD,
                                   speed=ini.speed_kts * KTS_TO_MPS, manoeuvres=manoeuvres(tr.manoeuvres),
-                                  on_ground=ini.on_ground,
+                                  speed_given=config.changed(ini, "speed_kts") is not None,
+                                  alt_given=config.changed(ini, "alt_m") is not None, on_ground=ini.on_ground,
                                   runway_heading=(ini.runway_heading_deg if ini.runway_heading_deg is not None
                                                   else ini.heading_deg) * DEG_TO_RAD,
                                   autopilot_hz=tr.autopilot_hz, search_dir=Path(path).parent,

@@ -147,6 +147,8 @@ class FlightSpec:
     heading: float                     # rad
     speed: float                       # calibrated airspeed, m/s
     manoeuvres: tuple = ()
+    speed_given: bool = True           # False: the scenario left speed (and alt_given: height) at the default,
+    alt_given: bool = True             # so the aircraft's own trim point (harness.yaml) or a trimmable speed applies
     on_ground: bool = False            # at rest on a runway at height alt, heading runway_heading
     runway_heading: Optional[float] = None
     autopilot_hz: float = 50.0

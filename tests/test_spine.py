@@ -273,8 +273,8 @@ def _group_gone(pgid, timeout=20.0):
 
 @pytest.mark.skipif(not TWO_CPUS, reason="JSBSim flies ahead only with two CPUs or more")
 def test_a_flight_that_fails_ahead_fails_the_run_as_in_process_and_leaves_no_process(tmp_path):
-    """The aircraft flown into the ground in the child: the run exits 1 with the line it gives in
-    process, keeps nothing, and no process of it is left."""
+    """The aircraft flown into the ground in the child (a plan below the terrain, bad input): the
+    run exits 2 with the line it gives in process, keeps nothing, and no process of it is left."""
     (tmp_path / "down.yaml").write_text("extends: " + str(ROOT / "scenarios" / "default.yaml") + "\nname: down\n"
                                         "truth:\n  initial: {alt_m: 150}\n  manoeuvres:\n"
                                         "    - {type: descend, alt_m: -100, rate_mps: 5}\n")
@@ -284,7 +284,8 @@ def test_a_flight_that_fails_ahead_fails_the_run_as_in_process_and_leaves_no_pro
                               "--no-plots", "--duration", "120", "--out", str(tmp_path / name)], cwd=ROOT, env=env,
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
         _, err = p.communicate(timeout=600)
-        assert p.returncode == 1, err
+        assert p.returncode == 2, err
+        assert len(err.strip().splitlines()) == 1, err
         assert _group_gone(p.pid)
         assert not (tmp_path / name).exists()
         lines[name] = err.strip()

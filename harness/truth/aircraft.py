@@ -81,6 +81,8 @@ class AircraftInfo:
     gains: Gains = field(default_factory=Gains)
     stall_speed_kts: float | None = None            # clean stall, calibrated; None: unknown
     ground: GroundParams = field(default_factory=GroundParams)
+    trim_kts: float | None = None                   # level-flight trim point used when a scenario gives none
+    trim_alt_m: float | None = None
 
 
 def search_dirs(scenario_dir=None):
@@ -121,4 +123,5 @@ def find(name, jsbsim_root, scenario_dir=None):
                         imu_lever_arm_m=tuple(meta.get("imu_lever_arm_m", (0.0, 0.0, 0.0))),
                         gnss_lever_arm_m=tuple(meta.get("gnss_lever_arm_m", (0.0, 0.0, 0.0))),
                         gains=gains, stall_speed_kts=meta.get("stall_speed_kts"),
-                        ground=GroundParams(**meta.get("ground", {})))
+                        ground=GroundParams(**meta.get("ground", {})),
+                        trim_kts=meta.get("trim", {}).get("speed_kts"), trim_alt_m=meta.get("trim", {}).get("alt_m"))

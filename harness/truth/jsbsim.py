@@ -72,6 +72,7 @@ CG = slice(Raw.CG, Raw.CG + 3)
 FT_COLUMNS = [Truth.H, Truth.VN, Truth.VE, Truth.VD]
 IN_TO_M = 0.0254
 CG_MOVE_M = 1e-3                # a centre of gravity moving more than this in a step names the cause
+SPEED_LADDER_KTS = (100, 80, 120, 150, 180, 220, 260, 300, 350, 400, 60, 45, 30)
 SETTLE_S = 1.0                  # a script's state jumps this early are its setup: the truth starts after them
 LBS_PER_SLUG_TO_MPS2 = LBF_TO_N / SLUG_TO_KG
 
@@ -134,6 +135,17 @@ def new_fdm(model_dir=None):
     if model_dir is not None:
         fdm.set_aircraft_path(str(model_dir))
     return fdm
+
+
+def _run_ic(fdm, name):
+    """run_ic, with a model that needs FlightGear's properties (JSBSim raises when its functions
+    first read them) refused in one line."""
+    try:
+        fdm.run_ic()
+    except Exception as e:
+        why = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise ScenarioError("truth.aircraft", f"JSBSim cannot fly {name!r} on its own: {why} (a model written for "
+                            "FlightGear, which provides that property; fly another aircraft)") from None
 
 
 def resolve_script(script, scenario_dir):
@@ -215,7 +227,12 @@ class JsbsimTruth:
                                     f"{', '.join(names)} (or a JSBSim folder in aircraft/)")
             self.info = info
             self.fdm = new_fdm(info.model_dir)
-            if not self.fdm.load_model(spec.aircraft):
+            try:
+                ok = self.fdm.load_model(spec.aircraft)
+            except Exception as e:  # a bad file
+                why = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+                raise ScenarioError("truth.aircraft", f"JSBSim could not load {spec.aircraft!r}: {why}") from None
+            if not ok:
                 raise ScenarioError("truth.aircraft", f"JSBSim could not load {spec.aircraft!r}")
             self.rate_hz = spec.rate_hz
             self.fdm.set_dt(1.0 / spec.rate_hz)
@@ -224,7 +241,7 @@ class JsbsimTruth:
             self.script = None
             self.state_events = []
             self.env = Environment(spec.environment, spec.alt)
-            cg_height = self._start_on_ground(spec) if spec.on_ground else self._start_in_air(spec)
+            cg_height = self._start_on_ground(spec) if spec.on_ground else self._trimmed_in_air(spec, info)
             self.env.after_trim(f)
             self.t0 = f["simulation/sim-time-sec"]
             g = info.gains
@@ -245,7 +262,9 @@ class JsbsimTruth:
             self.autopilot = Autopilot(g, dt_ap, f["attitude/theta-rad"], f["fcs/elevator-cmd-norm"],
                                        f["fcs/throttle-cmd-norm"], cruise if spec.on_ground else
                                        f["velocities/vc-kts"] * KTS_TO_MPS)
-            self.description = f"JSBSim {spec.aircraft}, {len(spec.manoeuvres)} manoeuvres"
+            start = ("on the ground" if spec.on_ground else
+                     f"trimmed at {self.trim_speed / KTS_TO_MPS:.0f} kts, {self.trim_alt:.0f} m")
+            self.description = f"JSBSim {spec.aircraft}, {start}, {len(spec.manoeuvres)} manoeuvres"
             self.monitor = FlightMonitor(spec.aircraft, info.stall_speed_kts,
                                          cruise if spec.on_ground else f["velocities/vc-kts"] * KTS_TO_MPS)
         # IMU and GNSS antenna positions from the CG (body axes, m): the aircraft's harness.yaml
@@ -267,29 +286,66 @@ class JsbsimTruth:
         if self.script is not None:
             self._settle()
 
-    def _start_in_air(self, spec):
-        """Trimmed in level flight at the spec's position, heading, height and airspeed."""
+    def _trimmed_in_air(self, spec, info):
+        """Level flight, trimmed: at the scenario's speed and height, or where it gives none, at the
+        aircraft's own trim point (harness.yaml ``trim``), else at the first speed of SPEED_LADDER_KTS
+        that trims. A speed that does not trim is refused naming one that does."""
+        alt = spec.alt if spec.alt_given or info.trim_alt_m is None else info.trim_alt_m
+        own = [info.trim_kts * KTS_TO_MPS] if info.trim_kts is not None else []
+        tries = [spec.speed] if spec.speed_given else own + [spec.speed] + [v * KTS_TO_MPS for v in SPEED_LADDER_KTS]
+        for v in dict.fromkeys(tries):
+            if self._start_in_air(spec, v, alt):
+                self.trim_speed, self.trim_alt = v, alt
+                return None
+        what = f"{spec.aircraft} does not trim in level flight at {alt:g} m"
+        if spec.speed_given:
+            for v in own + [x * KTS_TO_MPS for x in SPEED_LADDER_KTS]:
+                if self._start_in_air(spec, v, alt):
+                    raise ScenarioError("truth.initial.speed_kts", f"{what}, {spec.speed / KTS_TO_MPS:g} kts (JSBSim's "
+                                        f"trim fails); it trims at {v / KTS_TO_MPS:g} kts: try --set "
+                                        f"truth.initial.speed_kts={v / KTS_TO_MPS:g}")
+        raise ScenarioError("truth.aircraft", f"{what} at any speed from {min(SPEED_LADDER_KTS)} to "
+                            f"{max(SPEED_LADDER_KTS)} kts (JSBSim's trim fails at each: no thrust to match, or a "
+                            "model that is no airplane); try another truth.initial.alt_m, a script of its own "
+                            f"(truth.script), or its trim point in aircraft/{spec.aircraft}/harness.yaml")
+
+    def _start_in_air(self, spec, speed, alt):
+        """Level flight at the spec's position and heading, at height alt (m) and calibrated
+        airspeed speed (m/s); whether JSBSim's trim converged."""
         f = self.fdm
         # JSBSim's initial conditions take degrees, feet and knots
         f["ic/lat-geod-deg"] = spec.lat * RAD_TO_DEG
         f["ic/long-gc-deg"] = spec.lon * RAD_TO_DEG
         f["ic/psi-true-deg"] = spec.heading * RAD_TO_DEG
-        f["ic/vc-kts"] = spec.speed / KTS_TO_MPS
+        f["ic/vc-kts"] = speed / KTS_TO_MPS
         f["ic/gamma-deg"] = 0.0
         self.env.initial(f)
         # ic/geod-alt-ft does not take; h-sl-ft does, so correct it to the ellipsoidal height
-        h_sl_ft = spec.alt / FT_TO_M
+        h_sl_ft = alt / FT_TO_M
         for _ in range(2):
             f["ic/h-sl-ft"] = h_sl_ft
-            f.run_ic()
-            h_sl_ft += spec.alt / FT_TO_M - f["position/geod-alt-ft"]
-        f["propulsion/set-running"] = -1
+            _run_ic(f, spec.aircraft)
+            h_sl_ft += alt / FT_TO_M - f["position/geod-alt-ft"]
+        self._engines_on(airborne=True)
         try:
             f["simulation/do_simple_trim"] = 1
-        except Exception as e:  # jsbsim.TrimFailureError
-            raise ScenarioError("truth.initial", f"{spec.aircraft} does not trim at {spec.alt:g} m, "
-                                f"{spec.speed / KTS_TO_MPS:g} kts ({type(e).__name__})") from None
-        return None
+        except Exception:  # jsbsim.TrimFailureError
+            return False
+        return True
+
+    def _engines_on(self, airborne):
+        """Every engine running with its mixture rich, and in the air the gear up (the c310 trims
+        only so: with its gear down the drag beats its power, and the trim fails on udot). Measured:
+        a propeller's advance at 1 keeps the c182 and the Boeing314 from trimming, so it is left."""
+        f = self.fdm
+        has = f.get_property_manager().hasNode
+        for i in range(f.get_propulsion().get_num_engines()):
+            if has(f"fcs/mixture-cmd-norm[{i}]"):
+                f[f"fcs/mixture-cmd-norm[{i}]"] = 1.0
+        if airborne and has("gear/gear-cmd-norm"):
+            f["gear/gear-cmd-norm"] = 0.0
+            f["gear/gear-pos-norm"] = 0.0
+        f["propulsion/set-running"] = -1
 
     def _start_on_ground(self, spec):
         """At rest on its wheels on a runway of height spec.alt (above the ellipsoid), heading along
@@ -302,8 +358,8 @@ class JsbsimTruth:
         f["ic/h-agl-ft"] = GROUND_DROP_FT
         f["ic/vc-kts"] = 0.0
         self.env.initial(f)
-        f.run_ic()
-        f["propulsion/set-running"] = -1
+        _run_ic(f, spec.aircraft)
+        self._engines_on(airborne=False)
         try:
             f["simulation/do_simple_trim"] = 2          # JSBSim's ground trim: at rest on the gear
         except Exception as e:  # jsbsim.TrimFailureError
@@ -394,7 +450,9 @@ class JsbsimTruth:
         gd = self.guidance
         kind = gd.plan[gd.i].kind if 0 <= gd.i < len(gd.plan) else None
         if agl < 5.0 * FT_TO_M and not gd.on_ground and kind not in Phases.KINDS:
-            raise RunError(f"the aircraft hit the ground at t = {st.t:.2f} s (flight plan below terrain?)")
+            raise ScenarioError("truth.manoeuvres", f"the {self.aircraft} hit the ground at t = {st.t:.2f} s, flying "
+                                f"{kind or 'the hold after the plan'}: a flight plan below the terrain, or autopilot gains "
+                                f"that do not hold this aircraft (tune them in aircraft/{self.aircraft}/harness.yaml)")
         cmd, _ = gd.update(st)
         self.monitor.step(st.t, gd, st.phi, st.theta, st.psi, st.h, st.climb, st.speed)
         self.last = (st.t, st.h, st.psi)
