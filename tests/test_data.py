@@ -157,11 +157,13 @@ def test_kf_gins_formats_round_trip(tmp_path):
     assert np.sqrt(np.mean(err[:, 1] ** 2 + err[:, 2] ** 2)) < 2.0
 
 
-# Before this issue's work (commit 20b932a), the same KF-GINS files, psi21, 5 seeds: means of the
-# horizontal RMS, roll, pitch and yaw RMS and the 60 s outage's drift
-KF_GINS_BEFORE = {"tactical": {"horiz": 4.8767, "roll": 0.0592, "pitch": 0.0454, "yaw": 0.3034, "outage": 20.540},
-                  "commercial_mems": {"horiz": 27.9877, "roll": 0.5177, "pitch": 0.5051, "yaw": 7.5549,
-                                      "outage": 137.123}}
+# The filter of commit 20b932a (before issue 16) on the same KF-GINS files, psi21, 5 seeds: means of
+# the horizontal RMS, roll, pitch and yaw RMS and the 60 s outage's drift. Measured again when the
+# flight changed (issue 14: the yaw damper's sign, the exact sculling): 20b932a's code run on the
+# files the current code writes.
+KF_GINS_BEFORE = {"tactical": {"horiz": 4.8896, "roll": 0.0592, "pitch": 0.0454, "yaw": 0.3046, "outage": 20.5785},
+                  "commercial_mems": {"horiz": 28.89, "roll": 0.525, "pitch": 0.5129, "yaw": 7.8324,
+                                      "outage": 141.5107}}
 
 
 @pytest.mark.slow
@@ -189,10 +191,11 @@ def test_on_kf_gins_files_the_filter_is_at_least_as_accurate_as_before(tmp_path,
     print(f"\n{grade}: now {mean}, before {KF_GINS_BEFORE[grade]}, NEES {np.mean(nees):.2f}")
     # THEN position, outage drift, roll and pitch are at least as accurate as before (within 0.5 %, the
     # last digits of the seeds' means). Heading, which no update observes on the first straight legs,
-    # within 6 %: on MEMS it moved by -11 % to +14 % per seed (+5.7 % on average) as the filter became
-    # consistent there (NEES 12.8 -> 8.5; before, up to 4.7 % of a run's epochs had yaw beyond 3 sigma)
+    # within 8 %: on MEMS it moved by -11 % to +14 % per seed (+5.7 % on average over the flight of
+    # then, +6.6 % over today's) as the filter became consistent there (NEES 12.8 -> 8.5; before, up
+    # to 4.7 % of a run's epochs had yaw beyond 3 sigma)
     for k, before in KF_GINS_BEFORE[grade].items():
-        assert mean[k] <= before * (1.06 if k == "yaw" else 1.005), (k, mean[k], before)
+        assert mean[k] <= before * (1.08 if k == "yaw" else 1.005), (k, mean[k], before)
     # and the filter is consistent on them: NEES inside the 95 % bounds of 5 runs (chi-square 45 dof / 5)
     assert 5.67 <= np.mean(nees) <= 13.08, nees
 

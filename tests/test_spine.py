@@ -138,12 +138,12 @@ def test_failed_run_leaves_existing_output_folder_untouched(tmp_path):
     out = tmp_path / "out"
     out.mkdir()
     (out / "summary.json").write_text("{\"old\": true}")
-    # a flight plan that flies the aircraft into the ground fails while running (exit 1)
+    # a flight plan that flies the aircraft into the ground is refused while running (exit 2)
     f = tmp_path / "crash.yaml"
     f.write_text("name: crash\ntruth:\n  manoeuvres: [{type: descend, alt_m: -400, rate_mps: 20}]\n"
                  "filter: {model: none}\n")
     p = harness("run", str(f), "--duration", "400", "--no-plots", "--quiet", "--out", str(out))
-    assert p.returncode == 1, p.stderr
+    assert p.returncode == 2 and "hit the ground" in p.stderr, p.stderr
     assert (out / "summary.json").read_text() == "{\"old\": true}"
     assert [x.name for x in tmp_path.iterdir() if x.name.startswith(".out")] == []
 

@@ -217,16 +217,34 @@ def _with_engines():
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", _with_engines())
-def test_every_bundled_aircraft_with_engines_flies_and_closes_or_exits_2_in_one_line(tmp_path, name):
+def test_every_bundled_aircraft_with_engines_flies_and_closes_or_is_refused_in_one_line(name):
+    # in process, as the command runs it (a UserError is the command's exit 2 and its one line:
+    # the next test runs the command itself on one aircraft of each kind)
+    from harness.errors import UserError
+    sc, p = config.load(ROOT / "scenarios" / "default.yaml",
+                        [("truth.aircraft", name), ("imu.grade", "ideal"), ("filter.model", "none"),
+                         ("gnss.enabled", False)], duration_s=120)
+    try:
+        r = api.run_scenario(sc, p)
+    except UserError as e:
+        assert len(str(e).splitlines()) == 1 and ("truth.aircraft" in str(e) or "truth.manoeuvres" in str(e))
+        return
+    assert r.t[-1] == pytest.approx(120.0)
+    assert np.linalg.norm(r.err[:, 0:3], axis=1).max() < 0.5
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name, code, says", [("c310", 0, ""), ("f104", 2, "FlightGear"), ("Concorde", 2, "hit the ground")])
+def test_the_command_flies_an_aircraft_or_exits_2_in_one_line_naming_what_to_try(tmp_path, name, code, says):
     out = tmp_path / "o"
     p = harness("run", "--set", f"truth.aircraft={name}", *FREE_IDEAL, "--duration", "120", "--no-plots", "--quiet",
                 "--out", str(out))
-    if p.returncode == 0:
+    assert p.returncode == code, p.stderr
+    if code == 0:
         assert _summary(out)["errors"]["pos_max_m"]["3d"] < 0.5
     else:
-        assert p.returncode == 2, p.stderr
         assert len(p.stderr.strip().splitlines()) == 1 and "Traceback" not in p.stderr, p.stderr
-        assert "truth." in p.stderr and not out.exists()
+        assert says in p.stderr and ("tune" in p.stderr or "fly another" in p.stderr) and not out.exists()
 
 
 TRACK_PLAN = [{"type": "hold", "duration_s": 60}, {"type": "turn", "heading_deg": 180, "bank_deg": 30, "direction": "right"},

@@ -72,7 +72,7 @@ CG = slice(Raw.CG, Raw.CG + 3)
 FT_COLUMNS = [Truth.H, Truth.VN, Truth.VE, Truth.VD]
 IN_TO_M = 0.0254
 CG_MOVE_M = 1e-3                # a centre of gravity moving more than this in a step names the cause
-SPEED_LADDER_KTS = (100, 80, 120, 150, 180, 220, 260, 300, 350, 400, 60, 45, 30)
+SPEED_LADDER_KTS = (100, 80, 120, 150, 200, 250, 300, 400, 60)
 SETTLE_S = 1.0                  # a script's state jumps this early are its setup: the truth starts after them
 LBS_PER_SLUG_TO_MPS2 = LBF_TO_N / SLUG_TO_KG
 
@@ -289,18 +289,20 @@ class JsbsimTruth:
     def _trimmed_in_air(self, spec, info):
         """Level flight, trimmed: at the scenario's speed and height, or where it gives none, at the
         aircraft's own trim point (harness.yaml ``trim``), else at the first speed of SPEED_LADDER_KTS
-        that trims. A speed that does not trim is refused naming one that does."""
+        that trims, first as the model comes, then prepared (``_engines_on``). A speed that does not
+        trim is refused naming one that does."""
         alt = spec.alt if spec.alt_given or info.trim_alt_m is None else info.trim_alt_m
         own = [info.trim_kts * KTS_TO_MPS] if info.trim_kts is not None else []
         tries = [spec.speed] if spec.speed_given else own + [spec.speed] + [v * KTS_TO_MPS for v in SPEED_LADDER_KTS]
-        for v in dict.fromkeys(tries):
-            if self._start_in_air(spec, v, alt):
-                self.trim_speed, self.trim_alt = v, alt
-                return None
+        for prepared in (False, True):
+            for v in dict.fromkeys(tries):
+                if self._start_in_air(spec, v, alt, prepared):
+                    self.trim_speed, self.trim_alt = v, alt
+                    return None
         what = f"{spec.aircraft} does not trim in level flight at {alt:g} m"
         if spec.speed_given:
             for v in own + [x * KTS_TO_MPS for x in SPEED_LADDER_KTS]:
-                if self._start_in_air(spec, v, alt):
+                if self._start_in_air(spec, v, alt, False) or self._start_in_air(spec, v, alt, True):
                     raise ScenarioError("truth.initial.speed_kts", f"{what}, {spec.speed / KTS_TO_MPS:g} kts (JSBSim's "
                                         f"trim fails); it trims at {v / KTS_TO_MPS:g} kts: try --set "
                                         f"truth.initial.speed_kts={v / KTS_TO_MPS:g}")
@@ -309,9 +311,10 @@ class JsbsimTruth:
                             "model that is no airplane); try another truth.initial.alt_m, a script of its own "
                             f"(truth.script), or its trim point in aircraft/{spec.aircraft}/harness.yaml")
 
-    def _start_in_air(self, spec, speed, alt):
+    def _start_in_air(self, spec, speed, alt, prepared):
         """Level flight at the spec's position and heading, at height alt (m) and calibrated
-        airspeed speed (m/s); whether JSBSim's trim converged."""
+        airspeed speed (m/s), the engines started (and ``prepared``: mixtures rich, gear up);
+        whether JSBSim's trim converged."""
         f = self.fdm
         # JSBSim's initial conditions take degrees, feet and knots
         f["ic/lat-geod-deg"] = spec.lat * RAD_TO_DEG
@@ -326,19 +329,23 @@ class JsbsimTruth:
             f["ic/h-sl-ft"] = h_sl_ft
             _run_ic(f, spec.aircraft)
             h_sl_ft += alt / FT_TO_M - f["position/geod-alt-ft"]
-        self._engines_on(airborne=True)
+        self._engines_on(airborne=True, prepared=prepared)
         try:
             f["simulation/do_simple_trim"] = 1
         except Exception:  # jsbsim.TrimFailureError
             return False
         return True
 
-    def _engines_on(self, airborne):
-        """Every engine running with its mixture rich, and in the air the gear up (the c310 trims
-        only so: with its gear down the drag beats its power, and the trim fails on udot). Measured:
-        a propeller's advance at 1 keeps the c182 and the Boeing314 from trimming, so it is left."""
+    def _engines_on(self, airborne, prepared=True):
+        """Every engine running; ``prepared``: mixtures rich and in the air the gear up (the c310
+        trims only so: with its gear down the drag beats its power, and the trim fails on udot; the
+        B17 trims only without). Measured: a propeller's advance at 1 keeps the c182 and the
+        Boeing314 from trimming, so it is left."""
         f = self.fdm
         has = f.get_property_manager().hasNode
+        if not prepared:
+            f["propulsion/set-running"] = -1
+            return
         for i in range(f.get_propulsion().get_num_engines()):
             if has(f"fcs/mixture-cmd-norm[{i}]"):
                 f[f"fcs/mixture-cmd-norm[{i}]"] = 1.0
@@ -469,8 +476,12 @@ class JsbsimTruth:
         out[:, TRUTH_F] = raw[:, TRUTH_F] / raw[:, Raw.MASS:Raw.MASS + 1] * LBS_PER_SLUG_TO_MPS2
         if not np.all(np.isfinite(out)) or np.any(out[:, Truth.H] < -500.0):
             bad = np.argmax(~np.all(np.isfinite(out), axis=1) | (out[:, Truth.H] < -500.0))
-            raise RunError(f"JSBSim truth left the envelope at t = {out[bad, Truth.T]:.2f} s "
-                           f"(height {out[bad, Truth.H]:.0f} m)")
+            where = f"at t = {out[bad, Truth.T]:.2f} s (height {out[bad, Truth.H]:.0f} m)"
+            if self.guidance is not None:       # flown by the autopilot: the plan or the gains
+                raise ScenarioError("truth.manoeuvres", f"the {self.aircraft}'s flight diverged {where}: autopilot "
+                                    f"gains that do not hold this aircraft (tune them in aircraft/{self.aircraft}/"
+                                    "harness.yaml), or a flight plan outside its envelope")
+            raise RunError(f"JSBSim truth left the envelope {where}")
         k, depth = raw.shape[0], multistep.DEPTH
         # the attitude rule (rectangular Euler by default) on the rates, then normalisation, turns
         # the body by 2 atan(|w| dt / 2) about w in one step: give the rate that turns it by that
