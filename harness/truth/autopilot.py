@@ -59,7 +59,6 @@ class Command:
     heading: float = 0.0
     ground_speed: Optional[float] = None
     brake: float = 0.0
-    flare: bool = False
 
 
 class Guidance:

@@ -128,7 +128,7 @@ class Phases:
             else:
                 sink = max(0.3, min(3.0, 0.3 * st.agl_wheels))
                 return Command(bank=g.bank_for_track(course_to_line(self.line, st), st), climb=-sink,
-                               throttle=0.0, flare=True), False
+                               throttle=0.0), False
         if st.gs < STOPPED_MPS:
             return None, True
         brake = m.brake * min(1.0, max(0.0, st.t - self.t_phase - 1.0) / BRAKE_RAMP_S)

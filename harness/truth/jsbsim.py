@@ -72,7 +72,9 @@ CG = slice(Raw.CG, Raw.CG + 3)
 FT_COLUMNS = [Truth.H, Truth.VN, Truth.VE, Truth.VD]
 IN_TO_M = 0.0254
 CG_MOVE_M = 1e-3                # a centre of gravity moving more than this in a step names the cause
-SPEED_LADDER_KTS = (100, 80, 120, 150, 200, 250, 300, 400, 60)
+SPEED_LADDER_KTS = (100, 80, 120, 150, 200, 250, 300)     # every bundled aircraft that trims, trims at one
+TRIM_CONTROLS = ("fcs/throttle-cmd-norm", "fcs/elevator-cmd-norm", "fcs/pitch-trim-cmd-norm", "fcs/aileron-cmd-norm",
+                 "fcs/rudder-cmd-norm")
 SETTLE_S = 1.0                  # a script's state jumps this early are its setup: the truth starts after them
 LBS_PER_SLUG_TO_MPS2 = LBF_TO_N / SLUG_TO_KG
 
@@ -257,16 +259,19 @@ class JsbsimTruth:
             runway = (Runway(spec.lat, spec.lon, spec.alt, spec.runway_heading) if spec.on_ground else None)
             self.guidance = Guidance(spec.manoeuvres, g, f["attitude/psi-rad"], f["position/geod-alt-ft"] * FT_TO_M,
                                      Phases(params, runway), dt_ap, on_ground=spec.on_ground)
-            cruise = (info.ground.circuit_kts * KTS_TO_MPS if info.ground.circuit_kts is not None else
-                      (params.climb_speed if spec.on_ground else f["velocities/vc-kts"] * KTS_TO_MPS))
+            # the airspeed held where a manoeuvre names none: the trim's, or after a takeoff the circuit's
+            if not spec.on_ground:
+                cruise = f["velocities/vc-kts"] * KTS_TO_MPS
+            elif info.ground.circuit_kts is not None:
+                cruise = info.ground.circuit_kts * KTS_TO_MPS
+            else:
+                cruise = params.climb_speed
             self.autopilot = Autopilot(g, dt_ap, f["attitude/theta-rad"], f["fcs/elevator-cmd-norm"],
-                                       f["fcs/throttle-cmd-norm"], cruise if spec.on_ground else
-                                       f["velocities/vc-kts"] * KTS_TO_MPS)
+                                       f["fcs/throttle-cmd-norm"], cruise)
             start = ("on the ground" if spec.on_ground else
                      f"trimmed at {self.trim_speed / KTS_TO_MPS:.0f} kts, {self.trim_alt:.0f} m")
             self.description = f"JSBSim {spec.aircraft}, {start}, {len(spec.manoeuvres)} manoeuvres"
-            self.monitor = FlightMonitor(spec.aircraft, info.stall_speed_kts,
-                                         cruise if spec.on_ground else f["velocities/vc-kts"] * KTS_TO_MPS)
+            self.monitor = FlightMonitor(spec.aircraft, info.stall_speed_kts, cruise)
         # IMU and GNSS antenna positions from the CG (body axes, m): the aircraft's harness.yaml
         self.lever_arms = ((self.info.imu_lever_arm_m, self.info.gnss_lever_arm_m) if self.info is not None
                            else ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
@@ -289,20 +294,18 @@ class JsbsimTruth:
     def _trimmed_in_air(self, spec, info):
         """Level flight, trimmed: at the scenario's speed and height, or where it gives none, at the
         aircraft's own trim point (harness.yaml ``trim``), else at the first speed of SPEED_LADDER_KTS
-        that trims, first as the model comes, then prepared (``_engines_on``). A speed that does not
-        trim is refused naming one that does."""
+        that trims. A speed that does not trim is refused naming one that does."""
         alt = spec.alt if spec.alt_given or info.trim_alt_m is None else info.trim_alt_m
         own = [info.trim_kts * KTS_TO_MPS] if info.trim_kts is not None else []
         tries = [spec.speed] if spec.speed_given else own + [spec.speed] + [v * KTS_TO_MPS for v in SPEED_LADDER_KTS]
-        for prepared in (False, True):
-            for v in dict.fromkeys(tries):
-                if self._start_in_air(spec, v, alt, prepared):
-                    self.trim_speed, self.trim_alt = v, alt
-                    return None
+        for v in dict.fromkeys(tries):
+            if self._start_in_air(spec, v, alt):
+                self.trim_speed, self.trim_alt = v, alt
+                return None
         what = f"{spec.aircraft} does not trim in level flight at {alt:g} m"
         if spec.speed_given:
             for v in own + [x * KTS_TO_MPS for x in SPEED_LADDER_KTS]:
-                if self._start_in_air(spec, v, alt, False) or self._start_in_air(spec, v, alt, True):
+                if self._start_in_air(spec, v, alt):
                     raise ScenarioError("truth.initial.speed_kts", f"{what}, {spec.speed / KTS_TO_MPS:g} kts (JSBSim's "
                                         f"trim fails); it trims at {v / KTS_TO_MPS:g} kts: try --set "
                                         f"truth.initial.speed_kts={v / KTS_TO_MPS:g}")
@@ -311,11 +314,15 @@ class JsbsimTruth:
                             "model that is no airplane); try another truth.initial.alt_m, a script of its own "
                             f"(truth.script), or its trim point in aircraft/{spec.aircraft}/harness.yaml")
 
-    def _start_in_air(self, spec, speed, alt, prepared):
+    def _start_in_air(self, spec, speed, alt):
         """Level flight at the spec's position and heading, at height alt (m) and calibrated
-        airspeed speed (m/s), the engines started (and ``prepared``: mixtures rich, gear up);
-        whether JSBSim's trim converged."""
+        airspeed speed (m/s), engines running and gear up; whether JSBSim's trim converged."""
         f = self.fdm
+        # a failed trim leaves the controls where its last iteration put them: start each afresh
+        has = f.get_property_manager().hasNode
+        for name in TRIM_CONTROLS:
+            if has(name):
+                f[name] = 0.0
         # JSBSim's initial conditions take degrees, feet and knots
         f["ic/lat-geod-deg"] = spec.lat * RAD_TO_DEG
         f["ic/long-gc-deg"] = spec.lon * RAD_TO_DEG
@@ -329,27 +336,20 @@ class JsbsimTruth:
             f["ic/h-sl-ft"] = h_sl_ft
             _run_ic(f, spec.aircraft)
             h_sl_ft += alt / FT_TO_M - f["position/geod-alt-ft"]
-        self._engines_on(airborne=True, prepared=prepared)
+        self._engines_on(airborne=True)
         try:
             f["simulation/do_simple_trim"] = 1
         except Exception:  # jsbsim.TrimFailureError
             return False
         return True
 
-    def _engines_on(self, airborne, prepared=True):
-        """Every engine running; ``prepared``: mixtures rich and in the air the gear up (the c310
-        trims only so: with its gear down the drag beats its power, and the trim fails on udot; the
-        B17 trims only without). Measured: a propeller's advance at 1 keeps the c182 and the
-        Boeing314 from trimming, so it is left."""
+    def _engines_on(self, airborne):
+        """Every engine running and, in the air, the gear up. Measured: the c310 and the B17 trim
+        only with their gear up (with it down, drag beats power and the trim fails on udot); a
+        rich mixture changed no model's trim, a propeller's advance at 1 keeps the c182 and the
+        Boeing314 from trimming: both are left as the model has them."""
         f = self.fdm
-        has = f.get_property_manager().hasNode
-        if not prepared:
-            f["propulsion/set-running"] = -1
-            return
-        for i in range(f.get_propulsion().get_num_engines()):
-            if has(f"fcs/mixture-cmd-norm[{i}]"):
-                f[f"fcs/mixture-cmd-norm[{i}]"] = 1.0
-        if airborne and has("gear/gear-cmd-norm"):
+        if airborne and f.get_property_manager().hasNode("gear/gear-cmd-norm"):
             f["gear/gear-cmd-norm"] = 0.0
             f["gear/gear-pos-norm"] = 0.0
         f["propulsion/set-running"] = -1
@@ -372,8 +372,8 @@ class JsbsimTruth:
         except Exception as e:  # jsbsim.TrimFailureError
             raise ScenarioError("truth.initial.on_ground", f"{spec.aircraft} does not settle on its gear "
                                 f"({type(e).__name__})") from None
-        for name, value in (("fcs/throttle-cmd-norm", 0.0), ("fcs/mixture-cmd-norm", 1.0),
-                            ("fcs/left-brake-cmd-norm", 1.0), ("fcs/right-brake-cmd-norm", 1.0)):
+        for name, value in (("fcs/throttle-cmd-norm", 0.0), ("fcs/left-brake-cmd-norm", 1.0),
+                            ("fcs/right-brake-cmd-norm", 1.0)):
             f[name] = value
         return f["position/h-agl-ft"] * FT_TO_M
 
@@ -408,8 +408,9 @@ class JsbsimTruth:
 
     def _settle(self):
         """A script's setup may set the state in its first steps (x151 a velocity, an airship's
-        mooring its mass): the truth starts after the last such step within SETTLE_S of script
-        time, not at the jump. Leaves the start row and the row after it for ``fly``."""
+        mooring its mass): while the steps from the start are such jumps (for up to SETTLE_S of
+        script time), the truth starts after them, not at the jump. Leaves the start row and the
+        row after it for ``fly``."""
         start, ended = self.fly(1, first=True)
         for _ in range(int(round(SETTLE_S / self.dt))):
             nxt, ended = self.fly(1)
