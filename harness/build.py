@@ -224,7 +224,8 @@ def environment(env, seed):
         WIND_AT_20FT_MPS[tu.severity if isinstance(tu.severity, str) else
                          ("light" if sev <= 3 else "moderate" if sev <= 4 else "severe")]
     return EnvironmentSpec(
-        wind_ned=toward(w.from_deg, w.speed_mps) if wind else None, shear_per_m=w.shear_mps_per_km / 1000.0,
+        wind_ned=toward(w.from_deg, w.speed_mps) if wind else None, wind_toward=toward(w.from_deg, 1.0)[:2],
+        shear_per_m=w.shear_mps_per_km / 1000.0,
         ref_height=w.ref_height_m,
         gusts=tuple(GustSpec(start=g.start_s, duration=g.duration_s, ned=toward(g.from_deg, g.speed_mps, g.up_mps))
                     for g in env.gusts),

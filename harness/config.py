@@ -748,6 +748,13 @@ def check_consistency(sc, path):
     if src != "jsbsim" and changed(tr, "environment"):
         k = changed(tr.environment, "wind", "gusts", "turbulence")
         refuse(f"truth.environment.{k}", "wind, gusts and turbulence act on a JSBSim flight (truth.source jsbsim)")
+    env = tr.environment
+    if env.turbulence.model == "none" and changed(env.turbulence, "severity", "wind_at_20ft_mps"):
+        refuse(f"truth.environment.turbulence.{changed(env.turbulence, 'severity', 'wind_at_20ft_mps')}",
+               "only used with a turbulence model; allowed: model milspec or tustin")
+    if env.wind.ref_height_m is not None and env.wind.shear_mps_per_km == 0:
+        refuse("truth.environment.wind.ref_height_m", "the height where the wind is speed_mps: only used with "
+               "shear_mps_per_km")
     if kind in SOURCE_RATE_WHY and changed(tr, "rate_hz"):
         refuse("truth.rate_hz", SOURCE_RATE_WHY[kind])
     if kind in ("script", "trajectory", "recorded") and changed(tr, "initial"):

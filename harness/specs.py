@@ -126,6 +126,7 @@ class EnvironmentSpec:
     """Wind, gusts and turbulence for a JSBSim flight (SI, rad). ``None`` fields: leave JSBSim's
     (or a script's) own."""
     wind_ned: Optional[tuple] = None   # steady wind at ref_height, NED, m/s (where the air goes)
+    wind_toward: tuple = (1.0, 0.0)    # its horizontal direction (unit north, east), also for a zero speed
     shear_per_m: float = 0.0           # change of the wind speed per m of height, 1/s
     ref_height: Optional[float] = None # m above the ellipsoid; None: the flight's start
     gusts: tuple = ()

@@ -295,3 +295,32 @@ def test_an_aircraft_named_like_a_number_works_with_set(tmp_path):
                 "--out", str(out))
     assert p.returncode == 0, p.stderr
     assert "737, trimmed at 250 kts" in _summary(out)["truth"]
+
+
+def test_wind_shear_and_gusts_follow_their_profiles_in_jsbsims_atmosphere():
+    from harness.truth.environment import gust_factor
+    # GIVEN 5 m/s from the west at the start's height, growing by 10 m/s per km, and a climb of 200 m
+    sc, p = config.load(ROOT / "scenarios" / "default.yaml",
+                        [("truth.environment.wind", {"from_deg": 270.0, "speed_mps": 5.0, "shear_mps_per_km": 10.0}),
+                         ("truth.environment.gusts", [{"start_s": 10.0, "duration_s": 4.0, "speed_mps": 3.0,
+                                                       "from_deg": 0.0}]),
+                         ("truth.manoeuvres", [{"type": "climb", "alt_m": 1200, "rate_mps": 5}])])
+    tr = build.truth_source(sc, p)
+    h0 = tr.initial_row()[0, Truth.H]
+    rows, _ = tr.advance(12 * 200)                # to t = 12 s: the gust at its peak
+    f = tr.fdm
+    assert f["atmosphere/gust-north-fps"] * 0.3048 == pytest.approx(-3.0 * gust_factor(12.0, 10.0, 4.0), abs=0.05)
+    rows, _ = tr.advance(48 * 200)                # t = 60 s, climbing
+    h = rows[-1, Truth.H]
+    assert h - h0 > 150.0
+    # THEN JSBSim's wind at the aircraft is the profile's (written at the autopilot's 50 Hz)
+    assert f["atmosphere/wind-east-fps"] * 0.3048 == pytest.approx(5.0 + 10.0 * (h - h0) / 1000.0, abs=0.01)
+    assert f["atmosphere/gust-north-fps"] == 0.0
+    assert gust_factor(9.9, 10.0, 4.0) == 0.0 and gust_factor(14.1, 10.0, 4.0) == 0.0
+
+
+def test_environment_keys_that_cannot_act_are_refused(tmp_path):
+    for setting, key in (("truth.environment.turbulence.severity=severe", "truth.environment.turbulence.severity"),
+                         ("truth.environment.wind.ref_height_m=500", "truth.environment.wind.ref_height_m")):
+        p = harness("run", "--set", setting, "--quiet", "--out", str(tmp_path / "o"))
+        assert_one_line_error(p, "default.yaml", key, "only used with")

@@ -46,11 +46,11 @@ class Environment:
     def wind_ned(self, h_m):
         """The steady wind at height h (m/s, NED, where the air goes)."""
         n, e, d = self.spec.wind_ned
-        speed = math.hypot(n, e)
-        if self.spec.shear_per_m == 0.0 or speed == 0.0:
+        if self.spec.shear_per_m == 0.0:
             return n, e, d
-        k = max(0.0, speed + self.spec.shear_per_m * (h_m - self.h_ref)) / speed
-        return n * k, e * k, d
+        speed = max(0.0, math.hypot(n, e) + self.spec.shear_per_m * (h_m - self.h_ref))
+        tn, te = self.spec.wind_toward
+        return tn * speed, te * speed, d
 
     def gust_ned(self, t):
         n = e = d = 0.0

@@ -73,21 +73,8 @@ FT_COLUMNS = [Truth.H, Truth.VN, Truth.VE, Truth.VD]
 IN_TO_M = 0.0254
 CG_MOVE_M = 1e-3                # a centre of gravity moving more than this in a step names the cause
 SPEED_LADDER_KTS = (100, 80, 120, 150, 200, 250, 300)     # every bundled aircraft that trims, trims at one
-TRIM_CONTROLS = ("fcs/throttle-cmd-norm", "fcs/elevator-cmd-norm", "fcs/pitch-trim-cmd-norm", "fcs/aileron-cmd-norm",
-                 "fcs/rudder-cmd-norm")
 SETTLE_S = 1.0                  # a script's state jumps this early are its setup: the truth starts after them
 LBS_PER_SLUG_TO_MPS2 = LBF_TO_N / SLUG_TO_KG
-
-
-def _turned(v, a):
-    """Rows of v resolved in axes turned by the rotation vectors a (rows): exp(-[a x]) v, exact
-    (at touchdown the body turns 0.02 rad in a step under 30 g, where first order costs 0.1 mm/s)."""
-    th = np.linalg.norm(a, axis=1, keepdims=True)
-    small = th < 1e-8
-    th_safe = np.where(small, 1.0, th)
-    s = np.where(small, 1.0 - th * th / 6.0, np.sin(th) / th_safe)                    # sin th / th
-    c = np.where(small, 0.5 - th * th / 24.0, (1.0 - np.cos(th)) / (th_safe * th_safe))  # (1 - cos th) / th^2
-    return v - s * np.cross(a, v) + c * np.cross(a, np.cross(a, v))
 
 
 # what the autopilot writes (its update's order), then reads
@@ -189,6 +176,7 @@ class JsbsimTruth:
     def __init__(self, spec: FlightSpec):
         self.spec = spec
         self.guidance = self.autopilot = self.monitor = None
+        self._tried = False         # a trim was attempted on self.fdm
         self.last = None            # the autopilot's last view: t, altitude, heading
         self.ap_every = 1
         if spec.script is not None:
@@ -228,22 +216,15 @@ class JsbsimTruth:
                 raise ScenarioError("truth.aircraft", f"unknown aircraft {spec.aircraft!r}; allowed: "
                                     f"{', '.join(names)} (or a JSBSim folder in aircraft/)")
             self.info = info
-            self.fdm = new_fdm(info.model_dir)
-            try:
-                ok = self.fdm.load_model(spec.aircraft)
-            except Exception as e:  # a bad file
-                why = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-                raise ScenarioError("truth.aircraft", f"JSBSim could not load {spec.aircraft!r}: {why}") from None
-            if not ok:
-                raise ScenarioError("truth.aircraft", f"JSBSim could not load {spec.aircraft!r}")
             self.rate_hz = spec.rate_hz
-            self.fdm.set_dt(1.0 / spec.rate_hz)
+            self._load(spec, info)
             f = self.fdm
             self.aircraft = spec.aircraft
             self.script = None
             self.state_events = []
             self.env = Environment(spec.environment, spec.alt)
             cg_height = self._start_on_ground(spec) if spec.on_ground else self._trimmed_in_air(spec, info)
+            f = self.fdm                    # the instance that trimmed
             self.env.after_trim(f)
             self.t0 = f["simulation/sim-time-sec"]
             g = info.gains
@@ -280,16 +261,27 @@ class JsbsimTruth:
         self._get = [n.get_double_value for n in self._nodes]
         self._ap_nodes = [pm.get_node(n, True) for n in AP_NODES]
         self._step = 0
-        self._w_past, self._f_past = multistep.Past(), multistep.Past()
-        self._a_past = multistep.Past(zero=True)        # JSBSim's history starts in the first body axes
         self.continuity = multistep.Continuity()
         self._last_raw = None
         self._rows_out = 0
         self.jump_warnings = []     # where the truth ended early (``to_truth``, run side)
         self._start = self._pending = None
         self.dt = 1.0 / self.rate_hz
+        self._effective = multistep.Effective(self.dt)
         if self.script is not None:
             self._settle()
+
+    def _load(self, spec, info):
+        """A new JSBSim instance with the aircraft loaded, at the truth rate."""
+        self.fdm = new_fdm(info.model_dir)
+        try:
+            ok = self.fdm.load_model(spec.aircraft)
+        except Exception as e:  # a bad file
+            why = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+            raise ScenarioError("truth.aircraft", f"JSBSim could not load {spec.aircraft!r}: {why}") from None
+        if not ok:
+            raise ScenarioError("truth.aircraft", f"JSBSim could not load {spec.aircraft!r}")
+        self.fdm.set_dt(1.0 / spec.rate_hz)
 
     def _trimmed_in_air(self, spec, info):
         """Level flight, trimmed: at the scenario's speed and height, or where it gives none, at the
@@ -299,13 +291,13 @@ class JsbsimTruth:
         own = [info.trim_kts * KTS_TO_MPS] if info.trim_kts is not None else []
         tries = [spec.speed] if spec.speed_given else own + [spec.speed] + [v * KTS_TO_MPS for v in SPEED_LADDER_KTS]
         for v in dict.fromkeys(tries):
-            if self._start_in_air(spec, v, alt):
+            if self._start_in_air(spec, v, alt, info):
                 self.trim_speed, self.trim_alt = v, alt
                 return None
         what = f"{spec.aircraft} does not trim in level flight at {alt:g} m"
         if spec.speed_given:
             for v in own + [x * KTS_TO_MPS for x in SPEED_LADDER_KTS]:
-                if self._start_in_air(spec, v, alt):
+                if self._start_in_air(spec, v, alt, info):
                     raise ScenarioError("truth.initial.speed_kts", f"{what}, {spec.speed / KTS_TO_MPS:g} kts (JSBSim's "
                                         f"trim fails); it trims at {v / KTS_TO_MPS:g} kts: try --set "
                                         f"truth.initial.speed_kts={v / KTS_TO_MPS:g}")
@@ -314,15 +306,15 @@ class JsbsimTruth:
                             "model that is no airplane); try another truth.initial.alt_m, a script of its own "
                             f"(truth.script), or its trim point in aircraft/{spec.aircraft}/harness.yaml")
 
-    def _start_in_air(self, spec, speed, alt):
+    def _start_in_air(self, spec, speed, alt, info):
         """Level flight at the spec's position and heading, at height alt (m) and calibrated
-        airspeed speed (m/s), engines running and gear up; whether JSBSim's trim converged."""
+        airspeed speed (m/s), engines running and gear up; whether JSBSim's trim converged. A
+        failed trim leaves the instance where its last iteration put it (the B17 trims at 120 kts
+        first, but not after failing at 100 and 80): each attempt after one gets a new instance."""
+        if self._tried:
+            self._load(spec, info)
+        self._tried = True
         f = self.fdm
-        # a failed trim leaves the controls where its last iteration put them: start each afresh
-        has = f.get_property_manager().hasNode
-        for name in TRIM_CONTROLS:
-            if has(name):
-                f[name] = 0.0
         # JSBSim's initial conditions take degrees, feet and knots
         f["ic/lat-geod-deg"] = spec.lat * RAD_TO_DEG
         f["ic/long-gc-deg"] = spec.lon * RAD_TO_DEG
@@ -483,35 +475,11 @@ class JsbsimTruth:
                                     f"gains that do not hold this aircraft (tune them in aircraft/{self.aircraft}/"
                                     "harness.yaml), or a flight plan outside its envelope")
             raise RunError(f"JSBSim truth left the envelope {where}")
-        k, depth = raw.shape[0], multistep.DEPTH
-        # the attitude rule (rectangular Euler by default) on the rates, then normalisation, turns
-        # the body by 2 atan(|w| dt / 2) about w in one step: give the rate that turns it by that
-        past_w = self._w_past.full(out[:, TRUTH_W])
-        self._w_past.keep(past_w)
-        w = multistep.combine(past_w, raw[:, Raw.RULE_ATT])
-        wn = np.linalg.norm(w, axis=1)
-        x = wn * self.dt
-        scale = np.ones_like(wn)
-        big = x > 1e-9
-        scale[big] = 2.0 * np.arctan(0.5 * x[big]) / x[big]
-        w *= scale[:, None]
-        # effective specific force over [t_k, t_k+1]: the velocity rule (Adams-Bashforth 2 by
-        # default) on the inertial acceleration, each past force resolved in b_k
-        f = out[:, TRUTH_F]
-        past_f, past_a = self._f_past.full(f), self._a_past.full(w * self.dt)
-        self._f_past.keep(past_f)
-        self._a_past.keep(past_a)
-        c = multistep.coefficients(raw[:, Raw.RULE_VEL])
-        f_eff = c[:, :1] * f
-        turn = np.zeros_like(f)
-        for j in range(1, depth):
-            if not np.any(c[:, j]):
-                break
-            turn += past_a[depth - j:depth - j + k]
-            f_eff += c[:, j:j + 1] * _turned(past_f[depth - j:depth - j + k], turn)
-        # a rate-integrating sensor sees it in the body axes of mid-interval, b_k+1/2
-        out[:, TRUTH_F] = _turned(f_eff, 0.5 * w * self.dt)
-        out[:, TRUTH_W] = w
+        # what JSBSim applies over [t_k, t_k+1]: the attitude rule (rectangular Euler by default) on
+        # the rates, the velocity rule (Adams-Bashforth 2 by default) on the inertial acceleration,
+        # the force seen in the body axes of mid-interval, b_k+1/2, as a rate-integrating sensor would
+        out[:, TRUTH_F], out[:, TRUTH_W] = self._effective.step(out[:, TRUTH_F], out[:, TRUTH_W], raw[:, Raw.RULE_ATT],
+                                                                raw[:, Raw.RULE_VEL])
         return out
 
     def to_truth(self, raw, ended):

@@ -6,18 +6,23 @@ x_k+1 = x_k + dt sum_j c_j xdot_k-j. Defaults: rectangular Euler for attitude, A
 for velocity, 3 for position. Past derivatives start equal to the first one (JSBSim fills its
 history at initialisation).
 
-- ``Past`` keeps the last rows of a quantity from chunk to chunk; ``combine`` gives
-  sum_j c_j x_k-j per row: the effective specific force and rate of a step (truth/jsbsim.py)
-  under whichever rule a script selects.
+- ``Effective`` turns a step's body rate and specific force into what JSBSim applies over the
+  step under the rules in force (truth/jsbsim.py): the rate the attitude rule integrates, the
+  force the velocity rule integrates, each past force turned exactly into the step's axes.
 - ``Continuity`` checks each step of the ECI position and velocity against the rule that made it.
   What the rule does not explain was set from outside the equations of motion: a re-trim, a
   reset, a script setting position or velocity, a centre of gravity moved by a mass change. It
   gives the first such step, so that the truth ends there instead of passing the jump off as
   navigation error.
+
+Both run as numba kernels over a chunk's rows, with their few rows of history kept between chunks.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit
 
 from harness.units import FT_TO_M
 
@@ -33,49 +38,114 @@ RULES = {
 DEPTH = max(len(c) for _, c in RULES.values())
 JUMP_POSITION_M = 1e-3          # per step beyond the rule: far above rounding (1e-9 m), below any real jump
 JUMP_VELOCITY_MPS = 1e-3
+COEF = np.zeros((10, DEPTH))    # by rule id; ids without a multistep form (0, 6-8) as rectangular Euler
+COEF[:, 0] = 1.0
+for _kind, (_, _c) in RULES.items():
+    COEF[_kind, :] = 0.0
+    COEF[_kind, :len(_c)] = _c
 
 
 def rule_name(kind):
     return RULES[int(kind)][0] if int(kind) in RULES else f"JSBSim integrator {int(kind)}"
 
 
-def coefficients(kinds):
-    """(K, DEPTH) coefficients for the rule id of each row (ids without a multistep form: Euler)."""
-    kinds = np.asarray(kinds)
-    out = np.zeros((kinds.shape[0], DEPTH))
-    for kind in np.unique(kinds):
-        c = RULES.get(int(kind), RULES[1])[1]
-        out[kinds == kind, :len(c)] = c
-    return out
+@njit(cache=True)
+def _turn(vx, vy, vz, ax, ay, az):
+    """v resolved in axes turned by the rotation vector a: exp(-[a x]) v, exact."""
+    th2 = ax * ax + ay * ay + az * az
+    if th2 < 1e-16:
+        s, c = 1.0 - th2 / 6.0, 0.5 - th2 / 24.0
+    else:
+        th = math.sqrt(th2)
+        s, c = math.sin(th) / th, (1.0 - math.cos(th)) / th2
+    cx, cy, cz = ay * vz - az * vy, az * vx - ax * vz, ax * vy - ay * vx          # a x v
+    ccx, ccy, ccz = ay * cz - az * cy, az * cx - ax * cz, ax * cy - ay * cx      # a x (a x v)
+    return vx - s * cx + c * ccx, vy - s * cy + c * ccy, vz - s * cz + c * ccz
 
 
-class Past:
-    """The last DEPTH rows of a (K, 3) quantity, oldest first; before the first row, the first row
-    repeated (JSBSim's initial history) or zeros."""
+@njit(cache=True)
+def _effective(f, w, rule_att, rule_vel, dt, coef, hist_f, hist_w, hist_a, out_f, out_w):
+    """Per row k: w_eff = sum_j c_j w_k-j scaled so that one step turns the body by
+    2 atan(|w_eff| dt / 2) (rectangular Euler then normalisation); f_eff = sum_j c_j f_k-j, each
+    f_k-j turned into b_k by the rotations of the steps between, then seen in the mid-step axes.
+    hist_*: the DEPTH rows before (oldest first) of the raw f and w and of the step rotations."""
+    d = hist_f.shape[0]
+    for k in range(f.shape[0]):
+        ca = coef[int(rule_att[k])]
+        wx, wy, wz = ca[0] * w[k, 0], ca[0] * w[k, 1], ca[0] * w[k, 2]
+        for j in range(1, d):
+            if ca[j] != 0.0:
+                wx += ca[j] * hist_w[d - j, 0]
+                wy += ca[j] * hist_w[d - j, 1]
+                wz += ca[j] * hist_w[d - j, 2]
+        x = math.sqrt(wx * wx + wy * wy + wz * wz) * dt
+        if x > 1e-9:
+            sc = 2.0 * math.atan(0.5 * x) / x
+            wx, wy, wz = wx * sc, wy * sc, wz * sc
+        cv = coef[int(rule_vel[k])]
+        fx, fy, fz = cv[0] * f[k, 0], cv[0] * f[k, 1], cv[0] * f[k, 2]
+        tx = ty = tz = 0.0
+        for j in range(1, d):
+            if cv[j] == 0.0:
+                break
+            tx, ty, tz = tx + hist_a[d - j, 0], ty + hist_a[d - j, 1], tz + hist_a[d - j, 2]
+            px, py, pz = _turn(hist_f[d - j, 0], hist_f[d - j, 1], hist_f[d - j, 2], tx, ty, tz)
+            fx, fy, fz = fx + cv[j] * px, fy + cv[j] * py, fz + cv[j] * pz
+        ax, ay, az = wx * dt, wy * dt, wz * dt
+        out_f[k, 0], out_f[k, 1], out_f[k, 2] = _turn(fx, fy, fz, 0.5 * ax, 0.5 * ay, 0.5 * az)
+        out_w[k, 0], out_w[k, 1], out_w[k, 2] = wx, wy, wz
+        for j in range(d - 1):
+            for i in range(3):
+                hist_f[j, i], hist_w[j, i], hist_a[j, i] = hist_f[j + 1, i], hist_w[j + 1, i], hist_a[j + 1, i]
+        for i in range(3):
+            hist_f[d - 1, i], hist_w[d - 1, i] = f[k, i], w[k, i]
+        hist_a[d - 1, 0], hist_a[d - 1, 1], hist_a[d - 1, 2] = ax, ay, az
 
-    def __init__(self, zero=False):
-        self.rows = None
-        self.zero = zero            # before the first row: zeros instead
 
-    def full(self, x):
-        """DEPTH past rows then x."""
-        if self.rows is None:
-            self.rows = np.zeros((DEPTH, x.shape[1])) if self.zero else np.repeat(x[:1], DEPTH, axis=0)
-        return np.concatenate([self.rows, x])
+class Effective:
+    """``step(f, w, rule_att, rule_vel)`` on each chunk in flight order: the effective specific
+    force (mid-step axes) and rate of every row. Before the first row JSBSim's history holds the
+    first row's force and rate, and no rotation."""
 
-    def keep(self, full):
-        self.rows = full[-DEPTH:].copy()
+    def __init__(self, dt):
+        self.dt = dt
+        self.hist = None
+
+    def step(self, f, w, rule_att, rule_vel):
+        if self.hist is None:
+            self.hist = (np.repeat(f[:1], DEPTH, axis=0), np.repeat(w[:1], DEPTH, axis=0), np.zeros((DEPTH, 3)))
+        out_f, out_w = np.empty_like(f), np.empty_like(w)
+        _effective(np.ascontiguousarray(f), np.ascontiguousarray(w), np.ascontiguousarray(rule_att),
+                   np.ascontiguousarray(rule_vel), self.dt, COEF, *self.hist, out_f, out_w)
+        return out_f, out_w
 
 
-def combine(full, kinds):
-    """sum_j c_j x_k-j for the last K rows of ``full`` (``Past.full``), K = len(kinds)."""
-    c = coefficients(kinds)
-    k = c.shape[0]
-    out = np.zeros((k, full.shape[1]))
-    for j in range(DEPTH):
-        if np.any(c[:, j]):
-            out += c[:, j:j + 1] * full[DEPTH - j:DEPTH - j + k]
-    return out
+@njit(cache=True)
+def _first_jump(r, v, a, dt, rule_pos, rule_vel, coef, hist_v, hist_a, last_r, tol_r, tol_v, res):
+    """The first row whose step from the row before is not the rules' (res: position and velocity
+    residuals, same units as r and v), else -1. hist_v, hist_a: v and a of the DEPTH rows up to
+    the one before (newest last); last_r its position. All updated as the rows pass."""
+    d = hist_v.shape[0]
+    for k in range(r.shape[0]):
+        cp, cv = coef[int(rule_pos[k])], coef[int(rule_vel[k])]
+        er = ev = 0.0
+        for i in range(3):
+            rp, vp = last_r[i], hist_v[d - 1, i]
+            for j in range(d):
+                rp += dt * cp[j] * hist_v[d - 1 - j, i]
+                vp += dt * cv[j] * hist_a[d - 1 - j, i]
+            er += (r[k, i] - rp) ** 2
+            ev += (v[k, i] - vp) ** 2
+        er, ev = math.sqrt(er), math.sqrt(ev)
+        if er > tol_r or ev > tol_v:
+            res[0], res[1] = er, ev
+            return k
+        for j in range(d - 1):
+            for i in range(3):
+                hist_v[j, i], hist_a[j, i] = hist_v[j + 1, i], hist_a[j + 1, i]
+        for i in range(3):
+            hist_v[d - 1, i], hist_a[d - 1, i], last_r[i] = v[k, i], a[k, i], r[k, i]
+    return -1
 
 
 class Continuity:
@@ -83,37 +153,28 @@ class Continuity:
     the row before is not JSBSim's rule, else None."""
 
     def __init__(self):
-        self.last = None        # (r, v, a) of the last row seen, ft, ft/s, ft/s^2
-        self.v_past, self.a_past = Past(), Past()
+        self.state = None           # (hist_v, hist_a, last_r), ft, ft/s, ft/s^2
 
     def check(self, r_ft, v_fps, a_fps2, dt, rule_pos, rule_vel):
         """Rows (K, 3) of ECI position, velocity and acceleration (JSBSim's ``uidot``), and the
         rule ids in force at each row. Returns (row, position residual m, velocity residual m/s)
         of the first unexplained step, or None."""
         offset = 0
-        if self.last is None and r_ft.shape[0]:
+        if self.state is None:
+            if r_ft.shape[0] == 0:
+                return None
             # the first row starts the record; before it, JSBSim's history repeats it
-            self.last = (r_ft[0], v_fps[0], a_fps2[0])
-            self.v_past.rows = np.repeat(v_fps[:1], DEPTH, axis=0)
-            self.a_past.rows = np.repeat(a_fps2[:1], DEPTH, axis=0)
-            r_ft, v_fps, a_fps2 = r_ft[1:], v_fps[1:], a_fps2[1:]
-            rule_pos, rule_vel = rule_pos[1:], rule_vel[1:]
+            self.state = (np.repeat(v_fps[:1], DEPTH, axis=0).copy(), np.repeat(a_fps2[:1], DEPTH, axis=0).copy(),
+                          r_ft[0].copy())
+            r_ft, v_fps, a_fps2, rule_pos, rule_vel = r_ft[1:], v_fps[1:], a_fps2[1:], rule_pos[1:], rule_vel[1:]
             offset = 1
         if r_ft.shape[0] == 0:
             return None
-        # step k goes from the row before (the previous chunk's last for k = 0) to row k
-        r0, v0, a0 = self.last
-        base_r, base_v, base_a = (np.vstack([x0, x[:-1]]) for x0, x in ((r0, r_ft), (v0, v_fps), (a0, a_fps2)))
-        fv, fa = self.v_past.full(base_v), self.a_past.full(base_a)
-        r_pred = base_r + dt * combine(fv, rule_pos)
-        v_pred = base_v + dt * combine(fa, rule_vel)
-        self.v_past.keep(fv)
-        self.a_past.keep(fa)
-        self.last = (r_ft[-1], v_fps[-1], a_fps2[-1])
-        er = np.linalg.norm(r_ft - r_pred, axis=1) * FT_TO_M
-        ev = np.linalg.norm(v_fps - v_pred, axis=1) * FT_TO_M
-        bad = np.flatnonzero((er > JUMP_POSITION_M) | (ev > JUMP_VELOCITY_MPS))
-        if bad.size == 0:
+        res = np.zeros(2)
+        k = _first_jump(np.ascontiguousarray(r_ft, dtype=float), np.ascontiguousarray(v_fps, dtype=float),
+                        np.ascontiguousarray(a_fps2, dtype=float), dt, np.ascontiguousarray(rule_pos, dtype=float),
+                        np.ascontiguousarray(rule_vel, dtype=float), COEF, *self.state,
+                        JUMP_POSITION_M / FT_TO_M, JUMP_VELOCITY_MPS / FT_TO_M, res)
+        if k < 0:
             return None
-        i = bad[0]
-        return offset + i, float(er[i]), float(ev[i])
+        return offset + k, float(res[0] * FT_TO_M), float(res[1] * FT_TO_M)
