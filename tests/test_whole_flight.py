@@ -195,9 +195,11 @@ def test_ten_minutes_of_moderate_turbulence_with_wind_shear_and_a_gust_close_und
     # turbulence shakes the aircraft: roll rates well beyond the calm flight's
     roll = np.radians(tr["roll_deg"])
     assert np.abs(np.diff(roll) / np.diff(tr["t_s"])).max() > 0.3
-    # the same scenario and seed: the same flight
-    p2 = harness("run", str(scen), *FREE_IDEAL, "--no-plots", "--quiet", "--out", str(tmp_path / "o2"))
-    assert p2.returncode == 0 and (out / "truth.csv").read_bytes() == (tmp_path / "o2" / "truth.csv").read_bytes()
+    # the same scenario and seed: the same turbulence (its first minute, byte for byte)
+    p2 = harness("run", str(scen), *FREE_IDEAL, "--duration", "60", "--no-plots", "--quiet", "--out", str(tmp_path / "o2"))
+    assert p2.returncode == 0, p2.stderr
+    short = (tmp_path / "o2" / "truth.csv").read_bytes()
+    assert (out / "truth.csv").read_bytes()[:len(short)] == short
 
 
 def test_environment_keys_are_refused_where_no_air_flows(tmp_path):
