@@ -38,11 +38,6 @@ class Environment:
         self.h_ref = spec.ref_height if spec.ref_height is not None else h_start_m
         self.varies = bool(spec.gusts) or (spec.wind_ned is not None and spec.shear_per_m != 0.0)
 
-    @property
-    def any(self):
-        s = self.spec
-        return s.wind_ned is not None or bool(s.gusts) or s.turbulence is not None
-
     def wind_ned(self, h_m):
         """The steady wind at height h (m/s, NED, where the air goes)."""
         n, e, d = self.spec.wind_ned

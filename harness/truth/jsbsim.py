@@ -126,14 +126,20 @@ def new_fdm(model_dir=None):
     return fdm
 
 
+def _first_line(e):
+    """An exception's message in one line (JSBSim's carry a trailing newline), else its type."""
+    text = str(e).strip()
+    return text.splitlines()[0] if text else type(e).__name__
+
+
 def _run_ic(fdm, name):
     """run_ic, with a model that needs FlightGear's properties (JSBSim raises when its functions
     first read them) refused in one line."""
     try:
         fdm.run_ic()
     except Exception as e:
-        why = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        raise ScenarioError("truth.aircraft", f"JSBSim cannot fly {name!r} on its own: {why} (a model written for "
+        raise ScenarioError("truth.aircraft", f"JSBSim cannot fly {name!r} on its own: {_first_line(e)} (a model "
+                            "written for "
                             "FlightGear, which provides that property; fly another aircraft)") from None
 
 
@@ -232,7 +238,8 @@ class JsbsimTruth:
             self.cg_height = params.cg_height if params.cg_height is not None else 2.0
             kinds = sorted({m.kind for m in spec.manoeuvres if m.kind in Phases.KINDS})
             if kinds and None in (params.rotate_speed, params.climb_speed, params.approach_speed):
-                raise ScenarioError("truth.manoeuvres", f"{kinds[0]}: the {spec.aircraft}'s rotation, climb and approach "
+                raise ScenarioError("truth.manoeuvres", f"{kinds[0]}: the {spec.aircraft}'s rotation, climb and "
+                                    "approach "
                                     f"speeds are unknown: give ground: rotate_kts, climb_kts, approach_kts (or "
                                     f"stall_speed_kts) in aircraft/{spec.aircraft}/harness.yaml")
             self.ap_every = max(1, int(round(spec.rate_hz / spec.autopilot_hz)))
@@ -277,8 +284,8 @@ class JsbsimTruth:
         try:
             ok = self.fdm.load_model(spec.aircraft)
         except Exception as e:  # a bad file
-            why = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-            raise ScenarioError("truth.aircraft", f"JSBSim could not load {spec.aircraft!r}: {why}") from None
+            raise ScenarioError("truth.aircraft",
+                                f"JSBSim could not load {spec.aircraft!r}: {_first_line(e)}") from None
         if not ok:
             raise ScenarioError("truth.aircraft", f"JSBSim could not load {spec.aircraft!r}")
         self.fdm.set_dt(1.0 / spec.rate_hz)
@@ -444,14 +451,16 @@ class JsbsimTruth:
         agl = n[AP_AGL].get_double_value() * FT_TO_M
         st = State(t=g[Truth.T]() - self.t0, lat=g[Truth.LAT](), lon=g[Truth.LON](), h=g[Truth.H]() * FT_TO_M,
                    agl=agl, agl_wheels=agl - self.cg_height, phi=g[Truth.ROLL](), theta=g[Truth.PITCH](),
-                   psi=g[Truth.YAW](), p=g[Truth.WX](), q=g[Truth.WY](), r=g[Truth.WZ](), climb=-g[Truth.VD]() * FT_TO_M,
+                   psi=g[Truth.YAW](), p=g[Truth.WX](), q=g[Truth.WY](), r=g[Truth.WZ](),
+                   climb=-g[Truth.VD]() * FT_TO_M,
                    speed=n[AP_VC].get_double_value() * KTS_TO_MPS, gs=math.hypot(vn, ve), track=math.atan2(ve, vn),
                    on_ground=n[AP_GEAR].get_double_value() != 0.0)
         gd = self.guidance
         kind = gd.plan[gd.i].kind if 0 <= gd.i < len(gd.plan) else None
         if agl < 5.0 * FT_TO_M and not gd.on_ground and kind not in Phases.KINDS:
             raise ScenarioError("truth.manoeuvres", f"the {self.aircraft} hit the ground at t = {st.t:.2f} s, flying "
-                                f"{kind or 'the hold after the plan'}: a flight plan below the terrain, or autopilot gains "
+                                f"{kind or 'the hold after the plan'}: a flight plan below the terrain, or autopilot "
+                                "gains "
                                 f"that do not hold this aircraft (tune them in aircraft/{self.aircraft}/harness.yaml)")
         cmd, _ = gd.update(st)
         self.monitor.step(st.t, gd, st.phi, st.theta, st.psi, st.h, st.climb, st.speed)
@@ -513,7 +522,8 @@ class JsbsimTruth:
             cause = "the script's events that can do this: " + ", ".join(self.state_events)
         else:
             cause = "a re-trim, a reset or a script setting the state"
-        msg = (f"truth ends at t = {t:.2f} s (script time {t + self.t0:.2f} s): the state stepped outside JSBSim's equations of motion "
+        msg = (f"truth ends at t = {t:.2f} s (script time {t + self.t0:.2f} s): the state stepped outside "
+               "JSBSim's equations of motion "
                f"({dr:.3g} m in position, {dv:.3g} m/s in velocity beyond the integrator's step); {cause}")
         if self._rows_out + i < 2:
             raise ScenarioError("truth.script", msg.replace("truth ends at", "no truth: at", 1))
