@@ -211,7 +211,7 @@ def environment(env, seed):
     """The scenario's truth.environment as an EnvironmentSpec; what is left at its default leaves
     JSBSim's (or a script's) own."""
     from harness.specs import EnvironmentSpec, GustSpec
-    from harness.truth.environment import SEVERITY, WIND_AT_20FT_MPS
+    from harness.truth.environment import SEVERITY, wind_at_20ft_mps
 
     def toward(from_deg, speed, up=0.0):
         a = from_deg * DEG_TO_RAD
@@ -220,9 +220,7 @@ def environment(env, seed):
     w, tu = env.wind, env.turbulence
     wind = config.changed(w, "from_deg", "speed_mps", "shear_mps_per_km", "ref_height_m")
     sev = SEVERITY[tu.severity] if isinstance(tu.severity, str) else tu.severity
-    w20 = tu.wind_at_20ft_mps if tu.wind_at_20ft_mps is not None else \
-        WIND_AT_20FT_MPS[tu.severity if isinstance(tu.severity, str) else
-                         ("light" if sev <= 3 else "moderate" if sev <= 4 else "severe")]
+    w20 = tu.wind_at_20ft_mps if tu.wind_at_20ft_mps is not None else wind_at_20ft_mps(sev)
     return EnvironmentSpec(
         wind_ned=toward(w.from_deg, w.speed_mps) if wind else None, wind_toward=toward(w.from_deg, 1.0)[:2],
         shear_per_m=w.shear_mps_per_km / 1000.0,

@@ -16,11 +16,16 @@ from __future__ import annotations
 import math
 
 from harness.specs import EnvironmentSpec
-from harness.units import FT_TO_M
+from harness.units import FT_TO_M, KTS_TO_MPS
 
 TURB_TYPE = {"milspec": 3, "tustin": 4}
 SEVERITY = {"light": 3, "moderate": 4, "severe": 6}          # MIL-F-8785C POE 1e-2, 1e-3, 1e-5
-WIND_AT_20FT_MPS = {"light": 15 * 0.514444, "moderate": 30 * 0.514444, "severe": 45 * 0.514444}
+
+
+def wind_at_20ft_mps(severity):
+    """MIL-F-8785C's wind at 20 ft for JSBSim's severity index: light (up to 3) 15 kts, moderate
+    (4) 30 kts, severe (5 and above) 45 kts."""
+    return (15.0 if severity <= 3 else 30.0 if severity <= 4 else 45.0) * KTS_TO_MPS
 UPDATE_HZ = 50.0
 
 

@@ -34,7 +34,7 @@ from harness.truth.autopilot import Autopilot, Guidance, State
 from harness.truth.environment import UPDATE_HZ, Environment
 from harness.truth.ground import Phases, Runway
 from harness.truth.monitor import FlightMonitor
-from harness.units import FT_TO_M, KTS_TO_MPS, LBF_TO_N, RAD_TO_DEG, SLUG_TO_KG
+from harness.units import FT_TO_M, IN_TO_M, KTS_TO_MPS, LBF_TO_N, RAD_TO_DEG, SLUG_TO_KG
 
 os.environ.setdefault("JSBSIM_DEBUG", "0")
 import jsbsim  # noqa: E402
@@ -70,7 +70,6 @@ assert len(READ) == Raw.N
 ECI_R, ECI_V, ACC_I = (slice(c, c + 3) for c in (Raw.ECI_R, Raw.ECI_V, Raw.ACC_I))
 CG = slice(Raw.CG, Raw.CG + 3)
 FT_COLUMNS = [Truth.H, Truth.VN, Truth.VE, Truth.VD]
-IN_TO_M = 0.0254
 CG_MOVE_M = 1e-3                # a centre of gravity moving more than this in a step names the cause
 SPEED_LADDER_KTS = (100, 80, 120, 150, 200, 250, 300)     # every bundled aircraft that trims, trims at one
 SETTLE_S = 1.0                  # a script's state jumps this early are its setup: the truth starts after them
@@ -390,6 +389,7 @@ class JsbsimTruth:
         get = self._get
         ap_every = self.ap_every if (self.guidance is not None or self.env.varies) else 0
         step = self._step
+        hold = int(Raw.HOLD)
         for i in range(i0, n):
             if not first:
                 if ap_every and step % ap_every == 0:
@@ -400,7 +400,7 @@ class JsbsimTruth:
                     return raw[:i], True
                 step += 1
             raw[i] = [f() for f in get]
-            if raw[i, Raw.HOLD]:
+            if raw[i, hold]:
                 raw[i, TRUTH_F] = self._held_force(raw[i])
         self._step = step
         return raw, False
