@@ -20,11 +20,13 @@ from harness.errors import ScenarioError, UserError
 from harness.ins import earth
 from harness.ins.frontend import FrontEnd
 from harness.ins.mechanization import dcm_from_euler
-from harness.specs import (BenchSpec, FilterSpec, FlightSpec, GnssLogSpec, GnssSpec, ImuLogSpec, InsSpec, Manoeuvre,
+from harness.specs import (AidingSpec, AirdataSpec, BaroSpec, BenchSpec, FilterSpec, MagSpec, FlightSpec, GnssLogSpec, GnssSpec, ImuLogSpec, InsSpec, Manoeuvre,
                            MavlinkSpec, PseudorangeSpec, TrajectorySpec)
-from harness.units import DEG_TO_RAD, DPH_TO_RADPS, FT_TO_M, G0_MPS2, KTS_TO_MPS
+from harness.units import DEG_TO_RAD, DPH_TO_RADPS, FT_TO_M, G0_MPS2, GAUSS_TO_UT, KTS_TO_MPS
 
-RNG_IMU, RNG_GNSS, RNG_FILTER, RNG_TURBULENCE = 1, 2, 3, 4     # the run's random streams: default_rng([seed, n])
+# the run's random streams: default_rng([seed, n])
+RNG_IMU, RNG_GNSS, RNG_FILTER, RNG_TURBULENCE, RNG_BARO, RNG_MAG, RNG_AIRDATA = 1, 2, 3, 4, 5, 6, 7
+MAG_EPOCH_YEAR = 2026.0         # the run's date for the magnetic model (mavlink.EPOCH_YEAR's instant)
 RATE = {"rad/s": 1.0, "deg/s": DEG_TO_RAD, "deg/h": DPH_TO_RADPS}             # imu.units: file -> SI
 ACCEL = {"m/s^2": 1.0, "g": G0_MPS2, "mg": 1e-3 * G0_MPS2, "ft/s^2": FT_TO_M}
 TIME = {"s": 1.0, "ms": 1e-3, "us": 1e-6}
@@ -142,6 +144,79 @@ def gnss_spec(sc, geometry):
                     outlier_every=g.outliers.every_s, outlier_size=g.outliers.size_m, geometry=geometry)
 
 
+def aiding_specs(sc):
+    """The enabled aiding sensors' true error processes (SI), by name."""
+    out = {}
+    b, m, a = sc.baro, sc.mag, sc.airdata
+    if b.enabled:
+        out["baro"] = BaroSpec(rate_hz=b.rate_hz, bias_pa=b.bias_pa, drift_sigma_pa=b.drift_sigma_pa,
+                               drift_tau_s=b.drift_tau_s, noise_pa=b.noise_pa, quantization_pa=b.quantization_pa,
+                               lag_s=b.lag_s)
+    if m.enabled:
+        out["mag"] = MagSpec(rate_hz=m.rate_hz, year=mag_year(sc), hard_iron=tuple(v / GAUSS_TO_UT for v in m.hard_iron_ut),
+                             soft_iron=tuple(tuple(r) for r in m.soft_iron),
+                             misalignment=tuple(v * DEG_TO_RAD for v in m.misalignment_deg), noise=m.noise_ut / GAUSS_TO_UT)
+    if a.enabled:
+        out["airdata"] = AirdataSpec(rate_hz=a.rate_hz, airspeed_noise=a.airspeed_noise_mps,
+                                     airspeed_bias=a.airspeed_bias_mps, airspeed_scale=a.airspeed_scale,
+                                     angle_noise=a.angle_noise_deg * DEG_TO_RAD, alpha_bias=a.alpha_bias_deg * DEG_TO_RAD,
+                                     beta_bias=a.beta_bias_deg * DEG_TO_RAD, lag_s=a.lag_s)
+    return out
+
+
+def aiding_sensors(sc, dt):
+    """The enabled aiding sensors (sensors/aiding.py), each with its own random stream."""
+    from harness.sensors import aiding
+    out = {}
+    for name, spec in aiding_specs(sc).items():
+        if name == "baro":
+            out[name] = aiding.Barometer(spec, dt, np.random.default_rng([sc.seed, RNG_BARO]))
+        elif name == "mag":
+            from harness.sensors.magfield import EarthField
+            out[name] = aiding.Magnetometer(spec, dt, np.random.default_rng([sc.seed, RNG_MAG]), EarthField(spec.year))
+        else:
+            out[name] = aiding.AirData(spec, dt, np.random.default_rng([sc.seed, RNG_AIRDATA]))
+    return out
+
+
+def mag_year(sc):
+    return sc.mag.date_year if sc.mag.date_year is not None else MAG_EPOCH_YEAR
+
+
+def aiding_belief(sc):
+    """What the filter believes of its aiding (specs.AidingSpec): each update's 1-sigma from the
+    sensor's own terms, at the flight's start (the baro's pressure noise in metres through the
+    air's density there; the magnetometer's in heading through the field's horizontal part)."""
+    on = set(sc.filter.aiding)
+    if not on:
+        return AidingSpec()
+    from harness.sensors import atmosphere
+    b, m, a, bel = sc.baro, sc.mag, sc.airdata, sc.filter.aid
+    h0 = sc.truth.initial.alt_m
+    T, p = atmosphere.temperature_pressure(h0)
+    m_per_pa = 1.0 / (float(atmosphere.density(T, p)) * atmosphere.G0)
+    baro_sigma = math.sqrt(b.noise_pa ** 2 + b.quantization_pa ** 2 / 12.0) * m_per_pa
+    drift_rw = math.sqrt(2.0 * b.drift_sigma_pa ** 2 / b.drift_tau_s) * m_per_pa
+    heading = DEG_TO_RAD
+    if "mag" in on:
+        if bel.mag_heading_sigma_deg is not None:
+            heading = bel.mag_heading_sigma_deg * DEG_TO_RAD
+        else:
+            from harness.sensors.magfield import EarthField
+            ini = sc.truth.initial
+            n, e, d = EarthField(mag_year(sc)).at(ini.lat_deg * DEG_TO_RAD, ini.lon_deg * DEG_TO_RAD, h0)
+            b_h, b_all = math.hypot(n, e) * GAUSS_TO_UT, math.sqrt(n * n + e * e + d * d) * GAUSS_TO_UT
+            iron = math.hypot(math.hypot(*m.hard_iron_ut), float(np.linalg.norm(m.soft_iron)) * b_all)
+            heading = math.hypot(m.noise_ut, iron) / b_h + math.hypot(*m.misalignment_deg) * DEG_TO_RAD
+    speed = sc.truth.initial.speed_kts * KTS_TO_MPS
+    tas = math.sqrt(a.airspeed_noise_mps ** 2 + a.airspeed_bias_mps ** 2 + (a.airspeed_scale * speed) ** 2)
+    return AidingSpec(baro="baro" in on, mag="mag" in on, airspeed="airspeed" in on,
+                      baro_sigma_m=max(baro_sigma, 0.01), heading_sigma=max(heading, 1e-4), tas_sigma=max(tas, 0.01),
+                      baro_bias_state=bel.baro_bias_state, baro_bias_sigma=bel.baro_bias_sigma_m,
+                      baro_bias_rw=bel.baro_bias_rw_m_rths if bel.baro_bias_rw_m_rths is not None else max(drift_rw, 1e-3),
+                      wind_sigma=bel.wind_sigma_mps, wind_rw=bel.wind_rw_mps_rths, mag_year=mag_year(sc))
+
+
 def filter_spec(sc, path):
     f = sc.filter
     s = f.initial_sigma
@@ -153,7 +228,7 @@ def filter_spec(sc, path):
                       use_velocity=f.measurements == "pos_vel", gate_max_rejections=f.gate_max_rejections,
                       propagation_hz=f.propagation_hz, q_scale=f.q_scale, unmodelled_tau=f.unmodelled_tau_s,
                       bias_tau=None if f.bias_tau_s == "grade" else f.bias_tau_s, plugin=f.plugin, plugin_options=dict(f.plugin_options),
-                      plugin_dir=Path(path).parent, smoother=f.smoother)
+                      plugin_dir=Path(path).parent, smoother=f.smoother, aiding=aiding_belief(sc))
 
 
 def manoeuvres(items):
@@ -204,7 +279,8 @@ def truth_source(sc, path):
                                   runway_heading=(ini.runway_heading_deg if ini.runway_heading_deg is not None
                                                   else ini.heading_deg) * DEG_TO_RAD,
                                   autopilot_hz=tr.autopilot_hz, search_dir=Path(path).parent,
-                                  environment=environment(tr.environment, sc.seed)))
+                                  environment=environment(tr.environment, sc.seed),
+                                  air=any(getattr(sc, n).enabled for n in ("baro", "mag", "airdata"))))
 
 
 def environment(env, seed):
@@ -228,7 +304,9 @@ def environment(env, seed):
         gusts=tuple(GustSpec(start=g.start_s, duration=g.duration_s, ned=toward(g.from_deg, g.speed_mps, g.up_mps))
                     for g in env.gusts),
         turbulence=None if tu.model == "none" else tu.model, severity=sev, wind_at_20ft=w20,
-        seed=int(np.random.default_rng([seed, RNG_TURBULENCE]).integers(1, 2**31 - 1)))
+        seed=int(np.random.default_rng([seed, RNG_TURBULENCE]).integers(1, 2**31 - 1)),
+        delta_t=env.atmosphere.delta_t_k if config.changed(env.atmosphere, "delta_t_k") else None,
+        p_sl=env.atmosphere.sea_level_pressure_pa if config.changed(env.atmosphere, "sea_level_pressure_pa") else None)
 
 
 def recorded_feed(sc, path, chunk_s):
@@ -304,9 +382,11 @@ def _parts(sc, path, opts):
         gspec = gnss_spec(sc, geometry=bool(url or tlog))
         receiver = make_receiver(gspec, np.random.default_rng([sc.seed, RNG_GNSS])) if sc.gnss.enabled else None
         errors = ImuErrorModel(imu_true, dt, np.random.default_rng([sc.seed, RNG_IMU]))
+        day = sc.truth.environment.atmosphere
         feed = SimulatedFeed(source, errors, receiver, gspec, n_per=n_per, duration=sc.duration_s, r_imu=lever_imu,
                              r_ant=lever_ant, mounting=m_imu, chunk_epochs=max(1, int(round(chunk_s / dt))),
-                             want_fix0=sc.filter.init in ("gnss", "align") and sc.gnss.enabled)
+                             want_fix0=sc.filter.init in ("gnss", "align") and sc.gnss.enabled,
+                             aiding=aiding_sensors(sc, dt), day=(day.delta_t_k, day.sea_level_pressure_pa))
     dt = feed.dt
     frontend = FrontEnd(imu_true, sc.ins.compensation, m_imu, dt)
     rng = np.random.default_rng([sc.seed, RNG_FILTER])
@@ -320,7 +400,7 @@ def _parts(sc, path, opts):
         name = fspec.plugin or f"{cls.__module__}:{cls.__qualname__}"
         nav = PluginNavigator(fspec, ins, frontend, dt, lever, rng, belief, cls, name)
     else:
-        nav = EkfNavigator(fspec, ins, frontend, dt, lever, rng, belief)
+        nav = EkfNavigator(fspec, ins, frontend, dt, lever, rng, belief, cg=-lever_imu)
     if fspec.smoother == "rts" and not isinstance(nav, EkfNavigator):
         raise ScenarioError("filter.smoother", "'rts' smooths the built-in EKF's error states; a plug-in navigator "
                             "has none")
@@ -338,7 +418,9 @@ def _parts(sc, path, opts):
     if opts.folder is not None:
         pulses = (not recorded) and imu_true.quantized
         raw = (not recorded) and sc.gnss.enabled and sc.gnss.mode == "pseudorange"
-        files_sink = S.RunFiles(opts.folder, config.dump_resolved(sc), wall0, pulses=pulses, raw=raw)
+        sensors = [n for n in ("baro", "mag", "airdata") if getattr(sc, n).enabled] if not recorded else []
+        files_sink = S.RunFiles(opts.folder, config.dump_resolved(sc), wall0, pulses=pulses, raw=raw, sensors=sensors,
+                                aiding=bool(sc.filter.aiding))
         if opts.plots:
             title = f"{sc.name}: {feed.description}, IMU {sc.imu.grade}, filter {sc.filter.model}"
             sinks.append(S.Plots(Path(opts.folder) / "plots", title, windows, feed.n_epochs))
@@ -349,7 +431,9 @@ def _parts(sc, path, opts):
         mspec = MavlinkSpec(url=url, tlog=tlog, realtime=realtime, truth=sc.mavlink.truth, hil=sc.mavlink.hil,
                             rates=dict(sc.mavlink.rates or {}), params=mavlink_params(sc),
                             where="mavlink.url" if url == sc.mavlink.url and not opts.mavlink else "--mavlink",
-                            hil_profile=sc.mavlink.hil_profile, peers=sc.mavlink.peers)
+                            hil_profile=sc.mavlink.hil_profile, peers=sc.mavlink.peers,
+                            sensors=tuple(n for n in ("baro", "mag", "airdata") if getattr(sc, n).enabled),
+                            baro_rate_hz=sc.baro.rate_hz if sc.baro.enabled else 0.0)
         sinks.append(MavlinkSink(mspec, 1.0 / dt, gnss_rate, dt))
     elif paced:
         sinks.append(S.Pacing(realtime))

@@ -222,10 +222,19 @@ class Turbulence(Strict):
     wind_at_20ft_mps: Optional[Range(0, 50.0)] = None
 
 
+class Atmosphere(Strict):
+    """The day: JSBSim's standard atmosphere (or, for a bench or a trajectory, the same model in
+    sensors/atmosphere.py) with a temperature offset and a sea-level pressure; pressure altitude
+    then differs from the height as it does on a real non-standard day."""
+    delta_t_k: Range(-60.0, 60.0) = 0.0
+    sea_level_pressure_pa: Range(85000.0, 110000.0) = 101325.0
+
+
 class Environment(Strict):
     wind: Wind = Wind()
     gusts: list[Gust] = []
     turbulence: Turbulence = Turbulence()
+    atmosphere: Atmosphere = Atmosphere()
 
 
 class Truth(Strict):
@@ -439,6 +448,64 @@ class ImuBelief(Strict):
     accel: AccelTerms = AccelTerms()
 
 
+class Baro(Strict):
+    """Barometric altimeter (sensors/aiding.py): static pressure at the CG with a bias, a
+    Gauss-Markov drift (the weather), white noise, quantization and a first-order lag. Defaults:
+    a MEMS barometer of the MS5611 class, a weather drift of 0.5 hPa over hours."""
+    enabled: bool = False
+    rate_hz: Range(hi=1000.0, gt=0) = 25.0
+    bias_pa: Sym(5000.0) = 0.0
+    drift_sigma_pa: Range(0, 5000.0) = 50.0
+    drift_tau_s: Tau = 3600.0
+    noise_pa: Range(0, 1000.0) = 2.0
+    quantization_pa: Range(0, 1000.0) = 1.0
+    lag_s: Range(0, 60.0) = 0.05
+
+
+class Mag(Strict):
+    """Magnetometer (sensors/aiding.py): the World Magnetic Model's field at the position and
+    date, in the true attitude, with soft iron (I + soft_iron), misalignment, hard iron and
+    white noise; body axes. Defaults: a calibrated MEMS part (what calibration leaves is zero)."""
+    enabled: bool = False
+    rate_hz: Range(hi=1000.0, gt=0) = 10.0
+    date_year: Optional[Range(2025.0, 2030.0)] = None     # decimal year; None: the run's epoch (2026.0)
+    hard_iron_ut: SymVec(1000.0) = (0.0, 0.0, 0.0)
+    soft_iron: Mat(0.5) = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    misalignment_deg: SymVec(10.0) = (0.0, 0.0, 0.0)
+    noise_ut: Range(0, 100.0) = 0.1
+
+
+class Airdata(Strict):
+    """Air data (sensors/aiding.py): indicated (= calibrated) airspeed, angle of attack and
+    sideslip from JSBSim, through a lag, with bias, an airspeed scale factor and white noise;
+    the true airspeed an air-data computer makes of the measured one."""
+    enabled: bool = False
+    rate_hz: Range(hi=1000.0, gt=0) = 10.0
+    airspeed_noise_mps: Range(0, 20.0) = 0.3
+    airspeed_bias_mps: Sym(20.0) = 0.0
+    airspeed_scale: Sym(0.5) = 0.0
+    angle_noise_deg: Range(0, 10.0) = 0.2
+    alpha_bias_deg: Sym(10.0) = 0.0
+    beta_bias_deg: Sym(10.0) = 0.0
+    lag_s: Range(0, 60.0) = 0.05
+
+
+AIDS = ("baro", "mag", "airspeed")
+
+
+class AidBelief(Strict):
+    """What the filter believes of its aiding: the baro-bias state (pressure altitude minus
+    height: the day's and the weather's offset) and the wind states; the measurement noise
+    comes from the sensors' own sections."""
+    baro_bias_state: bool = True
+    baro_bias_sigma_m: Range(hi=5000.0, gt=0) = 100.0     # initial 1-sigma
+    baro_bias_rw_m_rths: Optional[Range(0, 100.0)] = None   # its random walk, m/sqrt(s); None: baro.drift's
+                                                         # (sqrt(2 sigma^2 / tau), at least 1 mm/sqrt(s))
+    wind_sigma_mps: Range(hi=100.0, gt=0) = 10.0          # initial 1-sigma per axis
+    wind_rw_mps_rths: Range(0, 10.0) = 0.02              # random walk, (m/s)/sqrt(s)
+    mag_heading_sigma_deg: Optional[Range(hi=90.0, gt=0)] = None   # None: from mag.noise_ut and the field
+
+
 FILTER_MODELS = ("none", "simplified9", "psi9", "psi15", "psi21", "plugin")
 
 
@@ -462,6 +529,8 @@ class Filter(Strict):
     # Gauss-Markov time constant in s
     bias_tau_s: Union[Range(0.1, TAU_MAX_S), Literal["grade"], None] = "grade"
     smoother: Literal["none", "rts"] = "none"          # rts: a backward pass after the run (nav_smoothed.csv)
+    aiding: list[Literal[AIDS]] = []                   # type: ignore[valid-type]  # measurements besides GNSS
+    aid: AidBelief = AidBelief()
 
 
 NO_BIAS_STATE_MODELS = ("none", "simplified9", "psi9")   # filter.bias_tau_s cannot act on them
@@ -469,7 +538,7 @@ NO_BIAS_STATE_MODELS = ("none", "simplified9", "psi9")   # filter.bias_tau_s can
 
 MAVLINK_MESSAGES = ("HEARTBEAT", "SYS_STATUS", "ATTITUDE", "GLOBAL_POSITION_INT", "HIGHRES_IMU", "VFR_HUD",
                     "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "SYSTEM_TIME", "ESTIMATOR_STATUS", "DEBUG_VECT",
-                    "GPS_RAW_INT", "HIL_SENSOR", "HIL_GPS", "HOME_POSITION")
+                    "GPS_RAW_INT", "HIL_SENSOR", "HIL_GPS", "HOME_POSITION", "SCALED_PRESSURE")
 
 
 class Mavlink(Strict):
@@ -490,6 +559,9 @@ class Scenario(Strict):
     gnss: Gnss = Gnss()
     ins: Ins = Ins()
     filter: Filter = Filter()
+    baro: Baro = Baro()
+    mag: Mag = Mag()
+    airdata: Airdata = Airdata()
     mavlink: Mavlink = Mavlink()
 
     @field_validator("name")
@@ -714,6 +786,53 @@ def _check_phases(tr, refuse):
             on_ground = True
 
 
+AID_SENSOR = {"baro": "baro", "mag": "mag", "airspeed": "airdata"}
+
+
+def _check_aiding(sc, refuse):
+    """The aiding sensors simulate from a truth; the filter's aiding needs its sensor and a filter."""
+    fl, src = sc.filter, sc.truth.source
+    for name in ("baro", "mag", "airdata"):
+        sec = getattr(sc, name)
+        if not sec.enabled:
+            k = changed(sec, *[f for f in type(sec).model_fields if f != "enabled"])
+            if k:
+                refuse(f"{name}.{k}", f"only used with {name}.enabled: true")
+            continue
+        if src == "recorded":
+            refuse(f"{name}.enabled", "the aiding sensors are simulated from the truth, and a recorded log has none to "
+                   "simulate from (reading a log's own is not supported yet); allowed: false")
+        every = sc.imu.rate_hz / sec.rate_hz
+        if abs(every - round(every)) > 1e-9 or round(every) < 1:
+            refuse(f"{name}.rate_hz", f"{sec.rate_hz:g} Hz must divide imu.rate_hz ({sc.imu.rate_hz:g} Hz): samples "
+                   "fall on IMU epochs")
+    if src == "recorded" and changed(sc.truth.environment, "atmosphere"):
+        refuse("truth.environment.atmosphere", "the day shapes the simulated air; a recorded log has none")
+    for i, a in enumerate(fl.aiding):
+        if a in fl.aiding[:i]:
+            refuse(f"filter.aiding.{i}", f"'{a}' is listed twice")
+        if not getattr(sc, AID_SENSOR[a]).enabled:
+            refuse(f"filter.aiding.{i}", f"'{a}' needs its sensor: {AID_SENSOR[a]}.enabled: true")
+    if fl.aiding and fl.model in ("none", "plugin"):
+        refuse("filter.aiding", f"aiding measurements update the built-in EKF; filter.model {fl.model} takes none; "
+               "allowed with simplified9, psi9, psi15, psi21")
+    if not fl.aiding and changed(fl, "aid"):
+        refuse(f"filter.aid.{changed(fl.aid, *type(fl.aid).model_fields)}", "only used with filter.aiding")
+    if fl.aiding:
+        b = fl.aid
+        if "baro" not in fl.aiding and changed(b, "baro_bias_state", "baro_bias_sigma_m", "baro_bias_rw_m_rths"):
+            refuse(f"filter.aid.{changed(b, 'baro_bias_state', 'baro_bias_sigma_m', 'baro_bias_rw_m_rths')}",
+                   "only used with 'baro' in filter.aiding")
+        if not b.baro_bias_state and changed(b, "baro_bias_sigma_m", "baro_bias_rw_m_rths"):
+            refuse(f"filter.aid.{changed(b, 'baro_bias_sigma_m', 'baro_bias_rw_m_rths')}",
+                   "only used with filter.aid.baro_bias_state: true")
+        if "airspeed" not in fl.aiding and changed(b, "wind_sigma_mps", "wind_rw_mps_rths"):
+            refuse(f"filter.aid.{changed(b, 'wind_sigma_mps', 'wind_rw_mps_rths')}",
+                   "only used with 'airspeed' in filter.aiding")
+        if "mag" not in fl.aiding and changed(b, "mag_heading_sigma_deg"):
+            refuse("filter.aid.mag_heading_sigma_deg", "only used with 'mag' in filter.aiding")
+
+
 def check_consistency(sc, path):
     """Cross-key checks pydantic cannot express field by field, and which keys apply to which
     source: a key set where it cannot act is refused, naming why."""
@@ -745,7 +864,7 @@ def check_consistency(sc, path):
         refuse("truth.initial.speed_kts", "an aircraft on the ground starts at rest; allowed: the default (or remove it)")
     if kind == "jsbsim":
         _check_phases(tr, refuse)
-    if src != "jsbsim" and changed(tr, "environment"):
+    if src != "jsbsim" and changed(tr.environment, "wind", "gusts", "turbulence"):
         k = changed(tr.environment, "wind", "gusts", "turbulence")
         refuse(f"truth.environment.{k}", "wind, gusts and turbulence act on a JSBSim flight (truth.source jsbsim)")
     env = tr.environment
@@ -828,6 +947,7 @@ def check_consistency(sc, path):
                 refuse(f"gnss.{k}", "only used with a recorded GNSS file (truth.source recorded)")
             if gnss.mode == "pv" and changed(gnss, "pseudorange"):
                 refuse("gnss.pseudorange", "only used with gnss.mode pseudorange")
+    _check_aiding(sc, refuse)
     # filter
     if fl.model == "plugin" and not fl.plugin:
         refuse("filter.plugin", "filter.model plugin needs the navigator's class, 'package.module:Class'")

@@ -183,17 +183,19 @@ class Report:
     raw: Optional[np.ndarray] = None
     has_cov: bool = False
     nodes: Optional[np.ndarray] = None   # the navigator's smoother nodes (filter/smoother.py), if any
+    sensors: Optional[dict] = None       # the aiding sensors' rows of the chunk (feeds.Chunk.sensors)
+    aid: Optional[np.ndarray] = None     # (c, layout.AidOut) the filter's aiding states, if any
 
     @property
     def size(self):
         return self.t.size
 
 
-def report(k0, t, truth, imu, est, fixes, fix_at, pulses=None, raw=None):
+def report(k0, t, truth, imu, est, fixes, fix_at, pulses=None, raw=None, sensors=None):
     """Grade a navigator's Estimate for the epochs at t."""
     nav = est.nav
     nav[:, ATT] = wrap(nav[:, ATT])
     err, sig, nees = grade(nav, truth, est.P9)
     return Report(k0=k0, t=t, truth=truth, imu=imu, nav=nav, sig=sig, err=err, nees=nees, fixes=fixes,
                   fix_at=fix_at, innov=est.innov, pulses=pulses, raw=raw, has_cov=est.P9 is not None,
-                  nodes=est.nodes)
+                  nodes=est.nodes, sensors=sensors, aid=est.aid)

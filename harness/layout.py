@@ -160,3 +160,113 @@ PULSE_COLS = ("t_s", "gx_pulses", "gy_pulses", "gz_pulses", "ax_pulses", "ay_pul
 GNSS_COLS = ("t_s", "valid", "lat_deg", "lon_deg", "alt_m", "vn_mps", "ve_mps", "vd_mps")
 GNSS_RAW_COLS = ("t_s", "prn", "pseudorange_m", "pseudorange_rate_mps", "elevation_deg", "azimuth_deg",
                  "range_m", "clock_bias_m")
+
+
+# ---------------------------------------------------------------- aiding sensors (baro, mag, airdata)
+class Air(IntEnum):
+    """The air around a truth step, after its ``Truth`` columns when an aiding sensor asks for
+    it (a JSBSim flight reads it from JSBSim's atmosphere; other sources take the standard
+    atmosphere of the day and still air: sensors/aiding.py): static pressure (Pa), static
+    temperature (K), density (kg/m^3), true and calibrated airspeed (m/s), angle of attack and
+    sideslip (rad), the wind at the vehicle (NED, m/s, where the air goes)."""
+    P = 0
+    T = 1
+    RHO = 2
+    TAS = 3
+    CAS = 4
+    ALPHA = 5
+    BETA = 6
+    WIND_N = 7
+    WIND_E = 8
+    WIND_D = 9
+    N = 10
+
+
+AIR_WIND = slice(Air.WIND_N, Air.WIND_D + 1)
+
+
+class BaroRow(IntEnum):
+    """One barometric altimeter sample (baro.csv): measured static pressure and the pressure
+    altitude it gives (the standard atmosphere's height of that pressure), then the truth
+    behind it: the static pressure and the height (above the ellipsoid) at the sensor, the
+    static temperature."""
+    T = 0
+    PRESSURE = 1
+    ALT = 2
+    TRUE_PRESSURE = 3
+    TRUE_HEIGHT = 4
+    TEMPERATURE = 5
+    N = 6
+
+
+class MagRow(IntEnum):
+    """One magnetometer sample (mag.csv): the measured field in body axes (gauss), the true
+    field there (WMM rotated by the true attitude), and the model's declination and
+    inclination at the sensor (rad; degrees in the file)."""
+    T = 0
+    MX = 1
+    MY = 2
+    MZ = 3
+    TRUE_MX = 4
+    TRUE_MY = 5
+    TRUE_MZ = 6
+    DECLINATION = 7
+    INCLINATION = 8
+    N = 9
+
+
+MAG_B = slice(MagRow.MX, MagRow.MZ + 1)
+MAG_TRUE_B = slice(MagRow.TRUE_MX, MagRow.TRUE_MZ + 1)
+
+
+class AirRow(IntEnum):
+    """One air-data sample (airdata.csv): measured indicated and true airspeed (m/s), angle of
+    attack and sideslip (rad; degrees in the file), the same true, and the true wind (NED)."""
+    T = 0
+    IAS = 1
+    TAS = 2
+    ALPHA = 3
+    BETA = 4
+    TRUE_IAS = 5
+    TRUE_TAS = 6
+    TRUE_ALPHA = 7
+    TRUE_BETA = 8
+    WIND_N = 9
+    WIND_E = 10
+    WIND_D = 11
+    N = 12
+
+
+class Aid(IntEnum):
+    """What the filter gets of the aiding sensors at one IMU epoch (``Chunk.aid``): the baro's
+    pressure altitude (m), the magnetometer's field (body axes, gauss), the true airspeed
+    (m/s); NaN where that sensor has no sample at this epoch."""
+    T = 0
+    BARO_ALT = 1
+    MAG_X = 2
+    MAG_Y = 3
+    MAG_Z = 4
+    TAS = 5
+    N = 6
+
+
+class AidOut(IntEnum):
+    """The aiding states of a filter at one epoch (aiding.csv): baro bias (m: pressure
+    altitude minus the height above the ellipsoid), wind north and east (m/s), their 1-sigma;
+    NaN where the filter has no such state."""
+    BARO_BIAS = 0
+    WIND_N = 1
+    WIND_E = 2
+    SIG_BARO_BIAS = 3
+    SIG_WIND_N = 4
+    SIG_WIND_E = 5
+    N = 6
+
+
+BARO_COLS = ("t_s", "pressure_pa", "pressure_alt_m", "true_pressure_pa", "true_height_m", "temperature_k")
+MAG_COLS = ("t_s", "mx_gauss", "my_gauss", "mz_gauss", "true_mx_gauss", "true_my_gauss", "true_mz_gauss",
+            "declination_deg", "inclination_deg")
+AIRDATA_COLS = ("t_s", "ias_mps", "tas_mps", "alpha_deg", "beta_deg", "true_ias_mps", "true_tas_mps",
+                "true_alpha_deg", "true_beta_deg", "wind_n_mps", "wind_e_mps", "wind_d_mps")
+AIDING_COLS = ("t_s", "baro_bias_m", "wind_n_mps", "wind_e_mps", "sig_baro_bias_m", "sig_wind_n_mps",
+               "sig_wind_e_mps")

@@ -223,6 +223,7 @@ def aggregate(out, seeds, failed, sc, wall_s):
         "nees_bounds_95": _bounds_95(n * 9, n),
         "nis_mean": float(np.mean(nis)) if nis else None, "nis_dof": nis_dof,
         "nis_bounds_95": _bounds_95(n * nis_dof, n),
+        "within_3sigma_min": _within_min(summaries),
         **_accuracy([s["errors"] for s in summaries], [s.get("outages", []) for s in summaries]),
         "failed": [{"seed": k, "error": v} for k, v in sorted(failed.items())],
         "wall_s": round(wall_s, 3),
@@ -263,6 +264,15 @@ def _accuracy(errors, outages):
             "outages": [{"start_s": o["start_s"], "end_s": o["end_s"],
                          "horiz_drift_max_m": _stat([r[i]["horiz_drift_max_m"] for r in outages])}
                         for i, o in enumerate(outages[0] if outages else [])]}
+
+
+def _within_min(summaries):
+    """Per error axis, the smallest fraction of epochs inside 3 sigma over the runs."""
+    w = [s["consistency"].get("within_3sigma") for s in summaries if "consistency" in s]
+    w = [x for x in w if x]
+    if not w:
+        return None
+    return {k: min((x[k] for x in w if x.get(k) is not None), default=None) for k in w[0]}
 
 
 def _bounds_95(dof, runs):

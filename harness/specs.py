@@ -134,6 +134,8 @@ class EnvironmentSpec:
     severity: int = 0                  # JSBSim's index, 1-7
     wind_at_20ft: float = 0.0          # m/s
     seed: int = 0                      # JSBSim's atmosphere/randomseed
+    delta_t: Optional[float] = None    # the day: temperature offset from the standard atmosphere, K
+    p_sl: Optional[float] = None       # and its sea-level pressure, Pa
 
 
 @dataclass(frozen=True)
@@ -155,6 +157,7 @@ class FlightSpec:
     autopilot_hz: float = 50.0
     search_dir: Optional[Path] = None  # where aircraft/ folders are looked for first
     environment: EnvironmentSpec = EnvironmentSpec()
+    air: bool = False                  # also read the air (layout.Air) for the aiding sensors
 
 
 @dataclass(frozen=True)
@@ -212,6 +215,64 @@ class InsSpec:
     mounting: np.ndarray               # (3, 3) IMU axes -> body axes
 
 
+@dataclass(frozen=True)
+class BaroSpec:
+    """Barometric altimeter (SI): Pa, s."""
+    rate_hz: float
+    bias_pa: float = 0.0
+    drift_sigma_pa: float = 0.0
+    drift_tau_s: float = 3600.0
+    noise_pa: float = 0.0
+    quantization_pa: float = 0.0
+    lag_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class MagSpec:
+    """Magnetometer (gauss, rad): soft_iron (3, 3) is S in (I + S); misalignment roll, pitch, yaw."""
+    rate_hz: float
+    year: float = 2026.0
+    hard_iron: tuple = (0.0, 0.0, 0.0)
+    soft_iron: tuple = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    misalignment: tuple = (0.0, 0.0, 0.0)
+    noise: float = 0.0
+
+
+@dataclass(frozen=True)
+class AirdataSpec:
+    """Air data (m/s, rad, s); airspeed_scale dimensionless."""
+    rate_hz: float
+    airspeed_noise: float = 0.0
+    airspeed_bias: float = 0.0
+    airspeed_scale: float = 0.0
+    angle_noise: float = 0.0
+    alpha_bias: float = 0.0
+    beta_bias: float = 0.0
+    lag_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class AidingSpec:
+    """What the filter uses and believes of the aiding sensors (SI): which updates, their
+    1-sigma, the baro-bias and wind states (initial 1-sigma, random-walk densities)."""
+    baro: bool = False
+    mag: bool = False
+    airspeed: bool = False
+    baro_sigma_m: float = 1.0
+    heading_sigma: float = 0.01            # rad
+    tas_sigma: float = 0.5                 # m/s
+    baro_bias_state: bool = True
+    baro_bias_sigma: float = 100.0         # m
+    baro_bias_rw: float = 0.05             # m/sqrt(s)
+    wind_sigma: float = 10.0               # m/s
+    wind_rw: float = 0.02                  # (m/s)/sqrt(s)
+    mag_year: float = 2026.0
+
+    @property
+    def any(self):
+        return self.baro or self.mag or self.airspeed
+
+
 @dataclass(frozen=True, eq=False)
 class FilterSpec:
     model: str                         # none | simplified9 | psi9 | psi15 | psi21 | plugin
@@ -232,6 +293,7 @@ class FilterSpec:
     plugin: Optional[str] = None       # "package.module:Class" or "file.py:Class"
     plugin_options: dict = field(default_factory=dict)
     plugin_dir: Optional[Path] = None  # where a plug-in module is looked for first
+    aiding: AidingSpec = AidingSpec()
 
 
 @dataclass(frozen=True)
@@ -246,6 +308,8 @@ class MavlinkSpec:
     where: str = "--mavlink"
     hil_profile: str = "px4"                            # HIL_GPS eph/epv: "px4" (accuracy, cm) or "spec" (DOP x 100)
     peers: str = "all"                                  # udpin: every peer heard from, or the "first"
+    sensors: tuple = ()                                 # the aiding sensors enabled: baro, mag, airdata
+    baro_rate_hz: float = 0.0                           # SCALED_PRESSURE's default rate (the baro's)
 
 
 def divisors(rate_hz):

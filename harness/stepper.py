@@ -45,9 +45,9 @@ def run(parts):
             imu = np.empty((chunk.size, Imu6.N))
             imu[:, IMU_W], imu[:, IMU_F] = chunk.dtheta / feed.dt, chunk.dv / feed.dt
             rep = grading.report(chunk.k0, chunk.t, chunk.truth, imu, navigator.step(chunk), chunk.fixes,
-                                 chunk.fix_at, chunk.pulses, chunk.raw)
+                                 chunk.fix_at, chunk.pulses, chunk.raw, chunk.sensors)
             started = _check(rep, started)
-            stats.add(rep.t, rep.err, rep.nees, rep.innov, rep.has_cov)
+            stats.add(rep.t, rep.err, rep.nees, rep.innov, rep.has_cov, rep.sig)
             for s in sinks:
                 s.write(rep)
             t_end = float(chunk.t[-1])

@@ -16,7 +16,7 @@ import numpy as np
 from harness.errors import RunError, ScenarioError
 from harness.feeds import Chunk, Initial, place_fixes
 from harness.ins.earth import wrap_pi
-from harness.layout import ATT, Fix, TRUTH_NAV9, TRUTH_W, Truth
+from harness.layout import ATT, MAG_B, Aid, AirRow, BaroRow, Fix, TRUTH_NAV9, TRUTH_W, Truth
 from harness.sensors.gnss import Outliers
 from harness.sensors.imu import IdealImu
 from harness.specs import divisors
@@ -45,10 +45,12 @@ class SimulatedFeed:
     mounting : (3, 3) IMU axes -> body axes.
     duration : s; ``chunk_epochs`` IMU epochs per chunk.
     want_fix0 : measure a fix at t = 0 for the navigator to start from.
+    aiding : the aiding sensors (sensors/aiding.py) by name: "baro", "mag", "airdata"; they
+        measure at the CG. ``day`` (delta_t K, p_sl Pa) gives the air of a source without its own.
     """
 
     def __init__(self, source, errors, receiver, gnss, *, n_per, duration, r_imu, r_ant, mounting, chunk_epochs,
-                 want_fix0):
+                 want_fix0, aiding=None, day=(0.0, 101325.0)):
         self.source = source
         self.errors = errors
         self.receiver = receiver
@@ -69,6 +71,8 @@ class SimulatedFeed:
         # truth at the CG of the last epochs, for the latency's interpolation
         self.hist_len = (int(math.ceil(gnss.latency / self.dt)) + 2) if receiver is not None else 1
         self._last = None
+        self.aiding = dict(aiding or {})
+        self.day = day
 
     def blocks(self):
         """The numbers of truth steps ``chunks`` asks its source for, in order (truth/ahead.py)."""
@@ -121,8 +125,10 @@ class SimulatedFeed:
             truth[:, ATT] = wrap_pi(truth[:, ATT])
             t = (k + 1 + np.arange(c_eff)) * self.dt
             fixes, fix_epochs, raw = self._fixes(k, c_eff, t, truth_cg, w_ib)
+            aid, aid_at, sensors = self._aid(k, t, ends) if self.aiding else (None, None, None)
             yield Chunk(k0=k, t=t, dtheta=dth, dv=dv, truth=truth, fixes=fixes,
-                        fix_at=place_fixes(fixes, fix_epochs, c_eff), pulses=pulses, raw=raw)
+                        fix_at=place_fixes(fixes, fix_epochs, c_eff), pulses=pulses, raw=raw, aid=aid, aid_at=aid_at,
+                        sensors=sensors)
             last = allrows[c_eff * n_per]
             k += c_eff
             if ended:
@@ -158,6 +164,25 @@ class SimulatedFeed:
         fixes = np.array(rows) if rows else np.empty((0, Fix.N))
         raw = self.receiver.raw_rows()
         return fixes, epochs, raw
+
+    def _aid(self, k, t, ends):
+        """The aiding sensors' samples at the chunk's epochs (at the CG: ``ends`` are the truth
+        rows there, with the air after them when the source has it), and the filter's table."""
+        from harness.sensors.aiding import air_from_truth
+        air = ends[:, Truth.N:] if ends.shape[1] > Truth.N else air_from_truth(ends, *self.day)
+        sensors, epochs, at = {}, {}, np.full(t.size, -1, np.int64)
+        for name, sensor in self.aiding.items():
+            sensors[name], epochs[name] = sensor.measure(k, t, ends, air)
+            at[epochs[name]] = 0
+        have = np.flatnonzero(at >= 0)
+        at[have] = np.arange(have.size)
+        aid = np.full((have.size, Aid.N), np.nan)
+        aid[:, Aid.T] = t[have]
+        for name, col, src in (("baro", [Aid.BARO_ALT], [BaroRow.ALT]), ("mag", [Aid.MAG_X, Aid.MAG_Y, Aid.MAG_Z], MAG_B),
+                               ("airdata", [Aid.TAS], [AirRow.TAS])):
+            if name in sensors:
+                aid[np.ix_(at[epochs[name]], col)] = sensors[name][:, src]
+        return aid, at, sensors
 
     def summary(self):
         s = {"truth_ahead": bool(getattr(self.source, "ahead", False))}

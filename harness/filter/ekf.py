@@ -22,11 +22,12 @@ import math
 import numpy as np
 from numba import njit
 
-from harness.filter.measurements import antenna_offsets, gnss_position, gnss_velocity, skew_into, zero_velocity
-from harness.filter.states import MAX_ROWS, Acc, Err, Est, Lp, Model, Q, Stat, Unmod
+from harness.filter.measurements import (antenna_offsets, baro_height, gnss_position, gnss_velocity, mag_heading,
+                                        skew_into, true_airspeed, zero_velocity)
+from harness.filter.states import MAX_ROWS, Acc, AidCfg, AidState, Aiding, Err, Est, Lp, Model, Q, Stat, Unmod
 from harness.ins.earth import gravity_n, radii, OMEGA_IE
 from harness.ins.mechanization import Nav, Work, rodrigues, step, write_nav_row
-from harness.layout import Fix, Innov
+from harness.layout import Aid, AidOut, Fix, Innov
 
 NAV_BLOCK = slice(Err.DR, Err.PSI + 3)      # the navigation states, reported per epoch
 # how long what a poorly known heading leaves out lasts (heading_second_order): measured over 5, 20, 60 and
@@ -148,9 +149,10 @@ def heading_second_order(P, f_n, C, model, tau, Q_dv, Q_psi):
 
 
 @njit(cache=True)
-def propagate(P, F, Phi, GQG, nav, nx, model, T, qc, tmp, q_dv, q_psi):
-    """P <- Phi P Phi^T + Qd with G Qc G^T built from the noise densities ``qc`` (states.Q) and
-    the navigation-frame velocity and attitude densities ``q_dv``, ``q_psi`` (3, 3)."""
+def propagate(P, F, Phi, GQG, nav, nx, model, T, qc, tmp, q_dv, q_psi, q_aid):
+    """P <- Phi P Phi^T + Qd with G Qc G^T built from the noise densities ``qc`` (states.Q), the
+    navigation-frame velocity and attitude densities ``q_dv``, ``q_psi`` (3, 3) and the aiding
+    states' random walks ``q_aid`` (nx,: zero elsewhere)."""
     C = nav[Nav.C:Nav.C_END].reshape(3, 3)
     for i in range(nx):
         for j in range(nx):
@@ -177,6 +179,8 @@ def propagate(P, F, Phi, GQG, nav, nx, model, T, qc, tmp, q_dv, q_psi):
         for i in range(3):
             GQG[Err.SG + i, Err.SG + i] = qc[Q.SG + i]
             GQG[Err.SA + i, Err.SA + i] = qc[Q.SA + i]
+    for i in range(nx):
+        GQG[i, i] += q_aid[i]
     PhiT = np.ascontiguousarray(Phi.T)
     tmp[:, :] = Phi @ P @ PhiT
     Qd = Phi @ GQG
@@ -284,9 +288,53 @@ def feedback(nav, xb, x, model):
 
 
 @njit(cache=True)
+def feedback_all(nav, xb, x, model, aid_idx):
+    """``feedback``, and the aiding states' part of x into their estimates (states.Est)."""
+    feedback(nav, xb, x, model)
+    i = aid_idx[AidState.BARO]
+    if i >= 0:
+        xb[Est.BARO] += x[i]
+    i = aid_idx[AidState.WIND]
+    if i >= 0:
+        xb[Est.WIND] += x[i]
+        xb[Est.WIND + 1] += x[i + 1]
+
+
+@njit(cache=True)
+def aid_noise(q_aid, aid_idx, aid_cfg):
+    """The aiding states' random-walk densities on the diagonal (q_aid, nx)."""
+    q_aid[:] = 0.0
+    i = aid_idx[AidState.BARO]
+    if i >= 0:
+        q_aid[i] = aid_cfg[AidCfg.Q_BARO]
+    i = aid_idx[AidState.WIND]
+    if i >= 0:
+        q_aid[i] = aid_cfg[AidCfg.Q_WIND]
+        q_aid[i + 1] = aid_cfg[AidCfg.Q_WIND]
+
+
+@njit(cache=True)
+def write_aid_row(xb, P, aid_idx, out, k):
+    """The aiding states and their 1-sigma (layout.AidOut) into row k of out; NaN where absent."""
+    for c in range(AidOut.N):
+        out[k, c] = np.nan
+    i = aid_idx[AidState.BARO]
+    if i >= 0:
+        out[k, AidOut.BARO_BIAS] = xb[Est.BARO]
+        out[k, AidOut.SIG_BARO_BIAS] = math.sqrt(P[i, i])
+    i = aid_idx[AidState.WIND]
+    if i >= 0:
+        out[k, AidOut.WIND_N] = xb[Est.WIND]
+        out[k, AidOut.WIND_E] = xb[Est.WIND + 1]
+        out[k, AidOut.SIG_WIND_N] = math.sqrt(P[i, i])
+        out[k, AidOut.SIG_WIND_E] = math.sqrt(P[i + 1, i + 1])
+
+
+@njit(cache=True)
 def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau_g, tau_a, qc, un, tau_u,
               fix_at, fixes, use_vel, lever, gate, stats, zupt, zupt_var, zupt_gate, zstats, acc, f_lp, out_nav, out_P9,
-              innov, smooth, node_at, phi_acc, node_dx, node_p_prior, node_p_post, node_phi):
+              innov, smooth, node_at, phi_acc, node_dx, node_p_prior, node_p_post, node_phi, aid_at, aid, aid_idx,
+              aid_cfg, astats, out_aid):
     """Navigate the intervals of one chunk with the filter; row k of out_nav / out_P9 gets the
     state after interval k, row m of ``innov`` (layout.Innov) the m-th fix's update.
 
@@ -302,6 +350,12 @@ def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau
     node_phi[n] gets the product of the transition matrices since the previous node (phi_acc,
     kept across chunks), node_p_prior[n] and node_p_post[n] the covariance before and after the
     epoch's updates, node_dx[n] the sum of the corrections fed back there.
+
+    aid_at[k] >= 0 marks a row of ``aid`` (layout.Aid) at the end of interval k: baro height,
+    magnetic heading and true airspeed updates where its values are not NaN, each gated alone
+    (states.Aiding, counters in astats); aid_idx (states.AidState) says where the aiding states
+    sit in the error state, aid_cfg (states.AidCfg) holds their settings; out_aid[k] gets the
+    aiding states (layout.AidOut).
     """
     work = np.zeros((WORK_N, 3, 3))
     F = np.zeros((nx, nx))
@@ -323,6 +377,12 @@ def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau
     q_dv = np.zeros((3, 3))
     q_psi = np.zeros((3, 3))
     qeff = np.empty(Q_N)
+    q_aid = np.zeros(nx)
+    aid_noise(q_aid, aid_idx, aid_cfg)
+    cg = aid_cfg[AidCfg.CG_X:AidCfg.CG_Z + 1].copy()
+    ref = aid_cfg[AidCfg.MAG_N:AidCfg.MAG_D + 1].copy()
+    mag_b = np.empty(3)
+    i_baro, i_wind = aid_idx[AidState.BARO], aid_idx[AidState.WIND]
     C = nav[Nav.C:Nav.C_END].reshape(3, 3)
     for k in range(dth.shape[0]):
         for i in range(3):
@@ -362,7 +422,7 @@ def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau
                 fn[i] = C[i, 0] * fb[0] + C[i, 1] * fb[1] + C[i, 2] * fb[2]
                 f_lp[Lp.F_NAV_FAST + i] += a * (fn[i] - f_lp[Lp.F_NAV_FAST + i])
             heading_second_order(P, f_lp[Lp.F_NAV_FAST:Lp.F_NAV_FAST + 3], C, model, HEADING_TERM_TAU_S, q_dv, q_psi)
-            propagate(P, F, Phi, GQG, nav, nx, model, T, qeff, tmp, q_dv, q_psi)
+            propagate(P, F, Phi, GQG, nav, nx, model, T, qeff, tmp, q_dv, q_psi, q_aid)
             acc[:] = 0.0
             if smooth:
                 tmp[:, :] = Phi @ phi_acc
@@ -391,7 +451,7 @@ def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau
                 if used:
                     innov[m, Innov.USED] = 1.0
                     innov[m, Innov.FORCED] = 1.0 if forced else 0.0
-                    feedback(nav, xb, x, model)
+                    feedback_all(nav, xb, x, model, aid_idx)
                     if node >= 0:
                         node_dx[node, :] += x
         if zupt[k]:
@@ -399,9 +459,31 @@ def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau
             n = zero_velocity(nav, zupt_var, z, H, R, 0)
             nis, used, forced = update(P, z, H, R, n, nx, zupt_gate, zstats, x)
             if used:
-                feedback(nav, xb, x, model)
+                feedback_all(nav, xb, x, model, aid_idx)
                 if node >= 0:
                     node_dx[node, :] += x
+        a = aid_at[k]
+        if a >= 0:
+            for i in range(3):
+                wb[i] = th[i] / dt
+            antenna_offsets(nav, wb, cg, lc, lv)
+            gate_a = aid_cfg[AidCfg.GATE]
+            for kind in range(Aiding.N):
+                if kind == Aiding.BARO and not math.isnan(aid[a, Aid.BARO_ALT]):
+                    n = baro_height(nav, xb, aid[a, Aid.BARO_ALT], lc, aid_cfg[AidCfg.VAR_BARO], i_baro, z, H, R, 0)
+                elif kind == Aiding.MAG and not math.isnan(aid[a, Aid.MAG_X]):
+                    for i in range(3):
+                        mag_b[i] = aid[a, Aid.MAG_X + i]
+                    n = mag_heading(nav, mag_b, ref, aid_cfg[AidCfg.VAR_HEADING], z, H, R, 0)
+                elif kind == Aiding.TAS and aid[a, Aid.TAS] > aid_cfg[AidCfg.TAS_MIN]:
+                    n = true_airspeed(nav, xb, aid[a, Aid.TAS], lv, aid_cfg[AidCfg.VAR_TAS], i_wind, z, H, R, 0)
+                else:
+                    continue
+                nis, used, forced = update(P, z, H, R, n, nx, gate_a, astats[kind], x)
+                if used:
+                    feedback_all(nav, xb, x, model, aid_idx)
+                    if node >= 0:
+                        node_dx[node, :] += x
         if node >= 0:
             node_p_post[node, :, :] = P
             node_phi[node, :, :] = phi_acc
@@ -410,6 +492,7 @@ def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau
                 phi_acc[i, i] = 1.0
         write_nav_row(nav, out_nav, k)
         out_P9[k, :, :] = P[NAV_BLOCK, NAV_BLOCK]
+        write_aid_row(xb, P, aid_idx, out_aid, k)
 
 
 @njit(cache=True)
@@ -425,8 +508,9 @@ def bench_propagation(nav, model, nx, qc, n):
     qeff = qc.copy()
     q_dv = np.zeros((3, 3))
     q_psi = np.zeros((3, 3))
+    q_aid = np.zeros(nx)
     for _ in range(n):
         build_F(F, model, nav, fb, wb, 1e12, 1e12, 0)
         heading_second_order(P, fb, nav[Nav.C:Nav.C_END].reshape(3, 3), model, HEADING_TERM_TAU_S, q_dv, q_psi)
-        propagate(P, F, Phi, GQG, nav, nx, model, 0.01, qeff, tmp, q_dv, q_psi)
+        propagate(P, F, Phi, GQG, nav, nx, model, 0.01, qeff, tmp, q_dv, q_psi, q_aid)
     return P[0, 0]

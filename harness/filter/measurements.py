@@ -1,5 +1,6 @@
 """Measurement models as peers: each fills rows n .. n+m-1 of one stacked (z, H, R) and returns
-n + m, so that a new aiding sensor is one more function (Groves ch. 14).
+n + m, so that a new aiding sensor is one more function (Groves ch. 14, 16): GNSS position and
+velocity, zero velocity, baro height, magnetic heading, true airspeed.
 
 z is the innovation, predicted minus measured, in the error-state convention of states.py (dr,
 dv in NED, psi); H maps the error state to it; R holds the measurement variances.
@@ -8,7 +9,7 @@ import math
 
 from numba import njit
 
-from harness.filter.states import Err
+from harness.filter.states import Err, Est
 from harness.ins.earth import OMEGA_IE, radii
 from harness.ins.mechanization import Nav
 from harness.layout import Fix
@@ -97,3 +98,60 @@ def zero_velocity(nav, var, z, H, R, n):
         H[n + i, Err.DV + i] = 1.0
         R[n + i] = var
     return n + 3
+
+
+@njit(cache=True)
+def baro_height(nav, xb, h_baro, lc, var, i_baro, z, H, R, n):
+    """Baro pressure altitude at the CG (``lc``: the CG from the IMU, NED): predicted
+    h - lc_D (+ the bias estimate b with a bias state ``i_baro`` >= 0). The height error is
+    -dr_D and b_est - b_true is minus the bias state, so H is -1 on both."""
+    _clear(H, R, n, 1)
+    b = xb[Est.BARO] if i_baro >= 0 else 0.0
+    z[n] = nav[Nav.H] - lc[2] + b - h_baro
+    H[n, Err.DR + 2] = -1.0
+    if i_baro >= 0:
+        H[n, i_baro] = -1.0
+    R[n] = var
+    return n + 1
+
+
+@njit(cache=True)
+def mag_heading(nav, mag_b, ref, var, z, H, R, n):
+    """Magnetic heading: the measured field (body axes) resolved with the estimated attitude,
+    its horizontal direction against the model's declination (``ref``: the model's field, NED).
+    With C_est = (I - [psi x]) C_true the resolved field is m + m x psi, so the direction's
+    error is (m_N m_D psi_N + m_E m_D psi_E) / m_H^2 - psi_D: a tilt error moves it by the dip."""
+    _clear(H, R, n, 1)
+    C = nav[Nav.C:Nav.C_END].reshape(3, 3)
+    mn = C[0, 0] * mag_b[0] + C[0, 1] * mag_b[1] + C[0, 2] * mag_b[2]
+    me = C[1, 0] * mag_b[0] + C[1, 1] * mag_b[1] + C[1, 2] * mag_b[2]
+    d = ref[0] * ref[0] + ref[1] * ref[1]
+    z[n] = (math.atan2(me, mn) - math.atan2(ref[1], ref[0]) + math.pi) % (2 * math.pi) - math.pi
+    H[n, Err.PSI] = ref[0] * ref[2] / d
+    H[n, Err.PSI + 1] = ref[1] * ref[2] / d
+    H[n, Err.PSI + 2] = -1.0
+    R[n] = var
+    return n + 1
+
+
+@njit(cache=True)
+def true_airspeed(nav, xb, tas, lv, var, i_wind, z, H, R, n):
+    """True airspeed at the CG (``lv``: its velocity relative to the IMU, NED): predicted
+    |v + lv - w|, w the wind estimate (north, east; none without wind states, ``i_wind`` < 0).
+    With u the air-relative velocity, dz = u / |u| . (dv + dw_NE), dw the wind states."""
+    _clear(H, R, n, 1)
+    wn = xb[Est.WIND] if i_wind >= 0 else 0.0
+    we = xb[Est.WIND + 1] if i_wind >= 0 else 0.0
+    un = nav[Nav.VN] + lv[0] - wn
+    ue = nav[Nav.VE] + lv[1] - we
+    ud = nav[Nav.VD] + lv[2]
+    s = math.sqrt(un * un + ue * ue + ud * ud)
+    z[n] = s - tas
+    H[n, Err.DV] = un / s
+    H[n, Err.DV + 1] = ue / s
+    H[n, Err.DV + 2] = ud / s
+    if i_wind >= 0:
+        H[n, i_wind] = un / s
+        H[n, i_wind + 1] = ue / s
+    R[n] = var
+    return n + 1

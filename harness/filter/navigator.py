@@ -24,10 +24,10 @@ import numpy as np
 from harness.errors import ScenarioError
 from harness.filter import ekf, smoother
 from harness.filter.align import Aligner, RestDetector
-from harness.filter.states import MODELS, Acc, Est, Idx, Lp, Stat
+from harness.filter.states import MODELS, Acc, AidCfg, AidState, Aiding, Est, Idx, Lp, Stat
 from harness.filter.tuning import tuning
 from harness.ins import earth, mechanization
-from harness.layout import ATT, FIX_R_POS, FIX_R_VEL, FIX_VEL, POS, VEL, Err9, Fix, Innov, Nav9
+from harness.layout import ATT, FIX_R_POS, FIX_R_VEL, FIX_VEL, POS, VEL, Aid, AidOut, Err9, Fix, Innov, Nav9
 from harness.units import DPH_TO_RADPS, UG_TO_MPS2
 
 # initial 1-sigma position and velocity errors when the filter starts from truth plus an error
@@ -46,6 +46,7 @@ class Estimate:
     P9: Optional[np.ndarray] = None    # (c, 9, 9) covariance of dr (NED m), dv (NED m/s), psi (rad)
     innov: Optional[np.ndarray] = None   # (m, layout.Innov) one row per fix of the chunk
     nodes: Optional[np.ndarray] = None   # smoother.node_dtype records of the chunk (filter.smoother: rts)
+    aid: Optional[np.ndarray] = None     # (c, layout.AidOut) the aiding states, with filter.aiding
 
 
 def chi2_sf(x, dof):
@@ -266,9 +267,10 @@ class EkfNavigator(Navigator):
     uses_draws = True
     has_covariance = True
 
-    def __init__(self, spec, ins, frontend, dt, lever, rng, belief):
+    def __init__(self, spec, ins, frontend, dt, lever, rng, belief, cg=(0.0, 0.0, 0.0)):
         super().__init__(spec, ins, frontend, dt, lever, rng)
         self.model, self.nx = MODELS[spec.model]
+        self._aiding(spec.aiding, np.asarray(cg, float), spec.gate_max_rejections)
         self.tune = tuning(belief, ins.compensation, self.model, dt, spec.q_scale, spec.bias_tau)
         prop_hz = spec.propagation_hz or 1.0 / dt
         self.prop_every = max(1, int(round(1.0 / (dt * prop_hz))))
@@ -289,8 +291,44 @@ class EkfNavigator(Navigator):
         self.nodes = None                          # the start's node, until a chunk reports it
         self._no_nodes = np.full(1, -1, np.int64), np.zeros((1, 1)), np.zeros((1, 1, 1))
 
+    def _aiding(self, a, cg, max_rejections):
+        """The aiding states after the model's (states.AidState), the updates' settings
+        (states.AidCfg) and counters (states.Aiding); ``cg``: the CG (the aiding sensors) from
+        the IMU, body axes, m."""
+        self.aid = a
+        self.nx_model = self.nx
+        self.aid_idx = np.full(AidState.N, -1, np.int64)
+        self.aid_sigma = []
+        if a.baro and a.baro_bias_state:
+            self.aid_idx[AidState.BARO] = self.nx
+            self.aid_sigma.append(a.baro_bias_sigma)
+            self.nx += 1
+        if a.airspeed:
+            self.aid_idx[AidState.WIND] = self.nx
+            self.aid_sigma += [a.wind_sigma, a.wind_sigma]
+            self.nx += 2
+        cfg = np.zeros(AidCfg.N)
+        cfg[AidCfg.VAR_BARO], cfg[AidCfg.VAR_HEADING], cfg[AidCfg.VAR_TAS] = (a.baro_sigma_m ** 2, a.heading_sigma ** 2,
+                                                                              a.tas_sigma ** 2)
+        cfg[AidCfg.Q_BARO], cfg[AidCfg.Q_WIND] = a.baro_bias_rw ** 2, a.wind_rw ** 2
+        cfg[AidCfg.GATE] = chi2_gate(1)
+        cfg[AidCfg.CG_X:AidCfg.CG_Z + 1] = cg
+        from harness.sensors.aiding import AIRSPEED_MIN_MPS
+        cfg[AidCfg.TAS_MIN] = AIRSPEED_MIN_MPS
+        self.aid_cfg = cfg
+        self.astats = np.zeros((Aiding.N, Stat.N))
+        self.astats[:, Stat.MAX_IN_A_ROW] = float(max_rejections)
+        self.field = None
+        if a.mag:
+            from harness.sensors.magfield import EarthField
+            self.field = EarthField(a.mag_year)
+        # which columns of a chunk's aid table this filter takes (the others are NaN to it)
+        self.aid_cols = [c for c, on in ((Aid.BARO_ALT, a.baro), (Aid.MAG_X, a.mag), (Aid.MAG_Y, a.mag),
+                                         (Aid.MAG_Z, a.mag), (Aid.TAS, a.airspeed)) if on]
+
     def on_start(self, sp, sv, sa):
-        self.P = np.diag(np.concatenate([sp, sv, sa, self.tune.sensor_sigma])[:self.nx] ** 2)
+        sig = np.concatenate([sp, sv, sa, self.tune.sensor_sigma])[:self.nx_model]
+        self.P = np.diag(np.concatenate([sig, self.aid_sigma]) ** 2)
         self.f_lp = np.zeros(Lp.N)
         self.f_lp[Lp.F_BODY_SLOW:Lp.F_BODY_SLOW + 3] = self.f0
         self.f_lp[Lp.F_NAV_FAST:Lp.F_NAV_FAST + 3] = mechanization.attitude(self.nav) @ self.f0
@@ -310,7 +348,9 @@ class EkfNavigator(Navigator):
 
     def step(self, chunk):
         self.k_first = chunk.k0 + 1
-        return self._with_nodes(super().step(chunk))
+        est = self._with_nodes(super().step(chunk))
+        est.aid = self._aid_out
+        return est
 
     def _with_nodes(self, est):
         """The chunk's node records into its Estimate (filter.smoother: rts)."""
@@ -318,8 +358,24 @@ class EkfNavigator(Navigator):
             est.nodes, self.nodes = self.nodes, None
         return est
 
+    def _aid_table(self, chunk, lo):
+        """The chunk's aid rows from ``lo`` with only this filter's columns, where it has rows,
+        and the reference field at the estimate's position (magfield.py, held per second)."""
+        at = chunk.aid_at[lo:] if chunk.aid_at is not None and self.aid.any else None
+        if at is None or not (at >= 0).any():
+            return np.full(chunk.size - lo, -1, np.int64), self._no_aid
+        table = np.full(chunk.aid.shape, np.nan)
+        table[:, self.aid_cols] = chunk.aid[:, self.aid_cols]
+        if self.field is not None:
+            n, N = self.nav, mechanization.Nav
+            self.aid_cfg[AidCfg.MAG_N:AidCfg.MAG_D + 1] = self.field.near(float(chunk.t[lo]), n[N.LAT], n[N.LON], n[N.H])
+        return np.ascontiguousarray(at), table
+
+    _no_aid = np.full((1, Aid.N), np.nan)
+
     def _see(self, chunk, dth, dv):
         """Zero-velocity updates where the IMU stands still (the detector sees every sample)."""
+        self._aid_out = np.full((chunk.size, AidOut.N), np.nan) if self.aid.any else None
         self._zupt = np.zeros(chunk.size, np.bool_)
         if self.rest is not None:
             rest = self.rest.flags(dth / self.dt, dv / self.dt)
@@ -337,13 +393,16 @@ class EkfNavigator(Navigator):
         else:
             n, node_at, dx, p_prior = 0, *self._no_nodes
             p_post = phi = p_prior
+        aid_at, aid = self._aid_table(chunk, lo)
+        aid_out = self._aid_out[lo:] if self._aid_out is not None else np.zeros((chunk.size - lo, AidOut.N))
         ekf.run_chunk(self.nav, self.xb, self.P, dth, dv, self.dt, self.gravity, self.model, self.nx,
                       self.prop_every, self.tune.tau_g, self.tune.tau_a, self.tune.qc, self.tune.un,
                       self.spec.unmodelled_tau, chunk.fix_at[lo:],
                       chunk.fixes if len(chunk.fixes) else np.zeros((1, Fix.N)), self.use_vel, self.lever,
                       self.gate, self.stats, zupt, ZUPT_SIGMA_MPS ** 2, self.zupt_gate, self.zstats, self.acc, self.f_lp,
                       nav[lo:], P9[lo:], innov if len(innov) else np.zeros((1, Innov.N)), self.smooth, node_at,
-                      self.phi_acc, dx, p_prior, p_post, phi)
+                      self.phi_acc, dx, p_prior, p_post, phi, aid_at, aid, self.aid_idx, self.aid_cfg, self.astats,
+                      aid_out)
         if n:
             rec["k"] = chunk.k0 + 1 + lo + np.flatnonzero(node_at >= 0)
             rec["dx"], rec["p_prior"], rec["p_post"], rec["phi"] = dx[:n], p_prior[:n], p_post[:n], phi[:n]
@@ -369,5 +428,29 @@ class EkfNavigator(Navigator):
         return {"filter_init": self.init_desc, "zupt_updates": int(self.zstats[Stat.USED]),
                 "filter_step_us": self.step_us(), "filter_propagate_us": self.propagate_us(),
                 "estimated_bias": {"gyro_dph": (self.xb[Est.BG:Est.BG + 3] / DPH_TO_RADPS).tolist(),
-                                   "accel_ug": (self.xb[Est.BA:Est.BA + 3] / UG_TO_MPS2).tolist()}}
+                                   "accel_ug": (self.xb[Est.BA:Est.BA + 3] / UG_TO_MPS2).tolist()},
+                **({"aiding": self.aiding_summary()} if self.aid.any else {})}
+
+    def aiding_summary(self):
+        """summary.json's ``aiding`` block: each update's counts and mean NIS, the aiding states
+        at the end of the run with their 1-sigma."""
+        out = {}
+        for name, kind, on in (("baro", Aiding.BARO, self.aid.baro), ("mag", Aiding.MAG, self.aid.mag),
+                               ("airspeed", Aiding.TAS, self.aid.airspeed)):
+            if on:
+                st = self.astats[kind]
+                used = int(st[Stat.USED])
+                out[name] = {"updates": used, "rejected": int(st[Stat.REJECTED]), "forced": int(st[Stat.FORCED]),
+                             "nis_mean": round(st[Stat.NIS_SUM] / used, 4) if used else None}
+        started = self.started
+        i = self.aid_idx[AidState.BARO]
+        if i >= 0:
+            out["baro_bias_m"] = round(float(self.xb[Est.BARO]), 4) if started else None
+            out["baro_bias_sigma_m"] = round(float(np.sqrt(self.P[i, i])), 4) if started else None
+        i = self.aid_idx[AidState.WIND]
+        if i >= 0:
+            out["wind_ne_mps"] = [round(float(v), 4) for v in self.xb[Est.WIND:Est.WIND + 2]] if started else None
+            out["wind_sigma_mps"] = ([round(float(np.sqrt(self.P[i + j, i + j])), 4) for j in range(2)]
+                                     if started else None)
+        return out
 

@@ -47,7 +47,47 @@ class Est(IntEnum):
     BA = 3
     SG = 6
     SA = 9
-    N = 12
+    BARO = 12            # baro bias, m (pressure altitude minus height)
+    WIND = 13            # wind north, east, m/s (where the air goes)
+    N = 15
+
+
+class AidState(IntEnum):
+    """The aiding states a filter may add after its model's (``aid_idx`` holds where each
+    starts in the error state, -1 when absent): the baro bias (1), the wind north and east (2).
+    Their errors follow the sensor states' sign, truth minus estimate."""
+    BARO = 0
+    WIND = 1
+    N = 2
+
+
+class Aiding(IntEnum):
+    """The aiding updates, each with its own gate and counters (``astats[Aiding.X]``)."""
+    BARO = 0
+    MAG = 1
+    TAS = 2
+    N = 3
+
+
+class AidCfg(IntEnum):
+    """The aiding measurements' settings (``aid_cfg``): variances (m^2, rad^2, (m/s)^2), the
+    aiding states' random-walk densities, the gate, the reference field (NED, gauss: the
+    magnetic model at the estimate's position) and the CG (where the aiding sensors are) from
+    the IMU, body axes, m."""
+    VAR_BARO = 0
+    VAR_HEADING = 1
+    VAR_TAS = 2
+    Q_BARO = 3
+    Q_WIND = 4
+    GATE = 5
+    MAG_N = 6
+    MAG_E = 7
+    MAG_D = 8
+    CG_X = 9
+    CG_Y = 10
+    CG_Z = 11
+    TAS_MIN = 12
+    N = 13
 
 
 class Q(IntEnum):

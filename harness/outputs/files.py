@@ -22,8 +22,8 @@ from pathlib import Path
 import numpy as np
 
 from harness.errors import UserError
-from harness.layout import (ATT, GNSS_COLS, GNSS_RAW_COLS, IMU_COLS, NAV_COLS, PULSE_COLS, TRUTH_COLS, ERR_COLS,
-                            FIX_VEL, Fix, Nav9, Raw)
+from harness.layout import (AIDING_COLS, AIRDATA_COLS, ATT, BARO_COLS, GNSS_COLS, GNSS_RAW_COLS, IMU_COLS, MAG_COLS,
+                            NAV_COLS, PULSE_COLS, TRUTH_COLS, ERR_COLS, FIX_VEL, AirRow, Fix, MagRow, Nav9, Raw)
 from harness.outputs import csvtext
 from harness.units import RAD_TO_DEG
 
@@ -34,6 +34,10 @@ ERR_FMT = ("%.4f",) + ("%.6f",) * 6 + ("%.7f",) * 3
 GNSS_FMT = ("%.4f", "%d", "%.10f", "%.10f", "%.4f", "%.5f", "%.5f", "%.5f")
 PULSE_FMT = ("%.4f",) + ("%d",) * 6
 RAW_FMT = ("%.4f", "%d", "%.4f", "%.5f", "%.4f", "%.4f", "%.4f", "%.4f")
+BARO_FMT = ("%.4f", "%.3f", "%.4f", "%.3f", "%.4f", "%.4f")
+MAG_FMT = ("%.4f",) + ("%.7f",) * 6 + ("%.5f", "%.5f")
+AIRDATA_FMT = ("%.4f", "%.4f", "%.4f", "%.5f", "%.5f", "%.4f", "%.4f", "%.5f", "%.5f", "%.4f", "%.4f", "%.4f")
+AIDING_FMT = ("%.4f",) + ("%.5f",) * 6
 FLUSH_ROWS = 4096
 
 
@@ -78,11 +82,33 @@ def raw_rows(raw):
     return r
 
 
+def mag_rows(rows):
+    r = rows.copy()
+    r[:, MagRow.DECLINATION:MagRow.INCLINATION + 1] *= RAD_TO_DEG
+    return r
+
+
+def airdata_rows(rows):
+    r = rows.copy()
+    for c in (AirRow.ALPHA, AirRow.BETA, AirRow.TRUE_ALPHA, AirRow.TRUE_BETA):
+        r[:, c] *= RAD_TO_DEG
+    return r
+
+
+def aiding_rows(t, aid, sensors):
+    """aiding.csv: the filter's aiding states at the epochs where an aiding sensor sampled."""
+    times = np.unique(np.concatenate([r[:, 0] for r in (sensors or {}).values()] or [np.empty(0)]))
+    keep = np.isin(t, times)
+    return np.column_stack([t[keep], aid[keep]])
+
+
 FILES = {  # name: (columns, formats)
     "truth.csv": (TRUTH_COLS, NAV_FMT), "imu.csv": (IMU_COLS, IMU_FMT), "nav.csv": (NAV_COLS, NAV_FMT + SIG_FMT),
     "errors.csv": (ERR_COLS, ERR_FMT), "gnss.csv": (GNSS_COLS, GNSS_FMT), "imu_pulses.csv": (PULSE_COLS, PULSE_FMT),
     "gnss_raw.csv": (GNSS_RAW_COLS, RAW_FMT),
     "nav_smoothed.csv": (NAV_COLS, NAV_FMT + SIG_FMT),
+    "baro.csv": (BARO_COLS, BARO_FMT), "mag.csv": (MAG_COLS, MAG_FMT), "airdata.csv": (AIRDATA_COLS, AIRDATA_FMT),
+    "aiding.csv": (AIDING_COLS, AIDING_FMT),
 }
 
 

@@ -24,10 +24,11 @@ from pathlib import Path
 import numpy as np
 
 from harness.errors import UserError
-from harness.layout import Fix, Nav9
+from harness.layout import MAG_B, AirRow, BaroRow, Fix, Nav9
 from harness.outputs.links import TcpLink, UdpServer, mav, open_connection
 from harness.outputs.sinks import Sink
 from harness.pacing import Pacer
+from harness.sensors.atmosphere import impact_pressure_pa
 from harness.specs import MavlinkSpec
 from harness.units import RAD_TO_DEG
 
@@ -38,12 +39,14 @@ DEFAULT_RATES = {  # Hz; the interface page's minimum set first
     "ESTIMATOR_STATUS": 2, "DEBUG_VECT": 2, "HOME_POSITION": 0,
 }
 GPS_MESSAGES = ("GPS_RAW_INT", "HIL_GPS")    # with each fix, unless a rate is set
-ESTIMATE_ONLY = ("HIL_SENSOR", "HIL_GPS", "DEBUG_VECT", "ESTIMATOR_STATUS")
+ESTIMATE_ONLY = ("HIL_SENSOR", "HIL_GPS", "DEBUG_VECT", "ESTIMATOR_STATUS", "SCALED_PRESSURE")
 EPOCH_UNIX_US = 1767225600 * 1_000_000       # 2026-01-01T00:00:00Z: SYSTEM_TIME's clock at t = 0
 EPOCH_YEAR = 2026.0                          # the same instant as a decimal year (the magnetic model's date)
 UINT16_UNKNOWN = 65535
+# HIL_SENSOR / HIGHRES_IMU fields_updated: bits 0-8 the IMU and the magnetometer, then these
+FIELDS_ABS_PRESSURE, FIELDS_DIFF_PRESSURE, FIELDS_PRESSURE_ALT, FIELDS_TEMPERATURE = 1 << 9, 1 << 10, 1 << 11, 1 << 12
 MSG_ID = {name: getattr(mav, f"MAVLINK_MSG_ID_{name}") for name in
-          (*DEFAULT_RATES, *GPS_MESSAGES, "HIL_SENSOR", "AUTOPILOT_VERSION", "MESSAGE_INTERVAL")}
+          (*DEFAULT_RATES, *GPS_MESSAGES, "HIL_SENSOR", "AUTOPILOT_VERSION", "MESSAGE_INTERVAL", "SCALED_PRESSURE")}
 MSG_NAME = {i: n for n, i in MSG_ID.items()}
 TAU = 2.0 * math.pi
 # MAVLink FTP opcodes and errors (the FTP protocol's definitions)
@@ -216,6 +219,7 @@ class MavlinkSink(Sink):
         self.tlog = open(spec.tlog, "wb") if spec.tlog else None
         self.wire = _Wire(self.conn, self.tlog)
         self.field = None
+        self.latest = {}                    # the aiding sensors' latest rows (layout.BaroRow, MagRow, AirRow)
         if spec.hil:
             from harness.sensors.magfield import EarthField
             self.field = EarthField(EPOCH_YEAR)
@@ -231,6 +235,8 @@ class MavlinkSink(Sink):
     def _system(self, sysid):
         rates = dict(DEFAULT_RATES)
         per_fix = {"GPS_RAW_INT"} if self.gnss_rate_hz > 0 else set()
+        if self.spec.baro_rate_hz > 0:
+            rates["SCALED_PRESSURE"] = min(self.spec.baro_rate_hz, self.imu_rate_hz)
         if self.spec.hil:
             rates["HIL_SENSOR"] = self.imu_rate_hz
             if self.gnss_rate_hz > 0:
@@ -274,8 +280,13 @@ class MavlinkSink(Sink):
         est_ok = np.isfinite(nav).all(axis=1)
         tru_ok = np.isfinite(truth).all(axis=1)
         est, tru = self.systems[ESTIMATE], self.systems.get(TRUTH)
+        sensors = rep.sensors or {}
         for j in np.flatnonzero(union):
             tj = float(te[j])
+            for name, rows in sensors.items():      # the latest sample at or before this epoch
+                i = int(np.searchsorted(rows[:, 0], tj + 1e-9)) - 1
+                if i >= 0:
+                    self.latest[name] = rows[i]
             self.wire.set_time(int(round(tj * 1e6)))
             self.pacer.wait(tj)
             if has_fix[j]:
@@ -325,8 +336,9 @@ class MavlinkSink(Sink):
         if name == "ATTITUDE":
             m.send(name, (ms, roll, pitch, yaw, wx, wy, wz))
         elif name == "HIGHRES_IMU":
-            m.send(name, (us, fx, fy, fz, wx, wy, wz, 0.0, 0.0, 0.0, _isa_pressure_hpa(h_env), 0.0, msl_m(h_env),
-                          _isa_temperature_c(h_env), 0b1101000111111, 0))
+            p_hpa, diff_hpa, alt, temp_c, air_bits = self._air(h_env)
+            m.send(name, (us, fx, fy, fz, wx, wy, wz, 0.0, 0.0, 0.0, p_hpa, diff_hpa, alt, temp_c,
+                          0b0000000111111 | air_bits, 0))
         elif name == "GLOBAL_POSITION_INT":
             m.send(name, (ms, int(round(lat * RAD_TO_DEG * 1e7)), int(round(lon * RAD_TO_DEG * 1e7)),
                           int(round(msl_m(h) * 1000)), int(round((h - home_h) * 1000)),
@@ -345,7 +357,12 @@ class MavlinkSink(Sink):
                           int(round(msl_m(home_h) * 1000)), 0.0, 0.0, 0.0, (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, us))
         elif name == "VFR_HUD":
             speed = math.hypot(vn, ve)
-            m.send(name, (speed, speed, int(round(math.degrees(yaw) % 360.0)) % 360, 0, msl_m(h), -vd))
+            air = self.latest.get("airdata")         # indicated airspeed: measured (system 1) or true (system 2)
+            ias = speed if air is None else float(air[AirRow.IAS if s.sysid == ESTIMATE else AirRow.TRUE_IAS])
+            m.send(name, (ias, speed, int(round(math.degrees(yaw) % 360.0)) % 360, 0, msl_m(h), -vd))
+        elif name == "SCALED_PRESSURE":
+            p_hpa, diff_hpa, _, temp_c, _ = self._air(h_env)
+            m.send(name, (ms, p_hpa, diff_hpa, int(round(temp_c * 100)), 0))
         elif name == "HEARTBEAT":
             m.send(name, (mav.MAV_TYPE_FIXED_WING, mav.MAV_AUTOPILOT_GENERIC,
                           mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mav.MAV_MODE_FLAG_SAFETY_ARMED, 0,
@@ -368,14 +385,37 @@ class MavlinkSink(Sink):
         elif name == "GPS_RAW_INT" and self.fix is not None:
             m.send(name, (us, *self._gps_raw(self.fix)))
         elif name == "HIL_SENSOR":
-            # the error-modelled IMU; the Earth's field (WMM) in the true attitude; ISA static pressure
-            C = _dcm(env[Nav9.ROLL], env[Nav9.PITCH], env[Nav9.YAW])
-            f = self.field.near(t, env[Nav9.LAT], env[Nav9.LON], h_env)
-            mag = [C[0][i] * f[0] + C[1][i] * f[1] + C[2][i] * f[2] for i in range(3)]      # C^T f
-            m.send(name, (us, fx, fy, fz, wx, wy, wz, mag[0], mag[1], mag[2], _isa_pressure_hpa(h_env), 0.0,
-                          msl_m(h_env), _isa_temperature_c(h_env), 0b1101111111111, 0))
+            # the error-modelled IMU and aiding sensors (mag, baro, air data) where they are enabled; else
+            # the Earth's field (WMM) in the true attitude and the standard atmosphere's static pressure
+            mrow = self.latest.get("mag")
+            if mrow is not None:
+                mag = mrow[MAG_B].tolist()
+            else:
+                C = _dcm(env[Nav9.ROLL], env[Nav9.PITCH], env[Nav9.YAW])
+                f = self.field.near(t, env[Nav9.LAT], env[Nav9.LON], h_env)
+                mag = [C[0][i] * f[0] + C[1][i] * f[1] + C[2][i] * f[2] for i in range(3)]      # C^T f
+            p_hpa, diff_hpa, alt, temp_c, air_bits = self._air(h_env)
+            m.send(name, (us, fx, fy, fz, wx, wy, wz, mag[0], mag[1], mag[2], p_hpa, diff_hpa, alt, temp_c,
+                          0b0000111111111 | air_bits, 0))
         elif name == "HIL_GPS" and self.fix is not None:
             m.send(name, (us, *self._hil_gps(self.fix)))
+
+    def _air(self, h_env):
+        """(static pressure hPa, differential pressure hPa, pressure altitude m, temperature degC,
+        the fields_updated bits of HIL_SENSOR / HIGHRES_IMU set): the baro's and the air data's
+        latest samples where they are enabled, else the standard atmosphere at h_env."""
+        baro, air = self.latest.get("baro"), self.latest.get("airdata")
+        if baro is not None:
+            p_hpa, alt = baro[BaroRow.PRESSURE] / 100.0, float(baro[BaroRow.ALT])
+            temp_c = float(baro[BaroRow.TEMPERATURE]) - 273.15
+        else:
+            p_hpa, alt, temp_c = _isa_pressure_hpa(h_env), msl_m(h_env), _isa_temperature_c(h_env)
+        bits = FIELDS_PRESSURE_ALT | FIELDS_ABS_PRESSURE | FIELDS_TEMPERATURE
+        diff_hpa = 0.0
+        if air is not None:
+            diff_hpa = float(impact_pressure_pa(air[AirRow.IAS])) / 100.0
+            bits |= FIELDS_DIFF_PRESSURE
+        return float(p_hpa), diff_hpa, alt, temp_c, bits
 
     @staticmethod
     def _gps_raw(fix):

@@ -34,16 +34,20 @@ class Sink:
         pass
 
 
+SENSOR_ROWS = {"baro": lambda r: r, "mag": files.mag_rows, "airdata": files.airdata_rows}
+
+
 class RunFiles(Sink):
     """The run folder's CSV files, written as the run goes, then summary.json and the resolved
     scenario (../shared/interface.md)."""
 
-    def __init__(self, folder, resolved_yaml, wall0, pulses=False, raw=False):
+    def __init__(self, folder, resolved_yaml, wall0, pulses=False, raw=False, sensors=(), aiding=False):
         self.folder = Path(folder)
         self.wall0 = wall0             # the command's start: summary.json's wall_s ends as it is written
         self.resolved_yaml = resolved_yaml
         names = ["truth.csv", "imu.csv", "nav.csv", "errors.csv", "gnss.csv"]
-        names += ["imu_pulses.csv"] * pulses + ["gnss_raw.csv"] * raw
+        names += ["imu_pulses.csv"] * pulses + ["gnss_raw.csv"] * raw + [f"{n}.csv" for n in sensors]
+        names += ["aiding.csv"] * aiding
         self.w = {n: files.CsvWriter(self.folder / n, *files.FILES[n]) for n in names}
 
     def write(self, rep):
@@ -59,6 +63,10 @@ class RunFiles(Sink):
                                                        else np.zeros((rep.size, Imu6.N))]))
         if "gnss_raw.csv" in w and rep.raw is not None and len(rep.raw):
             w["gnss_raw.csv"].write(files.raw_rows(rep.raw))
+        for name, rows in (rep.sensors or {}).items():
+            w[f"{name}.csv"].write(SENSOR_ROWS[name](rows))
+        if "aiding.csv" in w and rep.aid is not None:
+            w["aiding.csv"].write(files.aiding_rows(rep.t, rep.aid, rep.sensors))
 
     open = write
 

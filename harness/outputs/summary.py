@@ -13,7 +13,7 @@ from enum import IntEnum
 import numpy as np
 from numba import njit
 
-from harness.layout import Err9, Innov
+from harness.layout import ERR_COLS, Err9, Innov
 from harness.units import RAD_TO_DEG
 
 
@@ -111,9 +111,15 @@ class Statistics:
         self.nis_sum, self.nis_used, self.rejected, self.forced = 0.0, 0, 0, 0
         self.nis_dof = None
         self.graded = False                  # a covariance was reported
+        self.in3_count = np.zeros(Err9.SIZE, np.int64)
+        self.in3_n = np.zeros(Err9.SIZE, np.int64)
 
-    def add(self, t, err, nees, innov, has_cov):
+    def add(self, t, err, nees, innov, has_cov, sig=None):
         nees = nees if has_cov else np.full(t.size, np.nan)
+        if has_cov and sig is not None:           # epochs with |error| <= 3 sigma, per axis
+            ok = np.isfinite(err) & np.isfinite(sig)
+            self.in3_count += np.sum(ok & (np.abs(err) <= 3.0 * sig), axis=0)
+            self.in3_n += np.sum(ok, axis=0)
         _accumulate(np.ascontiguousarray(t, float), np.ascontiguousarray(err, float), self.acc, self.windows,
                     self.wmax, np.ascontiguousarray(nees, float), self.nees_acc)
         self.graded |= bool(has_cov)
@@ -166,8 +172,11 @@ class Statistics:
 
     def consistency(self, nis_dof_default):
         dof = self.nis_dof or nis_dof_default
+        within = {name: round(float(c / m), 5) if m else None for name, c, m in
+                  zip(ERR_COLS[1:], self.in3_count, self.in3_n)}
         return {"nees_mean": self.nees()[0], "nees_dof": int(Err9.SIZE),
-                "nis_mean": self.nis_sum / self.nis_used if self.nis_used else 0.0, "nis_dof": dof}
+                "nis_mean": self.nis_sum / self.nis_used if self.nis_used else 0.0, "nis_dof": dof,
+                "within_3sigma": within}
 
     def updates(self):
         return {"used": self.nis_used, "rejected": self.rejected, "forced": self.forced}

@@ -28,13 +28,11 @@ import weakref
 import numpy as np
 
 from harness.errors import RunError, Terminated
-from harness.truth.jsbsim import Raw
 
 HEADER = struct.Struct("<qqqq")           # kind, rows, ended, payload bytes
 ROWS, WARNINGS, FAILED = 1, 2, 3
 PIPE_BYTES = 1 << 20                      # Linux's largest pipe without privileges
 F_SETPIPE_SZ = getattr(fcntl, "F_SETPIPE_SZ", 1031)
-RAW_COLUMNS = int(Raw.N)
 
 
 def available():
@@ -173,7 +171,7 @@ class AheadTruth:
             self.close()
             raise pickle.loads(payload)
         if kind == ROWS:                   # raw rows: turned into truth here, in flight order, as in process
-            truth, stop = self.source.to_truth(np.frombuffer(payload, float).reshape(rows, RAW_COLUMNS), bool(ended))
+            truth, stop = self.source.to_truth(np.frombuffer(payload, float).reshape(rows, self.source.width), bool(ended))
             if stop and not ended:         # the truth ended at a jump: the rest of the flight is not wanted
                 self._warnings = []
                 self.close()

@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 
 from harness.specs import EnvironmentSpec
-from harness.units import FT_TO_M, KTS_TO_MPS
+from harness.units import FT_TO_M, K_TO_R, KTS_TO_MPS, PSF_TO_PA
 
 TURB_TYPE = {"milspec": 3, "tustin": 4}
 SEVERITY = {"light": 3, "moderate": 4, "severe": 6}          # MIL-F-8785C POE 1e-2, 1e-3, 1e-5
@@ -60,16 +60,27 @@ class Environment:
                 n, e, d = n + f * g.ned[0], e + f * g.ned[1], d + f * g.ned[2]
         return n, e, d
 
+    def day(self, fdm):
+        """The non-standard day (a temperature offset, a sea-level pressure) into JSBSim's
+        standard atmosphere (sensors/atmosphere.py has the same model)."""
+        if self.spec.delta_t is not None:
+            fdm["atmosphere/delta-T"] = self.spec.delta_t * K_TO_R
+        if self.spec.p_sl is not None:
+            fdm["atmosphere/P-sl-psf"] = self.spec.p_sl / PSF_TO_PA
+
     def initial(self, fdm):
-        """Before run_ic: the wind as an initial condition, so that ic/vc-kts is an airspeed in it
-        and the trim (which re-initialises the winds from the initial conditions) keeps it."""
+        """Before run_ic: the day, and the wind as an initial condition, so that ic/vc-kts is an
+        airspeed in it and the trim (which re-initialises the winds from the initial conditions)
+        keeps it."""
+        self.day(fdm)
         if self.spec.wind_ned is not None:
             n, e, _ = self.wind_ned(self.h_ref)
             fdm["ic/vw-mag-fps"] = math.hypot(n, e) / FT_TO_M
             fdm["ic/vw-dir-deg"] = math.degrees(math.atan2(e, n)) % 360.0     # measured: where the air goes
 
     def started(self, fdm):
-        """A script already running: the wind straight into the atmosphere."""
+        """A script already running: the day and the wind straight into the atmosphere."""
+        self.day(fdm)
         if self.spec.wind_ned is not None:
             self._write(fdm, "wind", self.wind_ned(fdm["position/geod-alt-ft"] * FT_TO_M))
 

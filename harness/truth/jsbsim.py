@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from harness.errors import RunError, ScenarioError
-from harness.layout import TRUTH_F, TRUTH_W, Truth
+from harness.layout import TRUTH_F, TRUTH_W, Air, Truth
 from harness.specs import FlightSpec
 from harness.truth import aircraft as aircraft_db
 from harness.truth import multistep
@@ -34,7 +34,8 @@ from harness.truth.autopilot import Autopilot, Guidance, State
 from harness.truth.environment import UPDATE_HZ, Environment
 from harness.truth.ground import Phases, Runway
 from harness.truth.monitor import FlightMonitor
-from harness.units import FT_TO_M, IN_TO_M, KTS_TO_MPS, LBF_TO_N, RAD_TO_DEG, SLUG_TO_KG
+from harness.units import (FT_TO_M, IN_TO_M, K_TO_R, KTS_TO_MPS, LBF_TO_N, PSF_TO_PA, RAD_TO_DEG, SLUG_FT3_TO_KG_M3,
+                           SLUG_TO_KG)
 
 os.environ.setdefault("JSBSIM_DEBUG", "0")
 import jsbsim  # noqa: E402
@@ -67,6 +68,15 @@ READ = ["simulation/sim-time-sec", "position/lat-geod-rad", "position/long-gc-ra
         "simulation/integrator/rate/translational", "simulation/integrator/position/translational",
         "simulation/integrator/position/rotational", "forces/hold-down"]
 assert len(READ) == Raw.N
+# the air (layout.Air), after the raw row when an aiding sensor asks for it, and its units to SI
+AIR_READ = {Air.P: ("atmosphere/P-psf", PSF_TO_PA), Air.T: ("atmosphere/T-R", 1.0 / K_TO_R),
+            Air.RHO: ("atmosphere/rho-slugs_ft3", SLUG_FT3_TO_KG_M3), Air.TAS: ("velocities/vtrue-fps", FT_TO_M),
+            Air.CAS: ("velocities/vc-fps", FT_TO_M), Air.ALPHA: ("aero/alpha-rad", 1.0),
+            Air.BETA: ("aero/beta-rad", 1.0), Air.WIND_N: ("atmosphere/total-wind-north-fps", FT_TO_M),
+            Air.WIND_E: ("atmosphere/total-wind-east-fps", FT_TO_M),
+            Air.WIND_D: ("atmosphere/total-wind-down-fps", FT_TO_M)}
+assert list(AIR_READ) == list(Air)[:Air.N]
+AIR_SCALE = np.array([AIR_READ[a][1] for a in AIR_READ])
 ECI_R, ECI_V, ACC_I = (slice(c, c + 3) for c in (Raw.ECI_R, Raw.ECI_V, Raw.ACC_I))
 CG = slice(Raw.CG, Raw.CG + 3)
 FT_COLUMNS = [Truth.H, Truth.VN, Truth.VE, Truth.VD]
@@ -263,7 +273,9 @@ class JsbsimTruth:
         self.lever_arms = ((self.info.imu_lever_arm_m, self.info.gnss_lever_arm_m) if self.info is not None
                            else ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
         pm = self.fdm.get_property_manager()
-        self._nodes = [pm.get_node(n, False) for n in READ]
+        self.air = spec.air
+        self.width = Raw.N + (Air.N if spec.air else 0)      # a raw row, with the air after it when asked
+        self._nodes = [pm.get_node(n, False) for n in READ + ([r[0] for r in AIR_READ.values()] if spec.air else [])]
         self._get = [n.get_double_value for n in self._nodes]
         self._ap_nodes = [pm.get_node(n, True) for n in AP_NODES]
         self._step = 0
@@ -378,7 +390,7 @@ class JsbsimTruth:
     def fly(self, n, first=False):
         """n JSBSim steps (none with ``first``: the state as it is); raw rows (``Raw``, JSBSim's
         units, t0 not yet removed), and whether a script ended."""
-        raw = np.empty((n, Raw.N))
+        raw = np.empty((n, self.width))
         if first and self._start is not None:
             raw[0] = self._start
             return raw[:1], False
@@ -471,8 +483,13 @@ class JsbsimTruth:
     def convert(self, raw):
         """Truth rows (layout.Truth, SI) of raw rows (``fly``), in flight order."""
         if raw.shape[0] == 0:
-            return np.empty((0, Truth.N))
-        out = raw[:, :Truth.N].copy()
+            return np.empty((0, Truth.N + (Air.N if self.air else 0)))
+        if self.air:
+            out = np.empty((raw.shape[0], Truth.N + Air.N))
+            out[:, :Truth.N] = raw[:, :Truth.N]
+            out[:, Truth.N:] = raw[:, Raw.N:] * AIR_SCALE
+        else:
+            out = raw[:, :Truth.N].copy()
         out[:, Truth.T] -= self.t0
         out[:, FT_COLUMNS] *= FT_TO_M
         out[:, TRUTH_F] = raw[:, TRUTH_F] / raw[:, Raw.MASS:Raw.MASS + 1] * LBS_PER_SLUG_TO_MPS2
