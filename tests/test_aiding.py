@@ -259,8 +259,9 @@ def test_a_bench_has_the_air_of_its_day(tmp_path):
                   "{delta_t_k: 15, sea_level_pressure_pa: 100000}}}\nimu: {grade: tactical, rate_hz: 100}\n"
                   "baro: {enabled: true}\nmag: {enabled: true}\nairdata: {enabled: true}\n"
                   "filter: {aiding: [baro, mag, airspeed], zupt: true}\n")
-    p = harness("run", str(sc), "--out", str(tmp_path / "o"), "--quiet", "--no-plots")
+    p = harness("run", str(sc), "--out", str(tmp_path / "o"), "--quiet")
     assert p.returncode == 0, p.stderr
+    assert (tmp_path / "o" / "plots" / "aiding.png").stat().st_size > 10000
     s = json.loads((tmp_path / "o" / "summary.json").read_text())["aiding"]
     assert s["airspeed"]["updates"] == 0 and s["baro"]["updates"] > 0
     b = _csv(tmp_path / "o" / "baro.csv")

@@ -1,4 +1,5 @@
-"""Figures of a run: trajectory (plan view and 3D) and navigation errors against time."""
+"""Figures of a run: trajectory (plan view and 3D), navigation errors against time, the aiding
+sensors."""
 from __future__ import annotations
 
 import warnings
@@ -204,5 +205,55 @@ def forward_smoothed(path, t, err_f, sig_f, err_s, sig_s, outages, title):
         ax.legend(fontsize=7, loc="upper right", ncol=2)
     axes[-1].set_xlabel("t [s]")
     fig.suptitle(title)
+    fig.tight_layout()
+    save(fig, path)
+
+
+def aiding(path, sensors, aid, t, truth, outages, title):
+    """The aiding sensors against their truth, one row each: the baro's pressure altitude and the
+    height (with the filter's baro bias against the true offset), the magnetometer's field
+    strength and declination, the airspeeds and the wind (with the filter's estimate)."""
+    from harness.layout import AidOut, AirRow, BaroRow, MagRow
+    rows = [n for n in ("baro", "mag", "airdata") if n in sensors]
+    fig, axes = plt.subplots(len(rows), 2, figsize=(14, 3.2 * len(rows)), sharex=True, squeeze=False)
+    have = aid is not None and len(aid)
+    for r, name in enumerate(rows):
+        x = sensors[name]
+        a0, a1 = axes[r]
+        for ax in (a0, a1):
+            _shade(ax, outages)
+            ax.grid(True)
+        if name == "baro":
+            a0.plot(x[:, 0], x[:, BaroRow.ALT], "C0-", lw=0.8, label="pressure altitude")
+            a0.plot(x[:, 0], x[:, BaroRow.TRUE_HEIGHT], "k-", lw=0.8, label="true height")
+            a0.set_ylabel("[m]")
+            a1.plot(x[:, 0], x[:, BaroRow.ALT] - x[:, BaroRow.TRUE_HEIGHT], "C0-", lw=0.6, label="true offset")
+            if have and np.isfinite(aid[:, 1 + AidOut.BARO_BIAS]).any():
+                a1.plot(aid[:, 0], aid[:, 1 + AidOut.BARO_BIAS], "C3-", lw=1.0, label="filter's baro bias")
+            a1.set_ylabel("pressure alt - height [m]")
+        elif name == "mag":
+            b = np.linalg.norm(x[:, MagRow.MX:MagRow.MZ + 1], axis=1)
+            a0.plot(x[:, 0], b, "C0-", lw=0.6, label="|measured field|")
+            a0.plot(x[:, 0], np.linalg.norm(x[:, MagRow.TRUE_MX:MagRow.TRUE_MZ + 1], axis=1), "k-", lw=0.8,
+                    label="|true field|")
+            a0.set_ylabel("[gauss]")
+            a1.plot(x[:, 0], x[:, MagRow.DECLINATION] * RAD_TO_DEG, "k-", lw=0.8, label="declination")
+            a1.set_ylabel("[deg]")
+        else:
+            a0.plot(x[:, 0], x[:, AirRow.TAS], "C0-", lw=0.6, label="measured TAS")
+            a0.plot(x[:, 0], x[:, AirRow.TRUE_TAS], "k-", lw=0.8, label="true TAS")
+            a0.plot(x[:, 0], x[:, AirRow.IAS], "C1-", lw=0.6, label="measured IAS")
+            a0.set_ylabel("[m/s]")
+            a1.plot(x[:, 0], x[:, AirRow.WIND_N], "k-", lw=0.8, label="true wind north")
+            a1.plot(x[:, 0], x[:, AirRow.WIND_E], "k--", lw=0.8, label="true wind east")
+            if have and np.isfinite(aid[:, 1 + AidOut.WIND_N]).any():
+                a1.plot(aid[:, 0], aid[:, 1 + AidOut.WIND_N], "C3-", lw=1.0, label="filter's wind north")
+                a1.plot(aid[:, 0], aid[:, 1 + AidOut.WIND_E], "C3--", lw=1.0, label="filter's wind east")
+            a1.set_ylabel("[m/s]")
+        a0.legend(loc="upper left", fontsize=8)
+        a1.legend(loc="upper left", fontsize=8)
+    for ax in axes[-1]:
+        ax.set_xlabel("t [s]")
+    fig.suptitle(title + ": aiding sensors")
     fig.tight_layout()
     save(fig, path)

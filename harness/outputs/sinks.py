@@ -241,10 +241,16 @@ class Plots(_EveryNth):
         self.title, self.outages = title, outages
         self.parts = {"t": [], "truth": [], "nav": [], "err": [], "sig": []}
         self.nis = []
+        self.sensors = {}                  # the aiding sensors' rows, every ``every``-th
+        self.aid = []
 
     def write(self, rep):
         idx = self._kept(rep)
         p = self.parts
+        for name, rows in (rep.sensors or {}).items():
+            self.sensors.setdefault(name, []).append(rows[::self.every])
+        if rep.aid is not None:
+            self.aid.append(np.column_stack([rep.t[idx], rep.aid[idx]]))
         p["t"].append(rep.t[idx])
         p["truth"].append(rep.truth[idx, Nav9.LAT:Nav9.H + 1])
         p["nav"].append(rep.nav[idx, Nav9.LAT:Nav9.H + 1])
@@ -278,6 +284,10 @@ class Plots(_EveryNth):
                 dof = int(inn[np.isfinite(inn[:, Innov.DOF]), Innov.DOF][0])
                 pl.innovations(self.folder / "innovations.png", inn[:, Innov.T], inn[:, Innov.NIS], dof,
                                chi2_gate(dof), self.outages, self.title)
+        if self.sensors:
+            sensors = {k: np.concatenate(v) for k, v in self.sensors.items()}
+            aid = np.concatenate(self.aid) if self.aid else None
+            pl.aiding(self.folder / "aiding.png", sensors, aid, a["t"], a["truth"], self.outages, self.title)
 
 
 class Progress(Sink):
