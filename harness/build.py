@@ -27,6 +27,7 @@ from harness.units import DEG_TO_RAD, DPH_TO_RADPS, FT_TO_M, G0_MPS2, GAUSS_TO_U
 # the run's random streams: default_rng([seed, n])
 RNG_IMU, RNG_GNSS, RNG_FILTER, RNG_TURBULENCE, RNG_BARO, RNG_MAG, RNG_AIRDATA = 1, 2, 3, 4, 5, 6, 7
 MAG_EPOCH_YEAR = 2026.0         # the run's date for the magnetic model (mavlink.EPOCH_YEAR's instant)
+MAG_FIELD_MAX_UT = 66.0         # the Earth's strongest field (near the magnetic poles): soft iron acts on it
 RATE = {"rad/s": 1.0, "deg/s": DEG_TO_RAD, "deg/h": DPH_TO_RADPS}             # imu.units: file -> SI
 ACCEL = {"m/s^2": 1.0, "g": G0_MPS2, "mg": 1e-3 * G0_MPS2, "ft/s^2": FT_TO_M}
 TIME = {"s": 1.0, "ms": 1e-3, "us": 1e-6}
@@ -184,37 +185,26 @@ def mag_year(sc):
 
 
 def aiding_belief(sc):
-    """What the filter believes of its aiding (specs.AidingSpec): each update's 1-sigma from the
-    sensor's own terms, at the flight's start (the baro's pressure noise in metres through the
-    air's density there; the magnetometer's in heading through the field's horizontal part)."""
+    """What the filter believes of its aiding (specs.AidingSpec): each update's noise from the
+    sensor's own terms (the navigator turns them into metres and radians where it starts)."""
     on = set(sc.filter.aiding)
     if not on:
         return AidingSpec()
-    from harness.sensors import atmosphere
     b, m, a, bel = sc.baro, sc.mag, sc.airdata, sc.filter.aid
-    h0 = sc.truth.initial.alt_m
-    T, p = atmosphere.temperature_pressure(h0)
-    m_per_pa = 1.0 / (float(atmosphere.density(T, p)) * atmosphere.G0)
-    baro_sigma = math.sqrt(b.noise_pa ** 2 + b.quantization_pa ** 2 / 12.0) * m_per_pa
-    drift_rw = math.sqrt(2.0 * b.drift_sigma_pa ** 2 / b.drift_tau_s) * m_per_pa
-    heading = DEG_TO_RAD
-    if "mag" in on:
-        if bel.mag_heading_sigma_deg is not None:
-            heading = bel.mag_heading_sigma_deg * DEG_TO_RAD
-        else:
-            from harness.sensors.magfield import EarthField
-            ini = sc.truth.initial
-            n, e, d = EarthField(mag_year(sc)).at(ini.lat_deg * DEG_TO_RAD, ini.lon_deg * DEG_TO_RAD, h0)
-            b_h, b_all = math.hypot(n, e) * GAUSS_TO_UT, math.sqrt(n * n + e * e + d * d) * GAUSS_TO_UT
-            iron = math.hypot(math.hypot(*m.hard_iron_ut), float(np.linalg.norm(m.soft_iron)) * b_all)
-            heading = math.hypot(m.noise_ut, iron) / b_h + math.hypot(*m.misalignment_deg) * DEG_TO_RAD
+    drift_rw_pa = math.sqrt(2.0 * b.drift_sigma_pa ** 2 / b.drift_tau_s)
+    iron_ut = math.hypot(math.hypot(*m.hard_iron_ut), float(np.linalg.norm(m.soft_iron)) * MAG_FIELD_MAX_UT)
     speed = sc.truth.initial.speed_kts * KTS_TO_MPS
     tas = math.sqrt(a.airspeed_noise_mps ** 2 + a.airspeed_bias_mps ** 2 + (a.airspeed_scale * speed) ** 2)
     return AidingSpec(baro="baro" in on, mag="mag" in on, airspeed="airspeed" in on,
-                      baro_sigma_m=max(baro_sigma, 0.01), heading_sigma=max(heading, 1e-4), tas_sigma=max(tas, 0.01),
-                      baro_bias_state=bel.baro_bias_state, baro_bias_sigma=bel.baro_bias_sigma_m,
-                      baro_bias_rw=bel.baro_bias_rw_m_rths if bel.baro_bias_rw_m_rths is not None else max(drift_rw, 1e-3),
-                      wind_sigma=bel.wind_sigma_mps, wind_rw=bel.wind_rw_mps_rths, mag_year=mag_year(sc))
+                      baro_noise_pa=math.sqrt(b.noise_pa ** 2 + b.quantization_pa ** 2 / 12.0),
+                      mag_noise=math.hypot(m.noise_ut, iron_ut) / GAUSS_TO_UT,
+                      mag_misalignment=math.hypot(*m.misalignment_deg) * DEG_TO_RAD,
+                      heading_sigma=(bel.mag_heading_sigma_deg * DEG_TO_RAD if bel.mag_heading_sigma_deg is not None
+                                     else None),
+                      tas_sigma=max(tas, 0.01), baro_bias_state=bel.baro_bias_state,
+                      baro_bias_sigma=bel.baro_bias_sigma_m, baro_bias_rw=bel.baro_bias_rw_m_rths,
+                      baro_drift_rw_pa=drift_rw_pa, wind_sigma=bel.wind_sigma_mps, wind_rw=bel.wind_rw_mps_rths,
+                      mag_year=mag_year(sc))
 
 
 def filter_spec(sc, path):

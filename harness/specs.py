@@ -253,17 +253,22 @@ class AirdataSpec:
 
 @dataclass(frozen=True)
 class AidingSpec:
-    """What the filter uses and believes of the aiding sensors (SI): which updates, their
-    1-sigma, the baro-bias and wind states (initial 1-sigma, random-walk densities)."""
+    """What the filter uses and believes of the aiding sensors (SI): which updates, the sensors'
+    noise (turned into each update's 1-sigma where the navigator starts: Pa into m by the air's
+    density, gauss into rad by the field's horizontal part), the baro-bias and wind states
+    (initial 1-sigma, random-walk densities; baro_bias_rw None: the baro's drift, in m)."""
     baro: bool = False
     mag: bool = False
     airspeed: bool = False
-    baro_sigma_m: float = 1.0
-    heading_sigma: float = 0.01            # rad
+    baro_noise_pa: float = 1.0
+    mag_noise: float = 0.001               # gauss: noise and the iron's effect, as noise
+    mag_misalignment: float = 0.0          # rad
+    heading_sigma: Optional[float] = None  # rad: set, instead of the noise's
     tas_sigma: float = 0.5                 # m/s
     baro_bias_state: bool = True
     baro_bias_sigma: float = 100.0         # m
-    baro_bias_rw: float = 0.05             # m/sqrt(s)
+    baro_bias_rw: Optional[float] = None   # m/sqrt(s)
+    baro_drift_rw_pa: float = 0.0          # Pa/sqrt(s)
     wind_sigma: float = 10.0               # m/s
     wind_rw: float = 0.02                  # (m/s)/sqrt(s)
     mag_year: float = 2026.0

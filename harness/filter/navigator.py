@@ -36,6 +36,7 @@ TRUTH_INIT_SIGMA_VEL = np.array([0.1, 0.1, 0.1])
 GATE_PROB = 0.9999
 ZUPT_SIGMA_MPS = 0.02          # zero-velocity update: 1-sigma of "at rest"
 ZUPT_HZ = 10.0
+BARO_SIGMA_MIN_M, BARO_RW_MIN, HEADING_SIGMA_MIN_RAD = 0.01, 1e-3, 1e-4   # floors of what the aiding believes
 _PROPAGATE_US = {}             # model -> microseconds per propagation, measured once per process
 
 
@@ -308,9 +309,8 @@ class EkfNavigator(Navigator):
             self.aid_sigma += [a.wind_sigma, a.wind_sigma]
             self.nx += 2
         cfg = np.zeros(AidCfg.N)
-        cfg[AidCfg.VAR_BARO], cfg[AidCfg.VAR_HEADING], cfg[AidCfg.VAR_TAS] = (a.baro_sigma_m ** 2, a.heading_sigma ** 2,
-                                                                              a.tas_sigma ** 2)
-        cfg[AidCfg.Q_BARO], cfg[AidCfg.Q_WIND] = a.baro_bias_rw ** 2, a.wind_rw ** 2
+        cfg[AidCfg.VAR_TAS] = a.tas_sigma ** 2
+        cfg[AidCfg.Q_WIND] = a.wind_rw ** 2
         cfg[AidCfg.GATE] = chi2_gate(1)
         cfg[AidCfg.CG_X:AidCfg.CG_Z + 1] = cg
         from harness.sensors.aiding import AIRSPEED_MIN_MPS
@@ -326,7 +326,26 @@ class EkfNavigator(Navigator):
         self.aid_cols = [c for c, on in ((Aid.BARO_ALT, a.baro), (Aid.MAG_X, a.mag), (Aid.MAG_Y, a.mag),
                                          (Aid.MAG_Z, a.mag), (Aid.TAS, a.airspeed)) if on]
 
+    def _aid_noise_here(self):
+        """The aiding updates' variances where the filter starts: the baro's pressure noise in
+        metres through the standard air's density at this height (dh = dp / (rho g)), the
+        magnetometer's in heading through the field's horizontal part here (plus its
+        misalignment); the baro bias's random walk from the baro's drift likewise."""
+        from harness.sensors import atmosphere
+        a, cfg, N = self.aid, self.aid_cfg, mechanization.Nav
+        T, p = atmosphere.temperature_pressure(self.nav[N.H])
+        m_per_pa = 1.0 / (float(atmosphere.density(T, p)) * atmosphere.G0)
+        cfg[AidCfg.VAR_BARO] = max(a.baro_noise_pa * m_per_pa, BARO_SIGMA_MIN_M) ** 2
+        rw = a.baro_bias_rw if a.baro_bias_rw is not None else max(a.baro_drift_rw_pa * m_per_pa, BARO_RW_MIN)
+        cfg[AidCfg.Q_BARO] = rw ** 2
+        if self.field is not None:
+            n, e, _ = self.field.at(self.nav[N.LAT], self.nav[N.LON], self.nav[N.H])
+            s = a.heading_sigma if a.heading_sigma is not None else a.mag_noise / math.hypot(n, e) + a.mag_misalignment
+            cfg[AidCfg.VAR_HEADING] = max(s, HEADING_SIGMA_MIN_RAD) ** 2
+
     def on_start(self, sp, sv, sa):
+        if self.aid.any:
+            self._aid_noise_here()
         sig = np.concatenate([sp, sv, sa, self.tune.sensor_sigma])[:self.nx_model]
         self.P = np.diag(np.concatenate([sig, self.aid_sigma]) ** 2)
         self.f_lp = np.zeros(Lp.N)
