@@ -49,13 +49,7 @@ def _lag_factor(lag_s, dt):
 
 def _euler_dcm(att):
     """(c, 3, 3) body-to-NED rotations of rows of roll, pitch, yaw."""
-    r, p, y = att[:, 0], att[:, 1], att[:, 2]
-    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
-    C = np.empty((att.shape[0], 3, 3))
-    C[:, 0, 0], C[:, 0, 1], C[:, 0, 2] = cp * cy, sr * sp * cy - cr * sy, cr * sp * cy + sr * sy
-    C[:, 1, 0], C[:, 1, 1], C[:, 1, 2] = cp * sy, sr * sp * sy + cr * cy, cr * sp * sy - sr * cy
-    C[:, 2, 0], C[:, 2, 1], C[:, 2, 2] = -sp, sr * cp, cr * cp
-    return C
+    return dcm_from_euler(att[:, 0], att[:, 1], att[:, 2])
 
 
 def air_from_truth(rows, delta_t=0.0, p_sl=atmosphere.P_SL_PA):
