@@ -155,8 +155,10 @@ def campaign(sc, path, runs, out, client, quiet=False, label=None, truth_cache=N
 
 
 def _truth_key(sc):
-    """What a campaign's shared flight depends on: campaigns with the same key share it."""
-    return json.dumps([sc.truth.model_dump(mode="json"), sc.duration_s, sc.ins.gravity_model], sort_keys=True)
+    """What a campaign's shared flight depends on: campaigns with the same key share it (the air
+    is in the flight when an aiding sensor is on, so that is part of it)."""
+    air = any(getattr(sc, n).enabled for n in ("baro", "mag", "airdata"))
+    return json.dumps([sc.truth.model_dump(mode="json"), sc.duration_s, sc.ins.gravity_model, air], sort_keys=True)
 
 
 def fly(sc, path):

@@ -344,3 +344,13 @@ def test_wind_states_find_the_wind_after_two_turns(tmp_path):
     est = np.column_stack([a["wind_n_mps"], a["wind_e_mps"]])[after]
     set_wind = 8.0 * np.array([math.cos(math.radians(120)), math.sin(math.radians(120))])
     assert np.abs(est - set_wind).max() < 1.0, np.abs(est - set_wind).max()
+
+
+def test_a_campaign_shares_a_flight_only_with_the_same_air():
+    """A sweep's campaigns share one flight; the air is in it only when an aiding sensor is on."""
+    from harness import config
+    from harness.montecarlo import _truth_key
+    plain, _ = config.load(SCENARIO, config.parse_overrides(["baro.enabled=false", "mag.enabled=false",
+                                                              "airdata.enabled=false", "filter.aiding=[]"]))
+    aided, _ = config.load(SCENARIO)
+    assert _truth_key(plain) != _truth_key(aided)
