@@ -130,9 +130,14 @@ def imu_specs(sc):
                           sc.imu.calibration_residual_fraction if resid is None else resid)
 
 
-def gnss_spec(sc, geometry):
+AIRFRAME_MARGIN_DEG = 5.0       # the airframe mask's margin where the source has no aircraft of its own
+
+
+def gnss_spec(sc, geometry, source=None):
     g = sc.gnss
     p = g.pseudorange
+    info = getattr(source, "info", None) if source is not None else None
+    margin = info.gnss_mask_margin_deg if info is not None else AIRFRAME_MARGIN_DEG
     return GnssSpec(mode=g.mode, rate_hz=g.rate_hz, outages=outages(g),
                     pos_sigma=_v(g.pos_sigma_m), vel_sigma=_v(g.vel_sigma_mps), pos_gm_sigma=_v(g.pos_gm_sigma_m),
                     pos_gm_tau=g.pos_gm_tau_s, vel_gm_sigma=_v(g.vel_gm_sigma_mps), vel_gm_tau=g.vel_gm_tau_s,
@@ -141,7 +146,17 @@ def gnss_spec(sc, geometry):
                                                 elevation_mask=p.elevation_mask_deg * DEG_TO_RAD,
                                                 clock_bias=p.clock_bias_m, clock_drift=p.clock_drift_mps,
                                                 clock_bias_noise=p.clock_bias_noise_m_rths,
-                                                clock_drift_noise=p.clock_drift_noise_mps_rths, gps_time=p.gps_time_s),
+                                                clock_drift_noise=p.clock_drift_noise_mps_rths, gps_time=p.gps_time_s,
+                                                iono=p.iono == "klobuchar", iono_residual=p.iono_residual_fraction,
+                                                tropo=p.tropo == "saastamoinen", tropo_residual=p.tropo_residual_fraction,
+                                                humidity=p.humidity, sat_clock=(p.sat_clock_sigma_m, p.sat_clock_tau_s),
+                                                ephemeris=(p.ephemeris_sigma_m, p.ephemeris_tau_s),
+                                                multipath=(p.multipath_sigma_m, p.multipath_tau_s),
+                                                elevation_weighting=p.elevation_weighting,
+                                                airframe_margin=margin * DEG_TO_RAD if p.airframe_mask else None,
+                                                sky_masks=tuple((m.from_deg * DEG_TO_RAD, m.to_deg * DEG_TO_RAD,
+                                                                 m.below_deg * DEG_TO_RAD, m.start_s, m.end_s)
+                                                                for m in p.sky_mask)),
                     outlier_every=g.outliers.every_s, outlier_size=g.outliers.size_m, geometry=geometry)
 
 
@@ -218,7 +233,9 @@ def filter_spec(sc, path):
                       use_velocity=f.measurements == "pos_vel", gate_max_rejections=f.gate_max_rejections,
                       propagation_hz=f.propagation_hz, q_scale=f.q_scale, unmodelled_tau=f.unmodelled_tau_s,
                       bias_tau=None if f.bias_tau_s == "grade" else f.bias_tau_s, plugin=f.plugin, plugin_options=dict(f.plugin_options),
-                      plugin_dir=Path(path).parent, smoother=f.smoother, aiding=aiding_belief(sc))
+                      plugin_dir=Path(path).parent, smoother=f.smoother, aiding=aiding_belief(sc), coupling=f.coupling,
+                      clock_noise=(sc.gnss.pseudorange.clock_bias_noise_m_rths,
+                                   sc.gnss.pseudorange.clock_drift_noise_mps_rths))
 
 
 def manoeuvres(items):
@@ -369,7 +386,7 @@ def _parts(sc, path, opts):
         n_per, dt = imu_interval(source, sc.imu.rate_hz)
         lever_imu = _v(sc.imu.lever_arm_m if sc.imu.lever_arm_m is not None else source.lever_arms[0])
         lever_ant = _v(sc.gnss.lever_arm_m if sc.gnss.lever_arm_m is not None else source.lever_arms[1])
-        gspec = gnss_spec(sc, geometry=bool(url or tlog))
+        gspec = gnss_spec(sc, geometry=bool(url or tlog), source=source)
         receiver = make_receiver(gspec, np.random.default_rng([sc.seed, RNG_GNSS])) if sc.gnss.enabled else None
         errors = ImuErrorModel(imu_true, dt, np.random.default_rng([sc.seed, RNG_IMU]))
         day = sc.truth.environment.atmosphere

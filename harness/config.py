@@ -379,8 +379,19 @@ class Outage(Strict):
         return self
 
 
+class SkyMask(Strict):
+    """Satellites in the azimuth sector from_deg -> to_deg (clockwise) below below_deg of
+    elevation are hidden from start_s to end_s: terrain, buildings. 0 -> 360: every azimuth."""
+    from_deg: Range(0.0, 360.0) = 0.0
+    to_deg: Range(0.0, 360.0) = 360.0
+    below_deg: Range(0.0, 90.0) = 90.0
+    start_s: Range(0, DURATION_MAX_S) = 0.0
+    end_s: Range(0, DURATION_MAX_S) = DURATION_MAX_S
+
+
 class Pseudorange(Strict):
-    """Raw measurements (gnss.mode: pseudorange): nominal 24-slot GPS constellation."""
+    """Raw measurements (gnss.mode: pseudorange): nominal 24-slot GPS constellation, per-satellite
+    errors (sensors/sky.py), the airframe's and the sky's masks."""
     sigma_m: Range(0, 1e4) = 0.5             # pseudorange white noise
     rate_sigma_mps: Range(0, 100.0) = 0.05   # pseudorange-rate white noise
     elevation_mask_deg: Annotated[float, Field(ge=0, lt=90)] = 10.0
@@ -389,6 +400,20 @@ class Pseudorange(Strict):
     clock_bias_noise_m_rths: Range(0, 1e3) = 0.1    # random walk of the bias, m/sqrt(s)
     clock_drift_noise_mps_rths: Range(0, 1e3) = 0.01   # random walk of the drift, m/s/sqrt(s)
     gps_time_s: Annotated[float, Field(ge=0, lt=604800)] = 0.0   # time of week at t = 0: sets the geometry
+    iono: Literal["klobuchar", "none"] = "klobuchar"    # the delay; the receiver removes the broadcast model
+    iono_residual_fraction: Range(-1.0, 5.0) = 0.0      # true delay = model x (1 + this)
+    tropo: Literal["saastamoinen", "none"] = "saastamoinen"
+    tropo_residual_fraction: Range(-1.0, 5.0) = 0.0
+    humidity: Range(0.0, 1.0) = 0.5                     # relative, for the wet delay
+    sat_clock_sigma_m: Range(0, 100.0) = 0.0            # per satellite, Gauss-Markov
+    sat_clock_tau_s: Tau = 3600.0
+    ephemeris_sigma_m: Range(0, 100.0) = 0.0            # on the line of sight, Gauss-Markov
+    ephemeris_tau_s: Tau = 1800.0
+    multipath_sigma_m: Range(0, 100.0) = 0.0            # at zenith, Gauss-Markov, x 1/sin(el)
+    multipath_tau_s: Tau = 30.0
+    elevation_weighting: bool = False                   # white noise (and what is reported) x 1/sin(el)
+    airframe_mask: bool = True                          # hide satellites below the tilted wing plane
+    sky_mask: list[SkyMask] = []
 
 
 class Outliers(Strict):
@@ -530,6 +555,7 @@ class Filter(Strict):
     bias_tau_s: Union[Range(0.1, TAU_MAX_S), Literal["grade"], None] = "grade"
     smoother: Literal["none", "rts"] = "none"          # rts: a backward pass after the run (nav_smoothed.csv)
     aiding: list[Literal[AIDS]] = []                   # type: ignore[valid-type]  # measurements besides GNSS
+    coupling: Literal["loose", "tight"] = "loose"      # tight: pseudorange and rate per satellite
     aid: AidBelief = AidBelief()
 
 
@@ -948,6 +974,19 @@ def check_consistency(sc, path):
             if gnss.mode == "pv" and changed(gnss, "pseudorange"):
                 refuse("gnss.pseudorange", "only used with gnss.mode pseudorange")
     _check_aiding(sc, refuse)
+    if fl.coupling == "tight":
+        if not gnss.enabled or gnss.mode != "pseudorange" or not sim:
+            refuse("filter.coupling", "'tight' updates with each satellite's pseudorange: it needs gnss.enabled and "
+                   "gnss.mode pseudorange (simulated); allowed: loose")
+        if fl.model in ("none", "plugin"):
+            refuse("filter.coupling", f"'tight' couples the built-in EKF; filter.model {fl.model} has none; allowed: "
+                   "loose")
+        if fl.measurements == "pos":
+            refuse("filter.measurements", "'pos' drops GNSS velocity from a loosely coupled fix; with filter.coupling "
+                   "tight use pos_vel (the pseudorange rates)")
+    for i, m in enumerate(gnss.pseudorange.sky_mask):
+        if m.end_s <= m.start_s:
+            refuse(f"gnss.pseudorange.sky_mask.{i}.end_s", f"{m.end_s:g} s is not after start_s ({m.start_s:g} s)")
     # filter
     if fl.model == "plugin" and not fl.plugin:
         refuse("filter.plugin", "filter.model plugin needs the navigator's class, 'package.module:Class'")

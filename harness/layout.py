@@ -116,7 +116,9 @@ class Fix(IntEnum):
     SATS = 14
     HDOP = 15
     VDOP = 16
-    N = 17
+    CLOCK_BIAS = 17  # the receiver's own clock estimate (pseudorange mode), m and m/s; NaN otherwise
+    CLOCK_DRIFT = 18
+    N = 19
 
 
 FIX_POS = slice(Fix.LAT, Fix.H + 1)
@@ -135,7 +137,31 @@ class Raw(IntEnum):
     AZIMUTH = 5        # deg
     RANGE = 6          # the truth behind the measurement: geometric range, m
     CLOCK_BIAS = 7     # and the receiver clock bias as a range, m
-    N = 8
+    MASK = 8           # why a satellite above the horizon was not measured (Mask), 0: measured
+    IONO = 9           # the true ionospheric and tropospheric delays in it, m
+    TROPO = 10
+    CORRECTION = 11    # what the receiver removes: its broadcast ionosphere and tropospheric model, m
+    SAT_X = 12         # the satellite at transmission in the ECEF frame of reception (its broadcast
+    SAT_Y = 13         # ephemeris: what a tightly coupled filter predicts the range from), m
+    SAT_Z = 14
+    SAT_VX = 15        # m/s
+    SAT_VY = 16
+    SAT_VZ = 17
+    VAR_PR = 18        # the noise variance the receiver reports (elevation-weighted), m^2
+    VAR_PRR = 19       # (m/s)^2
+    N = 20
+
+
+RAW_SAT = slice(Raw.SAT_X, Raw.SAT_Z + 1)
+RAW_SAT_V = slice(Raw.SAT_VX, Raw.SAT_VZ + 1)
+
+
+class Mask(IntEnum):
+    """Why a satellite above the horizon is not measured (gnss_raw.csv ``mask``)."""
+    MEASURED = 0
+    ELEVATION = 1      # below the elevation mask
+    AIRFRAME = 2       # behind the airframe: below the wing plane tilted by the aircraft's margin
+    SKY = 3            # in a sky mask (terrain, buildings: gnss.pseudorange.sky_mask)
 
 
 class Innov(IntEnum):
@@ -159,7 +185,7 @@ IMU_COLS = ("t_s", "wx_radps", "wy_radps", "wz_radps", "fx_mps2", "fy_mps2", "fz
 PULSE_COLS = ("t_s", "gx_pulses", "gy_pulses", "gz_pulses", "ax_pulses", "ay_pulses", "az_pulses")
 GNSS_COLS = ("t_s", "valid", "lat_deg", "lon_deg", "alt_m", "vn_mps", "ve_mps", "vd_mps")
 GNSS_RAW_COLS = ("t_s", "prn", "pseudorange_m", "pseudorange_rate_mps", "elevation_deg", "azimuth_deg",
-                 "range_m", "clock_bias_m")
+                 "range_m", "clock_bias_m", "mask", "iono_m", "tropo_m", "correction_m")
 
 
 # ---------------------------------------------------------------- aiding sensors (baro, mag, airdata)

@@ -71,6 +71,17 @@ class PseudorangeSpec:
     clock_bias_noise: float            # random walk, m/sqrt(s)
     clock_drift_noise: float           # m/s/sqrt(s)
     gps_time: float                    # GPS time of week at t = 0, s
+    iono: bool = False                 # Klobuchar delay (the receiver removes the model)
+    iono_residual: float = 0.0         # true = model x (1 + this)
+    tropo: bool = False
+    tropo_residual: float = 0.0
+    humidity: float = 0.5
+    sat_clock: tuple = (0.0, 3600.0)   # (sigma m, tau s) per satellite
+    ephemeris: tuple = (0.0, 1800.0)
+    multipath: tuple = (0.0, 30.0)
+    elevation_weighting: bool = False
+    airframe_margin: Optional[float] = None   # rad; None: no airframe mask
+    sky_masks: tuple = ()              # (az_from, az_to, below, start, end), rad and s
 
 
 @dataclass(frozen=True, eq=False)
@@ -299,6 +310,8 @@ class FilterSpec:
     plugin_options: dict = field(default_factory=dict)
     plugin_dir: Optional[Path] = None  # where a plug-in module is looked for first
     aiding: AidingSpec = AidingSpec()
+    coupling: str = "loose"            # loose | tight
+    clock_noise: tuple = (0.1, 0.01)   # the receiver clock's random walks the filter believes: m/sqrt(s), m/s/sqrt(s)
 
 
 @dataclass(frozen=True)

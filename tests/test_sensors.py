@@ -293,8 +293,10 @@ def test_pseudoranges_and_least_squares_at_rest():
     r = _static("ideal", 1.0, 3, [("truth.rate_hz", 10), ("imu.rate_hz", 10), ("gnss.enabled", True),
                                   ("gnss.mode", "pseudorange"), ("gnss.pseudorange.sigma_m", sig)])
     raw = r.gnss_raw
-    # pseudorange minus geometric range minus clock bias is the configured noise
-    resid = raw[:, Raw.PSEUDORANGE] - raw[:, Raw.RANGE] - raw[:, Raw.CLOCK_BIAS]
+    assert np.all(np.isnan(raw[raw[:, Raw.MASK] != 0, Raw.PSEUDORANGE]))   # rows of masked satellites: no measurement
+    raw = raw[raw[:, Raw.MASK] == 0]
+    # pseudorange minus geometric range, clock bias and the atmosphere's delays is the configured noise
+    resid = raw[:, Raw.PSEUDORANGE] - raw[:, Raw.RANGE] - raw[:, Raw.CLOCK_BIAS] - raw[:, Raw.IONO] - raw[:, Raw.TROPO]
     assert abs(resid.mean()) < 0.05
     assert resid.std() == pytest.approx(sig, rel=0.05)
     assert np.degrees(raw[:, Raw.ELEVATION]).min() >= 10.0 - 1e-9     # elevation mask

@@ -37,6 +37,8 @@ class Chunk:
     fix_at: np.ndarray                 # (c,) int64: the row of ``fixes`` due at the end of interval j, or -1
     pulses: Optional[np.ndarray] = None    # (c, Imu6.N) integer pulse counts (a quantized IMU)
     raw: Optional[np.ndarray] = None       # (r, Raw.N) pseudoranges measured in the chunk
+    raw_first: Optional[np.ndarray] = None   # (m,) int64: per fix, its first row of ``raw`` ...
+    raw_count: Optional[np.ndarray] = None   # ... and how many (every satellite above the horizon)
     aid: Optional[np.ndarray] = None       # (a, layout.Aid) the aiding sensors' samples, as a filter takes them
     aid_at: Optional[np.ndarray] = None    # (c,) int64: the row of ``aid`` at the end of interval j, or -1
     sensors: Optional[dict] = None         # the aiding sensors' own rows: "baro" (layout.BaroRow), "mag"

@@ -72,6 +72,7 @@ class SimulatedFeed:
         self.hist_len = (int(math.ceil(gnss.latency / self.dt)) + 2) if receiver is not None else 1
         self._last = None
         self.aiding = dict(aiding or {})
+        self._raw0 = None
         self.day = day
 
     def blocks(self):
@@ -95,6 +96,7 @@ class SimulatedFeed:
         fix = None
         if self.want_fix0 and self.receiver is not None:
             fix = self.receiver.measure(0.0, lever.at_point(row[None, TRUTH_NAV9], row[None, TRUTH_W], self.r_ant)[0])
+            self._raw0 = self.receiver.raw_rows()[0]       # t = 0's rows: written with the first chunk's
         w, f = self._imu_axes(row[TRUTH_W]), self._imu_axes(row[Truth.FX:Truth.FZ + 1])
         return Initial(truth=truth, w=np.array(w), f=np.array(f), fix=fix)
 
@@ -126,9 +128,10 @@ class SimulatedFeed:
             t = (k + 1 + np.arange(c_eff)) * self.dt
             fixes, fix_epochs, raw = self._fixes(k, c_eff, t, truth_cg, w_ib)
             aid, aid_at, sensors = self._aid(k, t, ends) if self.aiding else (None, None, None)
+            first, count = self._raw_index if raw is not None else (None, None)
             yield Chunk(k0=k, t=t, dtheta=dth, dv=dv, truth=truth, fixes=fixes,
                         fix_at=place_fixes(fixes, fix_epochs, c_eff), pulses=pulses, raw=raw, aid=aid, aid_at=aid_at,
-                        sensors=sensors)
+                        sensors=sensors, raw_first=first, raw_count=count)
             last = allrows[c_eff * n_per]
             k += c_eff
             if ended:
@@ -143,6 +146,7 @@ class SimulatedFeed:
         keep = max(0, ext_truth.shape[0] - self.hist_len)
         self._hist = ext_truth[keep:], ext_w[keep:], h0 + keep
         if self.receiver is None:
+            self._raw_index = None
             return np.empty((0, Fix.N)), [], None
         rows, epochs = [], []
         due = [j for j in range(c) if (k + 1 + j) % self.gnss_every == 0]
@@ -162,7 +166,15 @@ class SimulatedFeed:
             rows.append(self.outliers.apply(row))
             epochs.append(j)
         fixes = np.array(rows) if rows else np.empty((0, Fix.N))
-        raw = self.receiver.raw_rows()
+        raw, counts = self.receiver.raw_rows()
+        self._raw_index = None
+        if raw is not None:
+            n = np.asarray(counts, np.int64)
+            first = np.concatenate([[0], np.cumsum(n)[:-1]]).astype(np.int64)
+            if self._raw0 is not None:                  # the rows of the fix at t = 0 go first
+                first += len(self._raw0)
+                raw, self._raw0 = np.vstack([self._raw0, raw]), None
+            self._raw_index = (first, n)
         return fixes, epochs, raw
 
     def _aid(self, k, t, ends):

@@ -23,11 +23,11 @@ import numpy as np
 from numba import njit
 
 from harness.filter.measurements import (antenna_offsets, baro_height, gnss_position, gnss_velocity, mag_heading,
-                                        skew_into, true_airspeed, zero_velocity)
+                                        satellite_range, skew_into, true_airspeed, zero_velocity)
 from harness.filter.states import MAX_ROWS, Acc, AidCfg, AidState, Aiding, Err, Est, Lp, Model, Q, Stat, Unmod
 from harness.ins.earth import gravity_n, radii, OMEGA_IE
 from harness.ins.mechanization import Nav, Work, rodrigues, step, write_nav_row
-from harness.layout import Aid, AidOut, Fix, Innov
+from harness.layout import Aid, AidOut, Fix, Innov, Mask, Raw
 
 NAV_BLOCK = slice(Err.DR, Err.PSI + 3)      # the navigation states, reported per epoch
 # how long what a poorly known heading leaves out lasts (heading_second_order): measured over 5, 20, 60 and
@@ -36,6 +36,8 @@ NAV_BLOCK = slice(Err.DR, Err.PSI + 3)      # the navigation states, reported pe
 HEADING_TERM_TAU_S = 60.0
 HEADING_FORCE_MEAN_S = 1.0                  # the specific force's mean for it: the motion, not the sensor noise
 WORK_N, Q_N = int(Work.N), int(Q.N)        # numba allocates with plain ints
+MASK_MEASURED = float(Mask.MEASURED)
+VAR_PR_FLOOR = 1e-6                         # a pseudorange is believed to a millimetre at most
 
 
 @njit(cache=True)
@@ -298,6 +300,19 @@ def feedback_all(nav, xb, x, model, aid_idx):
     if i >= 0:
         xb[Est.WIND] += x[i]
         xb[Est.WIND + 1] += x[i + 1]
+    i = aid_idx[AidState.CLOCK]
+    if i >= 0:
+        xb[Est.CLOCK] += x[i]
+        xb[Est.CLOCK + 1] += x[i + 1]
+
+
+@njit(cache=True)
+def aid_dynamics(F, aid_idx):
+    """The aiding states' part of F: the clock bias integrates the drift; the others are random
+    walks (nothing)."""
+    i = aid_idx[AidState.CLOCK]
+    if i >= 0:
+        F[i, i + 1] = 1.0
 
 
 @njit(cache=True)
@@ -311,6 +326,10 @@ def aid_noise(q_aid, aid_idx, aid_cfg):
     if i >= 0:
         q_aid[i] = aid_cfg[AidCfg.Q_WIND]
         q_aid[i + 1] = aid_cfg[AidCfg.Q_WIND]
+    i = aid_idx[AidState.CLOCK]
+    if i >= 0:
+        q_aid[i] = aid_cfg[AidCfg.Q_CLOCK_BIAS]
+        q_aid[i + 1] = aid_cfg[AidCfg.Q_CLOCK_DRIFT]
 
 
 @njit(cache=True)
@@ -334,7 +353,7 @@ def write_aid_row(xb, P, aid_idx, out, k):
 def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau_g, tau_a, qc, un, tau_u,
               fix_at, fixes, use_vel, lever, gate, stats, zupt, zupt_var, zupt_gate, zstats, acc, f_lp, out_nav, out_P9,
               innov, smooth, node_at, phi_acc, node_dx, node_p_prior, node_p_post, node_phi, aid_at, aid, aid_idx,
-              aid_cfg, astats, out_aid):
+              aid_cfg, astats, out_aid, tight, raw_first, raw_count, raw):
     """Navigate the intervals of one chunk with the filter; row k of out_nav / out_P9 gets the
     state after interval k, row m of ``innov`` (layout.Innov) the m-th fix's update.
 
@@ -356,6 +375,11 @@ def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau
     (states.Aiding, counters in astats); aid_idx (states.AidState) says where the aiding states
     sit in the error state, aid_cfg (states.AidCfg) holds their settings; out_aid[k] gets the
     aiding states (layout.AidOut).
+
+    With ``tight`` a fix's epoch updates with each of its satellites instead (rows raw_first[m]
+    .. + raw_count[m] of ``raw``, layout.Raw; the masked ones skipped), pseudorange and rate
+    gated together, ``innov`` then one row per row of ``raw``; the clock states (AidState.CLOCK)
+    carry the receiver clock.
     """
     work = np.zeros((WORK_N, 3, 3))
     F = np.zeros((nx, nx))
@@ -382,7 +406,7 @@ def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau
     cg = aid_cfg[AidCfg.CG_X:AidCfg.CG_Z + 1].copy()
     ref = aid_cfg[AidCfg.MAG_N:AidCfg.MAG_D + 1].copy()
     mag_b = np.empty(3)
-    i_baro, i_wind = aid_idx[AidState.BARO], aid_idx[AidState.WIND]
+    i_baro, i_wind, i_clk = aid_idx[AidState.BARO], aid_idx[AidState.WIND], aid_idx[AidState.CLOCK]
     C = nav[Nav.C:Nav.C_END].reshape(3, 3)
     for k in range(dth.shape[0]):
         for i in range(3):
@@ -392,12 +416,15 @@ def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau
             acc[Acc.W + i] += th[i]
         acc[Acc.COUNT] += 1.0
         step(nav, th, u, dt, gravity_model, work)
+        if i_clk >= 0:                          # the clock estimate runs on its drift
+            xb[Est.CLOCK] += xb[Est.CLOCK + 1] * dt
         if acc[Acc.COUNT] >= prop_every:
             T = acc[Acc.COUNT] * dt
             for i in range(3):
                 fb[i] = acc[Acc.F + i] / T
                 wb[i] = acc[Acc.W + i] / T
             build_F(F, model, nav, fb, wb, tau_g, tau_a, gravity_model)
+            aid_dynamics(F, aid_idx)
             # errors the model has no state for (scale factor, misalignment, g-sensitivity)
             # enter as noise of correlation time tau_u: PSD 2 e^2 tau_u, with e their 1-sigma
             # size at the current rate and at the specific force's departure from its slow mean
@@ -432,7 +459,30 @@ def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau
             node_p_prior[node, :, :] = P
             node_dx[node, :] = 0.0
         m = fix_at[k]
-        if m >= 0:
+        if m >= 0 and tight:
+            for i in range(3):
+                wb[i] = th[i] / dt
+            antenna_offsets(nav, wb, lever, lc, lv)
+            for q in range(raw_first[m], raw_first[m] + raw_count[m]):
+                row = raw[q]
+                innov[q, Innov.T] = row[Raw.T]
+                innov[q, Innov.NIS] = np.nan
+                innov[q, Innov.DOF] = 2.0
+                innov[q, Innov.USED] = 0.0
+                innov[q, Innov.FORCED] = 0.0
+                if row[Raw.MASK] != MASK_MEASURED or math.isnan(row[Raw.PSEUDORANGE]):
+                    continue
+                n = satellite_range(nav, xb, row, lc, lv, VAR_PR_FLOOR, i_clk, z, H, R, 0)
+                nis, used, forced = update(P, z, H, R, n, nx, aid_cfg[AidCfg.GATE_SAT], stats, x)
+                innov[q, Innov.NIS] = nis
+                if used:
+                    innov[q, Innov.USED] = 1.0
+                    innov[q, Innov.FORCED] = 1.0 if forced else 0.0
+                    feedback_all(nav, xb, x, model, aid_idx)
+                    antenna_offsets(nav, wb, lever, lc, lv)
+                    if node >= 0:
+                        node_dx[node, :] += x
+        elif m >= 0:
             fix = fixes[m]
             innov[m, Innov.T] = fix[Fix.T]
             innov[m, Innov.NIS] = np.nan

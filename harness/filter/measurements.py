@@ -10,9 +10,9 @@ import math
 from numba import njit
 
 from harness.filter.states import Err, Est
-from harness.ins.earth import OMEGA_IE, radii
+from harness.ins.earth import A as EARTH_A, B as EARTH_B, OMEGA_IE, radii
 from harness.ins.mechanization import Nav
-from harness.layout import Fix
+from harness.layout import Fix, Raw
 
 
 @njit(cache=True)
@@ -155,3 +155,55 @@ def true_airspeed(nav, xb, tas, lv, var, i_wind, z, H, R, n):
         H[n, i_wind + 1] = ue / s
     R[n] = var
     return n + 1
+
+
+E2 = 1.0 - (EARTH_B / EARTH_A) ** 2
+
+
+@njit(cache=True)
+def satellite_range(nav, xb, raw, lc, lv, var_floor, i_clk, z, H, R, n):
+    """One satellite's pseudorange and rate (a layout.Raw row: its broadcast position and
+    velocity in the ECEF frame of reception, the receiver's corrections) at the antenna
+    (``lc``, ``lv``: its offsets from the IMU, NED): predicted |r_sat - r_ant| + b and
+    (v_sat - v_ant) . u + d, b and d the clock estimate. With u the line of sight (NED) and the
+    antenna's error dr + lc x psi, H is -u on dr, -(u x lc) on psi, -u on dv, -1 on the clock
+    states (truth minus estimate)."""
+    _clear(H, R, n, 2)
+    lat, lon, h = nav[Nav.LAT], nav[Nav.LON], nav[Nav.H]
+    sl, cl, so, co = math.sin(lat), math.cos(lat), math.sin(lon), math.cos(lon)
+    rn = EARTH_A / math.sqrt(1.0 - E2 * sl * sl)
+    # C_e_n rows: north, east, down in ECEF
+    nE = (-sl * co, -sl * so, cl)
+    eE = (-so, co, 0.0)
+    dE = (-cl * co, -cl * so, -sl)
+    r0 = (rn + h) * cl * co + nE[0] * lc[0] + eE[0] * lc[1] + dE[0] * lc[2]
+    r1 = (rn + h) * cl * so + nE[1] * lc[0] + eE[1] * lc[1] + dE[1] * lc[2]
+    r2 = (rn * (1.0 - E2) + h) * sl + nE[2] * lc[0] + eE[2] * lc[1] + dE[2] * lc[2]
+    d0, d1, d2 = raw[Raw.SAT_X] - r0, raw[Raw.SAT_Y] - r1, raw[Raw.SAT_Z] - r2
+    rho = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+    u0, u1, u2 = d0 / rho, d1 / rho, d2 / rho
+    un = nE[0] * u0 + nE[1] * u1 + nE[2] * u2
+    ue = eE[0] * u0 + eE[1] * u1 + eE[2] * u2
+    ud = dE[0] * u0 + dE[1] * u1 + dE[2] * u2
+    vn, ve, vd = nav[Nav.VN] + lv[0], nav[Nav.VE] + lv[1], nav[Nav.VD] + lv[2]
+    v0 = nE[0] * vn + eE[0] * ve + dE[0] * vd
+    v1 = nE[1] * vn + eE[1] * ve + dE[1] * vd
+    v2 = nE[2] * vn + eE[2] * ve + dE[2] * vd
+    rate = (raw[Raw.SAT_VX] - v0) * u0 + (raw[Raw.SAT_VY] - v1) * u1 + (raw[Raw.SAT_VZ] - v2) * u2
+    z[n] = rho + xb[Est.CLOCK] - (raw[Raw.PSEUDORANGE] - raw[Raw.CORRECTION])
+    z[n + 1] = rate + xb[Est.CLOCK + 1] - raw[Raw.PSEUDORANGE_RATE]
+    H[n, Err.DR] = -un
+    H[n, Err.DR + 1] = -ue
+    H[n, Err.DR + 2] = -ud
+    # -(u x lc) . psi
+    H[n, Err.PSI] = -(ue * lc[2] - ud * lc[1])
+    H[n, Err.PSI + 1] = -(ud * lc[0] - un * lc[2])
+    H[n, Err.PSI + 2] = -(un * lc[1] - ue * lc[0])
+    H[n + 1, Err.DV] = -un
+    H[n + 1, Err.DV + 1] = -ue
+    H[n + 1, Err.DV + 2] = -ud
+    H[n, i_clk] = -1.0
+    H[n + 1, i_clk + 1] = -1.0
+    R[n] = max(raw[Raw.VAR_PR], var_floor)
+    R[n + 1] = max(raw[Raw.VAR_PRR], var_floor * 1e-2)
+    return n + 2

@@ -27,7 +27,7 @@ from harness.filter.align import Aligner, RestDetector
 from harness.filter.states import MODELS, Acc, AidCfg, AidState, Aiding, Est, Idx, Lp, Stat
 from harness.filter.tuning import tuning
 from harness.ins import earth, mechanization
-from harness.layout import ATT, FIX_R_POS, FIX_R_VEL, FIX_VEL, POS, VEL, Aid, AidOut, Err9, Fix, Innov, Nav9
+from harness.layout import ATT, FIX_R_POS, FIX_R_VEL, FIX_VEL, POS, VEL, Aid, AidOut, Err9, Fix, Innov, Nav9, Raw
 from harness.units import DPH_TO_RADPS, UG_TO_MPS2
 
 # initial 1-sigma position and velocity errors when the filter starts from truth plus an error
@@ -36,6 +36,7 @@ TRUTH_INIT_SIGMA_VEL = np.array([0.1, 0.1, 0.1])
 GATE_PROB = 0.9999
 ZUPT_SIGMA_MPS = 0.02          # zero-velocity update: 1-sigma of "at rest"
 ZUPT_HZ = 10.0
+CLOCK_SIGMA_M, CLOCK_DRIFT_SIGMA_MPS = 30.0, 1.0     # the clock states' initial 1-sigma around the receiver's
 BARO_SIGMA_MIN_M, BARO_RW_MIN, HEADING_SIGMA_MIN_RAD = 0.01, 1e-3, 1e-4   # floors of what the aiding believes
 _PROPAGATE_US = {}             # model -> microseconds per propagation, measured once per process
 
@@ -272,6 +273,14 @@ class EkfNavigator(Navigator):
         super().__init__(spec, ins, frontend, dt, lever, rng)
         self.model, self.nx = MODELS[spec.model]
         self._aiding(spec.aiding, np.asarray(cg, float), spec.gate_max_rejections)
+        self.tight = spec.coupling == "tight"
+        if self.tight:                             # the receiver clock: bias, drift (AidState.CLOCK)
+            self.aid_idx[AidState.CLOCK] = self.nx
+            self.aid_sigma += [CLOCK_SIGMA_M, CLOCK_DRIFT_SIGMA_MPS]
+            self.nx += 2
+            self.aid_cfg[AidCfg.Q_CLOCK_BIAS] = max(spec.clock_noise[0], 1e-3) ** 2
+            self.aid_cfg[AidCfg.Q_CLOCK_DRIFT] = max(spec.clock_noise[1], 1e-4) ** 2
+            self.aid_cfg[AidCfg.GATE_SAT] = chi2_gate(2)
         self.tune = tuning(belief, ins.compensation, self.model, dt, spec.q_scale, spec.bias_tau)
         prop_hz = spec.propagation_hz or 1.0 / dt
         self.prop_every = max(1, int(round(1.0 / (dt * prop_hz))))
@@ -346,6 +355,8 @@ class EkfNavigator(Navigator):
     def on_start(self, sp, sv, sa):
         if self.aid.any:
             self._aid_noise_here()
+        if self.tight and self._fix0 is not None and np.isfinite(self._fix0[Fix.CLOCK_BIAS]):
+            self.xb[Est.CLOCK], self.xb[Est.CLOCK + 1] = self._fix0[Fix.CLOCK_BIAS], self._fix0[Fix.CLOCK_DRIFT]
         sig = np.concatenate([sp, sv, sa, self.tune.sensor_sigma])[:self.nx_model]
         self.P = np.diag(np.concatenate([sig, self.aid_sigma]) ** 2)
         self.f_lp = np.zeros(Lp.N)
@@ -391,6 +402,23 @@ class EkfNavigator(Navigator):
         return np.ascontiguousarray(at), table
 
     _no_aid = np.full((1, Aid.N), np.nan)
+    _no_raw = np.zeros(1, np.int64), np.zeros(1, np.int64), np.zeros((1, Raw.N))
+    _fix0 = None
+
+    def _begin(self, fix, truth9, w_b):
+        self._fix0 = fix                           # the tight filter's clock starts from the receiver's
+        super()._begin(fix, truth9, w_b)
+
+    def _innov_rows(self, chunk):
+        """Tightly coupled: one row per satellite row of the chunk (its pseudorange and rate)."""
+        if not self.tight:
+            return Navigator._innov_rows(chunk)
+        raw = chunk.raw if chunk.raw is not None else np.empty((0, Raw.N))
+        innov = np.full((len(raw), Innov.N), np.nan)
+        if len(raw):
+            innov[:, Innov.T] = raw[:, Raw.T]
+            innov[:, Innov.USED] = innov[:, Innov.FORCED] = 0.0
+        return innov
 
     def _see(self, chunk, dth, dv):
         """Zero-velocity updates where the IMU stands still (the detector sees every sample)."""
@@ -414,6 +442,11 @@ class EkfNavigator(Navigator):
             p_post = phi = p_prior
         aid_at, aid = self._aid_table(chunk, lo)
         aid_out = self._aid_out[lo:] if self._aid_out is not None else np.zeros((chunk.size - lo, AidOut.N))
+        tight = self.tight and chunk.raw_first is not None
+        raw_first, raw_count, raw = self._no_raw
+        if tight:                # every fix has its rows (none in an outage: a count of 0)
+            raw_first, raw_count = chunk.raw_first, chunk.raw_count
+            raw = chunk.raw if len(chunk.raw) else raw
         ekf.run_chunk(self.nav, self.xb, self.P, dth, dv, self.dt, self.gravity, self.model, self.nx,
                       self.prop_every, self.tune.tau_g, self.tune.tau_a, self.tune.qc, self.tune.un,
                       self.spec.unmodelled_tau, chunk.fix_at[lo:],
@@ -421,7 +454,7 @@ class EkfNavigator(Navigator):
                       self.gate, self.stats, zupt, ZUPT_SIGMA_MPS ** 2, self.zupt_gate, self.zstats, self.acc, self.f_lp,
                       nav[lo:], P9[lo:], innov if len(innov) else np.zeros((1, Innov.N)), self.smooth, node_at,
                       self.phi_acc, dx, p_prior, p_post, phi, aid_at, aid, self.aid_idx, self.aid_cfg, self.astats,
-                      aid_out)
+                      aid_out, tight, raw_first, raw_count, raw)
         if n:
             rec["k"] = chunk.k0 + 1 + lo + np.flatnonzero(node_at >= 0)
             rec["dx"], rec["p_prior"], rec["p_post"], rec["phi"] = dx[:n], p_prior[:n], p_post[:n], phi[:n]

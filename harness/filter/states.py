@@ -49,7 +49,8 @@ class Est(IntEnum):
     SA = 9
     BARO = 12            # baro bias, m (pressure altitude minus height)
     WIND = 13            # wind north, east, m/s (where the air goes)
-    N = 15
+    CLOCK = 15           # receiver clock bias (m) and drift (m/s), as ranges (filter.coupling: tight)
+    N = 17
 
 
 class AidState(IntEnum):
@@ -58,7 +59,8 @@ class AidState(IntEnum):
     Their errors follow the sensor states' sign, truth minus estimate."""
     BARO = 0
     WIND = 1
-    N = 2
+    CLOCK = 2            # the receiver clock: bias then drift (2)
+    N = 3
 
 
 class Aiding(IntEnum):
@@ -87,7 +89,10 @@ class AidCfg(IntEnum):
     CG_Y = 10
     CG_Z = 11
     TAS_MIN = 12
-    N = 13
+    Q_CLOCK_BIAS = 13    # the receiver clock's random walks, m^2/s and (m/s)^2/s
+    Q_CLOCK_DRIFT = 14
+    GATE_SAT = 15        # the per-satellite gate (pseudorange and rate: 2 dof)
+    N = 16
 
 
 class Q(IntEnum):

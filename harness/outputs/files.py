@@ -23,7 +23,7 @@ import numpy as np
 
 from harness.errors import UserError
 from harness.layout import (AIDING_COLS, AIRDATA_COLS, ATT, BARO_COLS, GNSS_COLS, GNSS_RAW_COLS, IMU_COLS, MAG_COLS,
-                            NAV_COLS, PULSE_COLS, TRUTH_COLS, ERR_COLS, FIX_VEL, AirRow, Fix, MagRow, Nav9, Raw)
+                            NAV_COLS, PULSE_COLS, TRUTH_COLS, ERR_COLS, FIX_VEL, AirRow, Fix, MagRow, Mask, Nav9, Raw)
 from harness.outputs import csvtext
 from harness.units import RAD_TO_DEG
 
@@ -33,7 +33,7 @@ IMU_FMT = ("%.4f",) + ("%.10e",) * 6
 ERR_FMT = ("%.4f",) + ("%.6f",) * 6 + ("%.7f",) * 3
 GNSS_FMT = ("%.4f", "%d", "%.10f", "%.10f", "%.4f", "%.5f", "%.5f", "%.5f")
 PULSE_FMT = ("%.4f",) + ("%d",) * 6
-RAW_FMT = ("%.4f", "%d", "%.4f", "%.5f", "%.4f", "%.4f", "%.4f", "%.4f")
+RAW_FMT = ("%.4f", "%d", "%.4f", "%.5f", "%.4f", "%.4f", "%.4f", "%.4f", "%d", "%.4f", "%.4f", "%.4f")
 BARO_FMT = ("%.4f", "%.3f", "%.4f", "%.3f", "%.4f", "%.4f")
 MAG_FMT = ("%.4f",) + ("%.7f",) * 6 + ("%.5f", "%.5f")
 AIRDATA_FMT = ("%.4f", "%.4f", "%.4f", "%.5f", "%.5f", "%.4f", "%.4f", "%.5f", "%.5f", "%.4f", "%.4f", "%.4f")
@@ -76,10 +76,21 @@ def gnss_rows(fixes):
 
 
 def raw_rows(raw):
-    r = raw.copy()
+    r = raw[:, :Raw.CORRECTION + 1].copy()
     r[:, Raw.ELEVATION] *= RAD_TO_DEG
     r[:, Raw.AZIMUTH] *= RAD_TO_DEG
     return r
+
+
+def sky_counts(raw):
+    """Per receiver epoch of raw rows (layout.Raw): t, then how many satellites above the horizon
+    were measured and how many each mask hid (layout.Mask's order)."""
+    t, first = np.unique(raw[:, Raw.T], return_index=True)
+    out = np.zeros((t.size, 1 + len(Mask)))
+    out[:, 0] = t
+    k = np.searchsorted(t, raw[:, Raw.T])
+    np.add.at(out, (k, 1 + raw[:, Raw.MASK].astype(np.int64)), 1.0)
+    return out
 
 
 def mag_rows(rows):

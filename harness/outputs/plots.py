@@ -257,3 +257,26 @@ def aiding(path, sensors, aid, t, truth, outages, title):
     fig.suptitle(title + ": aiding sensors")
     fig.tight_layout()
     save(fig, path)
+
+
+def sky(path, counts, bank, outages, title):
+    """The satellites the receiver measured against time, stacked with those each mask hid,
+    and the true bank angle: in a bank the airframe hides the low ones on the high wing's side."""
+    from harness.layout import Mask
+    fig, (a0, a1) = plt.subplots(2, 1, figsize=(12, 6.5), sharex=True, gridspec_kw={"height_ratios": [2, 1]})
+    t = counts[:, 0]
+    names = {Mask.MEASURED: "measured", Mask.ELEVATION: "below the elevation mask", Mask.AIRFRAME: "behind the airframe",
+             Mask.SKY: "in a sky mask"}
+    a0.stackplot(t, *[counts[:, 1 + m] for m in Mask], labels=[names[m] for m in Mask],
+                 colors=["C2", "0.75", "C3", "C1"], step="post")
+    a0.set_ylabel("satellites above the horizon")
+    a0.legend(loc="upper left", fontsize=8)
+    a1.plot(bank[:, 0], bank[:, 1] * RAD_TO_DEG, "k-", lw=0.8)
+    a1.set_ylabel("true bank [deg]")
+    a1.set_xlabel("t [s]")
+    for ax in (a0, a1):
+        _shade(ax, outages)
+        ax.grid(True)
+    fig.suptitle(title + ": the sky")
+    fig.tight_layout()
+    save(fig, path)

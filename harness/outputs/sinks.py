@@ -243,12 +243,17 @@ class Plots(_EveryNth):
         self.nis = []
         self.sensors = {}                  # the aiding sensors' rows, every ``every``-th
         self.aid = []
+        self.sky = []                      # per receiver epoch: t, satellites measured and masked by cause
+        self.bank = []
 
     def write(self, rep):
         idx = self._kept(rep)
         p = self.parts
         for name, rows in (rep.sensors or {}).items():
             self.sensors.setdefault(name, []).append(rows[::self.every])
+        if rep.raw is not None and len(rep.raw):
+            self.sky.append(files.sky_counts(rep.raw))
+            self.bank.append(np.column_stack([rep.t[idx], rep.truth[idx, Nav9.ROLL]]))
         if rep.aid is not None:
             self.aid.append(np.column_stack([rep.t[idx], rep.aid[idx]]))
         p["t"].append(rep.t[idx])
@@ -284,6 +289,9 @@ class Plots(_EveryNth):
                 dof = int(inn[np.isfinite(inn[:, Innov.DOF]), Innov.DOF][0])
                 pl.innovations(self.folder / "innovations.png", inn[:, Innov.T], inn[:, Innov.NIS], dof,
                                chi2_gate(dof), self.outages, self.title)
+        if self.sky:
+            pl.sky(self.folder / "sky.png", np.concatenate(self.sky), np.concatenate(self.bank), self.outages,
+                   self.title)
         if self.sensors:
             sensors = {k: np.concatenate(v) for k, v in self.sensors.items()}
             aid = np.concatenate(self.aid) if self.aid else None

@@ -15,7 +15,9 @@ import numpy as np
 import pymap3d
 
 from harness.ins import earth
-from harness.layout import FIX_POS, FIX_R, FIX_R_POS, FIX_R_VEL, FIX_VEL, Fix, Nav9, Raw
+from harness.ins.mechanization import dcm_from_euler
+from harness.layout import FIX_POS, FIX_R, FIX_R_POS, FIX_R_VEL, FIX_VEL, RAW_SAT, RAW_SAT_V, Fix, Mask, Nav9, Raw
+from harness.sensors import sky
 from harness.sensors.constellation import Constellation, geometry
 from harness.specs import GnssSpec
 
@@ -25,6 +27,7 @@ PV_POS, PV_VEL = slice(0, 3), slice(3, 6)
 PV_WHITE, PV_GM = slice(0, 6), slice(6, 12)
 # the least-squares state: ECEF position then the clock bias as a range
 LS_POS, LS_CLOCK = slice(0, 3), 3
+VAR_PR_MIN, VAR_PRR_MIN = 1e-6, 1e-8      # an ideal receiver is believed to a millimetre, not exactly
 
 
 def in_outage(outages, t):
@@ -59,7 +62,7 @@ class _Receiver:
         return row
 
     def raw_rows(self):
-        return None
+        return None, []
 
     def summary(self):
         return {"mode": self.spec.mode}
@@ -94,9 +97,11 @@ class GnssPseudorange(_Receiver):
     """Pseudorange and pseudorange-rate per visible satellite, then an iterative least-squares
     position, velocity, clock bias and drift solution; its error follows the geometry (DOP).
 
-    Measurement model (the same one the solver inverts): rho = |R3(w_e tau) r_sat(t - tau) - r|
-    + c dt_rx + noise, rho_dot = (v_sat - v) . u_los + c dt_rx_dot + noise. No satellite clock,
-    ionosphere or troposphere errors: the receiver sees only its own clock and noise.
+    Measurement model: rho = |R3(w_e tau) r_sat(t - tau) - r| + c dt_rx + I + T + e_sat + m + n,
+    rho_dot = (v_sat - v) . u_los + c dt_rx_dot + n' (sensors/sky.py: the ionosphere I, the
+    troposphere T, the satellite's clock and ephemeris e_sat, multipath m, white noise n, all
+    per satellite); the receiver removes its broadcast ionosphere and tropospheric model and
+    solves the rest by weighted least squares, so what is left is their residual.
     """
 
     def __init__(self, spec, rng):
@@ -104,8 +109,10 @@ class GnssPseudorange(_Receiver):
         self.p = spec.pseudorange
         self.clock = np.array([self.p.clock_bias, self.p.clock_drift], float)
         self.x_est = np.zeros(4)           # last solution: ECEF position and clock bias
-        self.rows = []
+        self.rows, self.counts = [], []
         self.n_fixes, self.sum_sats, self.sum_pdop = 0, 0.0, 0.0
+        self.sat_errors = sky.SatelliteErrors(len(self.const), self.dt, (self.p.sat_clock, self.p.ephemeris,
+                                                                          self.p.multipath), rng)
         self.started = False
 
     def _advance_clock(self):
@@ -116,35 +123,64 @@ class GnssPseudorange(_Receiver):
         self.started = True
 
     def measure(self, t, truth9):
+        """One epoch: every satellite above the horizon gets a row (layout.Raw; the masked ones
+        without a measurement), then the least-squares fix from the measured ones."""
         self._advance_clock()
+        self.sat_errors.step()
+        p = self.p
         lat, lon, h = truth9[Nav9.LAT], truth9[Nav9.LON], truth9[Nav9.H]
         r = np.array(pymap3d.geodetic2ecef(lat, lon, h, deg=False))
         Cen = earth.c_e_n(lat, lon)
         v = Cen.T @ truth9[Nav9.VN:Nav9.VD + 1]
-        t_gps = self.p.gps_time + t
+        t_gps = p.gps_time + t
         ps, vs, rng_geo = self.const.at_reception(t_gps, r)
         az, el, _ = pymap3d.ecef2aer(ps[:, 0], ps[:, 1], ps[:, 2], lat, lon, h, deg=False)
-        vis = el >= self.p.elevation_mask
         if in_outage(self.spec.outages, t):
+            self.counts.append(0)
             return invalid_fix(t)
-        ps, vs, rng_geo, az, el = ps[vis], vs[vis], rng_geo[vis], az[vis], el[vis]
+        up = np.flatnonzero(el > 0.0)
+        ps, vs, rng_geo, az, el = ps[up], vs[up], rng_geo[up], az[up], el[up]
+        C_b_n = dcm_from_euler(*truth9[Nav9.ROLL:Nav9.YAW + 1]) if p.airframe_margin is not None else None
+        mask = sky.mask_of(el, az, t, p.elevation_mask, C_b_n, p.airframe_margin, p.sky_masks)
+        meas = mask == Mask.MEASURED
+        k = int(meas.sum())
         u = (ps - r) / rng_geo[:, None]
-        k = ps.shape[0]
+        iono = sky.klobuchar_m(t_gps, lat, lon, el, az) if p.iono else np.zeros(el.size)
+        tropo = sky.tropo_m(lat, h, el, p.humidity) if p.tropo else np.zeros(el.size)
+        scale = sky.elevation_scale(el, p.elevation_weighting)
+        sat = up                                                    # the satellites' indices
+        other = self.sat_errors.clock_ephemeris()[sat] + self.sat_errors.multipath()[sat] * scale
         z = self.rng.standard_normal((2, k))
-        pr = rng_geo + self.clock[0] + self.p.sigma * z[0]
-        prr = np.einsum("ij,ij->i", vs - v, u) + self.clock[1] + self.p.rate_sigma * z[1]
-        raw = np.empty((k, Raw.N))
-        raw[:, Raw.T], raw[:, Raw.PRN] = t, self.const.prn[vis]
+        pr = np.full(el.size, np.nan)
+        prr = np.full(el.size, np.nan)
+        pr[meas] = (rng_geo[meas] + self.clock[0] + iono[meas] * (1.0 + p.iono_residual)
+                    + tropo[meas] * (1.0 + p.tropo_residual) + other[meas] + p.sigma * scale[meas] * z[0])
+        prr[meas] = (np.einsum("ij,ij->i", vs[meas] - v, u[meas]) + self.clock[1]
+                     + p.rate_sigma * scale[meas] * z[1])
+        raw = np.empty((el.size, Raw.N))
+        raw[:, Raw.T], raw[:, Raw.PRN] = t, self.const.prn[sat]
         raw[:, Raw.PSEUDORANGE], raw[:, Raw.PSEUDORANGE_RATE] = pr, prr
         raw[:, Raw.ELEVATION], raw[:, Raw.AZIMUTH] = el, az
         raw[:, Raw.RANGE], raw[:, Raw.CLOCK_BIAS] = rng_geo, self.clock[0]
+        raw[:, Raw.MASK] = mask
+        raw[:, Raw.IONO], raw[:, Raw.TROPO] = iono * (1.0 + p.iono_residual), tropo * (1.0 + p.tropo_residual)
+        raw[:, Raw.CORRECTION] = iono + tropo
+        raw[:, RAW_SAT], raw[:, RAW_SAT_V] = ps, vs
+        # what the receiver reports: its noise and, as noise, its budget of what it does not remove
+        budget = (p.sat_clock[0] ** 2 + p.ephemeris[0] ** 2 + (p.multipath[0] * scale) ** 2
+                  + (p.iono_residual * iono) ** 2 + (p.tropo_residual * tropo) ** 2)
+        raw[:, Raw.VAR_PR] = np.maximum((p.sigma * scale) ** 2 + budget, VAR_PR_MIN)
+        raw[:, Raw.VAR_PRR] = np.maximum((p.rate_sigma * scale) ** 2, VAR_PRR_MIN)
         self.rows.append(raw)
+        self.counts.append(el.size)
         if k < 4:
             return invalid_fix(t)
-        sol = self.solve(t_gps, pr, prr, vis)
+        m = raw[meas]
+        sol = self.solve(t_gps, m[:, Raw.PSEUDORANGE] - m[:, Raw.CORRECTION], m[:, Raw.PSEUDORANGE_RATE],
+                         sat[meas], m[:, Raw.VAR_PR], m[:, Raw.VAR_PRR])
         if sol is None:
             return invalid_fix(t)
-        r_est, b_est, v_est, Pp, Pv, pdop = sol
+        r_est, b_est, v_est, d_est, Pp, Pv, pdop = sol
         self.n_fixes += 1
         self.sum_sats += k
         self.sum_pdop += pdop
@@ -156,20 +192,22 @@ class GnssPseudorange(_Receiver):
         row[FIX_VEL] = Cn @ v_est
         row[FIX_R_POS] = np.diag(Cn @ Pp @ Cn.T)
         row[FIX_R_VEL] = np.diag(Cn @ Pv @ Cn.T)
+        row[Fix.CLOCK_BIAS], row[Fix.CLOCK_DRIFT] = b_est, d_est
         return self._geometry(row, t, truth9)
 
-    def solve(self, t_gps, pr, prr, vis):
-        """Gauss-Newton on position and clock bias, then linear least squares on velocity and
-        drift. Returns (r, b, v, P_pos_ecef, P_vel_ecef, PDOP) or None if it does not converge."""
+    def solve(self, t_gps, pr, prr, sel, var_pr, var_prr):
+        """Weighted Gauss-Newton on position and clock bias, then weighted linear least squares on
+        velocity and drift (weights: the reported variances). Returns (r, b, v, d, P_pos_ecef,
+        P_vel_ecef, PDOP) or None if it does not converge."""
         x = self.x_est.copy()
-        sel = np.flatnonzero(vis)
+        wp, wv = 1.0 / np.sqrt(var_pr), 1.0 / np.sqrt(var_prr)
         for _ in range(12):
             ps, vs, rng = self.const.at_reception(t_gps, x[LS_POS])
             ps, vs, rng = ps[sel], vs[sel], rng[sel]
             u = (ps - x[LS_POS]) / rng[:, None]
             H = np.column_stack([-u, np.ones(len(sel))])
             dz = pr - (rng + x[LS_CLOCK])
-            dx, *_ = np.linalg.lstsq(H, dz, rcond=None)
+            dx, *_ = np.linalg.lstsq(H * wp[:, None], dz * wp, rcond=None)
             x += dx
             if np.linalg.norm(dx) < 1e-4:
                 break
@@ -179,20 +217,22 @@ class GnssPseudorange(_Receiver):
         ps, vs, rng = ps[sel], vs[sel], rng[sel]
         u = (ps - x[LS_POS]) / rng[:, None]
         H = np.column_stack([-u, np.ones(len(sel))])
-        G = np.linalg.inv(H.T @ H)
+        Pp = np.linalg.inv((H * (wp * wp)[:, None]).T @ H)
+        Pv = np.linalg.inv((H * (wv * wv)[:, None]).T @ H)
         y = prr - np.einsum("ij,ij->i", vs, u)
-        xv = G @ H.T @ y
+        xv = Pv @ (H * (wv * wv)[:, None]).T @ y
         self.x_est = x
-        s2p = max(self.p.sigma, 1e-3) ** 2
-        s2v = max(self.p.rate_sigma, 1e-4) ** 2
-        Gp = G[LS_POS, LS_POS]
-        return x[LS_POS], x[LS_CLOCK], xv[LS_POS], s2p * Gp, s2v * Gp, float(np.sqrt(np.trace(Gp)))
+        G = np.linalg.inv(H.T @ H)
+        return (x[LS_POS], x[LS_CLOCK], xv[LS_POS], xv[LS_CLOCK], Pp[LS_POS, LS_POS], Pv[LS_POS, LS_POS],
+                float(np.sqrt(np.trace(G[LS_POS, LS_POS]))))
 
     def raw_rows(self):
-        """The gnss_raw.csv rows measured since the last call (layout.Raw), then forgotten."""
+        """The gnss_raw.csv rows measured since the last call (layout.Raw) and how many rows each
+        epoch gave (an outage gives none), then forgotten."""
         out = np.vstack(self.rows) if self.rows else np.empty((0, Raw.N))
-        self.rows = []
-        return out
+        counts = self.counts
+        self.rows, self.counts = [], []
+        return out, counts
 
     def summary(self):
         s = {"mode": "pseudorange"}

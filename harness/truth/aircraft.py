@@ -78,6 +78,7 @@ class AircraftInfo:
     model_dir: Path | None                  # folder holding <name>/<name>.xml, None for bundled
     imu_lever_arm_m: tuple = (0.0, 0.0, 0.0)        # IMU from CG, body axes (forward, right, down)
     gnss_lever_arm_m: tuple = (0.0, 0.0, 0.0)       # GNSS antenna from CG, body axes
+    gnss_mask_margin_deg: float = 5.0                # the airframe hides what is below the wing plane tilted up this
     gains: Gains = field(default_factory=Gains)
     stall_speed_kts: float | None = None            # clean stall, calibrated; None: unknown
     ground: GroundParams = field(default_factory=GroundParams)
@@ -122,6 +123,7 @@ def find(name, jsbsim_root, scenario_dir=None):
     return AircraftInfo(name=name, model_dir=model_dir,
                         imu_lever_arm_m=tuple(meta.get("imu_lever_arm_m", (0.0, 0.0, 0.0))),
                         gnss_lever_arm_m=tuple(meta.get("gnss_lever_arm_m", (0.0, 0.0, 0.0))),
+                        gnss_mask_margin_deg=float(meta.get("gnss_mask_margin_deg", 5.0)),
                         gains=gains, stall_speed_kts=meta.get("stall_speed_kts"),
                         ground=GroundParams(**meta.get("ground", {})),
                         trim_kts=meta.get("trim", {}).get("speed_kts"), trim_alt_m=meta.get("trim", {}).get("alt_m"))
