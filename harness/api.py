@@ -100,7 +100,7 @@ def check(sc, path):
     quiet = sc.model_copy(update={"mavlink": sc.mavlink.model_copy(update={"url": None})})
     parts = build.parts(quiet, path, build.RunOptions(plots=False, quiet=True, keep=False))
     with build.named(path):
-        parts.feed.initial()
+        parts.navigator.start(parts.feed.initial())        # what the start refuses (a start without attitude)
 
 
 def run_scenario(sc, path, *, out=None, plots=True, quiet=True, mavlink=None, tlog=None, realtime=None,

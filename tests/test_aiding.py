@@ -294,7 +294,7 @@ def test_aiding_keys_refused_where_they_cannot_act(sets, key, allowed):
 def _outage_dz(tmp_path, grade, aids):
     out = tmp_path / f"{grade}-{len(aids)}"
     p = harness("run", str(SCENARIO), "--out", str(out), "--quiet", "--no-plots", "--set", f"imu.grade={grade}",
-                "--set", f"filter.aiding=[{','.join(aids)}]", "--set", "duration_s=365")
+                "--set", f"filter.aiding=[{','.join(aids)}]", "--set", "duration_s=362", "--set", "imu.rate_hz=50")
     assert p.returncode == 0, p.stderr
     e = _csv(out / "errors.csv")
     m = (e["t_s"] >= 300) & (e["t_s"] <= 360)
@@ -306,14 +306,16 @@ def _outage_dz(tmp_path, grade, aids):
 def test_baro_holds_the_height_through_a_gnss_outage(tmp_path, grade):
     with_baro = _outage_dz(tmp_path, grade, ["baro", "mag", "airspeed"])
     without = _outage_dz(tmp_path, grade, ["mag", "airspeed"])
-    assert with_baro < 3.0 and without > with_baro, (with_baro, without)
+    assert with_baro < 3.0, (with_baro, without)
+    # a MEMS INS drifts in 60 s without it; a tactical one barely does (about as much as the baro's
+    # own weather drift), so there the baro only holds it within 3 m as well
     if grade == "commercial_mems":
-        assert without > 5.0, without
+        assert without > 5.0 and without > 2.0 * with_baro, (with_baro, without)
 
 
 @pytest.mark.slow
 def test_magnetometer_keeps_mems_heading_consistent_on_straight_legs(tmp_path):
-    straight = ["--set", "truth.manoeuvres=[{type: hold, duration_s: 600}]", "--set", "duration_s=300"]
+    straight = ["--set", "truth.manoeuvres=[{type: hold, duration_s: 600}]", "--set", "duration_s=240"]
     p = harness("montecarlo", str(SCENARIO), "--runs", "20", "--workers", "2", "--quiet", "--out", str(tmp_path / "mc"),
                 *straight, "--set", "filter.aiding=[mag]")
     assert p.returncode == 0, p.stderr

@@ -307,6 +307,18 @@ def test_validate_refuses_what_run_refuses(tmp_path, setting, says):
         assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1 and says in p.stderr, (cmd, p.stderr)
 
 
+def test_validate_refuses_a_start_the_reference_cannot_give(tmp_path):
+    """A recorded reference that ends before the first fix: the start has no attitude to take,
+    and validate says so as run does (the navigator's start is part of what validate checks)."""
+    scenario = _recorded(tmp_path)
+    lines = (tmp_path / "truth.csv").read_text().splitlines()
+    (tmp_path / "truth.csv").write_text("\n".join(lines[:60]) + "\n")
+    for cmd in (("validate", str(scenario)), ("run", str(scenario), "--quiet", "--no-plots", "--out", str(tmp_path / "o"))):
+        p = harness(*cmd)
+        assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1, (cmd, p.stderr)
+        assert "takes the attitude from truth, which has none here" in p.stderr, p.stderr
+
+
 def test_validate_and_allan_on_a_binary_file_are_one_line(tmp_path):
     f = tmp_path / "junk.yaml"
     f.write_bytes(bytes(range(256)) * 4)

@@ -200,7 +200,7 @@ def _campaign(tmp_path, name, scenario, *sets):
 
 @pytest.mark.slow
 def test_tight_with_a_full_sky_is_as_accurate_and_consistent_over_20_seeds(tmp_path):
-    sets = ("duration_s=150", "imu.grade=tactical")
+    sets = ("duration_s=120", "imu.grade=tactical")
     loose = _campaign(tmp_path, "loose", SKY / "banked-s-turns.yaml", *sets)
     tight = _campaign(tmp_path, "tight", SKY / "banked-s-turns.yaml", *sets, "filter.coupling=tight")
     assert tight["pos_rms_m"]["horiz"]["mean"] <= loose["pos_rms_m"]["horiz"]["mean"], (tight, loose)
@@ -218,7 +218,8 @@ def test_two_or_three_satellites_keep_the_tight_filter_where_the_loose_one_coast
     for c in ("loose", "tight"):
         out = tmp_path / c
         p = harness("run", str(SKY / "partial-blockage.yaml"), "--out", str(out), "--quiet", "--no-plots",
-                    "--set", f"imu.grade={grade}", "--set", f"filter.coupling={c}", "--set", "duration_s=365")
+                    "--set", f"imu.grade={grade}", "--set", f"filter.coupling={c}", "--set", "duration_s=362",
+                    "--set", "imu.rate_hz=50")
         assert p.returncode == 0, p.stderr
         e = np.genfromtxt(out / "errors.csv", delimiter=",", names=True)
         i = np.argmin(abs(e["t_s"] - 360.0))

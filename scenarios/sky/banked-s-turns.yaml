@@ -6,7 +6,7 @@
 # commercial MEMS IMU at 100 Hz, filter psi15, loosely coupled (--set filter.coupling=tight).
 name: sky-banked-s-turns
 seed: 1
-duration_s: 300
+duration_s: 200
 truth:
   source: jsbsim
   aircraft: c172x

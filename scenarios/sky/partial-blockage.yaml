@@ -5,7 +5,7 @@
 # at 100 Hz, filter psi15.
 name: sky-partial-blockage
 seed: 1
-duration_s: 420
+duration_s: 380
 truth:
   source: jsbsim
   aircraft: c172x
