@@ -10,7 +10,7 @@ import pytest
 from conftest import ROOT, assert_one_line_error, harness
 from harness.filter import measurements as M
 from harness.filter.ekf import feedback_all
-from harness.filter.states import Err, Est, Model
+from harness.filter.states import AidState, Err, Est, Model
 from harness.ins import mechanization
 from harness.layout import Air, BaroRow, MagRow, Truth
 from harness.sensors import aiding, atmosphere
@@ -131,6 +131,8 @@ def test_aiding_measurements_match_their_jacobians():
     lc, lv = np.array([0.3, -0.2, 0.1]), np.array([0.05, 0.02, -0.01])
     ref = np.array(EarthField(2026.0).at(0.79, -1.28, 1000.0))
     idx_b, idx_w = 15, 16
+    aid_idx = np.full(AidState.N, -1, np.int64)                  # where the aiding states sit (the kernel's layout)
+    aid_idx[AidState.BARO], aid_idx[AidState.WIND] = idx_b, idx_w
     for _ in range(5):
         dx = np.zeros(nx)
         dx[Err.DR:Err.DR + 3] = rng.standard_normal(3) * 0.5
@@ -138,7 +140,7 @@ def test_aiding_measurements_match_their_jacobians():
         dx[Err.PSI:Err.PSI + 3] = rng.standard_normal(3) * 1e-4
         dx[idx_b], dx[idx_w:idx_w + 2] = rng.standard_normal() * 0.3, rng.standard_normal(2) * 0.05
         truth, tb = nav.copy(), xb.copy()        # the truth of an estimate with the error dx
-        feedback_all(truth, tb, dx, Model.PSI15, np.array([idx_b, idx_w], np.int64))
+        feedback_all(truth, tb, dx, Model.PSI15, aid_idx)
         C_true = truth[mechanization.Nav.C:mechanization.Nav.C_END].reshape(3, 3)
         z, H, R = np.zeros(3), np.zeros((3, nx)), np.zeros(3)
         # a measurement made at the truth: its innovation at the estimate is H dx
