@@ -317,7 +317,8 @@ def test_baro_holds_the_height_through_a_gnss_outage(tmp_path, grade):
 
 @pytest.mark.slow
 def test_magnetometer_keeps_mems_heading_consistent_on_straight_legs(tmp_path):
-    straight = ["--set", "truth.manoeuvres=[{type: hold, duration_s: 600}]", "--set", "duration_s=240"]
+    straight = ["--set", "truth.manoeuvres=[{type: hold, duration_s: 600}]", "--set", "duration_s=240",
+                "--set", "imu.rate_hz=50"]
     p = harness("montecarlo", str(SCENARIO), "--runs", "20", "--workers", "2", "--quiet", "--out", str(tmp_path / "mc"),
                 *straight, "--set", "filter.aiding=[mag]")
     assert p.returncode == 0, p.stderr

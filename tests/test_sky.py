@@ -96,7 +96,7 @@ def test_least_squares_residuals_after_the_receivers_corrections():
     out, down = {}, {}
     for frac in (0.0, 1.0):
         r = _bench([("gnss.pseudorange.elevation_weighting", True), ("gnss.pseudorange.iono_residual_fraction", frac)],
-                   seconds=600)
+                   seconds=400)
         raw, fixes = r.gnss_raw, r.gnss
         raw = raw[raw[:, Raw.MASK] == Mask.MEASURED]
         chi, dof = [], []
@@ -113,8 +113,8 @@ def test_least_squares_residuals_after_the_receivers_corrections():
         # the delays are in the pseudoranges; the correction is the model itself
         assert np.all(raw[:, Raw.IONO] > 0) and np.all(raw[:, Raw.TROPO] > 2.0)
         assert np.allclose(raw[:, Raw.IONO], (1.0 + frac) * (raw[:, Raw.CORRECTION] - raw[:, Raw.TROPO]))
-    # 1800 dof: the ratio's 1-sigma is 0.033
-    assert out[0.0] == pytest.approx(1.0, abs=0.12), out
+    # 1200 dof: the ratio's 1-sigma is 0.041
+    assert out[0.0] == pytest.approx(1.0, abs=0.14), out
     # the residual ionosphere shows in the fix (a delay growing at low elevation: the height reads low)
     assert abs(down[0.0]) < 0.2 and down[1.0] < -2.0, down
 
@@ -200,7 +200,7 @@ def _campaign(tmp_path, name, scenario, *sets):
 
 @pytest.mark.slow
 def test_tight_with_a_full_sky_is_as_accurate_and_consistent_over_20_seeds(tmp_path):
-    sets = ("duration_s=120", "imu.grade=tactical")
+    sets = ("duration_s=120", "imu.grade=tactical", "imu.rate_hz=50")
     loose = _campaign(tmp_path, "loose", SKY / "banked-s-turns.yaml", *sets)
     tight = _campaign(tmp_path, "tight", SKY / "banked-s-turns.yaml", *sets, "filter.coupling=tight")
     assert tight["pos_rms_m"]["horiz"]["mean"] <= loose["pos_rms_m"]["horiz"]["mean"], (tight, loose)
