@@ -126,9 +126,8 @@ class SimulatedFeed:
             truth = truth.copy() if truth is truth_cg else truth
             truth[:, ATT] = wrap_pi(truth[:, ATT])
             t = (k + 1 + np.arange(c_eff)) * self.dt
-            fixes, fix_epochs, raw = self._fixes(k, c_eff, t, truth_cg, w_ib)
+            fixes, fix_epochs, raw, (first, count) = self._fixes(k, c_eff, t, truth_cg, w_ib)
             aid, aid_at, sensors = self._aid(k, t, ends) if self.aiding else (None, None, None)
-            first, count = self._raw_index if raw is not None else (None, None)
             yield Chunk(k0=k, t=t, dtheta=dth, dv=dv, truth=truth, fixes=fixes,
                         fix_at=place_fixes(fixes, fix_epochs, c_eff), pulses=pulses, raw=raw, aid=aid, aid_at=aid_at,
                         sensors=sensors, raw_first=first, raw_count=count)
@@ -139,15 +138,15 @@ class SimulatedFeed:
 
     def _fixes(self, k, c, t, truth_cg, w_ib):
         """The fixes due at epochs k+1 .. k+c: truth at the antenna at (t - latency), by linear
-        interpolation between IMU epochs, through the receiver model."""
+        interpolation between IMU epochs, through the receiver model; with its raw rows (pseudorange
+        mode) and, per fix, the first of them and their count."""
         h_truth, h_w, h0 = self._hist
         ext_truth = np.vstack([h_truth, truth_cg])
         ext_w = np.vstack([h_w, w_ib])
         keep = max(0, ext_truth.shape[0] - self.hist_len)
         self._hist = ext_truth[keep:], ext_w[keep:], h0 + keep
         if self.receiver is None:
-            self._raw_index = None
-            return np.empty((0, Fix.N)), [], None
+            return np.empty((0, Fix.N)), [], None, (None, None)
         rows, epochs = [], []
         due = [j for j in range(c) if (k + 1 + j) % self.gnss_every == 0]
         # the antenna's truth at every epoch of the history and the chunk, in one pass (row by row
@@ -167,15 +166,15 @@ class SimulatedFeed:
             epochs.append(j)
         fixes = np.array(rows) if rows else np.empty((0, Fix.N))
         raw, counts = self.receiver.raw_rows()
-        self._raw_index = None
-        if raw is not None:
-            n = np.asarray(counts, np.int64)
-            first = np.concatenate([[0], np.cumsum(n)[:-1]]).astype(np.int64)
-            if self._raw0 is not None:                  # the rows of the fix at t = 0 go first
-                first += len(self._raw0)
-                raw, self._raw0 = np.vstack([self._raw0, raw]), None
-            self._raw_index = (first, n)
-        return fixes, epochs, raw
+        if raw is None:
+            return fixes, epochs, None, (None, None)
+        # per fix, its first raw row and how many (every satellite above the horizon; none in an outage)
+        n = np.asarray(counts, np.int64)
+        first = np.concatenate([[0], np.cumsum(n)[:-1]]).astype(np.int64)
+        if self._raw0 is not None:                      # the rows of the fix at t = 0 go first
+            first += len(self._raw0)
+            raw, self._raw0 = np.vstack([self._raw0, raw]), None
+        return fixes, epochs, raw, (first, n)
 
     def _aid(self, k, t, ends):
         """The aiding sensors' samples at the chunk's epochs (at the CG: ``ends`` are the truth
