@@ -26,7 +26,6 @@ from harness.units import DEG_TO_RAD, DPH_TO_RADPS, FT_TO_M, G0_MPS2, GAUSS_TO_U
 
 # the run's random streams: default_rng([seed, n])
 RNG_IMU, RNG_GNSS, RNG_FILTER, RNG_TURBULENCE, RNG_BARO, RNG_MAG, RNG_AIRDATA = 1, 2, 3, 4, 5, 6, 7
-MAG_EPOCH_YEAR = 2026.0         # the run's date for the magnetic model (mavlink.EPOCH_YEAR's instant)
 MAG_FIELD_MAX_UT = 66.0         # the Earth's strongest field (near the magnetic poles): soft iron acts on it
 RATE = {"rad/s": 1.0, "deg/s": DEG_TO_RAD, "deg/h": DPH_TO_RADPS}             # imu.units: file -> SI
 ACCEL = {"m/s^2": 1.0, "g": G0_MPS2, "mg": 1e-3 * G0_MPS2, "ft/s^2": FT_TO_M}
@@ -196,7 +195,8 @@ def aiding_sensors(sc, dt):
 
 
 def mag_year(sc):
-    return sc.mag.date_year if sc.mag.date_year is not None else MAG_EPOCH_YEAR
+    from harness.sensors.magfield import EPOCH_YEAR
+    return sc.mag.date_year if sc.mag.date_year is not None else EPOCH_YEAR
 
 
 def aiding_belief(sc):

@@ -29,6 +29,7 @@ from harness.outputs.links import TcpLink, UdpServer, mav, open_connection
 from harness.outputs.sinks import Sink
 from harness.pacing import Pacer
 from harness.sensors.atmosphere import impact_pressure_pa
+from harness.sensors.magfield import EPOCH_YEAR     # EPOCH_UNIX_US's instant as a decimal year (the model's date)
 from harness.specs import MavlinkSpec
 from harness.units import RAD_TO_DEG
 
@@ -41,7 +42,6 @@ DEFAULT_RATES = {  # Hz; the interface page's minimum set first
 GPS_MESSAGES = ("GPS_RAW_INT", "HIL_GPS")    # with each fix, unless a rate is set
 ESTIMATE_ONLY = ("HIL_SENSOR", "HIL_GPS", "DEBUG_VECT", "ESTIMATOR_STATUS", "SCALED_PRESSURE")
 EPOCH_UNIX_US = 1767225600 * 1_000_000       # 2026-01-01T00:00:00Z: SYSTEM_TIME's clock at t = 0
-EPOCH_YEAR = 2026.0                          # the same instant as a decimal year (the magnetic model's date)
 UINT16_UNKNOWN = 65535
 # HIL_SENSOR / HIGHRES_IMU fields_updated: bits 0-8 the IMU and the magnetometer, then these
 FIELDS_ABS_PRESSURE, FIELDS_DIFF_PRESSURE, FIELDS_PRESSURE_ALT, FIELDS_TEMPERATURE = 1 << 9, 1 << 10, 1 << 11, 1 << 12

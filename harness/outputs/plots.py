@@ -209,7 +209,7 @@ def forward_smoothed(path, t, err_f, sig_f, err_s, sig_s, outages, title):
     save(fig, path)
 
 
-def aiding(path, sensors, aid, t, truth, outages, title):
+def aiding(path, sensors, aid, outages, title):
     """The aiding sensors against their truth, one row each: the baro's pressure altitude and the
     height (with the filter's baro bias against the true offset), the magnetometer's field
     strength and declination, the airspeeds and the wind (with the filter's estimate)."""

@@ -295,7 +295,7 @@ class Plots(_EveryNth):
         if self.sensors:
             sensors = {k: np.concatenate(v) for k, v in self.sensors.items()}
             aid = np.concatenate(self.aid) if self.aid else None
-            pl.aiding(self.folder / "aiding.png", sensors, aid, a["t"], a["truth"], self.outages, self.title)
+            pl.aiding(self.folder / "aiding.png", sensors, aid, self.outages, self.title)
 
 
 class Progress(Sink):

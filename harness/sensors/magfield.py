@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 
 GAUSS_PER_NT = 1e-5
+EPOCH_YEAR = 2026.0          # a run's date for the model unless a scenario sets mag.date_year (t = 0 is 2026-01-01)
 
 
 class EarthField:
