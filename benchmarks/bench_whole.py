@@ -4,10 +4,15 @@ separate processes measured back to back, so that the ratios are taken under one
 1. ``harness run`` of the default 10-minute flight (psi15, every output file, no plots) against a
    process that only loads, trims and steps bare JSBSim through as many steps (same aircraft,
    rate and trim): medians of 3 pairs, peak memory of each (target: at most 1.5x the wall time);
+   beside them, a process that flies the truth source alone as the child flying ahead does (JSBSim,
+   the 33 property reads a step, the autopilot; no sensors, filter or files): the floor of a run;
 2. start-up, warm: from the interpreter's start to the first JSBSim step of a run (target < 0.5 s);
 3. the 60-minute flight against the 10-minute one, every output (targets: at most 6.5x the wall
    time, 1.3x the peak memory);
 4. the CSV writers: the same rows, the same bytes, Python's % against the compiled formatter.
+
+Every process runs with Python's bytecode cache on (PYTHONDONTWRITEBYTECODE removed), as on a
+user's machine: "warm" means the caches (bytecode, numba's) are in place.
 
 Run: .venv/bin/python benchmarks/bench_whole.py
 """
@@ -40,9 +45,24 @@ for _ in range(int(sys.argv[1]) * 200):
     run()
 """
 
+FLOOR = r"""
+import sys
+from harness import build, config
+from harness.feeds import epochs, imu_interval, truth_blocks
+sc, path = config.load(None)
+sc = config.resolve(sc)
+with build.named(path):
+    source = build.truth_source(sc, path)
+n_per, dt = imu_interval(source, sc.imu.rate_hz)
+source.fly(1, first=True)
+for n in truth_blocks(epochs(float(sys.argv[1]), dt), max(1, int(round(build.CHUNK_S / dt))), n_per):
+    source.fly(n)
+"""
+
 FIRST_STEP = r"""
 import time, sys
-t0 = time.perf_counter()
+from harness.cli import process_start
+t0 = process_start()                    # the interpreter's start (Linux: /proc/self/stat)
 import harness.truth.jsbsim as J
 def first(self, n, first=False):        # in the child flying ahead, or in process: perf_counter is shared
     print(f"{time.perf_counter() - t0:.4f}", flush=True)
@@ -53,10 +73,13 @@ sys.exit(cli.main(["run", "--quiet", "--no-plots", "--duration", "2", "--out", s
 """
 
 
+ENV = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+
+
 def timed(cmd):
     """(wall s, peak RSS MiB) of a process, from wait4."""
     t0 = time.perf_counter()
-    p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL)
+    p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, env=ENV)
     _, status, ru = os.wait4(p.pid, 0)
     assert os.waitstatus_to_exitcode(status) == 0, cmd
     return time.perf_counter() - t0, ru.ru_maxrss / 1024.0
@@ -96,21 +119,22 @@ def writers(folder):
 
 def main():
     with tempfile.TemporaryDirectory() as d:
-        subprocess.run(run_cmd(f"{d}/warm", 5), cwd=ROOT, check=True, stdout=subprocess.DEVNULL)    # numba cache
-        pairs = []
+        subprocess.run(run_cmd(f"{d}/warm", 5), cwd=ROOT, check=True, stdout=subprocess.DEVNULL, env=ENV)  # caches
+        trios = []
         for i in range(3):
             bare = timed([sys.executable, "-c", BARE, "600"])
+            floor = timed([sys.executable, "-c", FLOOR, "600"])
             whole = timed(run_cmd(f"{d}/r{i}", 600))
-            pairs.append((bare, whole))
-        b = statistics.median(p[0][0] for p in pairs)
-        w = statistics.median(p[1][0] for p in pairs)
-        print(f"10-min default flight: harness run {w:.2f} s ({pairs[0][1][1]:.0f} MiB), bare JSBSim {b:.2f} s "
-              f"({pairs[0][0][1]:.0f} MiB): {w / b:.2f}x (target <= 1.5x); pairs "
-              + ", ".join(f"{p[1][0]:.2f}/{p[0][0]:.2f}" for p in pairs))
+            trios.append((bare, floor, whole))
+        b, f, w = (statistics.median(p[k][0] for p in trios) for k in range(3))
+        print(f"10-min default flight: harness run {w:.2f} s ({trios[0][2][1]:.0f} MiB), bare JSBSim {b:.2f} s "
+              f"({trios[0][0][1]:.0f} MiB): {w / b:.2f}x (target <= 1.5x); the truth source alone {f:.2f} s: "
+              f"{f / b:.2f}x bare, the run {w / f:.2f}x of it; run/floor/bare "
+              + ", ".join(f"{p[2][0]:.2f}/{p[1][0]:.2f}/{p[0][0]:.2f}" for p in trios))
         firsts = [float(subprocess.run([sys.executable, "-c", FIRST_STEP, f"{d}/f{i}"], cwd=ROOT, check=True,
-                                       capture_output=True, text=True).stdout) for i in range(5)]
+                                       capture_output=True, text=True, env=ENV).stdout) for i in range(5)]
         print(f"start-up to the first JSBSim step, warm: median {statistics.median(firsts):.3f} s of 5 "
-              f"({min(firsts):.3f}-{max(firsts):.3f}; target < 0.5 s; the interpreter's own start not included)")
+              f"({min(firsts):.3f}-{max(firsts):.3f}; target < 0.5 s; from the interpreter's start)")
         w10, m10 = timed(run_cmd(f"{d}/t10", 600))
         w60, m60 = timed(run_cmd(f"{d}/t60", 3600))
         print(f"60 min against 10 min, every output: {w60:.1f} s / {w10:.1f} s = {w60 / w10:.2f}x (target <= 6.5), "

@@ -21,7 +21,7 @@ from typing import Optional
 
 import numpy as np
 
-from harness import build, config, stepper
+from harness import build, config
 from harness.errors import RunError, UserError
 from harness.outputs import files
 
@@ -115,6 +115,7 @@ def run_scenario(sc, path, *, out=None, plots=True, quiet=True, mavlink=None, tl
         with (files.atomic_dir(out) if out is not None else nullcontext()) as folder:
             parts = build.parts(sc, path, build.RunOptions(folder=folder, tlog=Path(tlog) if tlog else None,
                                                            wall0=wall0, **opts))
+            from harness import stepper      # numba's kernels: loaded once the flight may be flying ahead
             with build.named(path):
                 summary = stepper.run(parts)
         if out is not None and tlog:

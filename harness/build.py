@@ -17,9 +17,7 @@ import numpy as np
 
 from harness import config
 from harness.errors import ScenarioError, UserError
-from harness.ins import earth
-from harness.ins.frontend import FrontEnd
-from harness.ins.mechanization import dcm_from_euler
+from harness.feeds import epochs, imu_interval, truth_blocks
 from harness.specs import (AidingSpec, AirdataSpec, BaroSpec, BenchSpec, FilterSpec, MagSpec, FlightSpec, GnssLogSpec, GnssSpec, ImuLogSpec, InsSpec, Manoeuvre,
                            MavlinkSpec, PseudorangeSpec, TrajectorySpec)
 from harness.units import DEG_TO_RAD, DPH_TO_RADPS, FT_TO_M, G0_MPS2, GAUSS_TO_UT, KTS_TO_MPS
@@ -97,6 +95,7 @@ def outages(gnss):
 
 def mounting(rpys):
     """IMU -> body rotation from a list of (roll, pitch, yaw) rotations (deg) applied in turn."""
+    from harness.ins.mechanization import dcm_from_euler
     C = np.eye(3)
     for r in rpys:
         C = dcm_from_euler(*np.radians([r[0], r[1], r[2]])) @ C
@@ -260,6 +259,7 @@ def manoeuvres(items):
 
 def truth_source(sc, path):
     """A simulated source's truth: JSBSim (flown or a script), a bench, or a trajectory file."""
+    from harness.ins import earth
     tr = sc.truth
     gravity = earth.GRAVITY_MODELS[sc.ins.gravity_model]
     if tr.source == "trajectory":
@@ -353,10 +353,20 @@ def parts(sc, path, opts: RunOptions):
         return _parts(config.resolve(sc), path, opts)
 
 
+def _flown_ahead(source, blocks):
+    """The JSBSim flight in a child process ahead of the loop (truth/ahead.py), where that is
+    possible (before any thread starts), else ``source`` as it is. It forks before the run's
+    other parts and numba are loaded, so that those load while the flight goes."""
+    from harness.truth import ahead
+    if ahead.available():
+        try:
+            return ahead.AheadTruth(source, blocks)
+        except OSError:           # no process to be had (a limit reached): the flight stays in this one
+            pass
+    return source
+
+
 def _parts(sc, path, opts):
-    from harness.feeds.simulated import SimulatedFeed, imu_interval
-    from harness.filter.navigator import EkfNavigator, FreeInertial
-    from harness.outputs import sinks as S
     wall0 = opts.wall0 if opts.wall0 is not None else time.perf_counter()
     url = opts.mavlink or sc.mavlink.url
     if sc.mavlink.peers == "first" and url is not None and not url.startswith("udpin:"):
@@ -368,22 +378,32 @@ def _parts(sc, path, opts):
     realtime = opts.realtime if opts.realtime is not None else (1.0 if url else 0.0)
     paced = realtime > 0
     chunk_s = PACED_CHUNK_S if paced else CHUNK_S
+    recorded = sc.truth.source == "recorded"
+    if not recorded:
+        from harness.truth.replay import ReplayTruth
+        source = ReplayTruth(opts.truth) if opts.truth is not None else truth_source(sc, path)
+        n_per, dt = imu_interval(source, sc.imu.rate_hz)
+        chunk_epochs = max(1, int(round(chunk_s / dt)))
+        if opts.ahead and sc.truth.source == "jsbsim" and opts.truth is None:
+            source = _flown_ahead(source, truth_blocks(epochs(sc.duration_s, dt), chunk_epochs, n_per))
+    # the rest of the run's parts (and numba, their kernels) while the flight may be flying ahead
+    from harness.filter.navigator import EkfNavigator, FreeInertial
+    from harness.ins import earth
+    from harness.ins.frontend import FrontEnd
+    from harness.outputs import sinks as S
     imu_true, belief = imu_specs(sc)
     m_imu = mounting(sc.imu.mounting_rpy_deg)
     ins = InsSpec(gravity_model=earth.GRAVITY_MODELS[sc.ins.gravity_model], compensation=sc.ins.compensation,
                   mounting=m_imu)
     fspec = filter_spec(sc, path)
-    recorded = sc.truth.source == "recorded"
     if recorded:
         feed = recorded_feed(sc, path, chunk_s)
         lever_imu = _v(sc.imu.lever_arm_m or (0.0, 0.0, 0.0))
         lever_ant = _v(sc.gnss.lever_arm_m or (0.0, 0.0, 0.0))
     else:
+        from harness.feeds.simulated import SimulatedFeed
         from harness.sensors.gnss import make_receiver
         from harness.sensors.imu import ImuErrorModel
-        from harness.truth.replay import ReplayTruth
-        source = ReplayTruth(opts.truth) if opts.truth is not None else truth_source(sc, path)
-        n_per, dt = imu_interval(source, sc.imu.rate_hz)
         lever_imu = _v(sc.imu.lever_arm_m if sc.imu.lever_arm_m is not None else source.lever_arms[0])
         lever_ant = _v(sc.gnss.lever_arm_m if sc.gnss.lever_arm_m is not None else source.lever_arms[1])
         gspec = gnss_spec(sc, geometry=bool(url or tlog), source=source)
@@ -391,7 +411,7 @@ def _parts(sc, path, opts):
         errors = ImuErrorModel(imu_true, dt, np.random.default_rng([sc.seed, RNG_IMU]))
         day = sc.truth.environment.atmosphere
         feed = SimulatedFeed(source, errors, receiver, gspec, n_per=n_per, duration=sc.duration_s, r_imu=lever_imu,
-                             r_ant=lever_ant, mounting=m_imu, chunk_epochs=max(1, int(round(chunk_s / dt))),
+                             r_ant=lever_ant, mounting=m_imu, chunk_epochs=chunk_epochs,
                              want_fix0=sc.filter.init in ("gnss", "align") and sc.gnss.enabled,
                              aiding=aiding_sensors(sc, dt), day=(day.delta_t_k, day.sea_level_pressure_pa))
     dt = feed.dt
@@ -411,13 +431,6 @@ def _parts(sc, path, opts):
     if fspec.smoother == "rts" and not isinstance(nav, EkfNavigator):
         raise ScenarioError("filter.smoother", "'rts' smooths the built-in EKF's error states; a plug-in navigator "
                             "has none")
-    if opts.ahead and sc.truth.source == "jsbsim" and opts.truth is None:
-        from harness.truth import ahead
-        if ahead.available():     # JSBSim flies in a child process ahead of the loop (before any thread starts)
-            try:
-                feed.source = ahead.AheadTruth(feed.source, feed.blocks())
-            except OSError:       # no process to be had (a limit reached): the flight stays in this one
-                pass
     windows = outages(sc.gnss)
     sinks, collector, series = [], None, None
     if not opts.quiet:

@@ -6,6 +6,7 @@ Exit codes: 0 success, 2 bad input (one line on stderr naming file, key and what
 from __future__ import annotations
 
 import argparse
+import atexit
 import os
 import signal
 import sys
@@ -205,6 +206,22 @@ def process_start():
     except (OSError, ValueError, IndexError, AttributeError):
         pass
     return time.perf_counter()
+
+
+def entry():
+    """The `harness` command: ``main``, then the end of the process without the interpreter's
+    teardown, which frees numba's and LLVM's objects one by one for 0.3-0.4 s after the last byte
+    is written. Every file is closed by then; the exit handlers still run (JSBSim's scratch folder
+    is removed), the standard streams are flushed, then ``os._exit``."""
+    rc = main()
+    atexit._run_exitfuncs()
+    code = rc if isinstance(rc, int) else (0 if rc is None else 1)
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):        # a closed pipe (harness run | head)
+            code = code or 1
+    os._exit(code)
 
 
 def main(argv=None):

@@ -175,28 +175,33 @@ def render(text, results):
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m harness.readme", description=__doc__.splitlines()[0])
     ap.add_argument("--check", action="store_true", help="only say whether the README is up to date (exit 1 if not)")
-    ap.add_argument("--readme", default=str(README))
+    ap.add_argument("--readme", action="append", help="the README (default: the project's); more than one are "
+                    "checked or rewritten from one set of runs")
     ap.add_argument("--jobs", type=int, default=2)
     a = ap.parse_args(argv)
-    path = Path(a.readme)
-    text = path.read_text()
-    names = [m.group("name") for m in MARK.finditer(text)]
-    if sorted(names) != sorted(SECTIONS):
-        print(f"{path}: generated sections {names}, expected {sorted(SECTIONS)}", file=sys.stderr)
-        return 2
-    new = render(text, runs(a.jobs))
-    if a.check:
-        if new != text:
-            print(f"{path}: the generated sections differ from what the code produces; run `make readme`")
-            return 1
-        print(f"{path}: up to date")
-        return 0
-    if new != text:
-        path.write_text(new)
-        print(f"{path}: rewritten")
-    else:
-        print(f"{path}: unchanged")
-    return 0
+    texts = {}
+    for path in map(Path, a.readme or [README]):
+        texts[path] = text = path.read_text()
+        names = [m.group("name") for m in MARK.finditer(text)]
+        if sorted(names) != sorted(SECTIONS):
+            print(f"{path}: generated sections {names}, expected {sorted(SECTIONS)}", file=sys.stderr)
+            return 2
+    results = runs(a.jobs)
+    rc = 0
+    for path, text in texts.items():
+        new = render(text, results)
+        if a.check:
+            if new != text:
+                print(f"{path}: the generated sections differ from what the code produces; run `make readme`")
+                rc = 1
+            else:
+                print(f"{path}: up to date")
+        elif new != text:
+            path.write_text(new)
+            print(f"{path}: rewritten")
+        else:
+            print(f"{path}: unchanged")
+    return rc
 
 
 if __name__ == "__main__":

@@ -70,9 +70,10 @@ def _run_plugin(tmp_path, *sets, duration=None):
 
 
 def test_the_plugin_example_is_graded_as_the_harness_own_filter(tmp_path):
-    # GIVEN the default scenario flown by the harness's psi15 and by the example plug-in
-    own = cli("run", "--out", str(tmp_path / "own"), "--no-plots", "--quiet")
-    p = _run_plugin(tmp_path)
+    # GIVEN the default scenario flown by the harness's psi15 and by the example plug-in (IMU at
+    # 50 Hz: the plug-in's plain numpy costs 0.2 ms a step)
+    own = cli("run", "--out", str(tmp_path / "own"), "--no-plots", "--quiet", "--set", "imu.rate_hz=50")
+    p = _run_plugin(tmp_path, "--set", "imu.rate_hz=50")
     assert own.returncode == 0 and p.returncode == 0, p.stderr
     s_own = json.loads((tmp_path / "own" / "summary.json").read_text())
     s = json.loads((tmp_path / "plug" / "summary.json").read_text())
@@ -89,10 +90,11 @@ def test_the_plugin_example_is_graded_as_the_harness_own_filter(tmp_path):
 
 @pytest.mark.slow
 def test_the_plugin_example_is_consistent_over_20_seeds_by_montecarlo(tmp_path):
-    # GIVEN a campaign of 20 seeds of a shortened default flight flown by the plug-in
+    # GIVEN a campaign of 20 seeds of a shortened default flight flown by the plug-in (IMU at 50 Hz)
     p = cli("montecarlo", "--runs", "20", "--workers", "2", "--quiet", "--out", str(tmp_path / "mc"),
             "--set", "duration_s=100", "--set", "gnss.outages=[{start_s: 50, end_s: 70}]",
-            "--set", "filter.model=plugin", "--set", f"filter.plugin={PLUGIN}", timeout=1200)
+            "--set", "filter.model=plugin", "--set", f"filter.plugin={PLUGIN}", "--set", "imu.rate_hz=50",
+            timeout=1200)
     assert p.returncode == 0, p.stderr[-3000:]
     m = json.loads((tmp_path / "mc" / "montecarlo.json").read_text())
     # THEN harness montecarlo reports its NEES with the 95 % bounds, and it lies inside them

@@ -10,20 +10,23 @@ from harness import readme
 from conftest import ROOT
 
 
-def _check(path):
-    return subprocess.run([sys.executable, "-m", "harness.readme", "--check", "--readme", str(path)],
+def _check(*paths):
+    return subprocess.run([sys.executable, "-m", "harness.readme", "--check",
+                           *[x for p in paths for x in ("--readme", str(p))]],
                           capture_output=True, text=True, cwd=ROOT, timeout=1200)
 
 
 @pytest.mark.slow
 def test_the_readme_tables_are_what_the_shipped_scenarios_give_and_a_stale_one_is_caught(tmp_path):
-    p = _check(ROOT / "README.md")
-    assert p.returncode == 0, p.stdout + p.stderr
-    # GIVEN a README whose shipped-scenarios table says one figure that the code no longer gives
+    # GIVEN the README, and a copy whose shipped-scenarios table says one figure that the code no longer gives
     text = (ROOT / "README.md").read_text()
     m = next(x for x in readme.MARK.finditer(text) if x.group("name") == "shipped")
     stale = tmp_path / "README.md"
     stale.write_text(text.replace(m.group("body"), m.group("body").replace("| psi15 |", "| psi21 |", 1)))
-    # THEN the check fails and says how to mend it
-    p = _check(stale)
-    assert p.returncode == 1 and "make readme" in p.stdout, p.stdout + p.stderr
+    # WHEN both are checked (one set of runs of the shipped scenarios)
+    p = _check(ROOT / "README.md", stale)
+    # THEN the README is up to date, and the stale copy fails saying how to mend it
+    lines = p.stdout.splitlines()
+    assert p.returncode == 1, p.stdout + p.stderr
+    assert f"{ROOT / 'README.md'}: up to date" in lines, p.stdout + p.stderr
+    assert any(x.startswith(f"{stale}:") and "make readme" in x for x in lines), p.stdout

@@ -13,6 +13,30 @@ from typing import Optional
 
 import numpy as np
 
+from harness.errors import ScenarioError
+from harness.specs import divisors
+
+
+def imu_interval(source, imu_rate_hz):
+    """(truth steps per IMU interval, the interval in s): the IMU rate must divide the truth's."""
+    ratio = source.rate_hz / imu_rate_hz
+    n_per = int(round(ratio))
+    if abs(ratio - n_per) > 1e-3 * ratio or n_per < 1:   # scripts give dt = 0.008333 s
+        raise ScenarioError("imu.rate_hz", f"{imu_rate_hz:g} Hz must divide the truth rate ({source.rate_hz:g} Hz from "
+                            f"{'the script' if source.script else 'truth.rate_hz'}); allowed: {divisors(source.rate_hz)}")
+    return n_per, n_per / source.rate_hz
+
+
+def epochs(duration, dt):
+    """The IMU epochs after epoch 0 in ``duration`` s at ``dt``."""
+    return int(np.floor(duration / dt + 1e-9))
+
+
+def truth_blocks(n_epochs, chunk, n_per):
+    """The numbers of truth steps a simulated feed asks its source for, in order: ``chunk``
+    epochs of ``n_per`` steps each, the last chunk what is left (truth/ahead.py flies them)."""
+    return [min(chunk, n_epochs - k) * n_per for k in range(0, n_epochs, chunk)]
+
 
 @dataclass
 class Initial:

@@ -13,24 +13,13 @@ import math
 
 import numpy as np
 
-from harness.errors import RunError, ScenarioError
-from harness.feeds import Chunk, Initial, place_fixes
+from harness.errors import RunError
+from harness.feeds import Chunk, Initial, epochs, place_fixes, truth_blocks
 from harness.ins.earth import wrap_pi
 from harness.layout import ATT, MAG_B, Aid, AirRow, BaroRow, Fix, TRUTH_NAV9, TRUTH_W, Truth
 from harness.sensors.gnss import Outliers
 from harness.sensors.imu import IdealImu
-from harness.specs import divisors
 from harness.truth import lever
-
-
-def imu_interval(source, imu_rate_hz):
-    """(truth steps per IMU interval, the interval in s): the IMU rate must divide the truth's."""
-    ratio = source.rate_hz / imu_rate_hz
-    n_per = int(round(ratio))
-    if abs(ratio - n_per) > 1e-3 * ratio or n_per < 1:   # scripts give dt = 0.008333 s
-        raise ScenarioError("imu.rate_hz", f"{imu_rate_hz:g} Hz must divide the truth rate ({source.rate_hz:g} Hz from "
-                            f"{'the script' if source.script else 'truth.rate_hz'}); allowed: {divisors(source.rate_hz)}")
-    return n_per, n_per / source.rate_hz
 
 
 class SimulatedFeed:
@@ -57,7 +46,7 @@ class SimulatedFeed:
         self.gnss = gnss
         self.n_per = n_per
         self.dt = n_per / source.rate_hz
-        self.n_epochs = int(np.floor(duration / self.dt + 1e-9))
+        self.n_epochs = epochs(duration, self.dt)
         self.r_imu = np.asarray(r_imu, float)
         self.r_ant = np.asarray(r_ant, float)
         self.to_imu = np.asarray(mounting, float)       # x_imu = mounting^T x_body: rows @ mounting
@@ -77,7 +66,7 @@ class SimulatedFeed:
 
     def blocks(self):
         """The numbers of truth steps ``chunks`` asks its source for, in order (truth/ahead.py)."""
-        return [min(self.chunk, self.n_epochs - k) * self.n_per for k in range(0, self.n_epochs, self.chunk)]
+        return truth_blocks(self.n_epochs, self.chunk, self.n_per)
 
     def close(self):
         """Release the source (a child process flying ahead); safe to call more than once."""

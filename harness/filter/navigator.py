@@ -460,7 +460,7 @@ class EkfNavigator(Navigator):
             rec["dx"], rec["p_prior"], rec["p_post"], rec["phi"] = dx[:n], p_prior[:n], p_post[:n], phi[:n]
             self.nodes = rec if self.nodes is None else np.concatenate([self.nodes, rec])
 
-    def propagate_us(self, n=10000):
+    def propagate_us(self, n=2000):
         """CPU time of one covariance propagation (F, Phi, Q, P) of this model, by a timed loop
         in the same kernels (best of five): the paper's processing-load figure. A property of
         the model and the machine, so measured once per process (a campaign's runs share it)."""

@@ -24,7 +24,6 @@ import numpy as np
 from harness.errors import UserError
 from harness.layout import (AIDING_COLS, AIRDATA_COLS, ATT, BARO_COLS, GNSS_COLS, GNSS_RAW_COLS, IMU_COLS, MAG_COLS,
                             NAV_COLS, PULSE_COLS, TRUTH_COLS, ERR_COLS, FIX_VEL, AirRow, Fix, MagRow, Mask, Nav9, Raw)
-from harness.outputs import csvtext
 from harness.units import RAD_TO_DEG
 
 NAV_FMT = ("%.4f", "%.10f", "%.10f", "%.4f", "%.5f", "%.5f", "%.5f", "%.6f", "%.6f", "%.6f")
@@ -132,6 +131,8 @@ class CsvWriter:
         self.fh = open(path, "wb")
         self.fh.write((",".join(columns) + "\n").encode())
         self.line = ",".join(fmt) + "\n"
+        from harness.outputs import csvtext           # numba: imported by the first writer, not by every command
+        self.csv = csvtext
         self.kinds, self.digits = csvtext.specs(fmt)
         self.text = np.empty(0, np.uint8)
         self.buf, self.n = [], 0
@@ -148,6 +149,7 @@ class CsvWriter:
             return
         data = np.vstack(self.buf) if len(self.buf) > 1 else np.ascontiguousarray(self.buf[0])
         self.buf, self.n = [], 0
+        csvtext = self.csv
         need = data.size * csvtext.FIELD_BYTES + data.shape[0]
         if self.text.size < need:
             self.text = np.empty(need, np.uint8)

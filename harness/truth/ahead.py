@@ -4,7 +4,9 @@ files) use two cores instead of one. The rows are those the source gives in proc
 bit: the child steps the same source object (``fly``) in the feed's own blocks, and the run
 turns the raw rows into truth (``to_truth``, with its checks) in flight order, as in process.
 
-The pipe is the only link, and it bounds how far ahead the child runs (PIPE_BYTES, a few blocks).
+The pipe is the only link. The child writes what it takes and queues the rest (up to
+QUEUE_BYTES), so that a run busy elsewhere, loading its kernels at the start, does not hold the
+flight up.
 The child ignores Ctrl-C (the terminal sends it to both; the run answers it) and dies with the
 run: when the run stops reading, for any reason, its next write fails and it exits; an error in
 the flight (the aircraft hit the ground, JSBSim left the envelope) travels to the run and is
@@ -16,9 +18,11 @@ HARNESS_TRUTH_AHEAD not set to 0.
 """
 from __future__ import annotations
 
+import collections
 import fcntl
 import os
 import pickle
+import select
 import signal
 import struct
 import sys
@@ -32,6 +36,7 @@ from harness.errors import RunError, Terminated
 HEADER = struct.Struct("<qqqq")           # kind, rows, ended, payload bytes
 ROWS, WARNINGS, FAILED = 1, 2, 3
 PIPE_BYTES = 1 << 20                      # Linux's largest pipe without privileges
+QUEUE_BYTES = 64 << 20                    # the child's own queue beyond the pipe's (20 min of the default flight)
 F_SETPIPE_SZ = getattr(fcntl, "F_SETPIPE_SZ", 1031)
 
 
@@ -45,19 +50,46 @@ def available():
     return cpus >= 2 and threading.active_count() == 1
 
 
-def _write_all(fd, view):
-    while view.nbytes:
-        n = os.write(fd, view)
-        view = view[n:]
+class _Outbox:
+    """The child's messages on their way to the run. The pipe takes a few blocks; while the run
+    is busy elsewhere (loading its kernels at the start, writing a plot) the child keeps flying
+    and queues what the pipe cannot take yet, up to QUEUE_BYTES, past which it waits for the run."""
 
+    def __init__(self, fd):
+        self.fd = fd
+        self.queue = collections.deque()
+        self.queued = 0
+        os.set_blocking(fd, False)
 
-def _send(fd, kind, payload=b"", rows=0, ended=False):
-    """One message: the header, then the payload (bytes, or a C-contiguous array's bytes)."""
-    if isinstance(payload, np.ndarray):
-        payload = payload.reshape(-1).view(np.uint8)
-    view = memoryview(payload)
-    _write_all(fd, memoryview(HEADER.pack(kind, rows, int(ended), view.nbytes)))
-    _write_all(fd, view)
+    def send(self, kind, payload=b"", rows=0, ended=False):
+        """Queue one message, the header then the payload (bytes, or a C-contiguous array's
+        bytes: the array is kept, not copied), and write what the pipe takes now."""
+        if isinstance(payload, np.ndarray):
+            payload = payload.reshape(-1).view(np.uint8)
+        view = memoryview(payload)
+        self.queue.append(memoryview(HEADER.pack(kind, rows, int(ended), view.nbytes)))
+        self.queue.append(view)
+        self.queued += HEADER.size + view.nbytes
+        self.write(wait=self.queued > QUEUE_BYTES)
+
+    def write(self, wait=False):
+        """Write the queue into the pipe: what it takes now, or with ``wait`` until the queue is
+        under QUEUE_BYTES (all of it with ``wait="all"``)."""
+        limit = 0 if wait == "all" else QUEUE_BYTES
+        while self.queue:
+            view = self.queue[0]
+            try:
+                n = os.write(self.fd, view)
+            except BlockingIOError:
+                if not wait or self.queued <= limit:
+                    return
+                select.select([], [self.fd], [])
+                continue
+            self.queued -= n
+            if n == view.nbytes:
+                self.queue.popleft()
+            else:
+                self.queue[0] = view[n:]
 
 
 def _child(source, blocks, fd):
@@ -65,22 +97,25 @@ def _child(source, blocks, fd):
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     signal.signal(signal.SIGPIPE, signal.SIG_DFL)     # the run gone: die at the next write
+    out = _Outbox(fd)
     try:
         raw, _ = source.fly(1, first=True)
-        _send(fd, ROWS, raw, raw.shape[0])
+        out.send(ROWS, raw, raw.shape[0])
         for n in blocks:
             raw, ended = source.fly(n)
-            raw = np.ascontiguousarray(raw)
-            _send(fd, ROWS, raw, raw.shape[0], ended)
+            out.send(ROWS, np.ascontiguousarray(raw), raw.shape[0], ended)
             if ended:
                 break
-        _send(fd, WARNINGS, pickle.dumps(list(source.warnings()) if hasattr(source, "warnings") else []))
+        out.send(WARNINGS, pickle.dumps(list(source.warnings()) if hasattr(source, "warnings") else []))
+        out.write(wait="all")
     except BaseException as e:            # the flight failed: the run raises it where it happened
         try:
-            _send(fd, FAILED, pickle.dumps(e))
+            out.send(FAILED, pickle.dumps(e))
+            out.write(wait="all")
         except BaseException:
             try:
-                _send(fd, FAILED, pickle.dumps(RunError(f"{type(e).__name__}: {e}")))
+                out.send(FAILED, pickle.dumps(RunError(f"{type(e).__name__}: {e}")))
+                out.write(wait="all")
             except BaseException:
                 pass
     finally:

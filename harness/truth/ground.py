@@ -19,7 +19,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from harness.ins.earth import radii
 from harness.truth.autopilot import Command, wrap_angle
 
 LOOKAHEAD_M = 400.0          # the course to the centreline aims this far ahead on it
@@ -40,6 +39,7 @@ class Runway:
     heading: float
 
     def frame(self, lat, lon):
+        from harness.ins.earth import radii
         r_n, r_e = radii(self.lat)
         n = (lat - self.lat) * (r_n + self.height)
         e = (lon - self.lon) * (r_e + self.height) * math.cos(self.lat)

@@ -29,7 +29,6 @@ from harness.errors import RunError, ScenarioError
 from harness.layout import TRUTH_F, TRUTH_W, Air, Truth
 from harness.specs import FlightSpec
 from harness.truth import aircraft as aircraft_db
-from harness.truth import multistep
 from harness.truth.autopilot import Autopilot, Guidance, State
 from harness.truth.environment import UPDATE_HZ, Environment
 from harness.truth.ground import Phases, Runway
@@ -279,13 +278,12 @@ class JsbsimTruth:
         self._get = [n.get_double_value for n in self._nodes]
         self._ap_nodes = [pm.get_node(n, True) for n in AP_NODES]
         self._step = 0
-        self.continuity = multistep.Continuity()
         self._last_raw = None
         self._rows_out = 0
         self.jump_warnings = []     # where the truth ended early (``to_truth``, run side)
         self._start = self._pending = None
         self.dt = 1.0 / self.rate_hz
-        self._effective = multistep.Effective(self.dt)
+        self._conventions = None   # multistep's Effective and Continuity, made on the run side (numba)
         if self.script is not None:
             self._settle()
 
@@ -402,17 +400,21 @@ class JsbsimTruth:
         ap_every = self.ap_every if (self.guidance is not None or self.env.varies) else 0
         step = self._step
         hold = int(Raw.HOLD)
+        if first:                           # the state as it is, unstepped
+            raw[:] = row = [f() for f in get]
+            if row[hold]:
+                raw[:, TRUTH_F] = self._held_force(raw[0])
+            return raw, False
         for i in range(i0, n):
-            if not first:
-                if ap_every and step % ap_every == 0:
-                    self._step = step
-                    self._update()
-                if not run():
-                    self._step = step
-                    return raw[:i], True
-                step += 1
-            raw[i] = [f() for f in get]
-            if raw[i, hold]:
+            if ap_every and step % ap_every == 0:
+                self._step = step
+                self._update()
+            if not run():
+                self._step = step
+                return raw[:i], True
+            step += 1
+            raw[i] = row = [f() for f in get]
+            if row[hold]:
                 raw[i, TRUTH_F] = self._held_force(raw[i])
         self._step = step
         return raw, False
@@ -427,6 +429,7 @@ class JsbsimTruth:
             nxt, ended = self.fly(1)
             if ended:
                 break
+            from harness.truth import multistep
             check = multistep.Continuity()
             both = np.vstack([start, nxt])
             if check.check(both[:, ECI_R], both[:, ECI_V], both[:, ACC_I], self.dt, both[:, Raw.RULE_POS],
@@ -504,9 +507,17 @@ class JsbsimTruth:
         # what JSBSim applies over [t_k, t_k+1]: the attitude rule (rectangular Euler by default) on
         # the rates, the velocity rule (Adams-Bashforth 2 by default) on the inertial acceleration,
         # the force seen in the body axes of mid-interval, b_k+1/2, as a rate-integrating sensor would
-        out[:, TRUTH_F], out[:, TRUTH_W] = self._effective.step(out[:, TRUTH_F], out[:, TRUTH_W], raw[:, Raw.RULE_ATT],
+        out[:, TRUTH_F], out[:, TRUTH_W] = self._kernels()[0].step(out[:, TRUTH_F], out[:, TRUTH_W], raw[:, Raw.RULE_ATT],
                                                                 raw[:, Raw.RULE_VEL])
         return out
+
+    def _kernels(self):
+        """(Effective, Continuity) of this flight, made at the first rows turned into truth: they
+        live on the run's side, so that a flight flying ahead never imports numba."""
+        if self._conventions is None:
+            from harness.truth import multistep
+            self._conventions = (multistep.Effective(self.dt), multistep.Continuity())
+        return self._conventions
 
     def to_truth(self, raw, ended):
         """Truth rows (``convert``) of raw rows (``fly``) up to the first step JSBSim's equations of
@@ -517,13 +528,14 @@ class JsbsimTruth:
     def _checked(self, raw):
         """raw up to the first step that JSBSim's equations of motion do not explain (and whether
         one was found); refuses integrators the conventions do not reproduce."""
+        from harness.truth import multistep
         for col, what in ((Raw.RULE_VEL, "rate/translational"), (Raw.RULE_ATT, "position/rotational")):
             for kind in np.unique(raw[:, col]):
                 if int(kind) not in multistep.RULES:
                     raise ScenarioError("truth.script", f"the script selects {multistep.rule_name(kind)} for "
                                         f"simulation/integrator/{what}; the truth conventions reproduce "
                                         f"{', '.join(str(i) for i in multistep.RULES)} only")
-        jump = self.continuity.check(raw[:, ECI_R], raw[:, ECI_V], raw[:, ACC_I], self.dt,
+        jump = self._kernels()[1].check(raw[:, ECI_R], raw[:, ECI_V], raw[:, ACC_I], self.dt,
                                      raw[:, Raw.RULE_POS], raw[:, Raw.RULE_VEL])
         if jump is None:
             self._rows_out += raw.shape[0]
