@@ -259,9 +259,10 @@ def manoeuvres(items):
 
 def truth_source(sc, path):
     """A simulated source's truth: JSBSim (flown or a script), a bench, or a trajectory file."""
-    from harness.ins import earth
     tr = sc.truth
-    gravity = earth.GRAVITY_MODELS[sc.ins.gravity_model]
+    if tr.source in ("trajectory", "static"):
+        from harness.ins import earth              # numba: not before a JSBSim flight forks (_flown_ahead)
+        gravity = earth.GRAVITY_MODELS[sc.ins.gravity_model]
     if tr.source == "trajectory":
         from harness.truth import trajectory
         from harness.truth.replay import ReplayTruth

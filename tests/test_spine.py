@@ -4,7 +4,9 @@ import math
 import os
 import signal
 import subprocess
+import select
 import sys
+import tempfile
 import time
 
 import numpy as np
@@ -290,6 +292,78 @@ def test_a_flight_that_fails_ahead_fails_the_run_as_in_process_and_leaves_no_pro
         assert not (tmp_path / name).exists()
         lines[name] = err.strip()
     assert lines["ahead"] == lines["in_process"] and "hit the ground" in lines["ahead"], lines
+
+
+class _FastSource:
+    """A truth source that flies ``blocks`` of raw rows (each row its step number) at once and
+    tells a side pipe after each block, so that a test sees how far the child got."""
+    width = 4
+    jump_warnings = ()
+
+    def __init__(self, side):
+        self.side, self.step = side, 0
+
+    def fly(self, n, first=False):
+        rows = np.repeat(np.arange(self.step, self.step + max(n, 1), dtype=float)[:, None], self.width, axis=1)
+        if not first:
+            self.step += n
+            os.write(self.side, b"b")
+        return rows[:1] if first else rows, False
+
+    def to_truth(self, raw, ended):
+        return raw.copy(), ended
+
+
+@pytest.mark.skipif(not TWO_CPUS, reason="JSBSim flies ahead only with two CPUs or more")
+def test_the_child_flies_on_while_the_run_is_busy_and_its_rows_arrive_whole_and_in_order():
+    """The pipe holds 1 MiB; a run busy elsewhere (loading its kernels at the start) must not
+    hold the flight up: the child queues what the pipe cannot take. 16 MiB of rows are flown
+    while the run reads nothing, then every row arrives, in order."""
+    from harness.truth import ahead
+    side_r, side_w = os.pipe()
+    blocks = [8192] * 64                                   # 64 blocks of 256 KiB
+    src = ahead.AheadTruth(_FastSource(side_w), blocks)
+    os.close(side_w)
+    try:
+        got = b""
+        while len(got) < len(blocks):                       # the child's word after each block, none read yet
+            ready, _, _ = select.select([side_r], [], [], 120.0)
+            assert ready, f"the child stopped after {len(got)} of {len(blocks)} blocks: it waits for the run"
+            chunk = os.read(side_r, 64)
+            assert chunk, f"the child ended after {len(got)} blocks"
+            got += chunk
+        first = src.initial_row()
+        assert first.shape == (1, 4) and first[0, 0] == 0.0
+        step = 0
+        for n in blocks:
+            rows, ended = src.advance(n)
+            assert not ended and rows.shape == (n, 4)
+            assert np.array_equal(rows[:, 0], np.arange(step, step + n, dtype=float))
+            step += n
+        assert src.warnings() == []
+    finally:
+        src.close()
+        os.close(side_r)
+
+
+def test_a_run_forks_its_flight_before_numba_is_imported():
+    """Start-up: JSBSim starts flying before the run imports numba and its kernels (about 0.2 s
+    here), which then load while the flight goes."""
+    code = ("import sys\n"
+            "import harness.truth.ahead as A\n"
+            "init = A.AheadTruth.__init__\n"
+            "def spy(self, *a):\n"
+            "    print('numba at the fork:', 'numba' in sys.modules, flush=True)\n"
+            "    init(self, *a)\n"
+            "A.AheadTruth.__init__ = spy\n"
+            "from harness import cli\n"
+            "sys.exit(cli.main(['run', '--quiet', '--no-plots', '--duration', '2', '--out', sys.argv[1]]))\n")
+    with tempfile.TemporaryDirectory() as d:
+        p = subprocess.run([sys.executable, "-c", code, f"{d}/o"], capture_output=True, text=True, cwd=ROOT,
+                           env={k: v for k, v in os.environ.items() if k != "HARNESS_TRUTH_AHEAD"}, timeout=300)
+    assert p.returncode == 0, p.stderr
+    if TWO_CPUS:
+        assert "numba at the fork: False" in p.stdout, p.stdout
 
 
 @pytest.mark.skipif(not TWO_CPUS, reason="JSBSim flies ahead only with two CPUs or more")
