@@ -16,6 +16,7 @@ accelerometer would see it, in the F columns; the ideal IMU sums it (sensors/imu
 from __future__ import annotations
 
 import math
+import operator
 import os
 import re
 import tempfile
@@ -405,19 +406,29 @@ class JsbsimTruth:
             if row[hold]:
                 raw[:, TRUTH_F] = self._held_force(raw[0])
             return raw, False
+        # the rows' values in one flat list, made an array once (a row's own assignment costs more)
+        w, call = self.width, operator.call
+        vals = []
+        more = vals.extend
+        held = []
+        ended = False
         for i in range(i0, n):
             if ap_every and step % ap_every == 0:
                 self._step = step
                 self._update()
             if not run():
-                self._step = step
-                return raw[:i], True
+                ended = True
+                break
             step += 1
-            raw[i] = row = [f() for f in get]
-            if row[hold]:
-                raw[i, TRUTH_F] = self._held_force(raw[i])
+            more(map(call, get))
+            if vals[hold - w]:
+                held.append((i, self._held_force(np.array(vals[-w:]))))
         self._step = step
-        return raw, False
+        m = len(vals) // w
+        raw[i0:i0 + m] = np.fromiter(vals, float, m * w).reshape(m, w)
+        for i, force in held:
+            raw[i, TRUTH_F] = force
+        return (raw[:i0 + m], True) if ended else (raw, False)
 
     def _settle(self):
         """A script's setup may set the state in its first steps (x151 a velocity, an airship's
