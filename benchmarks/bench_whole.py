@@ -3,7 +3,7 @@ separate processes measured back to back, so that the ratios are taken under one
 
 1. ``harness run`` of the default 10-minute flight (psi15, every output file, no plots) against a
    process that only loads, trims and steps bare JSBSim through as many steps (same aircraft,
-   rate and trim): medians of 3 pairs, peak memory of each (target: at most 1.5x the wall time);
+   rate and trim): the median of 5 back-to-back ratios, peak memory of each (target: at most 1.5x the wall time);
    beside them, a process that flies the truth source alone as the child flying ahead does (JSBSim,
    the 33 property reads a step, the autopilot; no sensors, filter or files): the floor of a run;
 2. start-up, warm: from the interpreter's start to the first JSBSim step of a run (target < 0.5 s);
@@ -121,15 +121,17 @@ def main():
     with tempfile.TemporaryDirectory() as d:
         subprocess.run(run_cmd(f"{d}/warm", 5), cwd=ROOT, check=True, stdout=subprocess.DEVNULL, env=ENV)  # caches
         trios = []
-        for i in range(3):
+        for i in range(5):
             bare = timed([sys.executable, "-c", BARE, "600"])
             floor = timed([sys.executable, "-c", FLOOR, "600"])
             whole = timed(run_cmd(f"{d}/r{i}", 600))
             trios.append((bare, floor, whole))
         b, f, w = (statistics.median(p[k][0] for p in trios) for k in range(3))
+        ratio = statistics.median(p[2][0] / p[0][0] for p in trios)
+        floor_ratio = statistics.median(p[1][0] / p[0][0] for p in trios)
         print(f"10-min default flight: harness run {w:.2f} s ({trios[0][2][1]:.0f} MiB), bare JSBSim {b:.2f} s "
-              f"({trios[0][0][1]:.0f} MiB): {w / b:.2f}x (target <= 1.5x); the truth source alone {f:.2f} s: "
-              f"{f / b:.2f}x bare, the run {w / f:.2f}x of it; run/floor/bare "
+              f"({trios[0][0][1]:.0f} MiB): {ratio:.2f}x, the median of 5 back-to-back ratios (target <= 1.5x); "
+              f"the truth source alone {f:.2f} s: {floor_ratio:.2f}x bare; run/floor/bare "
               + ", ".join(f"{p[2][0]:.2f}/{p[1][0]:.2f}/{p[0][0]:.2f}" for p in trios))
         firsts = [float(subprocess.run([sys.executable, "-c", FIRST_STEP, f"{d}/f{i}"], cwd=ROOT, check=True,
                                        capture_output=True, text=True, env=ENV).stdout) for i in range(5)]

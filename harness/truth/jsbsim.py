@@ -79,6 +79,9 @@ assert list(AIR_READ) == list(Air)[:Air.N]
 AIR_SCALE = np.array([AIR_READ[a][1] for a in AIR_READ])
 ECI_R, ECI_V, ACC_I = (slice(c, c + 3) for c in (Raw.ECI_R, Raw.ECI_V, Raw.ACC_I))
 CG = slice(Raw.CG, Raw.CG + 3)
+T, LAT, LON, H, VN, VE, VD, ROLL, PITCH, YAW, WX, WY, WZ = (int(c) for c in (  # a raw row's columns the autopilot
+    Truth.T, Truth.LAT, Truth.LON, Truth.H, Truth.VN, Truth.VE, Truth.VD,    # reads, as plain ints
+    Truth.ROLL, Truth.PITCH, Truth.YAW, Truth.WX, Truth.WY, Truth.WZ))
 FT_COLUMNS = [Truth.H, Truth.VN, Truth.VE, Truth.VD]
 CG_MOVE_M = 1e-3                # a centre of gravity moving more than this in a step names the cause
 SPEED_LADDER_KTS = (100, 80, 120, 150, 200, 250, 300)     # every bundled aircraft that trims, trims at one
@@ -283,6 +286,7 @@ class JsbsimTruth:
         self._rows_out = 0
         self.jump_warnings = []     # where the truth ended early (``to_truth``, run side)
         self._start = self._pending = None
+        self._row = None            # the raw row last read (fly): JSBSim's state between steps
         self.dt = 1.0 / self.rate_hz
         self._conventions = None   # multistep's Effective and Continuity, made on the run side (numba)
         if self.script is not None:
@@ -402,7 +406,7 @@ class JsbsimTruth:
         step = self._step
         hold = int(Raw.HOLD)
         if first:                           # the state as it is, unstepped
-            raw[:] = row = [f() for f in get]
+            raw[:] = self._row = row = [f() for f in get]
             if row[hold]:
                 raw[:, TRUTH_F] = self._held_force(raw[0])
             return raw, False
@@ -412,10 +416,11 @@ class JsbsimTruth:
         more = vals.extend
         held = []
         ended = False
+        last = self._row                    # the state now: the last row read
         for i in range(i0, n):
             if ap_every and step % ap_every == 0:
                 self._step = step
-                self._update()
+                self._update(vals[-w:] if vals else last)
             if not run():
                 ended = True
                 break
@@ -424,6 +429,7 @@ class JsbsimTruth:
             if vals[hold - w]:
                 held.append((i, self._held_force(np.array(vals[-w:]))))
         self._step = step
+        self._row = vals[-w:] if vals else last
         m = len(vals) // w
         raw[i0:i0 + m] = np.fromiter(vals, float, m * w).reshape(m, w)
         for i, force in held:
@@ -463,22 +469,21 @@ class JsbsimTruth:
         weight = np.array([f["forces/fbx-weight-lbs"], f["forces/fby-weight-lbs"], f["forces/fbz-weight-lbs"]])
         return row[Raw.MASS] * (tec2b @ a_ec) - weight
 
-    def _update(self):
-        """Every ap_every steps: the environment's varying wind, then the autopilot."""
+    def _update(self, row):
+        """Every ap_every steps: the environment's varying wind, then the autopilot, at the state
+        of ``row`` (the raw row last read: JSBSim's state now)."""
         if self.env.varies:
-            g = self._get
-            self.env.update(self.fdm, g[Truth.T]() - self.t0, g[Truth.H]() * FT_TO_M)
+            self.env.update(self.fdm, row[T] - self.t0, row[H] * FT_TO_M)
         if self.guidance is not None:
-            self._fly()
+            self._fly(row)
 
-    def _fly(self):
-        g, n = self._get, self._ap_nodes
-        vn, ve = g[Truth.VN]() * FT_TO_M, g[Truth.VE]() * FT_TO_M
+    def _fly(self, row):
+        n = self._ap_nodes
+        vn, ve = row[VN] * FT_TO_M, row[VE] * FT_TO_M
         agl = n[AP_AGL].get_double_value() * FT_TO_M
-        st = State(t=g[Truth.T]() - self.t0, lat=g[Truth.LAT](), lon=g[Truth.LON](), h=g[Truth.H]() * FT_TO_M,
-                   agl=agl, agl_wheels=agl - self.cg_height, phi=g[Truth.ROLL](), theta=g[Truth.PITCH](),
-                   psi=g[Truth.YAW](), p=g[Truth.WX](), q=g[Truth.WY](), r=g[Truth.WZ](),
-                   climb=-g[Truth.VD]() * FT_TO_M,
+        st = State(t=row[T] - self.t0, lat=row[LAT], lon=row[LON], h=row[H] * FT_TO_M,
+                   agl=agl, agl_wheels=agl - self.cg_height, phi=row[ROLL], theta=row[PITCH],
+                   psi=row[YAW], p=row[WX], q=row[WY], r=row[WZ], climb=-row[VD] * FT_TO_M,
                    speed=n[AP_VC].get_double_value() * KTS_TO_MPS, gs=math.hypot(vn, ve), track=math.atan2(ve, vn),
                    on_ground=n[AP_GEAR].get_double_value() != 0.0)
         gd = self.guidance
