@@ -116,6 +116,8 @@ def _sigmas_nees(nav, truth, P9, err, sig, nees):
     J = np.empty((3, 3))
     e = np.empty(ERR9_N)
     L = np.empty((ERR9_N, ERR9_N))
+    ang = np.empty((2, 3))
+    a = np.empty(3)
     for k in range(nav.shape[0]):
         ok = True
         for i in range(Nav9.N):
@@ -131,10 +133,9 @@ def _sigmas_nees(nav, truth, P9, err, sig, nees):
             sig[k, i] = math.sqrt(max(P9[k, i, i], 0.0))
         dcm_from_euler_into(nav[k, Nav9.ROLL], nav[k, Nav9.PITCH], nav[k, Nav9.YAW], C)
         for i in range(3):
-            ang = np.zeros((2, 3))
             for side in range(2):
                 d = -_EPS if side == 0 else _EPS        # C' = exp([d x]) C, the perturbation -psi
-                a = np.zeros(3)
+                a[:] = 0.0
                 a[i] = d
                 rodrigues(a[0], a[1], a[2], Rd)
                 for r in range(3):

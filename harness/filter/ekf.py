@@ -95,17 +95,19 @@ def _heading_product(P, C, s2, blk, tau, Q):
     """Adds to the horizontal (2, 2) of Q tau times the covariance of psi_D u_D x (C x), x the
     three states from ``blk`` (body axes): e = psi_D (-x_E, x_N), and by Isserlis
     Cov(psi x_a, psi x_b) = s^2 S_ab + c_a c_b with S = C P_x C^T and c = E[psi_D C x]."""
-    sn = np.zeros((2, 2))
-    c = np.zeros(2)
-    for a in range(2):
-        for j in range(3):
-            c[a] += C[a, j] * P[Err.PSI + 2, blk + j]
-            for k in range(3):
-                for q in range(2):
-                    sn[a, q] += C[a, j] * P[blk + j, blk + k] * C[q, k]
-    Q[0, 0] += (s2 * sn[1, 1] + c[1] * c[1]) * tau
-    Q[1, 1] += (s2 * sn[0, 0] + c[0] * c[0]) * tau
-    Q[0, 1] -= (s2 * sn[0, 1] + c[0] * c[1]) * tau
+    s00 = s01 = s11 = c0 = c1 = 0.0         # S's north-north, north-east, east-east; c (scalars: no allocation a step)
+    for j in range(3):
+        c0 += C[0, j] * P[Err.PSI + 2, blk + j]
+        for k in range(3):
+            s00 += C[0, j] * P[blk + j, blk + k] * C[0, k]
+            s01 += C[0, j] * P[blk + j, blk + k] * C[1, k]
+    for j in range(3):
+        c1 += C[1, j] * P[Err.PSI + 2, blk + j]
+        for k in range(3):
+            s11 += C[1, j] * P[blk + j, blk + k] * C[1, k]
+    Q[0, 0] += (s2 * s11 + c1 * c1) * tau
+    Q[1, 1] += (s2 * s00 + c0 * c0) * tau
+    Q[0, 1] -= (s2 * s01 + c0 * c1) * tau
     Q[1, 0] = Q[0, 1]
 
 
@@ -154,16 +156,18 @@ def heading_second_order(P, f_n, C, model, tau, Q_dv, Q_psi):
 def propagate(P, F, Phi, GQG, nav, nx, model, T, qc, tmp, q_dv, q_psi, q_aid):
     """P <- Phi P Phi^T + Qd with G Qc G^T built from the noise densities ``qc`` (states.Q), the
     navigation-frame velocity and attitude densities ``q_dv``, ``q_psi`` (3, 3) and the aiding
-    states' random walks ``q_aid`` (nx,: zero elsewhere)."""
+    states' random walks ``q_aid`` (nx,: zero elsewhere). ``tmp`` (3, nx, nx) is scratch: the
+    products go into it (np.dot's out), so that a step allocates nothing."""
+    a, b, c = tmp[0], tmp[1], tmp[2]
     C = nav[Nav.C:Nav.C_END].reshape(3, 3)
     for i in range(nx):
         for j in range(nx):
             Phi[i, j] = F[i, j] * T
     # Phi = I + FT + (FT)^2/2
-    tmp[:, :] = Phi @ Phi
+    np.dot(Phi, Phi, a)
     for i in range(nx):
         for j in range(nx):
-            Phi[i, j] += 0.5 * tmp[i, j]
+            Phi[i, j] += 0.5 * a[i, j]
         Phi[i, i] += 1.0
     GQG[:, :] = 0.0
     # gyro white noise drives psi through -C, accelerometer white noise drives dv through C
@@ -183,12 +187,15 @@ def propagate(P, F, Phi, GQG, nav, nx, model, T, qc, tmp, q_dv, q_psi, q_aid):
             GQG[Err.SA + i, Err.SA + i] = qc[Q.SA + i]
     for i in range(nx):
         GQG[i, i] += q_aid[i]
-    PhiT = np.ascontiguousarray(Phi.T)
-    tmp[:, :] = Phi @ P @ PhiT
-    Qd = Phi @ GQG
     for i in range(nx):
         for j in range(nx):
-            P[i, j] = tmp[i, j] + 0.5 * (Qd[i, j] + Qd[j, i]) * T
+            b[i, j] = Phi[j, i]
+    np.dot(Phi, P, a)
+    np.dot(a, b, c)                          # Phi P Phi^T
+    np.dot(Phi, GQG, a)                      # Qd
+    for i in range(nx):
+        for j in range(nx):
+            P[i, j] = c[i, j] + 0.5 * (a[i, j] + a[j, i]) * T
     for i in range(nx):
         for j in range(i + 1, nx):
             m = 0.5 * (P[i, j] + P[j, i])
@@ -385,7 +392,7 @@ def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau
     F = np.zeros((nx, nx))
     Phi = np.zeros((nx, nx))
     GQG = np.zeros((nx, nx))
-    tmp = np.zeros((nx, nx))
+    tmp = np.zeros((3, nx, nx))
     z = np.zeros(MAX_ROWS)
     H = np.zeros((MAX_ROWS, nx))
     R = np.zeros(MAX_ROWS)
@@ -452,8 +459,8 @@ def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau
             propagate(P, F, Phi, GQG, nav, nx, model, T, qeff, tmp, q_dv, q_psi, q_aid)
             acc[:] = 0.0
             if smooth:
-                tmp[:, :] = Phi @ phi_acc
-                phi_acc[:, :] = tmp
+                np.dot(Phi, phi_acc, tmp[0])
+                phi_acc[:, :] = tmp[0]
         node = node_at[k] if smooth else -1
         if node >= 0:
             node_p_prior[node, :, :] = P
@@ -551,7 +558,7 @@ def bench_propagation(nav, model, nx, qc, n):
     F = np.zeros((nx, nx))
     Phi = np.zeros((nx, nx))
     GQG = np.zeros((nx, nx))
-    tmp = np.zeros((nx, nx))
+    tmp = np.zeros((3, nx, nx))
     P = np.eye(nx) * 1e-4
     fb = np.array([0.1, 0.2, -9.8])
     wb = np.array([0.01, -0.02, 0.03])
