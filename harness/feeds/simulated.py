@@ -14,7 +14,7 @@ import math
 import numpy as np
 
 from harness.errors import RunError
-from harness.feeds import Chunk, Initial, epochs, place_fixes, truth_blocks
+from harness.feeds import Chunk, Initial, epochs, place_fixes
 from harness.ins.earth import wrap_pi
 from harness.layout import ATT, MAG_B, Aid, AirRow, BaroRow, Fix, TRUTH_NAV9, TRUTH_W, Truth
 from harness.sensors.gnss import Outliers
@@ -63,10 +63,6 @@ class SimulatedFeed:
         self.aiding = dict(aiding or {})
         self._raw0 = None
         self.day = day
-
-    def blocks(self):
-        """The numbers of truth steps ``chunks`` asks its source for, in order (truth/ahead.py)."""
-        return truth_blocks(self.n_epochs, self.chunk, self.n_per)
 
     def close(self):
         """Release the source (a child process flying ahead); safe to call more than once."""

@@ -441,12 +441,12 @@ class JsbsimTruth:
         mooring its mass): while the steps from the start are such jumps (for up to SETTLE_S of
         script time), the truth starts after them, not at the jump. Leaves the start row and the
         row after it for ``fly``."""
+        from harness.truth import multistep       # numba: a script's setup is checked before it forks
         start, ended = self.fly(1, first=True)
         for _ in range(int(round(SETTLE_S / self.dt))):
             nxt, ended = self.fly(1)
             if ended:
                 break
-            from harness.truth import multistep
             check = multistep.Continuity()
             both = np.vstack([start, nxt])
             if check.check(both[:, ECI_R], both[:, ECI_V], both[:, ACC_I], self.dt, both[:, Raw.RULE_POS],
@@ -523,8 +523,9 @@ class JsbsimTruth:
         # what JSBSim applies over [t_k, t_k+1]: the attitude rule (rectangular Euler by default) on
         # the rates, the velocity rule (Adams-Bashforth 2 by default) on the inertial acceleration,
         # the force seen in the body axes of mid-interval, b_k+1/2, as a rate-integrating sensor would
-        out[:, TRUTH_F], out[:, TRUTH_W] = self._kernels()[0].step(out[:, TRUTH_F], out[:, TRUTH_W], raw[:, Raw.RULE_ATT],
-                                                                raw[:, Raw.RULE_VEL])
+        effective = self._kernels()[0]
+        out[:, TRUTH_F], out[:, TRUTH_W] = effective.step(out[:, TRUTH_F], out[:, TRUTH_W], raw[:, Raw.RULE_ATT],
+                                                          raw[:, Raw.RULE_VEL])
         return out
 
     def _kernels(self):
