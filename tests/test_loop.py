@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import harness
+from harness import config
 from harness.layout import ERR_COLS, Err9, Innov
 from conftest import ROOT, assert_one_line_error, harness as cli
 
@@ -23,6 +24,12 @@ def _flat(d, prefix=""):
     return out
 
 
+def _kind(path):
+    sc = config.load(ROOT / path)[0]
+    return sc.truth.source, sc.truth.script is not None, sc.filter.model == "none", sc.filter.smoother
+REPORTED = set({_kind(s): s for s in reversed(SHIPPED)}.values())     # the first shipped scenario of each kind
+
+
 @pytest.mark.parametrize("scenario", SHIPPED, ids=[str(s) for s in SHIPPED])
 def test_the_command_runs_every_shipped_scenario_and_reports_it(tmp_path, scenario):
     # GIVEN a shipped scenario, WHEN a user runs it as typed (summary printed, no --quiet)
@@ -35,7 +42,10 @@ def test_the_command_runs_every_shipped_scenario_and_reports_it(tmp_path, scenar
         assert (out / f).is_file(), f
     s = json.loads((out / "summary.json").read_text())
     assert s["schema"] == 1 and s["duration_s"] > 0
-    # AND harness report builds its report from the folder
+    # AND harness report builds its report from the folder (for one scenario of each kind of
+    # source and filter: its matplotlib figures are what it costs)
+    if scenario not in REPORTED:
+        return
     r = cli("report", str(out), "--out", str(tmp_path / "report"))
     assert r.returncode == 0, r.stderr[-2000:]
     assert (tmp_path / "report" / "report.html").stat().st_size > 10000

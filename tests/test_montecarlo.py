@@ -39,8 +39,9 @@ def _figures(runs_csv):
 
 @pytest.mark.slow
 def test_20_runs_are_consistent_and_independent_of_the_worker_count(tmp_path):
-    # GIVEN 20 runs of the default scenario (10 minutes, psi15, tactical)
-    two = _mc(tmp_path / "w2", "--runs", "20", "--workers", "2")
+    # GIVEN 20 runs of the default scenario, psi15, tactical, over its first 120 s with an outage
+    # (the whole 10-minute flight's 20 seeds are test_filter's psi15 consistency test)
+    two = _mc(tmp_path / "w2", "--runs", "20", "--workers", "2", *SHORT)
     # THEN the campaign's mean NEES lies inside its 95 % chi-square interval
     lo, hi = two["nees_bounds_95"]
     assert lo <= two["nees_mean"] <= hi, two["nees_mean"]
@@ -48,7 +49,7 @@ def test_20_runs_are_consistent_and_independent_of_the_worker_count(tmp_path):
     lo, hi = two["nis_bounds_95"]
     assert lo <= two["nis_mean"] <= hi
     # AND one worker gives the same numbers for the same seeds (each run depends on its seed only)
-    _mc(tmp_path / "w1", "--runs", "8", "--workers", "1")
+    _mc(tmp_path / "w1", "--runs", "8", "--workers", "1", *SHORT)
     assert _figures(tmp_path / "w1" / "runs.csv") == _figures(tmp_path / "w2" / "runs.csv")[:8]
     # runs.csv: one row per run with the seed and every summary figure; the plots exist
     rows = (tmp_path / "w2" / "runs.csv").read_text().splitlines()
