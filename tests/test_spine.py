@@ -6,7 +6,6 @@ import signal
 import subprocess
 import select
 import sys
-import tempfile
 import time
 
 import numpy as np
@@ -346,7 +345,7 @@ def test_the_child_flies_on_while_the_run_is_busy_and_its_rows_arrive_whole_and_
         os.close(side_r)
 
 
-def test_a_run_forks_its_flight_before_numba_is_imported():
+def test_a_run_forks_its_flight_before_numba_is_imported(tmp_path):
     """Start-up: JSBSim starts flying before the run imports numba and its kernels (about 0.2 s
     here), which then load while the flight goes."""
     code = ("import sys\n"
@@ -358,9 +357,8 @@ def test_a_run_forks_its_flight_before_numba_is_imported():
             "A.AheadTruth.__init__ = spy\n"
             "from harness import cli\n"
             "sys.exit(cli.main(['run', '--quiet', '--no-plots', '--duration', '2', '--out', sys.argv[1]]))\n")
-    with tempfile.TemporaryDirectory() as d:
-        p = subprocess.run([sys.executable, "-c", code, f"{d}/o"], capture_output=True, text=True, cwd=ROOT,
-                           env={k: v for k, v in os.environ.items() if k != "HARNESS_TRUTH_AHEAD"}, timeout=300)
+    p = subprocess.run([sys.executable, "-c", code, str(tmp_path / "o")], capture_output=True, text=True, cwd=ROOT,
+                       env={k: v for k, v in os.environ.items() if k != "HARNESS_TRUTH_AHEAD"}, timeout=300)
     assert p.returncode == 0, p.stderr
     if TWO_CPUS:
         assert "numba at the fork: False" in p.stdout, p.stdout

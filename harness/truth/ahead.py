@@ -70,18 +70,17 @@ class _Outbox:
         self.queue.append(memoryview(HEADER.pack(kind, rows, int(ended), view.nbytes)))
         self.queue.append(view)
         self.queued += HEADER.size + view.nbytes
-        self.write(wait=self.queued > QUEUE_BYTES)
+        self.write(QUEUE_BYTES)
 
-    def write(self, wait=False):
-        """Write the queue into the pipe: what it takes now, or with ``wait`` until the queue is
-        under QUEUE_BYTES (all of it with ``wait="all"``)."""
-        limit = 0 if wait == "all" else QUEUE_BYTES
+    def write(self, keep=0):
+        """Write the queue into the pipe: what it takes now, and wait for the run while more than
+        ``keep`` bytes are left (0: all of it)."""
         while self.queue:
             view = self.queue[0]
             try:
                 n = os.write(self.fd, view)
             except BlockingIOError:
-                if not wait or self.queued <= limit:
+                if self.queued <= keep:
                     return
                 select.select([], [self.fd], [])
                 continue
@@ -107,15 +106,15 @@ def _child(source, blocks, fd):
             if ended:
                 break
         out.send(WARNINGS, pickle.dumps(list(source.warnings()) if hasattr(source, "warnings") else []))
-        out.write(wait="all")
+        out.write()
     except BaseException as e:            # the flight failed: the run raises it where it happened
         try:
             out.send(FAILED, pickle.dumps(e))
-            out.write(wait="all")
+            out.write()
         except BaseException:
             try:
                 out.send(FAILED, pickle.dumps(RunError(f"{type(e).__name__}: {e}")))
-                out.write(wait="all")
+                out.write()
             except BaseException:
                 pass
     finally:
