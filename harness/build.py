@@ -174,7 +174,7 @@ def aiding_specs(sc):
         out["airdata"] = AirdataSpec(rate_hz=a.rate_hz, airspeed_noise=a.airspeed_noise_mps,
                                      airspeed_bias=a.airspeed_bias_mps, airspeed_scale=a.airspeed_scale,
                                      angle_noise=a.angle_noise_deg * DEG_TO_RAD, alpha_bias=a.alpha_bias_deg * DEG_TO_RAD,
-                                     beta_bias=a.beta_bias_deg * DEG_TO_RAD, lag_s=a.lag_s)
+                                     beta_bias=a.beta_bias_deg * DEG_TO_RAD, lag_s=a.lag_s, vanes=a.vanes)
     return out
 
 
@@ -215,10 +215,20 @@ def aiding_belief(sc):
                       mag_misalignment=math.hypot(*m.misalignment_deg) * DEG_TO_RAD,
                       heading_sigma=(bel.mag_heading_sigma_deg * DEG_TO_RAD if bel.mag_heading_sigma_deg is not None
                                      else None),
-                      tas_sigma=max(tas, 0.01), baro_bias_state=bel.baro_bias_state,
+                      tas_sigma=max(tas, 0.01), vanes=a.vanes,
+                      alpha_sigma=max(math.hypot(a.angle_noise_deg, a.alpha_bias_deg), 0.01) * DEG_TO_RAD,
+                      beta_sigma=max(math.hypot(a.angle_noise_deg, a.beta_bias_deg), 0.01) * DEG_TO_RAD,
+                      baro_bias_state=bel.baro_bias_state,
                       baro_bias_sigma=bel.baro_bias_sigma_m, baro_bias_rw=bel.baro_bias_rw_m_rths,
                       baro_drift_rw_pa=drift_rw_pa, wind_sigma=bel.wind_sigma_mps, wind_rw=bel.wind_rw_mps_rths,
                       mag_year=mag_year(sc))
+
+
+def multipath_states(sc):
+    """Whether the filter gives the receiver's multipath its states (filter.gnss_correlated)."""
+    g = sc.gnss
+    return (g.enabled and g.mode == "pseudorange" and g.pseudorange.multipath_sigma_m > 0
+            and sc.filter.gnss_correlated == "states" and sc.truth.source != "recorded")
 
 
 def filter_spec(sc, path):
@@ -233,6 +243,7 @@ def filter_spec(sc, path):
                       propagation_hz=f.propagation_hz, q_scale=f.q_scale, unmodelled_tau=f.unmodelled_tau_s,
                       bias_tau=None if f.bias_tau_s == "grade" else f.bias_tau_s, plugin=f.plugin, plugin_options=dict(f.plugin_options),
                       plugin_dir=Path(path).parent, smoother=f.smoother, aiding=aiding_belief(sc), coupling=f.coupling,
+                      multipath_tau=(sc.gnss.pseudorange.multipath_tau_s if multipath_states(sc) else None),
                       clock_noise=(sc.gnss.pseudorange.clock_bias_noise_m_rths,
                                    sc.gnss.pseudorange.clock_drift_noise_mps_rths))
 
@@ -339,12 +350,16 @@ def recorded_feed(sc, path, chunk_s):
         glog = GnssLogSpec(file=gfile, quality_scale=dict(g.quality_scale), min_sigma=g.min_sigma_m,
                            min_vel_sigma=g.min_vel_sigma_mps, pos_sigma=_v(g.pos_sigma_m), vel_sigma=_v(g.vel_sigma_mps),
                            outages=outages(g), outlier_every=g.outliers.every_s,
-                           outlier_size=g.outliers.size_m, time_system=g.time_system)
+                           outlier_size=g.outliers.size_m, time_system=g.time_system, velocity_lag=g.velocity_lag_s)
     ref = _file(path, "truth.file", sc.truth.file) if sc.truth.file else None
     start = {"align": "moving_fix", "gnss": "first_fix", "truth": "reference"}[sc.filter.init]
     desc = f"recorded {Path(imu.file).name}" + (f" against {Path(sc.truth.file).name}" if sc.truth.file else "")
+    # the reference's point from the IMU (body axes), where it is not the IMU's
+    ref_offset = None
+    if sc.truth.lever_arm_m is not None:
+        ref_offset = _v(sc.truth.lever_arm_m) - _v(sc.imu.lever_arm_m or (0.0, 0.0, 0.0))
     return RecordedFeed(log, glog, ref, duration=sc.duration_s, start=start, align_speed=sc.filter.align_speed_mps,
-                        chunk_s=chunk_s, description=desc)
+                        chunk_s=chunk_s, description=desc, ref_offset=ref_offset)
 
 
 # ---------------------------------------------------------------- the parts

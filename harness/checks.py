@@ -14,6 +14,13 @@ from harness.schema import (ALIGN_ATT_SIGMA_DEG, ATT_SIGMA_DEG, EKF_ONLY_KEYS, N
                             PV_RECEIVER_KEYS)
 
 
+def whole_ratio(a, b):
+    """Whether rate a is a whole multiple (1, 2, ...) of rate b; False where a / b is not finite
+    (a rate of 1e-313 Hz: the fuzzer's, which made round() raise)."""
+    r = a / b
+    return math.isfinite(r) and r >= 1.0 - 1e-9 and abs(r - round(r)) <= 1e-9 * max(1.0, r)
+
+
 def changed(model, *names):
     """The first of ``names`` whose value on ``model`` is not the schema's default, or None: a
     default does nothing where a key cannot act, anything else is a request that would be
@@ -115,8 +122,7 @@ def _check_aiding(sc, refuse):
         if src == "recorded":
             refuse(f"{name}.enabled", "the aiding sensors are simulated from the truth, and a recorded log has none to "
                    "simulate from (reading a log's own is not supported yet); allowed: false")
-        every = sc.imu.rate_hz / sec.rate_hz
-        if abs(every - round(every)) > 1e-9 or round(every) < 1:
+        if not whole_ratio(sc.imu.rate_hz, sec.rate_hz):
             refuse(f"{name}.rate_hz", f"{sec.rate_hz:g} Hz must divide imu.rate_hz ({sc.imu.rate_hz:g} Hz): samples "
                    "fall on IMU epochs")
     if src == "recorded" and changed(sc.truth.environment, "atmosphere"):
@@ -195,6 +201,8 @@ def check_consistency(sc, path):
                                  "recorded": "a recorded log starts where it starts"}[kind])
     if kind == "static" and changed(tr.initial, "speed_kts"):
         refuse("truth.initial.speed_kts", "a static bench is at rest; allowed: the default (or remove it)")
+    if tr.lever_arm_m is not None and not (src == "recorded" and tr.file is not None):
+        refuse("truth.lever_arm_m", "the reference file's point: only used with truth.source recorded and truth.file")
     if tr.file is not None and src not in ("trajectory", "recorded"):
         refuse("truth.file", "only used with truth.source trajectory or recorded; allowed: null")
     for key, val in (("imu.file", imu.file), ("gnss.file", gnss.file)):
@@ -207,8 +215,7 @@ def check_consistency(sc, path):
         refuse("imu.file", "truth.source recorded needs an IMU log (imu.csv's columns, or a format given by imu.format)")
     # IMU
     if (kind == "jsbsim" or src == "static") and sim:
-        ratio = tr.rate_hz / imu.rate_hz
-        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+        if not whole_ratio(tr.rate_hz, imu.rate_hz):
             refuse("imu.rate_hz", f"{imu.rate_hz:g} Hz must divide truth.rate_hz ({tr.rate_hz:g} Hz); "
                    f"allowed: {divisors(tr.rate_hz)}")
     if sim:
@@ -243,8 +250,12 @@ def check_consistency(sc, path):
         if t > sc.duration_s:
             refuse("gnss.outages", f"cover every fix of the run (0-{sc.duration_s:g} s): filter.init "
                    f"'{resolve_init(sc)}' has none to start from; shorten them or use filter.init truth")
+    if changed(sc.filter, "gnss_correlated") and not (sim and gnss.enabled and gnss.mode == "pseudorange"
+                                                      and gnss.pseudorange.multipath_sigma_m > 0):
+        refuse("filter.gnss_correlated", "how the filter believes the receiver's multipath: only acts on a simulated "
+               "receiver with gnss.mode pseudorange and gnss.pseudorange.multipath_sigma_m > 0")
     if gnss.enabled:
-        if sim and not math.isclose(imu.rate_hz / gnss.rate_hz, round(imu.rate_hz / gnss.rate_hz)):
+        if sim and not whole_ratio(imu.rate_hz, gnss.rate_hz):
             refuse("gnss.rate_hz", f"{gnss.rate_hz:g} Hz must divide imu.rate_hz ({imu.rate_hz:g} Hz)")
         if not sim:
             if gnss.file is None:
@@ -255,7 +266,7 @@ def check_consistency(sc, path):
             if k:
                 refuse(f"gnss.{k}", "a simulated receiver's; a recorded GNSS file has its own")
         else:
-            k = changed(gnss, "quality_scale", "min_sigma_m", "min_vel_sigma_mps", "time_system")
+            k = changed(gnss, "quality_scale", "min_sigma_m", "min_vel_sigma_mps", "velocity_lag_s", "time_system")
             if k:
                 refuse(f"gnss.{k}", "only used with a recorded GNSS file (truth.source recorded)")
             if gnss.mode == "pv" and changed(gnss, "pseudorange"):

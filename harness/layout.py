@@ -149,7 +149,8 @@ class Raw(IntEnum):
     SAT_VZ = 17
     VAR_PR = 18        # the noise variance the receiver reports (elevation-weighted), m^2
     VAR_PRR = 19       # (m/s)^2
-    N = 20
+    VAR_MP = 20        # the part of VAR_PR that is multipath (correlated: a filter may give it states), m^2
+    N = 21
 
 
 RAW_SAT = slice(Raw.SAT_X, Raw.SAT_Z + 1)
@@ -169,8 +170,23 @@ class Innov(IntEnum):
     NIS = 1
     DOF = 2
     USED = 3         # 1 when the update was applied
-    FORCED = 4       # 1 when applied although above the gate (after too many rejections)
+    FORCED = 4       # a Recovery: applied after an inflation of the covariance (a run of rejections), or a reset
     N = 5
+
+
+class Fill(IntEnum):
+    """What the filter is told of an interval filled across a gap in an IMU log (``Chunk.fill``):
+    the variances of its angle and velocity increments, body axes (rad^2, (m/s)^2)."""
+    ANGLE = 0
+    VEL = 3
+    N = 6
+
+
+class Recovery(IntEnum):
+    """How the filter came back from a run of rejected GNSS updates (``Innov.FORCED``; 0: it
+    did not need to)."""
+    INFLATION = 1    # the navigation covariance inflated until the fix passed, the update taken
+    RESET = 2        # rejected again after an inflation: position and velocity taken from the fix
 
 
 # ---------------------------------------------------------------- file columns (the interface)
@@ -266,14 +282,17 @@ class AirRow(IntEnum):
 class Aid(IntEnum):
     """What the filter gets of the aiding sensors at one IMU epoch (``Chunk.aid``): the baro's
     pressure altitude (m), the magnetometer's field (body axes, gauss), the true airspeed
-    (m/s); NaN where that sensor has no sample at this epoch."""
+    (m/s), the angle of attack and sideslip (rad; NaN for a pitot without vanes); NaN where
+    that sensor has no sample at this epoch."""
     T = 0
     BARO_ALT = 1
     MAG_X = 2
     MAG_Y = 3
     MAG_Z = 4
     TAS = 5
-    N = 6
+    ALPHA = 6
+    BETA = 7
+    N = 8
 
 
 class AidOut(IntEnum):

@@ -25,8 +25,9 @@ import numpy as np
 
 from harness import tables
 from harness.errors import UserError
+from harness.ins import earth
 from harness.ins.earth import wrap_pi
-from harness.layout import FIX_R_POS, FIX_R_VEL, Fix, Nav9
+from harness.layout import FIX_R_POS, FIX_R_VEL, Fill, Fix, Nav9
 from harness.specs import GnssLogSpec, ImuLogSpec
 from harness.timescales import UNIX_TO_GPS_S
 from harness.units import DEG_TO_RAD, G0_MPS2
@@ -166,10 +167,11 @@ def _read_rtklibexplorer(f):
 
 def to_uniform(t, w, a, sampling, rate_hint=None):
     """Interval means on a uniform grid at the log's rate (gaps filled): (grid (n + 1,), w (n, 3),
-    f (n, 3), dt, a warning or None); row i is the mean over (grid[i], grid[i + 1]]. Without a
-    rate, the step is the span over its whole number of median steps (gaps counted), so that the
+    f (n, 3), dt, a warning or None, fill); row i is the mean over (grid[i], grid[i + 1]]. Without
+    a rate, the step is the span over its whole number of median steps (gaps counted), so that the
     grid meets the last stamp instead of drifting from the stamps by the median's rounding
-    error (which put fixes one epoch late)."""
+    error (which put fixes one epoch late). ``fill`` (n, 6) or None: per interval filled across a
+    gap, the variance of its angle and velocity increments (``fill_variance``)."""
     if rate_hint is None:
         med = float(np.median(np.diff(t)))
         dt = float((t[-1] - t[0]) / max(1, round((t[-1] - t[0]) / med)))
@@ -178,9 +180,7 @@ def to_uniform(t, w, a, sampling, rate_hint=None):
     n = int(np.floor((t[-1] - t[0]) / dt + 1e-6))
     grid = t[0] + np.arange(n + 1) * dt
     gaps = np.diff(t) > 1.5 * dt
-    note = None
-    if gaps.any():
-        note = f"IMU log has {int(gaps.sum())} gap(s) (largest {float(np.diff(t).max()):.3f} s); filled by interpolation"
+    note = fill = None
     if sampling == "instant":
         wi = np.stack([np.interp(grid, t, w[:, i]) for i in range(3)], 1)
         ai = np.stack([np.interp(grid, t, a[:, i]) for i in range(3)], 1)
@@ -188,7 +188,43 @@ def to_uniform(t, w, a, sampling, rate_hint=None):
     else:   # a row at t_k is the mean over (t_k - dt, t_k]
         wm = np.stack([np.interp(grid[1:], t, w[:, i]) for i in range(3)], 1)
         am = np.stack([np.interp(grid[1:], t, a[:, i]) for i in range(3)], 1)
-    return grid, wm, am, dt, note
+    if gaps.any():
+        fill, sig = fill_variance(t, w, a, gaps, grid, dt)
+        note = (f"IMU log has {int(gaps.sum())} gap(s) (largest {float(np.diff(t).max()):.3f} s); filled by "
+                f"interpolation, the filter told the fill may be wrong by up to {np.degrees(sig[0]):.2g} deg and "
+                f"{sig[1]:.2g} m/s (the most that filling a span so long errs elsewhere in this log)")
+    return grid, wm, am, dt, note, fill
+
+
+def fill_variance(t, w, a, gaps, grid, dt):
+    """What the filter is told of a span filled across a gap: per gap of length L, the largest
+    error that a linear fill of a span of L makes anywhere else in the same log (the rows' own
+    integral over every window of L against the trapezoid of its ends, per axis: a 0.5 s gap at
+    a pull-up misses 3.4 deg of pitch that its ends do not show), as a variance spread over the
+    gap's filled intervals. Returns ((n, 6) variances, (the largest angle sigma, rad, and
+    velocity sigma, m/s))."""
+    fill = np.zeros((grid.size - 1, Fill.N))
+    worst = np.zeros(2)
+    step = np.diff(t)
+    cw = np.vstack([np.zeros(3), np.cumsum(w[1:] * step[:, None], 0)])   # the rows' integral (a row: its interval)
+    ca = np.vstack([np.zeros(3), np.cumsum(a[1:] * step[:, None], 0)])
+    inside = np.searchsorted(t, grid[1:], "left")          # the first stamp at or after each interval's end
+    for g in np.flatnonzero(gaps):
+        L = t[g + 1] - t[g]
+        m = max(1, int(round(L / dt)))                      # rows in a window of L (the log's own spacing)
+        m = min(m, t.size - 1)
+        sig = np.empty(Fill.N)
+        for c0, (cum, x) in zip((Fill.ANGLE, Fill.VEL), ((cw, w), (ca, a))):
+            true = cum[m:] - cum[:-m]
+            trap = 0.5 * (x[m:] + x[:-m]) * (t[m:] - t[:-m])[:, None]
+            span_gap = np.convolve(gaps.astype(float), np.ones(m), "valid")[:true.shape[0]] > 0
+            err = np.abs(true - trap)[~span_gap] if (~span_gap).any() else np.abs(true - trap)
+            sig[c0:c0 + 3] = err.max(axis=0) if err.size else 0.0
+        worst = np.maximum(worst, [sig[Fill.ANGLE:Fill.ANGLE + 3].max(), sig[Fill.VEL:Fill.VEL + 3].max()])
+        filled = np.flatnonzero(inside == g + 1)            # intervals ending in (t[g], t[g + 1]]
+        if filled.size:
+            fill[filled] = sig ** 2 / filled.size
+    return fill, worst
 
 
 # ---------------------------------------------------------------- GNSS and reference files
@@ -262,6 +298,11 @@ def gnss_format(f):
     return "kf_gins" if tables.delimiter_of(data) is None else "csv"
 
 
+def is_pos_file(f):
+    """Whether a file is an RTKLIB .pos (from its first lines)."""
+    return _is_pos(tables.head_lines(f, "a reference file"))
+
+
 def _is_pos(head):
     return bool(head) and (head[0].startswith("%") or any(re.match(r"\d{4}/\d\d/\d\d ", ln) for ln in head[:2]))
 
@@ -316,6 +357,110 @@ def read_gnss(spec: GnssLogSpec):
     pos = np.column_stack([d[:, 2:4] * DEG_TO_RAD, d[:, 4]])
     n = len(d)
     return _fixes(d[:, 0], d[:, 1], pos, d[:, 5:8], np.tile(spec.pos_sigma, (n, 1)), np.tile(spec.vel_sigma, (n, 1)))
+
+
+LAG_SEARCH_S, LAG_STEP_S = 0.5, 0.005     # the velocity lag searched over +-0.5 s
+LAG_GAIN = 0.7                            # ... and taken when it fits this much better than none
+
+
+def velocity_lag(fixes):
+    """How far a .pos file's velocities lag its positions (s; 0 when the file shows none): the
+    lag that best matches the velocities with the positions' own differences (rms over the
+    fixes, every 5 ms over +-0.5 s), taken where it fits better than no lag by LAG_GAIN.
+    RTKLIB's .pos velocity at t is the mean over the interval before it (the drive's: 0.125 s at
+    4 Hz); a filter that takes it as the velocity at t is told a 0.3 m/s error as a 0.02 m/s
+    one in the drive's braking and turns, and its fixes disagree with their own velocities."""
+    ok = fixes[:, Fix.VALID] > 0.5
+    f = fixes[ok]
+    if len(f) < 20 or not np.isfinite(f[:, Fix.VN:Fix.VD + 1]).all():
+        return 0.0
+    t = f[:, Fix.T]
+    r_n, r_e = earth.radii_vec(f[0, Fix.LAT])
+    pn = (f[:, Fix.LAT] - f[0, Fix.LAT]) * (r_n + f[0, Fix.H])
+    pe = (f[:, Fix.LON] - f[0, Fix.LON]) * (r_e + f[0, Fix.H]) * np.cos(f[0, Fix.LAT])
+    step = np.diff(t)
+    tm = 0.5 * (t[1:] + t[:-1])
+    vd = np.column_stack([np.diff(pn) / step, np.diff(pe) / step])      # at the intervals' middles
+    v = f[:, Fix.VN:Fix.VE + 1]
+    inner = (t > t[0] + LAG_SEARCH_S + step.max()) & (t < t[-1] - LAG_SEARCH_S - step.max())
+    if inner.sum() < 10 or np.hypot(*v[inner].T).max() < 1.0:
+        return 0.0
+    lags = np.arange(-LAG_SEARCH_S, LAG_SEARCH_S + LAG_STEP_S / 2, LAG_STEP_S)
+    rms = np.array([np.sqrt(np.mean((v[inner] - np.column_stack([np.interp(t[inner] - lag, tm, vd[:, i])
+                                                                  for i in range(2)])) ** 2)) for lag in lags])
+    best = int(np.argmin(rms))
+    zero = int(np.argmin(np.abs(lags)))
+    return round(float(lags[best]), 3) if rms[best] < LAG_GAIN * rms[zero] else 0.0
+
+
+def retime_velocity(fixes, lag):
+    """The fixes' velocities at their own times: a velocity lagging its position by ``lag`` is
+    the velocity at t - lag, so the one at t is the file's at t + lag (interpolated)."""
+    out = fixes.copy()
+    ok = out[:, Fix.VALID] > 0.5
+    t = out[ok, Fix.T]
+    for c in (Fix.VN, Fix.VE, Fix.VD):
+        out[ok, c] = np.interp(t + lag, t, fixes[ok, c])
+    return out
+
+
+def as_fixes(ref):
+    """A reference's rows (read_reference) as valid fixes, for velocity_lag."""
+    out = np.full((len(ref), Fix.N), np.nan)
+    out[:, Fix.T] = ref[:, REF_T]
+    out[:, Fix.VALID] = 1.0
+    out[:, Fix.LAT:Fix.H + 1] = ref[:, REF_T + 1 + Nav9.LAT:REF_T + 1 + Nav9.H + 1]
+    out[:, Fix.VN:Fix.VD + 1] = ref[:, REF_T + 1 + Nav9.VN:REF_T + 1 + Nav9.VD + 1]
+    return out
+
+
+def retime_reference(ref, lag):
+    """A reference's velocities at their own times (as retime_velocity)."""
+    out = ref.copy()
+    t = ref[:, REF_T]
+    for c in range(Nav9.VN, Nav9.VD + 1):
+        out[:, REF_T + 1 + c] = np.interp(t + lag, t, ref[:, REF_T + 1 + c])
+    return out
+
+
+COURSE_MIN_MPS = 1.0       # below it a reference without attitude keeps its last course
+
+
+def move_reference(ref, offset):
+    """The reference moved by ``offset`` (body axes, m: from its point to the IMU): p + C offset
+    and v + C (w x offset), C from its own attitude, or where it has none (an RTK solution) from
+    its course (level, heading = the velocity's direction, held below COURSE_MIN_MPS), w its yaw
+    rate (the roll and pitch rates left out: a 5 cm lever at a car's 0.1 rad/s of roll is 5
+    mm/s)."""
+    from harness.ins.mechanization import dcm_from_euler
+    out = ref.copy()
+    c0 = REF_T + 1
+    t = ref[:, REF_T]
+    att = ref[:, c0 + Nav9.ROLL:c0 + Nav9.YAW + 1].copy()
+    if not np.isfinite(att).all():
+        vn, ve = ref[:, c0 + Nav9.VN], ref[:, c0 + Nav9.VE]
+        course = np.arctan2(ve, vn)
+        slow = ~(np.hypot(vn, ve) >= COURSE_MIN_MPS)
+        if slow.all():
+            course[:] = 0.0
+        else:                                  # held from the last moving epoch (the first one before it)
+            idx = np.where(~slow, np.arange(len(t)), 0)
+            np.maximum.accumulate(idx, out=idx)
+            idx[:np.argmax(~slow)] = np.argmax(~slow)
+            course = course[idx]
+        att = np.column_stack([np.zeros(len(t)), np.zeros(len(t)), course])
+    C = dcm_from_euler(att[:, 0], att[:, 1], att[:, 2])
+    d = np.einsum("kij,j->ki", C, offset)                       # the offset in NED
+    yaw_rate = np.gradient(np.unwrap(att[:, 2]), t) if len(t) > 1 else np.zeros(len(t))
+    wxd = np.column_stack([-yaw_rate * offset[1], yaw_rate * offset[0], np.zeros(len(t))])   # w x offset, body
+    dv = np.einsum("kij,kj->ki", C, wxd)
+    lat, h = ref[:, c0 + Nav9.LAT], ref[:, c0 + Nav9.H]
+    r_n, r_e = earth.radii_vec(lat)
+    out[:, c0 + Nav9.LAT] = lat + d[:, 0] / (r_n + h)
+    out[:, c0 + Nav9.LON] = ref[:, c0 + Nav9.LON] + d[:, 1] / ((r_e + h) * np.cos(lat))
+    out[:, c0 + Nav9.H] = h - d[:, 2]
+    out[:, c0 + Nav9.VN:c0 + Nav9.VD + 1] = ref[:, c0 + Nav9.VN:c0 + Nav9.VD + 1] + dv
+    return out
 
 
 def _fixes(t, valid, pos, vel, sig_pos, sig_vel):

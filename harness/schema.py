@@ -236,6 +236,9 @@ class Truth(Strict):
     script: Optional[PathStr] = None
     rate_hz: Annotated[float, Field(gt=0, le=2000)] = 200.0
     file: Optional[PathStr] = None
+    # recorded: where the reference's positions are, from the CG (body axes); None: at the IMU
+    # (an RTK solution of the GNSS antenna: the antenna's lever arm)
+    lever_arm_m: Optional[Lever] = None
     initial: Initial = Initial()
     manoeuvres: list[Manoeuvre] = []
     autopilot_hz: Annotated[float, Field(gt=0, le=1000)] = 50.0
@@ -435,6 +438,9 @@ class Gnss(Strict):
         {"fixed": 1.0, "float": 3.0, "single": 10.0}   # RTKLIB Q: sigma multipliers
     min_sigma_m: Range(0, 1e3) = 0.02          # floors on the file's sigmas
     min_vel_sigma_mps: Range(0, 100.0) = 0.02
+    # how far the file's velocities lag its positions (RTKLIB's .pos: the mean over the interval
+    # before, half of it); auto: measured against its own position differences for a .pos, 0 else
+    velocity_lag_s: Union[Literal["auto"], Sym(1.0)] = "auto"
     time_system: Optional[Literal[TIME_SYSTEMS]] = None   # type: ignore[valid-type]  # None: the format's own
 
 
@@ -496,8 +502,10 @@ class Mag(Strict):
 class Airdata(Strict):
     """Air data (sensors/aiding.py): indicated (= calibrated) airspeed, angle of attack and
     sideslip from JSBSim, through a lag, with bias, an airspeed scale factor and white noise;
-    the true airspeed an air-data computer makes of the measured one."""
+    the true airspeed an air-data computer makes of the measured one. ``vanes: false``: a pitot
+    alone (most small UAVs), no angles (the filter then has the airspeed's magnitude only)."""
     enabled: bool = False
+    vanes: bool = True
     rate_hz: Range(hi=1000.0, gt=0) = 10.0
     airspeed_noise_mps: Range(0, 20.0) = 0.3
     airspeed_bias_mps: Sym(20.0) = 0.0
@@ -549,11 +557,15 @@ class Filter(Strict):
     smoother: Literal["none", "rts"] = "none"          # rts: a backward pass after the run (nav_smoothed.csv)
     aiding: list[Literal[AIDS]] = []                   # type: ignore[valid-type]  # measurements besides GNSS
     coupling: Literal["loose", "tight"] = "loose"      # tight: pseudorange and rate per satellite
+    # the receiver's multipath (gnss.pseudorange.multipath_sigma_m): Gauss-Markov states per
+    # satellite channel, loose or tight ("states"), or believed as white noise ("white")
+    gnss_correlated: Literal["states", "white"] = "states"
     aid: AidBelief = AidBelief()
 
 
 NO_BIAS_STATE_MODELS = ("none", "simplified9", "psi9")   # filter.bias_tau_s cannot act on them
-EKF_ONLY_KEYS = ("bias_tau_s", "q_scale", "unmodelled_tau_s", "propagation_hz", "gate_max_rejections", "zupt")
+EKF_ONLY_KEYS = ("bias_tau_s", "q_scale", "unmodelled_tau_s", "propagation_hz", "gate_max_rejections", "zupt",
+                 "gnss_correlated")
 PV_RECEIVER_KEYS = ("pos_sigma_m", "vel_sigma_mps", "pos_gm_sigma_m", "pos_gm_tau_s", "vel_gm_sigma_mps",
                     "vel_gm_tau_s")    # a pv receiver's error terms: a pseudorange receiver's are per satellite
 

@@ -216,6 +216,7 @@ class GnssLogSpec:
     outlier_every: float = 0.0
     outlier_size: float = 0.0
     time_system: Optional[str] = None  # timescales.TIME_SYSTEMS, or None: the format's own (or unknown)
+    velocity_lag: object = "auto"      # s, or "auto": measured (logs.velocity_lag)
 
 
 # ---------------------------------------------------------------- navigation
@@ -260,6 +261,7 @@ class AirdataSpec:
     alpha_bias: float = 0.0
     beta_bias: float = 0.0
     lag_s: float = 0.0
+    vanes: bool = True                     # angle of attack and sideslip measured (else NaN)
 
 
 @dataclass(frozen=True)
@@ -276,6 +278,9 @@ class AidingSpec:
     mag_misalignment: float = 0.0          # rad
     heading_sigma: Optional[float] = None  # rad: set, instead of the noise's
     tas_sigma: float = 0.5                 # m/s
+    vanes: bool = True                     # the air data gives angle of attack and sideslip: the vector update
+    alpha_sigma: float = 0.0035            # rad
+    beta_sigma: float = 0.0035             # rad
     baro_bias_state: bool = True
     baro_bias_sigma: float = 100.0         # m
     baro_bias_rw: Optional[float] = None   # m/sqrt(s)
@@ -312,6 +317,7 @@ class FilterSpec:
     aiding: AidingSpec = AidingSpec()
     coupling: str = "loose"            # loose | tight
     clock_noise: tuple = (0.1, 0.01)   # the receiver clock's random walks the filter believes: m/sqrt(s), m/s/sqrt(s)
+    multipath_tau: Optional[float] = None   # s: multipath states per channel (gnss_correlated: states); None: none
 
 
 @dataclass(frozen=True)

@@ -155,10 +155,13 @@ def _summary(parts, stats, watch, navigator, feed, sinks, t_end, loop_s):
     if stats.graded:
         s["consistency"] = stats.consistency(6 if navigator.spec.use_velocity else 3)
         s["gnss_updates"] = stats.updates()
+        s["recoveries"] = {"inflations": stats.forced, "resets": stats.resets,
+                           "events": navigator.recovery_events() if hasattr(navigator, "recovery_events") else []}
     s.update(navigator.summary())
     s.update(feed.summary())
     watched, s["watchdog"] = watch.finish()
-    s["warnings"] = (feed.warnings() if hasattr(feed, "warnings") else []) + stats.warnings(t_end) + watched
+    s["warnings"] = ((feed.warnings() if hasattr(feed, "warnings") else []) + stats.warnings(t_end) + watched
+                     + (navigator.warnings() if hasattr(navigator, "warnings") else []))
     for sink in sinks:
         extra = sink.finish()
         if extra:

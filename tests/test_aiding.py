@@ -151,8 +151,37 @@ def test_aiding_measurements_match_their_jacobians():
         # H has no position term: a metre of position turns the local north by 1.6e-7 rad here
         assert z[0] == pytest.approx(H[0] @ dx, abs=1e-6)
         u = truth[mechanization.Nav.VN:mechanization.Nav.VD + 1] + lv - np.array([tb[Est.WIND], tb[Est.WIND + 1], 0])
-        M.true_airspeed(nav, xb, float(np.linalg.norm(u)), lv, 1.0, idx_w, z, H, R, 0)
+        scratch = np.empty(3)
+        M.true_airspeed(nav, xb, np.zeros((nx, nx)), float(np.linalg.norm(u)), lv, 1.0, idx_w, scratch, z, H, R, 0)
         assert z[0] == pytest.approx(H[0] @ dx, abs=1e-4)
+        # the air-velocity vector: what vanes and a pitot measure of the true air-relative velocity
+        vb = C_true.T @ u
+        tas, alpha, beta = np.linalg.norm(vb), math.atan2(vb[2], vb[0]), math.asin(vb[1] / np.linalg.norm(vb))
+        M.air_velocity(nav, xb, tas, alpha, beta, lv, 1.0, 1.0, 1.0, idx_w, scratch, z, H, R, 0)
+        assert z == pytest.approx(H @ dx, abs=1e-4)
+        assert np.abs(H @ dx).max() > 3e-3                      # the error shows (the test can fail)
+
+
+def test_airspeed_magnitude_carries_its_second_order_term():
+    """|u + d| for d ~ N(0, P_d) has the mean |u| + tr P_perp / (2 |u|) (P_perp: d's part across
+    u) and the variance e'P_d e + tr P_perp^2 / (2 |u|^2): the update predicts and believes both
+    (200000 draws)."""
+    nx = 18
+    nav, xb = _nav(v=(5.0, 45.0, 0.0)), np.zeros(Est.N)
+    xb[Est.WIND], xb[Est.WIND + 1] = 1.0, -2.0
+    P = np.zeros((nx, nx))
+    P[Err.DV:Err.DV + 3, Err.DV:Err.DV + 3] = np.diag([16.0, 0.25, 0.04])   # 4 m/s across the air (an outage)
+    P[16:18, 16:18] = np.diag([0.3, 0.2])
+    z, H, R, u = np.zeros(1), np.zeros((1, nx)), np.zeros(1), np.empty(3)
+    M.true_airspeed(nav, xb, P, 0.0, np.zeros(3), 0.09, 16, u, z, H, R, 0)
+    rng = np.random.default_rng(4)
+    d = rng.multivariate_normal(np.zeros(3), P[3:6, 3:6], 200000)
+    d[:, :2] += rng.multivariate_normal(np.zeros(2), P[16:18, 16:18], 200000)
+    s = np.linalg.norm(u + d, axis=1)
+    lin = float(H[0] @ P @ H[0])
+    assert z[0] - np.linalg.norm(u) == pytest.approx(s.mean() - np.linalg.norm(u), rel=0.03)
+    assert R[0] - 0.09 + lin == pytest.approx(s.var(), rel=0.03)
+    assert z[0] - np.linalg.norm(u) > 0.1                      # the term is not negligible here
 
 
 # ---------------------------------------------------------------- the command
@@ -242,9 +271,11 @@ def test_baro_file_reads_the_day_and_mavlink_carries_the_modelled_sensors(flight
 def test_aiding_summary_and_files(flight):
     s = json.loads((flight / "summary.json").read_text())
     a = s["aiding"]
+    assert (a["baro"]["nis_dof"], a["mag"]["nis_dof"], a["airspeed"]["nis_dof"]) == (1, 1, 3)   # the vanes: a vector
     for name in ("baro", "mag", "airspeed"):
         # the magnetometer's NIS is low: its belief holds the hard iron set here as heading noise
-        assert a[name]["updates"] > 0 and (0.05 if name == "mag" else 0.5) < a[name]["nis_mean"] < 2.0, (name, a[name])
+        per_dof = a[name]["nis_mean"] / a[name]["nis_dof"]
+        assert a[name]["updates"] > 0 and (0.05 if name == "mag" else 0.5) < per_dof < 2.0, (name, a[name])
     assert len(a["wind_ne_mps"]) == 2 and a["baro_bias_m"] is not None
     for name, cols in (("baro", "pressure_alt_m"), ("mag", "declination_deg"), ("airdata", "alpha_deg"),
                        ("aiding", "wind_e_mps")):
@@ -306,8 +337,9 @@ def _outage_dz(tmp_path, grade, aids):
 @pytest.mark.slow
 @pytest.mark.parametrize("grade", ["tactical", "commercial_mems"])
 def test_baro_holds_the_height_through_a_gnss_outage(tmp_path, grade):
-    with_baro = _outage_dz(tmp_path, grade, ["baro", "mag", "airspeed"])
-    without = _outage_dz(tmp_path, grade, ["mag", "airspeed"])
+    # (without air data: its angle of attack holds the vertical velocity, and so the height, too)
+    with_baro = _outage_dz(tmp_path, grade, ["baro", "mag"])
+    without = _outage_dz(tmp_path, grade, ["mag"])
     assert with_baro < 3.0, (with_baro, without)
     # a MEMS INS drifts in 60 s without it; a tactical one barely does (about as much as the baro's
     # own weather drift), so there the baro only holds it within 3 m as well
@@ -359,3 +391,33 @@ def test_a_campaign_shares_a_flight_only_with_the_same_air():
                                                               "airdata.enabled=false", "filter.aiding=[]"]))
     aided, _ = config.load(SCENARIO)
     assert _truth_key(plain) != _truth_key(aided)
+
+
+@pytest.mark.slow
+def test_air_data_holds_the_outage_on_every_seed_and_never_steps_the_position():
+    """aiding.yaml over 10 seeds (one shared flight): the 60 s outage's largest horizontal drift
+    with the air-velocity update (airspeed, angle of attack, sideslip, wind states) is below the
+    drift with baro and mag alone on every seed, and under half of it on average (before: worse
+    on every seed of the first three, 104.7 m against 47.0 m on seed 1, from the magnitude alone);
+    no air-data epoch moves the horizontal position by more than 3 sigma of its prior."""
+    from harness import api, config
+    from harness.montecarlo import fly
+    sc0, path = config.load(SCENARIO)
+    rec = fly(sc0, path)
+    drift = {}
+    for aids in (("baro", "mag"), ("baro", "mag", "airspeed")):
+        for seed in range(1, 11):
+            sc, _ = config.load(SCENARIO, [("filter.aiding", list(aids))], seed=seed)
+            r = api.run_scenario(sc, path, truth=rec)
+            drift[aids[-1], seed] = r.summary["outages"][0]["horiz_drift_max_m"]
+            if aids[-1] != "airspeed":
+                continue
+            air = np.isclose(r.t * 10, np.round(r.t * 10)) & ~np.isclose(r.t, np.round(r.t))   # not a GNSS epoch
+            step = np.hypot(np.diff(r.err[:, 0]), np.diff(r.err[:, 1]))
+            sigma = np.hypot(r.sig[:-1, 0], r.sig[:-1, 1])
+            ratio = (step / sigma)[air[1:] & np.isfinite(sigma)]
+            assert ratio.max() < 3.0, (seed, ratio.max())
+    with_air = np.array([drift["airspeed", s] for s in range(1, 11)])
+    without = np.array([drift["mag", s] for s in range(1, 11)])
+    assert (with_air < without).all(), (with_air, without)
+    assert with_air.mean() < 0.5 * without.mean(), (with_air.mean(), without.mean())

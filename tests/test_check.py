@@ -17,10 +17,10 @@ def test_shipped_scenarios_hold_and_a_perturbed_golden_fails(tmp_path):
     assert p.returncode == 0, p.stdout[-3000:] + p.stderr
     n = len([f for f in (ROOT / "scenarios").rglob("*.yaml") if not f.name.startswith(".")])
     assert f"all {n} scenarios hold" in p.stdout
-    # AND no shipped scenario warns (no golden holds a warning, so each would be a new figure),
-    # but drive-0708, whose filter is over-confident on its real data (README, "Warnings")
+    # AND no shipped scenario warns (no golden holds a warning, so each would be a new figure; the
+    # real drive did until its reference point and its RTK velocity lag were found)
     warned = {ln.split()[0] for ln in p.stdout.splitlines() if " warnings." in ln and "new figure" in ln}
-    assert warned == {"drive-0708"}, warned
+    assert warned == set(), warned
     # AND one figure is moved beyond its tolerance
     g = json.loads((gold / "default.json").read_text())
     fig = g["figures"]["errors.pos_rms_m.horiz"]

@@ -183,6 +183,7 @@ def test_banked_flight_masks_by_the_true_attitude(banked):
     (["filter.coupling=tight", "gnss.mode=pseudorange", "filter.model=none"], "filter.coupling", "loose"),
     (["gnss.mode=pseudorange", "gnss.pseudorange.sky_mask=[{start_s: 10, end_s: 5}]"],
      "gnss.pseudorange.sky_mask.0.end_s", "start_s"),
+    (["filter.gnss_correlated=white"], "filter.gnss_correlated", "multipath_sigma_m > 0"),
 ])
 def test_tight_keys_refused_where_they_cannot_act(sets, key, allowed):
     args = [a for s in sets for a in ("--set", s)]
@@ -209,6 +210,26 @@ def test_tight_with_a_full_sky_is_as_accurate_and_consistent_over_20_seeds(tmp_p
     assert tight["nis_dof"] == 2
     lo, hi = tight["nis_bounds_95"]
     assert lo < tight["nis_mean"] < hi, tight["nis_mean"]
+
+
+@pytest.mark.slow
+def test_multipath_is_believed_as_correlated_loose_and_tight_over_20_seeds(tmp_path):
+    """Multipath of 1 m at zenith (x 1 / sin el), 30 s correlation: believed as white noise the
+    filter averages it down and is over-confident (NEES 32 loose, 40 tight over 6 seeds); with a
+    Gauss-Markov state per satellite channel (filter.gnss_correlated: states, mapped through the
+    receiver's least squares into a loose fix) the NEES over 20 seeds is inside its 95 % band,
+    loose and tight."""
+    mp = "gnss.pseudorange.multipath_sigma_m=1.0"
+    for coupling in ("loose", "tight"):
+        r = _campaign(tmp_path, coupling, SKY / "banked-s-turns.yaml", mp, f"filter.coupling={coupling}")
+        lo, hi = r["nees_bounds_95"]
+        assert lo < r["nees_mean"] < hi, (coupling, r["nees_mean"], lo, hi)
+    out = tmp_path / "white"
+    p = harness("montecarlo", str(SKY / "banked-s-turns.yaml"), "--runs", "4", "--workers", "2", "--quiet", "--out",
+                str(out), "--set", mp, "--set", "filter.gnss_correlated=white")
+    assert p.returncode == 0, p.stderr
+    white = json.loads((out / "montecarlo.json").read_text())
+    assert white["nees_mean"] > 2 * white["nees_bounds_95"][1], white["nees_mean"]
 
 
 @pytest.mark.slow

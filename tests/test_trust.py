@@ -76,20 +76,31 @@ def test_a_5_deg_mounting_error_is_warned_naming_the_mounting(recorded, mounting
 
 
 @pytest.mark.slow
-def test_the_drive_reports_a_position_velocity_nees_and_is_warned_over_confident(tmp_path):
-    """Its reference has no attitude: NEES was not computed at all; it is over-confident
-    (within_3sigma 0.59 north): warned, and a time offset of 0 is found as the scenario's 0.355 s."""
+def test_the_drive_is_consistent_on_its_real_data_and_a_wrong_time_offset_is_found(tmp_path):
+    """Its reference has no attitude: a 6-dof NEES. It was over-confident (within_3sigma 0.59
+    north, NEES 62.9): its RTK reference is the antenna's, graded against the IMU (5 cm apart:
+    truth.lever_arm_m), its RTK velocities lag their positions by 0.135 s (gnss.velocity_lag_s:
+    auto, found), and the IMU's time offset had been fitted to that lagged course. Now north and
+    east are inside 3 sigma at 0.95 of the epochs at least, the NEES inside the 95 % band of one
+    epoch's chi-square(6), nothing warned; and a time offset of 0 is found as about +0.2 s."""
     p = harness("run", str(ROOT / "scenarios/data/drive-0708.yaml"), "--no-plots", "--quiet", "--out",
-                str(tmp_path / "d"))
+                str(tmp_path / "d"), "--strict")
     assert p.returncode == 0, p.stderr
     s = json.loads((tmp_path / "d" / "summary.json").read_text())
-    assert s["consistency"]["nees_dof"] == 6 and s["consistency"]["nees_mean"] > 20
-    assert any("over-confident" in w for w in s["warnings"])
-    assert not any(w.startswith("imu.") for w in s["warnings"])
+    c = s["consistency"]
+    assert c["nees_dof"] == 6 and 1.24 < c["nees_mean"] < 14.45, c
+    assert min(c["within_3sigma"]["err_n_m"], c["within_3sigma"]["err_e_m"]) >= 0.95, c["within_3sigma"]
+    assert s["gnss"]["velocity_lag_s"] == pytest.approx(0.135, abs=0.01) and not s["warnings"], s["warnings"]
+    # the lag and the lever arm are each a cause: without either, north falls out of 3 sigma again
+    for sets in (["--set", "gnss.velocity_lag_s=0"], ["--set", "truth.lever_arm_m=[0, 0, -0.65]"]):
+        q = harness("run", str(ROOT / "scenarios/data/drive-0708.yaml"), "--no-plots", "--quiet", "--out",
+                    str(tmp_path / "x"), *sets)
+        w = json.loads((tmp_path / "x" / "summary.json").read_text())["consistency"]["within_3sigma"]
+        assert q.returncode == 0 and min(w["err_n_m"], w["err_e_m"]) < 0.9, (sets, w)
     p = harness("run", str(ROOT / "scenarios/data/drive-0708.yaml"), "--no-plots", "--quiet", "--duration", "200",
                 "--set", "imu.time_offset_s=0", "--out", str(tmp_path / "d0"))
     t = [ln for ln in p.stderr.splitlines() if "imu.time_offset_s" in ln]
-    assert t and "early" in t[0] and "add about +0.3" in t[0], p.stderr
+    assert t and "early" in t[0] and "add about +0.2" in t[0], p.stderr
 
 
 def test_gnss_csv_holds_the_fix_the_filter_starts_from(tmp_path):

@@ -68,6 +68,8 @@ class Chunk:
     sensors: Optional[dict] = None         # the aiding sensors' own rows: "baro" (layout.BaroRow), "mag"
                                            # (MagRow), "airdata" (AirRow), for their files and the stream
     marks: tuple = ()                      # (t s, manoeuvre index): the manoeuvres that began up to this chunk's end
+    fill: Optional[np.ndarray] = None      # (c, layout.Fill): per interval filled across a gap in the IMU log, the
+                                           # variances its angle and velocity increments may be wrong by
 
     @property
     def size(self):

@@ -28,11 +28,13 @@ START_DESCRIPTION = {"moving_fix": "align (levelled, GNSS heading)", "first_fix"
 
 
 class RecordedFeed:
-    def __init__(self, imu_log, gnss_log, reference_file, *, duration, start, align_speed, chunk_s, description):
+    def __init__(self, imu_log, gnss_log, reference_file, *, duration, start, align_speed, chunk_s, description,
+                 ref_offset=None):
         t_raw, w, a = logs.read_imu(imu_log)
-        grid, self.wm, self.am, dt, gap = logs.to_uniform(t_raw, w, a, imu_log.sampling, imu_log.rate_hz)
+        grid, self.wm, self.am, dt, gap, self.fill = logs.to_uniform(t_raw, w, a, imu_log.sampling, imu_log.rate_hz)
         self.notes = [gap] if gap else []
         self.dt = dt
+        self.velocity_lag = self.ref_velocity_lag = None
         imu_sys = imu_log.time_system or logs.NATIVE_IMU_TIME.get(imu_log.format)
         span = (float(grid[0]), float(grid[-1]))
         ref = fixes = None
@@ -41,11 +43,23 @@ class RecordedFeed:
             ref_sys = logs.reference_time_system(reference_file)
             ref[:, logs.REF_T] = timescales.convert(ref[:, logs.REF_T], ref_sys, imu_sys, span[0])
             _overlap("truth.file", reference_file, ref[:, logs.REF_T], ref_sys, span, imu_log, imu_sys)
+            # an RTKLIB .pos reference's velocities lag its positions as its fixes' do
+            self.ref_velocity_lag = logs.velocity_lag(logs.as_fixes(ref)) if logs.is_pos_file(reference_file) else 0.0
+            if self.ref_velocity_lag:
+                ref = logs.retime_reference(ref, self.ref_velocity_lag)
+            if ref_offset is not None:
+                ref = logs.move_reference(ref, -np.asarray(ref_offset, float))
         if gnss_log is not None:
             fixes = logs.read_gnss(gnss_log)
             g_sys = gnss_log.time_system or logs.NATIVE_GNSS_TIME.get(logs.gnss_format(gnss_log.file))
             fixes[:, Fix.T] = timescales.convert(fixes[:, Fix.T], g_sys, imu_sys, span[0])
             _overlap("gnss.time_system", gnss_log.file, fixes[:, Fix.T], g_sys, span, imu_log, imu_sys)
+            lag = gnss_log.velocity_lag
+            if lag == "auto":                     # RTKLIB's convention; other files' velocities are taken at their times
+                lag = logs.velocity_lag(fixes) if logs.gnss_format(gnss_log.file) == "pos" else 0.0
+            self.velocity_lag = float(lag)
+            if self.velocity_lag:
+                fixes = logs.retime_velocity(fixes, self.velocity_lag)
         self.start_kind = start
         if start == "reference":
             if ref is None:
@@ -129,16 +143,18 @@ class RecordedFeed:
             fixes = self.fixes[sel]
             yield Chunk(k0=k, t=(k + 1 + np.arange(c)) * dt, dtheta=self.wm[k0 + k:k0 + k + c] * dt,
                         dv=self.am[k0 + k:k0 + k + c] * dt, truth=self._truth(self.tg[k + 1:k + 1 + c]),
-                        fixes=fixes, fix_at=place_fixes(fixes, self.fix_epochs[sel] - (k + 1), c))
+                        fixes=fixes, fix_at=place_fixes(fixes, self.fix_epochs[sel] - (k + 1), c),
+                        fill=self.fill[k0 + k:k0 + k + c] if self.fill is not None else None)
 
     def warnings(self):
         return list(self.notes)
 
     def summary(self):
         s = {"recorded": {"imu_rate_hz": round(1.0 / self.dt, 6), "start_gps_s": float(self.tg[0]),
-                          "init": START_DESCRIPTION[self.start_kind]}}
+                          "init": START_DESCRIPTION[self.start_kind],
+                          **({"reference_velocity_lag_s": self.ref_velocity_lag} if self.reference is not None else {})}}
         if self.has_gnss:
-            s["gnss"] = {"mode": "file", "fixes": int(len(self.fixes))}
+            s["gnss"] = {"mode": "file", "fixes": int(len(self.fixes)), "velocity_lag_s": self.velocity_lag}
         return s
 
 

@@ -187,7 +187,8 @@ class SimulatedFeed:
         aid = np.full((have.size, Aid.N), np.nan)
         aid[:, Aid.T] = t[have]
         for name, col, src in (("baro", [Aid.BARO_ALT], [BaroRow.ALT]), ("mag", [Aid.MAG_X, Aid.MAG_Y, Aid.MAG_Z], MAG_B),
-                               ("airdata", [Aid.TAS], [AirRow.TAS])):
+                               ("airdata", [Aid.TAS, Aid.ALPHA, Aid.BETA],
+                                                                [AirRow.TAS, AirRow.ALPHA, AirRow.BETA])):
             if name in sensors:
                 aid[np.ix_(at[epochs[name]], col)] = sensors[name][:, src]
         return aid, at, sensors

@@ -22,14 +22,19 @@ import math
 import numpy as np
 from numba import njit
 
-from harness.filter.measurements import (antenna_offsets, baro_height, gnss_position, gnss_velocity, mag_heading,
-                                        satellite_range, skew_into, true_airspeed, zero_velocity)
-from harness.filter.states import MAX_ROWS, Acc, AidCfg, AidState, Aiding, Err, Est, Lp, Model, Q, Stat, Unmod
+from harness.filter.measurements import (air_velocity, antenna_offsets, baro_height, fix_multipath,
+                                        gnss_position, gnss_velocity, mag_heading, satellite_range, skew_into,
+                                        true_airspeed, zero_velocity)
+from harness.filter.states import (MAX_ROWS, MP_CHANNELS, Acc, AidCfg, AidState, Aiding, Err, Est, Event, Lp, Model, Q,
+                                   Stat, Unmod)
 from harness.ins.earth import gravity_n, radii, OMEGA_IE
 from harness.ins.mechanization import Nav, Work, rodrigues, step, write_nav_row
-from harness.layout import Aid, AidOut, Fix, Innov, Mask, Raw
+from harness.layout import Aid, AidOut, Fill, Fix, Innov, Mask, Raw, Recovery
 
 NAV_BLOCK = slice(Err.DR, Err.PSI + 3)      # the navigation states, reported per epoch
+NAV_N = int(Err.PSI) + 3
+RESET_ATT_INFLATION = 100.0                 # a reset's attitude variance factor (sigma x 10) ...
+RESET_ATT_SIGMA_RAD = math.radians(2.0)     # ... and floor
 # how long what a poorly known heading leaves out lasts (heading_second_order): measured over 5, 20, 60 and
 # 300 s in the README's table; 60 s keeps a 60 deg initial heading sigma and Groves' slow, straight
 # Profile_4 consistent, 300 s makes the filter under-confident
@@ -37,6 +42,7 @@ HEADING_TERM_TAU_S = 60.0
 HEADING_FORCE_MEAN_S = 1.0                  # the specific force's mean for it: the motion, not the sensor noise
 WORK_N, Q_N = int(Work.N), int(Q.N)        # numba allocates with plain ints
 MASK_MEASURED = float(Mask.MEASURED)
+INFLATION, RESET = float(Recovery.INFLATION), float(Recovery.RESET)
 VAR_PR_FLOOR = 1e-6                         # a pseudorange is believed to a millimetre at most
 
 
@@ -204,14 +210,8 @@ def propagate(P, F, Phi, GQG, nav, nx, model, T, qc, tmp, q_dv, q_psi, q_aid):
 
 
 @njit(cache=True)
-def update(P, z, H, R, n, nx, gate, stats, x):
-    """One Kalman update with the first n stacked rows of (z, H, R); the correction goes into x.
-
-    The gate rejects an innovation whose NIS exceeds ``gate``; after stats[MAX_IN_A_ROW]
-    rejections in a row the filter, not the measurement, is the likelier culprit (its error
-    outgrew P), so the next one is taken. Returns (NIS, used, forced)."""
-    Hn = H[:n]
-    zn = z[:n]
+def _nis(P, Hn, zn, R, n):
+    """(NIS, P H^T, S^-1) of the first n stacked rows."""
     PHt = P @ np.ascontiguousarray(Hn.T)
     S = Hn @ PHt
     for i in range(n):
@@ -221,15 +221,56 @@ def update(P, z, H, R, n, nx, gate, stats, x):
     for i in range(n):
         for j in range(n):
             nis += zn[i] * Sinv[i, j] * zn[j]
-    if nis > gate and stats[Stat.IN_A_ROW] < stats[Stat.MAX_IN_A_ROW]:
-        stats[Stat.REJECTED] += 1.0
-        stats[Stat.IN_A_ROW] += 1.0
-        return nis, False, False
-    forced = nis > gate
+    return nis, PHt, Sinv
+
+
+@njit(cache=True)
+def inflate_navigation(P, a):
+    """D P D, D = sqrt(a) on the navigation states (dr, dv, psi), 1 elsewhere: their variances
+    times a, their correlations with the sensor and aiding states kept (positive definite)."""
+    r = math.sqrt(a)
+    nx = P.shape[0]
+    for i in range(nx):
+        fi = r if i < NAV_N else 1.0
+        for j in range(nx):
+            fj = r if j < NAV_N else 1.0
+            P[i, j] *= fi * fj
+
+
+@njit(cache=True)
+def update(P, z, H, R, n, nx, gate, stats, x):
+    """One Kalman update with the first n stacked rows of (z, H, R); the correction goes into x.
+
+    The gate rejects an innovation whose NIS exceeds ``gate``. After stats[MAX_IN_A_ROW]
+    rejections in a row the filter, not the measurement, is the likelier culprit (its error
+    outgrew P: a gap in the IMU log, a fault): the navigation covariance is inflated until the
+    innovation passes (by NIS / dof, repeated; ``inflate_navigation``) and the update taken
+    (``FORCED``, ``INFLATED`` set until an update passes unaided). Returns (NIS, used, forced,
+    the inflation factor)."""
+    Hn = H[:n]
+    zn = z[:n]
+    nis, PHt, Sinv = _nis(P, Hn, zn, R, n)
+    nis0, factor = nis, 1.0
+    if nis > gate:
+        if stats[Stat.IN_A_ROW] < stats[Stat.MAX_IN_A_ROW]:
+            stats[Stat.REJECTED] += 1.0
+            stats[Stat.IN_A_ROW] += 1.0
+            return nis, False, False, 1.0
+        for _ in range(12):
+            a = max(nis / n, 2.0)
+            inflate_navigation(P, a)
+            factor *= a
+            nis, PHt, Sinv = _nis(P, Hn, zn, R, n)
+            if nis <= gate:
+                break
+    forced = factor > 1.0
     if forced:
         stats[Stat.FORCED] += 1.0
+        stats[Stat.INFLATED] = 1.0
+    else:
+        stats[Stat.INFLATED] = 0.0
     stats[Stat.IN_A_ROW] = 0.0
-    stats[Stat.NIS_SUM] += nis
+    stats[Stat.NIS_SUM] += nis0
     stats[Stat.USED] += 1.0
     K = PHt @ Sinv
     x[:nx] = K @ zn
@@ -245,7 +286,60 @@ def update(P, z, H, R, n, nx, gate, stats, x):
     for i in range(nx):
         for j in range(nx):
             P[i, j] = 0.5 * (Pn[i, j] + Pn[j, i])
-    return nis, True, forced
+    return nis0, True, forced, factor
+
+
+@njit(cache=True)
+def reset_from_fix(P, z, R, n, x):
+    """A run of rejections that an inflation did not end: the position (and with n = 6 rows the
+    velocity) taken from the fix: the correction x is the innovation itself (fed back, the IMU
+    lands where the fix puts it, through the lever arm), their variances the fix's (R) and their
+    correlations dropped; the attitude's variance times RESET_ATT_INFLATION (at least
+    RESET_ATT_SIGMA_RAD) and the velocity's likewise when the fix has none: what the INS had
+    is no longer believed."""
+    x[:] = 0.0
+    for i in range(n):
+        x[Err.DR + i] = z[i]
+    nx = P.shape[0]
+    for i in range(Err.DR, Err.PSI + 3):
+        keep = P[i, i]
+        for j in range(nx):
+            P[i, j] = 0.0
+            P[j, i] = 0.0
+        if i < n:
+            P[i, i] = R[i]
+        elif i < Err.PSI:
+            P[i, i] = keep * RESET_ATT_INFLATION
+        else:
+            P[i, i] = max(keep * RESET_ATT_INFLATION, RESET_ATT_SIGMA_RAD ** 2)
+
+
+@njit(cache=True)
+def _event(events, stats, t, kind, nis, factor):
+    """A recovery into the events table (all are counted; the first MAX_EVENTS kept)."""
+    e = int(stats[Stat.EVENTS])
+    if e < events.shape[0]:
+        events[e, Event.T] = t
+        events[e, Event.KIND] = kind
+        events[e, Event.NIS] = nis
+        events[e, Event.FACTOR] = factor
+    stats[Stat.EVENTS] += 1.0
+
+
+@njit(cache=True)
+def add_fill_noise(P, C, var):
+    """The variance an interval filled across a gap in the IMU log may be wrong by (``var``:
+    angle then velocity increments, body axes, rad^2 and (m/s)^2) into the attitude and velocity
+    blocks of P (rotated to NED)."""
+    for i in range(3):
+        for j in range(3):
+            a = 0.0
+            v = 0.0
+            for k in range(3):
+                a += C[i, k] * var[Fill.ANGLE + k] * C[j, k]
+                v += C[i, k] * var[Fill.VEL + k] * C[j, k]
+            P[Err.PSI + i, Err.PSI + j] += a
+            P[Err.DV + i, Err.DV + j] += v
 
 
 @njit(cache=True)
@@ -311,20 +405,51 @@ def feedback_all(nav, xb, x, model, aid_idx):
     if i >= 0:
         xb[Est.CLOCK] += x[i]
         xb[Est.CLOCK + 1] += x[i + 1]
+    i = aid_idx[AidState.MULTIPATH]
+    if i >= 0:
+        for c in range(MP_CHANNELS):
+            xb[Est.MP + c] += x[i + c]
 
 
 @njit(cache=True)
-def aid_dynamics(F, aid_idx):
-    """The aiding states' part of F: the clock bias integrates the drift; the others are random
-    walks (nothing)."""
+def aid_dynamics(F, aid_idx, aid_cfg):
+    """The aiding states' part of F: the clock bias integrates the drift; the multipath decays
+    over its correlation time (Gauss-Markov); the others are random walks (nothing)."""
     i = aid_idx[AidState.CLOCK]
     if i >= 0:
         F[i, i + 1] = 1.0
+    i = aid_idx[AidState.MULTIPATH]
+    if i >= 0:
+        for c in range(MP_CHANNELS):
+            F[i + c, i + c] = -1.0 / aid_cfg[AidCfg.MP_TAU]
 
 
 @njit(cache=True)
-def aid_noise(q_aid, aid_idx, aid_cfg):
-    """The aiding states' random-walk densities on the diagonal (q_aid, nx)."""
+def channels_at(P, xb, raw, first, count, raw_ch, raw_fresh, mp_var, i_mp, q_aid, tau):
+    """A fix's satellites on the multipath channels (navigator.Channels): a satellite new on its
+    channel starts its state afresh (estimate 0, its variance the receiver's VAR_MP, no
+    correlation); every channel's variance (mp_var) and so its driving noise (2 var / tau) follows
+    its satellite's elevation."""
+    nx = P.shape[0]
+    for q in range(first, first + count):
+        c = raw_ch[q]
+        if c < 0:
+            continue
+        i = i_mp + c
+        if raw_fresh[q]:
+            xb[Est.MP + c] = 0.0
+            for j in range(nx):
+                P[i, j] = 0.0
+                P[j, i] = 0.0
+            P[i, i] = raw[q, Raw.VAR_MP]
+        mp_var[c] = raw[q, Raw.VAR_MP]
+        q_aid[i] = 2.0 * mp_var[c] / tau
+
+
+@njit(cache=True)
+def aid_noise(q_aid, aid_idx, aid_cfg, mp_var):
+    """The aiding states' driving densities on the diagonal (q_aid, nx): random walks, and the
+    multipath's 2 var / tau (``mp_var``: each channel's variance)."""
     q_aid[:] = 0.0
     i = aid_idx[AidState.BARO]
     if i >= 0:
@@ -337,6 +462,10 @@ def aid_noise(q_aid, aid_idx, aid_cfg):
     if i >= 0:
         q_aid[i] = aid_cfg[AidCfg.Q_CLOCK_BIAS]
         q_aid[i + 1] = aid_cfg[AidCfg.Q_CLOCK_DRIFT]
+    i = aid_idx[AidState.MULTIPATH]
+    if i >= 0:
+        for c in range(MP_CHANNELS):
+            q_aid[i + c] = 2.0 * mp_var[c] / aid_cfg[AidCfg.MP_TAU]
 
 
 @njit(cache=True)
@@ -360,7 +489,8 @@ def write_aid_row(xb, P, aid_idx, out, k):
 def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau_g, tau_a, qc, un, tau_u,
               fix_at, fixes, use_vel, lever, gate, stats, zupt, zupt_var, zupt_gate, zstats, acc, f_lp, out_nav, out_P9,
               innov, smooth, node_at, phi_acc, node_dx, node_p_prior, node_p_post, node_phi, aid_at, aid, aid_idx,
-              aid_cfg, astats, out_aid, tight, raw_first, raw_count, raw):
+              aid_cfg, astats, out_aid, tight, raw_first, raw_count, raw, fill_at, fill, events, raw_ch, raw_fresh,
+              mp_var):
     """Navigate the intervals of one chunk with the filter; row k of out_nav / out_P9 gets the
     state after interval k, row m of ``innov`` (layout.Innov) the m-th fix's update.
 
@@ -387,6 +517,15 @@ def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau
     .. + raw_count[m] of ``raw``, layout.Raw; the masked ones skipped), pseudorange and rate
     gated together, ``innov`` then one row per row of ``raw``; the clock states (AidState.CLOCK)
     carry the receiver clock.
+
+    fill_at[k] >= 0 marks an interval filled across a gap in the IMU log: row fill_at[k] of
+    ``fill`` (angle and velocity variances, body axes) enters P after it (add_fill_noise).
+    ``events`` (states.Event) gets the recoveries from runs of rejected GNSS updates.
+
+    With multipath states (AidState.MULTIPATH) raw_ch[q] is the channel of raw row q's
+    satellite (-1: none), raw_fresh[q] whether it is new there, mp_var each channel's variance
+    (kept across chunks): the tight update gives each satellite its channel's state, the loose
+    one maps them into the fix (measurements.fix_multipath).
     """
     work = np.zeros((WORK_N, 3, 3))
     F = np.zeros((nx, nx))
@@ -405,15 +544,17 @@ def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau
     lc = np.empty(3)
     lv = np.empty(3)
     fn = np.empty(3)
+    ua = np.empty(3)
     q_dv = np.zeros((3, 3))
     q_psi = np.zeros((3, 3))
     qeff = np.empty(Q_N)
     q_aid = np.zeros(nx)
-    aid_noise(q_aid, aid_idx, aid_cfg)
+    aid_noise(q_aid, aid_idx, aid_cfg, mp_var)
     cg = aid_cfg[AidCfg.CG_X:AidCfg.CG_Z + 1].copy()
     ref = aid_cfg[AidCfg.MAG_N:AidCfg.MAG_D + 1].copy()
     mag_b = np.empty(3)
     i_baro, i_wind, i_clk = aid_idx[AidState.BARO], aid_idx[AidState.WIND], aid_idx[AidState.CLOCK]
+    i_mp = aid_idx[AidState.MULTIPATH]
     C = nav[Nav.C:Nav.C_END].reshape(3, 3)
     for k in range(dth.shape[0]):
         for i in range(3):
@@ -423,6 +564,8 @@ def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau
             acc[Acc.W + i] += th[i]
         acc[Acc.COUNT] += 1.0
         step(nav, th, u, dt, gravity_model, work)
+        if fill_at[k] >= 0:                     # an interval filled across a gap in the IMU log
+            add_fill_noise(P, C, fill[fill_at[k]])
         if i_clk >= 0:                          # the clock estimate runs on its drift
             xb[Est.CLOCK] += xb[Est.CLOCK + 1] * dt
         if acc[Acc.COUNT] >= prop_every:
@@ -431,7 +574,7 @@ def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau
                 fb[i] = acc[Acc.F + i] / T
                 wb[i] = acc[Acc.W + i] / T
             build_F(F, model, nav, fb, wb, tau_g, tau_a, gravity_model)
-            aid_dynamics(F, aid_idx)
+            aid_dynamics(F, aid_idx, aid_cfg)
             # errors the model has no state for (scale factor, misalignment, g-sensitivity)
             # enter as noise of correlation time tau_u: PSD 2 e^2 tau_u, with e their 1-sigma
             # size at the current rate and at the specific force's departure from its slow mean
@@ -470,6 +613,9 @@ def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau
             for i in range(3):
                 wb[i] = th[i] / dt
             antenna_offsets(nav, wb, lever, lc, lv)
+            if i_mp >= 0:
+                channels_at(P, xb, raw, raw_first[m], raw_count[m], raw_ch, raw_fresh, mp_var, i_mp, q_aid,
+                            aid_cfg[AidCfg.MP_TAU])
             for q in range(raw_first[m], raw_first[m] + raw_count[m]):
                 row = raw[q]
                 innov[q, Innov.T] = row[Raw.T]
@@ -479,9 +625,13 @@ def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau
                 innov[q, Innov.FORCED] = 0.0
                 if row[Raw.MASK] != MASK_MEASURED or math.isnan(row[Raw.PSEUDORANGE]):
                     continue
-                n = satellite_range(nav, xb, row, lc, lv, VAR_PR_FLOOR, i_clk, z, H, R, 0)
-                nis, used, forced = update(P, z, H, R, n, nx, aid_cfg[AidCfg.GATE_SAT], stats, x)
+                c = raw_ch[q] if i_mp >= 0 else -1
+                n = satellite_range(nav, xb, row, lc, lv, VAR_PR_FLOOR, i_clk, i_mp + c if c >= 0 else -1,
+                                    xb[Est.MP + c] if c >= 0 else 0.0, z, H, R, 0)
+                nis, used, forced, factor = update(P, z, H, R, n, nx, aid_cfg[AidCfg.GATE_SAT], stats, x)
                 innov[q, Innov.NIS] = nis
+                if forced:
+                    _event(events, stats, row[Raw.T], INFLATION, nis, factor)
                 if used:
                     innov[q, Innov.USED] = 1.0
                     innov[q, Innov.FORCED] = 1.0 if forced else 0.0
@@ -501,20 +651,36 @@ def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau
                     wb[i] = th[i] / dt
                 antenna_offsets(nav, wb, lever, lc, lv)
                 n = gnss_position(nav, fix, lc, z, H, R, 0)
+                if i_mp >= 0:           # the fix's multipath, through the receiver's solution
+                    channels_at(P, xb, raw, raw_first[m], raw_count[m], raw_ch, raw_fresh, mp_var, i_mp, q_aid,
+                                aid_cfg[AidCfg.MP_TAU])
+                    fix_multipath(nav, xb, raw, raw_first[m], raw_count[m], raw_ch, i_mp, z, H, R, 0)
                 if use_vel:
                     n = gnss_velocity(nav, fix, lv, z, H, R, n)
-                nis, used, forced = update(P, z, H, R, n, nx, gate, stats, x)
+                if stats[Stat.INFLATED] > 0.0 and stats[Stat.IN_A_ROW] >= stats[Stat.MAX_IN_A_ROW]:
+                    # rejected again after an inflation: the INS is lost; start again from this fix
+                    reset_from_fix(P, z, R, n, x)
+                    stats[Stat.RESETS] += 1.0
+                    stats[Stat.INFLATED] = 0.0
+                    stats[Stat.IN_A_ROW] = 0.0
+                    _event(events, stats, fix[Fix.T], RESET, np.nan, 1.0)
+                    nis, used, mark = np.nan, True, RESET
+                else:
+                    nis, used, forced, factor = update(P, z, H, R, n, nx, gate, stats, x)
+                    mark = INFLATION if forced else 0.0
+                    if forced:
+                        _event(events, stats, fix[Fix.T], INFLATION, nis, factor)
                 innov[m, Innov.NIS] = nis
                 if used:
                     innov[m, Innov.USED] = 1.0
-                    innov[m, Innov.FORCED] = 1.0 if forced else 0.0
+                    innov[m, Innov.FORCED] = mark
                     feedback_all(nav, xb, x, model, aid_idx)
                     if node >= 0:
                         node_dx[node, :] += x
         if zupt[k]:
             # zero-velocity update: the vehicle is at rest, so the IMU's velocity is zero; gated, never forced
             n = zero_velocity(nav, zupt_var, z, H, R, 0)
-            nis, used, forced = update(P, z, H, R, n, nx, zupt_gate, zstats, x)
+            nis, used, forced, factor = update(P, z, H, R, n, nx, zupt_gate, zstats, x)
             if used:
                 feedback_all(nav, xb, x, model, aid_idx)
                 if node >= 0:
@@ -533,10 +699,16 @@ def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau
                         mag_b[i] = aid[a, Aid.MAG_X + i]
                     n = mag_heading(nav, mag_b, ref, aid_cfg[AidCfg.VAR_HEADING], z, H, R, 0)
                 elif kind == Aiding.TAS and aid[a, Aid.TAS] > aid_cfg[AidCfg.TAS_MIN]:
-                    n = true_airspeed(nav, xb, aid[a, Aid.TAS], lv, aid_cfg[AidCfg.VAR_TAS], i_wind, z, H, R, 0)
+                    if math.isnan(aid[a, Aid.ALPHA]) or math.isnan(aid[a, Aid.BETA]):
+                        n = true_airspeed(nav, xb, P, aid[a, Aid.TAS], lv, aid_cfg[AidCfg.VAR_TAS], i_wind, ua, z, H, R, 0)
+                    else:
+                        n = air_velocity(nav, xb, aid[a, Aid.TAS], aid[a, Aid.ALPHA], aid[a, Aid.BETA], lv,
+                                         aid_cfg[AidCfg.VAR_TAS], aid_cfg[AidCfg.VAR_ALPHA], aid_cfg[AidCfg.VAR_BETA],
+                                         i_wind, ua, z, H, R, 0)
                 else:
                     continue
-                nis, used, forced = update(P, z, H, R, n, nx, gate_a, astats[kind], x)
+                nis, used, forced, factor = update(P, z, H, R, n, nx, aid_cfg[AidCfg.GATE_AIR] if n == 3 else gate_a,
+                                                   astats[kind], x)
                 if used:
                     feedback_all(nav, xb, x, model, aid_idx)
                     if node >= 0:

@@ -24,10 +24,11 @@ import numpy as np
 from harness.errors import ScenarioError
 from harness.filter import ekf, smoother
 from harness.filter.align import Aligner, RestDetector
-from harness.filter.states import MODELS, Acc, AidCfg, AidState, Aiding, Est, Idx, Lp, Stat
+from harness.filter.states import MAX_EVENTS, MODELS, MP_CHANNELS, Acc, AidCfg, AidState, Aiding, Est, Event, Idx, Lp, Stat
 from harness.filter.tuning import tuning
 from harness.ins import earth, mechanization
-from harness.layout import ATT, FIX_R_POS, FIX_R_VEL, FIX_VEL, POS, VEL, Aid, AidOut, Err9, Fix, Innov, Nav9, Raw
+from harness.layout import (ATT, FIX_R_POS, FIX_R_VEL, FIX_VEL, POS, VEL, Aid, AidOut, Err9, Fill, Fix, Innov, Nav9,
+                            Raw, Recovery)
 from harness.units import DPH_TO_RADPS, UG_TO_MPS2
 
 # initial 1-sigma position and velocity errors when the filter starts from truth plus an error
@@ -38,6 +39,8 @@ ZUPT_SIGMA_MPS = 0.02          # zero-velocity update: 1-sigma of "at rest"
 ZUPT_HZ = 10.0
 CLOCK_SIGMA_M, CLOCK_DRIFT_SIGMA_MPS = 30.0, 1.0     # the clock states' initial 1-sigma around the receiver's
 BARO_SIGMA_MIN_M, BARO_RW_MIN, HEADING_SIGMA_MIN_RAD = 0.01, 1e-3, 1e-4   # floors of what the aiding believes
+EVENTS_LISTED = 20             # recoveries listed in summary.json (all are counted)
+NEVER = 1e30                   # a run of rejections that never forces an update (aids, zero velocity)
 _PROPAGATE_US = {}             # model -> microseconds per propagation, measured once per process
 
 
@@ -256,6 +259,35 @@ class Navigator:
         return round(1e6 * self.cpu / self.steps, 3) if self.steps else None
 
 
+class Channels:
+    """The receiver's satellites on the filter's multipath channels (its MP_CHANNELS states):
+    a satellite keeps its channel while it has rows (above the horizon, masked or not); one that
+    set frees it; a new one takes the lowest free channel and starts its state afresh. With no
+    channel free a satellite's multipath is believed as noise."""
+
+    def __init__(self, n):
+        self.of = {}                      # PRN -> channel
+        self.free = list(range(n))
+
+    def assign(self, raw, first, count):
+        """(channel per raw row, -1 none; whether the satellite is new on it) of a chunk's fixes."""
+        ch = np.full(len(raw), -1, np.int64)
+        fresh = np.zeros(len(raw), np.bool_)
+        for f, c in zip(first, count):
+            rows = range(int(f), int(f + c))
+            prns = {int(raw[q, Raw.PRN]) for q in rows}
+            for prn in [p for p in self.of if p not in prns]:
+                self.free.append(self.of.pop(prn))
+            self.free.sort()
+            for q in rows:
+                prn = int(raw[q, Raw.PRN])
+                if prn not in self.of and self.free:
+                    self.of[prn] = self.free.pop(0)
+                    fresh[q] = True
+                ch[q] = self.of.get(prn, -1)
+        return ch, fresh
+
+
 class FreeInertial(Navigator):
     """The strapdown INS alone."""
 
@@ -281,6 +313,14 @@ class EkfNavigator(Navigator):
             self.aid_cfg[AidCfg.Q_CLOCK_BIAS] = max(spec.clock_noise[0], 1e-3) ** 2
             self.aid_cfg[AidCfg.Q_CLOCK_DRIFT] = max(spec.clock_noise[1], 1e-4) ** 2
             self.aid_cfg[AidCfg.GATE_SAT] = chi2_gate(2)
+        self.mp_var = np.zeros(MP_CHANNELS)        # each multipath channel's variance (AidState.MULTIPATH)
+        self.channels = None
+        if spec.multipath_tau is not None:         # the receiver's multipath as Gauss-Markov states per channel
+            self.aid_idx[AidState.MULTIPATH] = self.nx
+            self.aid_sigma += [0.0] * MP_CHANNELS   # each starts when a satellite takes its channel
+            self.nx += MP_CHANNELS
+            self.aid_cfg[AidCfg.MP_TAU] = spec.multipath_tau
+            self.channels = Channels(MP_CHANNELS)
         self.tune = tuning(belief, ins.compensation, self.model, dt, spec.q_scale, spec.bias_tau)
         prop_hz = spec.propagation_hz or 1.0 / dt
         self.prop_every = max(1, int(round(1.0 / (dt * prop_hz))))
@@ -288,8 +328,9 @@ class EkfNavigator(Navigator):
         self.gate = chi2_gate(6 if self.use_vel else 3)
         self.stats = np.zeros(Stat.N)
         self.stats[Stat.MAX_IN_A_ROW] = float(spec.gate_max_rejections)
+        self.events = np.zeros((MAX_EVENTS, Event.N))   # the recoveries from runs of rejections (states.Event)
         self.zstats = np.zeros(Stat.N)             # the same for zero-velocity updates (gated, never forced)
-        self.zstats[Stat.MAX_IN_A_ROW] = 1e30
+        self.zstats[Stat.MAX_IN_A_ROW] = NEVER
         self.zupt_gate = chi2_gate(3)
         self.acc = np.zeros(Acc.N)
         self.xb = np.zeros(Est.N)
@@ -320,20 +361,25 @@ class EkfNavigator(Navigator):
         cfg = np.zeros(AidCfg.N)
         cfg[AidCfg.VAR_TAS] = a.tas_sigma ** 2
         cfg[AidCfg.Q_WIND] = a.wind_rw ** 2
+        cfg[AidCfg.VAR_ALPHA], cfg[AidCfg.VAR_BETA] = a.alpha_sigma ** 2, a.beta_sigma ** 2
         cfg[AidCfg.GATE] = chi2_gate(1)
+        cfg[AidCfg.GATE_AIR] = chi2_gate(3)
         cfg[AidCfg.CG_X:AidCfg.CG_Z + 1] = cg
         from harness.sensors.aiding import AIRSPEED_MIN_MPS
         cfg[AidCfg.TAS_MIN] = AIRSPEED_MIN_MPS
         self.aid_cfg = cfg
         self.astats = np.zeros((Aiding.N, Stat.N))
-        self.astats[:, Stat.MAX_IN_A_ROW] = float(max_rejections)
+        # an aid is gated and never forced: one that disagrees is refused however long it does so (a
+        # filter lost in an outage is found again by GNSS, not pulled by an aid it no longer believes)
+        self.astats[:, Stat.MAX_IN_A_ROW] = NEVER
         self.field = None
         if a.mag:
             from harness.sensors.magfield import EarthField
             self.field = EarthField(a.mag_year)
         # which columns of a chunk's aid table this filter takes (the others are NaN to it)
         self.aid_cols = [c for c, on in ((Aid.BARO_ALT, a.baro), (Aid.MAG_X, a.mag), (Aid.MAG_Y, a.mag),
-                                         (Aid.MAG_Z, a.mag), (Aid.TAS, a.airspeed)) if on]
+                                         (Aid.MAG_Z, a.mag), (Aid.TAS, a.airspeed),
+                                         (Aid.ALPHA, a.airspeed and a.vanes), (Aid.BETA, a.airspeed and a.vanes)) if on]
 
     def _aid_noise_here(self):
         """The aiding updates' variances where the filter starts: the baro's pressure noise in
@@ -403,6 +449,7 @@ class EkfNavigator(Navigator):
 
     _no_aid = np.full((1, Aid.N), np.nan)
     _no_raw = np.zeros(1, np.int64), np.zeros(1, np.int64), np.zeros((1, Raw.N))
+    _no_channels = np.full(1, -1, np.int64), np.zeros(1, np.bool_)
     _fix0 = None
 
     def _begin(self, fix, truth9, w_b):
@@ -444,9 +491,13 @@ class EkfNavigator(Navigator):
         aid_out = self._aid_out[lo:] if self._aid_out is not None else np.zeros((chunk.size - lo, AidOut.N))
         tight = self.tight and chunk.raw_first is not None
         raw_first, raw_count, raw = self._no_raw
-        if tight:                # every fix has its rows (none in an outage: a count of 0)
+        raw_ch, raw_fresh = self._no_channels
+        if (tight or self.channels is not None) and chunk.raw_first is not None:
+            # every fix has its rows (none in an outage: a count of 0)
             raw_first, raw_count = chunk.raw_first, chunk.raw_count
             raw = chunk.raw if len(chunk.raw) else raw
+            if self.channels is not None:
+                raw_ch, raw_fresh = self.channels.assign(raw, raw_first, raw_count)
         ekf.run_chunk(self.nav, self.xb, self.P, dth, dv, self.dt, self.gravity, self.model, self.nx,
                       self.prop_every, self.tune.tau_g, self.tune.tau_a, self.tune.qc, self.tune.un,
                       self.spec.unmodelled_tau, chunk.fix_at[lo:],
@@ -454,11 +505,55 @@ class EkfNavigator(Navigator):
                       self.gate, self.stats, zupt, ZUPT_SIGMA_MPS ** 2, self.zupt_gate, self.zstats, self.acc, self.f_lp,
                       nav[lo:], P9[lo:], innov if len(innov) else np.zeros((1, Innov.N)), self.smooth, node_at,
                       self.phi_acc, dx, p_prior, p_post, phi, aid_at, aid, self.aid_idx, self.aid_cfg, self.astats,
-                      aid_out, tight, raw_first, raw_count, raw)
+                      aid_out, tight, raw_first, raw_count, raw, *self._fill(chunk, lo), self.events, raw_ch, raw_fresh,
+                      self.mp_var)
         if n:
             rec["k"] = chunk.k0 + 1 + lo + np.flatnonzero(node_at >= 0)
             rec["dx"], rec["p_prior"], rec["p_post"], rec["phi"] = dx[:n], p_prior[:n], p_post[:n], phi[:n]
             self.nodes = rec if self.nodes is None else np.concatenate([self.nodes, rec])
+
+    _no_fill = np.zeros((1, Fill.N))
+
+    @staticmethod
+    def _fill(chunk, lo):
+        """(fill_at, fill) for the kernel: the chunk's intervals filled across a gap in the IMU
+        log from ``lo`` (Chunk.fill), and their variances."""
+        at = np.full(chunk.size - lo, -1, np.int64)
+        if chunk.fill is None:
+            return at, EkfNavigator._no_fill
+        var = chunk.fill[lo:]
+        rows = np.flatnonzero(var.any(axis=1))
+        if not rows.size:
+            return at, EkfNavigator._no_fill
+        at[rows] = np.arange(rows.size)
+        return at, np.ascontiguousarray(var[rows])
+
+    def recovery_events(self):
+        """summary.json's ``recoveries.events``: the first EVENTS_LISTED recoveries from runs of
+        rejected GNSS updates (more than filter.gate_max_rejections in a row), by an inflation of
+        the covariance or a reset from a fix (the stepper counts them all from the innovations)."""
+        n = int(self.stats[Stat.EVENTS])
+        kinds = {int(Recovery.INFLATION): "inflation", int(Recovery.RESET): "reset"}
+        return [{"t_s": round(float(e[Event.T]), 3), "kind": kinds[int(e[Event.KIND])],
+                 "nis": None if not np.isfinite(e[Event.NIS]) else round(float(e[Event.NIS]), 2),
+                 "factor": round(float(e[Event.FACTOR]), 2)} for e in self.events[:min(n, EVENTS_LISTED)]]
+
+    def warnings(self):
+        """One warning for the recoveries of a run (none without): the estimate was lost there."""
+        inflations, resets = int(self.stats[Stat.FORCED]), int(self.stats[Stat.RESETS])
+        if not (inflations or resets):
+            return []
+        events = self.recovery_events()
+        at = lambda kind: ", ".join(f"{e['t_s']:g}" for e in events if e["kind"] == kind)   # noqa: E731
+        parts = []
+        if inflations:
+            parts.append(f"{inflations} by inflating its covariance (at {at('inflation')} s)")
+        if resets:
+            parts.append(f"{resets} by a reset of position and velocity from the fix (at {at('reset')} s)")
+        k = self.spec.gate_max_rejections
+        return [f"filter: GNSS updates rejected more than {k} in a row (filter.gate_max_rejections), recovered "
+                f"{' and '.join(parts)}; the estimate was lost there: a gap or a fault in the IMU input, a GNSS "
+                "fault, or the noise the filter is told (imu.gyro/accel, gnss sigmas)"]
 
     def propagate_us(self, n=2000):
         """CPU time (this thread's, as ``filter_step_cpu_us``) of one covariance propagation (F,
@@ -493,8 +588,9 @@ class EkfNavigator(Navigator):
             if on:
                 st = self.astats[kind]
                 used = int(st[Stat.USED])
-                out[name] = {"updates": used, "rejected": int(st[Stat.REJECTED]), "forced": int(st[Stat.FORCED]),
-                             "nis_mean": round(st[Stat.NIS_SUM] / used, 4) if used else None}
+                out[name] = {"updates": used, "rejected": int(st[Stat.REJECTED]),
+                             "nis_mean": round(st[Stat.NIS_SUM] / used, 4) if used else None,
+                             "nis_dof": 3 if kind == Aiding.TAS and self.aid.vanes else 1}
         started = self.started
         i = self.aid_idx[AidState.BARO]
         if i >= 0:

@@ -50,7 +50,8 @@ class Est(IntEnum):
     BARO = 12            # baro bias, m (pressure altitude minus height)
     WIND = 13            # wind north, east, m/s (where the air goes)
     CLOCK = 15           # receiver clock bias (m) and drift (m/s), as ranges (filter.coupling: tight)
-    N = 17
+    MP = 17              # the multipath of the satellites on the receiver's channels, m (MP_CHANNELS)
+    N = 17 + 12
 
 
 class AidState(IntEnum):
@@ -60,7 +61,11 @@ class AidState(IntEnum):
     BARO = 0
     WIND = 1
     CLOCK = 2            # the receiver clock: bias then drift (2)
-    N = 3
+    MULTIPATH = 3        # the multipath on each channel's satellite (MP_CHANNELS), Gauss-Markov
+    N = 4
+
+
+MP_CHANNELS = int(Est.N) - int(Est.MP)   # channels the multipath states follow satellites on
 
 
 class Aiding(IntEnum):
@@ -92,7 +97,11 @@ class AidCfg(IntEnum):
     Q_CLOCK_BIAS = 13    # the receiver clock's random walks, m^2/s and (m/s)^2/s
     Q_CLOCK_DRIFT = 14
     GATE_SAT = 15        # the per-satellite gate (pseudorange and rate: 2 dof)
-    N = 16
+    VAR_ALPHA = 16       # the vanes' angle of attack and sideslip, rad^2
+    VAR_BETA = 17
+    GATE_AIR = 18        # the air-velocity vector's gate (3 dof)
+    MP_TAU = 19          # the multipath's correlation time, s
+    N = 20
 
 
 class Q(IntEnum):
@@ -132,14 +141,33 @@ class Lp(IntEnum):
 
 
 class Stat(IntEnum):
-    """Update counters (``stats``): NIS sum and counts of the accepted, rejected, forced updates."""
+    """Update counters (``stats``): NIS sum and counts of the accepted, rejected, forced updates,
+    and the recoveries from a run of rejections (filter.gate_max_rejections): an inflation of
+    the navigation covariance (the update then taken: ``FORCED``), a reset from a GNSS fix when
+    the run went on after one (``RESETS``); ``EVENTS``: how many of them are in the events table."""
     NIS_SUM = 0
     USED = 1
     REJECTED = 2
     IN_A_ROW = 3         # rejections in a row
-    MAX_IN_A_ROW = 4     # ... after which the next one is taken (filter.gate_max_rejections)
-    FORCED = 5
-    N = 6
+    MAX_IN_A_ROW = 4     # ... after which the filter, not the measurement, is the likelier culprit
+    FORCED = 5           # updates taken after an inflation of the covariance
+    INFLATED = 6         # 1 from an inflation until an update passes the gate unaided
+    RESETS = 7
+    EVENTS = 8
+    N = 9
+
+
+class Event(IntEnum):
+    """One recovery (``events`` rows): when, which (layout.Recovery), the NIS that set it off and
+    the factor the navigation covariance was inflated by."""
+    T = 0
+    KIND = 1
+    NIS = 2
+    FACTOR = 3
+    N = 4
+
+
+MAX_EVENTS = 1000        # recoveries recorded per run (all are counted)
 
 
 MAX_ROWS = 6             # measurement rows stacked into one update

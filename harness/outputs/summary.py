@@ -13,7 +13,7 @@ from enum import IntEnum
 import numpy as np
 from numba import njit
 
-from harness.layout import ERR_COLS, Err9, Innov
+from harness.layout import ERR_COLS, Err9, Innov, Recovery
 from harness.units import RAD_TO_DEG
 
 
@@ -104,7 +104,7 @@ class Statistics:
         self.windows = np.array([(start, end) for start, end in outages], float).reshape(-1, 2)
         self.wmax = np.full((self.windows.shape[0], 2), -np.inf)
         self.outages = list(outages)
-        self.nis_sum, self.nis_used, self.rejected, self.forced = 0.0, 0, 0, 0
+        self.nis_sum, self.nis_used, self.rejected, self.forced, self.resets = 0.0, 0, 0, 0, 0
         self.nis_dof = None
         self.graded = False                  # a covariance was reported
         self.in3_count = np.zeros(Err9.SIZE, np.int64)
@@ -129,10 +129,12 @@ class Statistics:
         self.graded |= bool(has_cov)
         if innov is not None and len(innov):
             used = innov[:, Innov.USED] > 0.5
-            self.nis_sum += float(np.sum(innov[used, Innov.NIS]))
-            self.nis_used += int(used.sum())
+            graded = used & np.isfinite(innov[:, Innov.NIS])      # a reset from a fix has no NIS
+            self.nis_sum += float(np.sum(innov[graded, Innov.NIS]))
+            self.nis_used += int(graded.sum())
             self.rejected += int(np.sum(np.isfinite(innov[:, Innov.NIS]) & ~used))
-            self.forced += int(np.sum(innov[:, Innov.FORCED] > 0.5))
+            self.forced += int(np.sum(innov[:, Innov.FORCED] == Recovery.INFLATION))
+            self.resets += int(np.sum(innov[:, Innov.FORCED] == Recovery.RESET))
             dof = innov[np.isfinite(innov[:, Innov.DOF]), Innov.DOF]
             if dof.size:
                 self.nis_dof = int(dof[0])
@@ -208,7 +210,7 @@ class Statistics:
                 "within_3sigma": within}
 
     def updates(self):
-        return {"used": self.nis_used, "rejected": self.rejected, "forced": self.forced}
+        return {"used": self.nis_used, "rejected": self.rejected, "forced": self.forced, "resets": self.resets}
 
 
 def stamp_wall(summary, wall0):

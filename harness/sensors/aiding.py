@@ -173,6 +173,8 @@ class AirData(_Sampled):
         rows[:, AirRow.TAS] = atmosphere.true_airspeed(ias, air[j, Air.T], air[j, Air.P])
         rows[:, AirRow.ALPHA] = x[j, 1] + s.alpha_bias + s.angle_noise * q[:, 1]
         rows[:, AirRow.BETA] = x[j, 2] + s.beta_bias + s.angle_noise * q[:, 2]
+        if not s.vanes:                          # a pitot alone (the draws are made all the same: same bytes)
+            rows[:, AirRow.ALPHA] = rows[:, AirRow.BETA] = np.nan
         rows[:, AirRow.TRUE_IAS] = air[j, Air.CAS]
         rows[:, AirRow.TRUE_TAS] = air[j, Air.TAS]
         rows[:, AirRow.TRUE_ALPHA] = air[j, Air.ALPHA]

@@ -175,6 +175,7 @@ class GnssPseudorange(_Receiver):
                   + (p.iono_residual * iono) ** 2 + (p.tropo_residual * tropo) ** 2)
         raw[:, Raw.VAR_PR] = np.maximum((p.sigma * scale) ** 2 + budget, VAR_PR_MIN)
         raw[:, Raw.VAR_PRR] = np.maximum((p.rate_sigma * scale) ** 2, VAR_PRR_MIN)
+        raw[:, Raw.VAR_MP] = (p.multipath[0] * scale) ** 2
         self.rows.append(raw)
         self.counts.append(el.size)
         if k < 4:

@@ -7,12 +7,14 @@ duration_s: 600
 truth:
   source: recorded
   file: ../../../shared/data/rtklibexplorer/drive_0708/gnss_1934_sf.pos     # RTK fixed epochs as reference
+  lever_arm_m: [0, -0.05, -0.65]      # ... of the GNSS antenna: moved to the IMU before grading
 imu:
   file: ../../../shared/data/rtklibexplorer/drive_0708/imu_1934.csv
   format: rtklibexplorer
-  # the published offset (-0.125 s) plus 0.48 s found here by matching the gyro's yaw rate
-  # with the GNSS course rate (the tag-file timing leaves a latency)
-  time_offset_s: 0.355
+  # the published offset (-0.125 s) plus 0.32 s found by matching the gyro's yaw rate with the
+  # GNSS course rate (the tag-file timing leaves a latency); the course from the file's velocities
+  # re-timed (they lag its positions by 0.135 s: gnss.velocity_lag_s auto), which had made it 0.48 s
+  time_offset_s: 0.195
   mounting_rpy_deg: [[180, 0, 180], [0, -6.79, 5.35]]     # IMU -> body, as published
   lever_arm_m: [0, 0, -0.65]
   grade: commercial_mems
