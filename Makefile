@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-fast test-slow interop bench check paper readme clean
+.PHONY: demo test test-fast test-slow test-report interop bench check paper readme clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -12,8 +12,6 @@ $(BIN)/python:
 $(STAMP): $(BIN)/python pyproject.toml
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[test]'
-	# MAVProxy for the client tests, without its GUI and map dependencies (vtk, opencv, wx)
-	$(BIN)/python -m pip install --quiet --no-deps MAVProxy==1.8.75 pynmeagps pyserial defusedxml
 	touch $(STAMP)
 
 demo: $(STAMP)
@@ -29,6 +27,12 @@ test-fast: $(STAMP)
 
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -n 2 -m slow tests
+
+# the whole suite once, then the 20 slowest tests and every skip with its reason (runs/test-report.txt)
+test-report: $(STAMP)
+	@mkdir -p runs
+	$(BIN)/python -m pytest -n 2 --durations=20 tests > runs/test-report.txt 2>&1; s=$$?; \
+	sed -n '/slowest 20 durations/,$$p' runs/test-report.txt; exit $$s
 
 # the third-party client tests alone (MAVSDK, MAVProxy); make test runs them too
 interop: $(STAMP)

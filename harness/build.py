@@ -490,7 +490,9 @@ def _parts(sc, path, opts):
     if opts.folder is not None:       # closed last: summary.json is the last byte, its wall_s the whole
         sinks.append(files_sink)
     # a recorded log's own rates (its IMU grid, the median interval of its fixes), not the scenario's defaults
+    source_hz = getattr(getattr(feed, "source", None), "rate_hz", None)   # the truth's stepping (None: a recorded log)
     rates = {"imu_rate_hz": round(1.0 / dt, 6) if recorded else sc.imu.rate_hz,
+             "truth_rate_hz": None if recorded or source_hz is None else round(float(source_hz), 6),
              "gnss_rate_hz": (round(feed.gnss_rate_hz, 6) if recorded else sc.gnss.rate_hz) if sc.gnss.enabled else 0}
     header = {"schema": SCHEMA, "scenario": sc.name, "seed": sc.seed, "duration_s": None, **rates,
               "filter_model": sc.filter.model, "wall_s": None, "loop_s": None, "speed_x_realtime": None,

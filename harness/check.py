@@ -131,10 +131,60 @@ def _fmt(v):
     return str(v)
 
 
+CHANGELOG = "CHANGELOG.md"
+MOVED_REL = 1e-9            # a figure moved by less (rounding, a recompiled kernel) is counted, not listed
+LISTED = 12                 # figures listed per scenario in an entry
+
+
+def golden_hash(path):
+    """A golden file's identity in the changelog: the first 12 hex digits of its SHA-256."""
+    import hashlib
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:12]
+
+
+def _moves(old, new):
+    """(listed lines, how many moved by less than MOVED_REL, new figures, gone figures)."""
+    of, nf = (old or {}).get("figures", {}), new["figures"]
+    lines, small = [], 0
+    for k in nf:
+        if k not in of:
+            continue
+        a, b = of[k]["value"], nf[k]["value"]
+        if a == b:
+            continue
+        if isinstance(a, (int, float)) and isinstance(b, (int, float)) and not isinstance(a, bool) \
+                and abs(b - a) <= MOVED_REL * max(abs(a), abs(b)):
+            small += 1
+            continue
+        lines.append(f"{k} {_fmt(a)} -> {_fmt(b)}")
+    return lines, small, sorted(set(nf) - set(of)), sorted(set(of) - set(nf))
+
+
+def write_changelog(golden_dir, reason, entries):
+    """Append one entry to the golden folder's CHANGELOG.md: the date, the reason, and per
+    scenario rewritten its new file's hash (tests/test_check.py: every golden file's hash is in
+    the changelog, so a golden moved without a reason fails) and what moved."""
+    import datetime
+    out = [f"## {datetime.date.today().isoformat()}: {reason}", ""]
+    for name, path, old, new in entries:
+        lines, small, added, gone = _moves(old, new)
+        head = f"- `{name}` ({golden_hash(path)})" + (": new" if old is None else "")
+        extra = [f"{len(lines)} moved"] + ([f"{small} by under {MOVED_REL:g}"] if small else []) + \
+            ([f"{len(added)} new"] if added else []) + ([f"{len(gone)} gone: {', '.join(gone[:LISTED])}"] if gone else [])
+        out.append(head + (f" ({', '.join(extra)})" if old is not None else ""))
+        out += [f"  - {ln}" for ln in lines[:LISTED]] + ([f"  - ... {len(lines) - LISTED} more"] if len(lines) > LISTED else [])
+    f = Path(golden_dir) / CHANGELOG
+    text = f.read_text() if f.exists() else "# Golden summaries: why each moved\n\nWritten by `harness check --update --reason TEXT`.\n"
+    f.write_text(text.rstrip("\n") + "\n\n" + "\n".join(out) + "\n")
+
+
 def main(a):
     folder = Path(a.folder)
     if not folder.is_dir():
         raise UserError(f"{folder}: FOLDER: not a folder of scenario files")
+    if a.update and not (a.reason or "").strip():
+        raise UserError("--update: give --reason TEXT, why the figures moved (written to the golden folder's "
+                        f"{CHANGELOG}, which the tests read)")
     golden_dir = Path(a.golden) if a.golden else default_golden(folder)
     if not a.update and not golden_dir.is_dir():
         raise UserError(f"{golden_dir}: --golden: not a folder (use --update to create it)")
@@ -148,7 +198,7 @@ def main(a):
     else:
         with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as ex:
             results = list(ex.map(_run_one, *zip(*args)))
-    table, failed, changed = [], [], []
+    table, failed, changed, entries = [], [], [], []
     for f, (name, summ, err) in zip(files, results):
         gpath = golden_dir / f"{name}.json"
         if err is not None:
@@ -170,6 +220,7 @@ def main(a):
                 golden_dir.mkdir(parents=True, exist_ok=True)
                 gpath.write_text(json.dumps(new, indent=1) + "\n")
                 changed.append(name)
+                entries.append((name, gpath, old, new))
             table.append((name, "(golden)", None, None, "-", "updated" if name in changed else "unchanged"))
             continue
         if old is None:
@@ -187,7 +238,10 @@ def main(a):
             failed.append(name)
     print("\n".join(format_table(table)))
     if a.update:
-        print(f"golden files updated: {', '.join(changed) if changed else 'none'}")
+        if entries:
+            write_changelog(golden_dir, a.reason.strip(), entries)
+        print(f"golden files updated: {', '.join(changed) if changed else 'none'}"
+              + (f" (why: {golden_dir / CHANGELOG})" if entries else ""))
     if failed:
         print(f"check: {len(failed)} of {len(files)} scenarios failed: {', '.join(dict.fromkeys(failed))}")
         return 1

@@ -153,7 +153,8 @@ def build_parser():
     c.add_argument("folder", nargs="?", default="scenarios")
     c.add_argument("--golden", default=None, help="golden folder (default: the nearest tests/golden beside FOLDER or "
                                                    "beside a folder above it)")
-    c.add_argument("--update", action="store_true", help="rewrite the golden files")
+    c.add_argument("--update", action="store_true", help="rewrite the golden files (with --reason)")
+    c.add_argument("--reason", default=None, help="with --update: why the figures moved (the golden folder's CHANGELOG.md)")
     c.add_argument("--duration", type=float, help="shorten every scenario to this many seconds")
     c.add_argument("--jobs", type=int, default=1, help="parallel processes")
     c.set_defaults(func=cmd_check)

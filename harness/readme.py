@@ -5,7 +5,8 @@ section between ``<!-- generated: NAME -->`` and ``<!-- end: NAME -->``; ``--che
 
 Sections: ``shipped`` (every shipped scenario's headline figures), ``check-sample`` (what
 ``harness check scenarios`` prints for them), ``paper`` (Li & Landry's experiments), ``ranges``
-(every bounded number of the schema, from schema.py). Only
+(every bounded number of the schema, from schema.py), ``aircraft`` (tests/aircraft.yaml: which
+aircraft fly, with their closure, and which are refused and why). Only
 deterministic figures are shown (same scenario and seed, same numbers); timings live in the
 benchmarks.
 """
@@ -162,7 +163,20 @@ def ranges_table(results=None):
     return "\n".join(lines)
 
 
-SECTIONS = {"shipped": shipped_table, "check-sample": check_sample, "paper": paper_table, "ranges": ranges_table}
+def aircraft_table(results=None):
+    """The aircraft list from tests/aircraft.yaml, the table test_whole_flight holds them to."""
+    import yaml
+    d = yaml.safe_load((ROOT / "tests" / "aircraft.yaml").read_text())
+    flies = sorted(((str(k), v) for k, v in d["flies"].items()), key=lambda x: x[0].lower())
+    lines = ["| outcome | aircraft |", "| --- | --- |",
+             "| flies: closure over 120 s, mm (the test holds each under 3x it) | "
+             + ", ".join(f"{n} {1e3 * c:.3f}" for n, c in flies) + " |"]
+    lines += [f"| exit 2: \"{words}\" | {', '.join(names)} |" for words, names in d["refused"].items()]
+    return "\n".join(lines)
+
+
+SECTIONS = {"shipped": shipped_table, "check-sample": check_sample, "paper": paper_table, "ranges": ranges_table,
+            "aircraft": aircraft_table}
 
 
 def render(text, results):

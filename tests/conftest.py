@@ -9,6 +9,30 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared"
 
+# the only skips a run may have, each with its reason (anything else fails the session: a test that
+# cannot run where its dependencies are installed is a failure, not a skip)
+EXPECTED_SKIPS = ("only root can mount", "cannot mount a tmpfs here")
+_skipped = []
+
+
+def pytest_runtest_logreport(report):
+    if report.skipped:
+        reason = report.longrepr[2] if isinstance(report.longrepr, tuple) else str(report.longrepr)
+        _skipped.append((report.nodeid, reason))
+
+
+def pytest_sessionfinish(session, exitstatus):
+    unexpected = [(n, r) for n, r in _skipped if not any(e in r for e in EXPECTED_SKIPS)]
+    if unexpected and exitstatus == 0:
+        session.exitstatus = 1
+
+
+def pytest_terminal_summary(terminalreporter):
+    unexpected = [(n, r) for n, r in _skipped if not any(e in r for e in EXPECTED_SKIPS)]
+    for n, r in _skipped:
+        terminalreporter.write_line(f"skipped ({'UNEXPECTED: fails the run' if (n, r) in unexpected else 'expected'}): "
+                                    f"{n}: {r}")
+
 
 def harness(*args, cwd=None, timeout=600):
     """Run the real CLI in a subprocess; returns CompletedProcess with text output."""

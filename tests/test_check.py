@@ -41,11 +41,11 @@ def test_shipped_scenarios_hold_and_a_perturbed_golden_fails(tmp_path):
 
 def test_results_do_not_depend_on_jobs(tmp_path):
     for jobs in ("1", "2"):
-        p = harness("check", "scenarios/scripts", "--golden", str(tmp_path / jobs), "--update",
+        p = harness("check", "scenarios/scripts", "--golden", str(tmp_path / jobs), "--update", "--reason", "test",
                     "--duration", "40", "--jobs", jobs)
         assert p.returncode == 0, p.stdout + p.stderr
     names = sorted(x.name for x in (tmp_path / "1").iterdir())
-    assert names == ["script-737_cruise.json", "script-ball.json", "script-c1723.json"]
+    assert names == ["CHANGELOG.md", "script-737_cruise.json", "script-ball.json", "script-c1723.json"]
     for n in names:
         assert (tmp_path / "1" / n).read_bytes() == (tmp_path / "2" / n).read_bytes(), n
 
@@ -58,7 +58,7 @@ def test_failing_run_and_malformed_golden_are_reported_by_name(tmp_path):
     (scen / "bench.yaml").write_text("name: bench\nduration_s: 20\ntruth: {source: static}\n")
     (scen / "fine.yaml").write_text("name: fine\nduration_s: 20\ntruth: {source: static}\n")
     gold = tmp_path / "golden"
-    assert harness("check", str(scen), "--golden", str(gold), "--update").returncode == 1   # crash fails
+    assert harness("check", str(scen), "--golden", str(gold), "--update", "--reason", "new").returncode == 1  # crash fails
     assert (gold / "bench.json").exists() and (gold / "fine.json").exists()
     (gold / "bench.json").write_text("{not json")
     p = harness("check", str(scen), "--golden", str(gold))
@@ -71,3 +71,16 @@ def test_failing_run_and_malformed_golden_are_reported_by_name(tmp_path):
     (gold / "fine.json").unlink()
     p = harness("check", str(scen), "--golden", str(gold))
     assert p.returncode == 1 and "NEW: no golden file" in p.stdout
+
+
+def test_every_golden_file_moved_with_a_reason_in_the_changelog(tmp_path):
+    """A golden file is rewritten by `harness check --update --reason TEXT`, which writes its new
+    hash, the reason and what moved into tests/golden/CHANGELOG.md; a golden moved otherwise (by
+    hand, or by an --update without an entry) fails here. --update without a reason is refused."""
+    from harness.check import CHANGELOG, golden_hash
+    gold = ROOT / "tests" / "golden"
+    log = (gold / CHANGELOG).read_text()
+    missing = [f.name for f in sorted(gold.glob("*.json")) if golden_hash(f) not in log]
+    assert not missing, f"golden files moved without a changelog entry: {missing}"
+    p = harness("check", "scenarios/scripts", "--golden", str(tmp_path / "g"), "--update")
+    assert p.returncode == 2 and "--reason" in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr

@@ -150,16 +150,13 @@ def test_an_infinite_duration_on_the_command_line_is_one_line(tmp_path):
 
 def test_wall_s_is_the_whole_command_and_summary_json_the_last_file(tmp_path):
     """summary.json's wall_s runs from the process's start (imports included) to summary.json,
-    written last (after every CSV and the plots); loop_s is the loop alone. Orderings only: the
-    command's own elapsed time, seen from outside, bounds wall_s (10 ms: /proc's resolution)."""
-    import time
+    written last (after every CSV and the plots); loop_s is the loop alone, a part of it. No
+    clock is compared with another process's (timings are benchmarks' business)."""
     out = tmp_path / "run"
-    t0 = time.perf_counter()
     p = harness("run", "--duration", "5", "--quiet", "--out", str(out))
-    outside = time.perf_counter() - t0
     assert p.returncode == 0, p.stderr
     s = json.loads((out / "summary.json").read_text())
-    assert 0 < s["loop_s"] < s["wall_s"] <= outside + 0.02
+    assert 0 < s["loop_s"] < s["wall_s"]
     assert s["speed_x_realtime"] == pytest.approx(s["duration_s"] / s["wall_s"], abs=0.006)     # rounded to 0.01
     others = [f.stat().st_mtime_ns for f in out.rglob("*") if f.is_file() and f.name != "summary.json"]
     assert any(f.suffix == ".png" for f in out.rglob("*"))

@@ -1,5 +1,5 @@
 """Third-party MAVLink clients against a streamed run: MAVSDK (its wheel ships the library
-it wraps) and MAVProxy (installed by the Makefile without its GUI dependencies). Every wait
+it wraps) and MAVProxy (the test extra's 1.8.74, whose dependencies are GUI-free). Every wait
 polls a condition against a deadline; nothing sleeps a fixed time for another process."""
 import json
 import os
@@ -42,7 +42,7 @@ def _start_run(out, url, duration_s, realtime):
 
 
 def test_mavsdk_reads_telemetry_home_and_parameters_of_both_systems(tmp_path):
-    mavsdk = pytest.importorskip("mavsdk")
+    import mavsdk                  # the test extra's: a missing client fails rather than skips
     from mavsdk.plugins.param import Param
     from mavsdk.plugins.telemetry import Telemetry
     logs = []
@@ -91,7 +91,7 @@ def test_mavsdk_reads_telemetry_home_and_parameters_of_both_systems(tmp_path):
 
 
 def test_mavproxy_detects_both_vehicles_reads_parameters_and_home(tmp_path):
-    pytest.importorskip("MAVProxy")
+    import MAVProxy  # noqa: F401  (the test extra's, GUI-free: 1.8.74 needs pymavlink, pyserial, numpy, pynmeagps)
     port = free_udp_port()
     mp = subprocess.Popen([sys.executable, "-m", "MAVProxy.mavproxy", f"--master=udpin:127.0.0.1:{port}", "--daemon",
                            "--non-interactive", "--target-system=1"], cwd=tmp_path, stdout=subprocess.PIPE,

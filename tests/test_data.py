@@ -86,15 +86,18 @@ def _nesc(tmp_path, case):
 
 
 @pytest.mark.parametrize("case", ["Atmos_06", "Atmos_09", "Atmos_10"])
-def test_nesc_check_cases_free_inertial_within_5_cm(tmp_path, case):
+def test_nesc_check_cases_free_inertial_within_0_6_mm(tmp_path, case):
+    # measured 0.30 mm on each (the README's figure); the bound is twice it. The INS's gravity
+    # model swapped for Somigliana's (a physics slip) makes 20 mm, which the old 5 cm passed
     r = _nesc(tmp_path, case)
     assert r.t[-1] > 29.9
-    assert np.linalg.norm(r.err[:, 0:3], axis=1).max() < 0.05
+    assert np.linalg.norm(r.err[:, 0:3], axis=1).max() < 6e-4
 
 
-def test_nesc_tumbling_brick_attitude_within_1e_3_deg(tmp_path):
+def test_nesc_tumbling_brick_attitude_within_7e_4_deg(tmp_path):
+    # measured 3.5e-4 deg (README: 4e-4); the bound is twice it
     r = _nesc(tmp_path, "Atmos_02")
-    assert np.degrees(np.abs(r.err[:, 6:9]).max()) < 1e-3
+    assert np.degrees(np.abs(r.err[:, 6:9]).max()) < 7e-4
 
 
 def test_real_car_drive_outage_errors_inside_3_sigma(tmp_path):

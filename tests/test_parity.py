@@ -71,7 +71,7 @@ def test_every_command_line_option_works_on_every_source(tmp_path, source):
     scen = tmp_path / "scen"
     scen.mkdir()
     (scen / f.name).write_text(f.read_text())
-    assert harness("check", str(scen), "--golden", str(tmp_path / "g"), "--update").returncode == 0
+    assert harness("check", str(scen), "--golden", str(tmp_path / "g"), "--update", "--reason", "first").returncode == 0
     c = harness("check", str(scen), "--golden", str(tmp_path / "g"))
     assert c.returncode == 0 and "all 1 scenarios hold" in c.stdout, c.stdout
     mc = harness("montecarlo", str(f), "--runs", "2", "--workers", "1", "--quiet", "--out", str(tmp_path / "mc"))
@@ -102,16 +102,71 @@ KEYS = [
     ("truth.initial.alt_m=1500", {"script": ("truth.initial", "script's own"),
                                   "trajectory": ("truth.initial", "starts where"),
                                   "recorded": ("truth.initial", "starts where")}),
-    ("truth.manoeuvres=[{type: hold, duration_s: 5}]", {s: ("truth.manoeuvres", "[]") for s in
+    ("truth.manoeuvres=[{type: turn, heading_deg: 180, bank_deg: 20, direction: right}]", {s: ("truth.manoeuvres", "[]") for s in
                                                         ("script", "static", "trajectory", "recorded")}),
     ("filter.align_speed_mps=5", {s: ("filter.align_speed_mps", "filter.init align") for s in SOURCES}),
     ("filter.smoother=rts", {}),
 ]
 
 
+def _differs(*names):
+    """The option acted: one of these output files differs from the run without it."""
+    def check(s, out, base, base_s):
+        return any((out / n).read_bytes() != (base / n).read_bytes() for n in names if (base / n).exists())
+    check.__doc__ = f"{' or '.join(names)} differ from the run without it"
+    return check
+
+
+def _same(*names):
+    """What the physics says of a key on a bench at rest: it changes nothing here."""
+    def check(s, out, base, base_s):
+        return all((out / n).read_bytes() == (base / n).read_bytes() for n in names)
+    check.__doc__ = f"{' and '.join(names)} the same as without it (a bench at rest)"
+    return check
+
+
+def _says(doc, test):
+    test.__doc__ = doc
+    return test
+
+
+# what each key must change where it works (s, out: the run's summary and folder; base, base_s: the
+# same run's without the key)
+EFFECTS = {
+    "filter.init=align": _says("filter_init: align", lambda s, out, base, base_s: s["filter_init"].startswith("align")),
+    "filter.init=truth": _says("filter_init: truth", lambda s, out, base, base_s: s["filter_init"].startswith("truth")),
+    "filter.model=plugin": _says("filter_model: plugin", lambda s, out, base, base_s: s["filter_model"] == "plugin"
+                                 and bool(s["plugin"]["name"])),
+    "imu.sampling=instant": _differs("nav.csv"),
+    "imu.mounting_rpy_deg=[[0, 0, 90]]": _differs("imu.csv", "nav.csv"),
+    "imu.time_offset_s=0.1": _differs("nav.csv"),
+    "gnss.latency_s=0.2": _differs("gnss.csv"),
+    "gnss.mode=pseudorange": _says("gnss.mode pseudorange, gnss_raw.csv", lambda s, out, base, base_s:
+                                   s["gnss"]["mode"] == "pseudorange" and (out / "gnss_raw.csv").is_file()),
+    "truth.aircraft=c172p": _says("the truth names c172p and differs", lambda s, out, base, base_s:
+                                  "c172p" in s["truth"] and _differs("truth.csv")(s, out, base, base_s)),
+    "truth.rate_hz=100": _says("truth_rate_hz 100", lambda s, out, base, base_s:
+                               s["truth_rate_hz"] == 100 and base_s["truth_rate_hz"] != 100),
+    "truth.initial.alt_m=1500": _differs("truth.csv"),
+    "truth.manoeuvres=[{type: turn, heading_deg: 180, bank_deg: 20, direction: right}]": _differs("truth.csv"),
+    "filter.smoother=rts": _says("a smoothed estimate", lambda s, out, base, base_s: s["smoothed"]["pos_rms_m"]["horiz"]
+                                 is not None and (out / "nav_smoothed.csv").is_file()),
+}
+
+
+# on the static bench: a GNSS latency delays a fix of a point that does not move
+AT_REST = {"gnss.latency_s=0.2": _same("gnss.csv")}
+
+
 @pytest.mark.parametrize("source", SOURCES)
 def test_every_scenario_key_works_or_is_refused_in_one_line(tmp_path, source):
+    """Each key either acts (EFFECTS: what it must change, against the same run without it) or
+    exits 2 in one line naming it; exit 0 with nothing changed fails."""
     f = _scenario(tmp_path, source)
+    base = tmp_path / "base"
+    p = harness("run", str(f), "--out", str(base), "--quiet", "--no-plots", "--duration", "8")
+    assert p.returncode == 0, p.stderr[-2000:]
+    base_s = json.loads((base / "summary.json").read_text())
     for i, (kv, refused) in enumerate(KEYS):
         args = ["--set", kv]
         if kv.startswith("filter.model=plugin"):
@@ -126,8 +181,8 @@ def test_every_scenario_key_works_or_is_refused_in_one_line(tmp_path, source):
             assert p.returncode == 0, (kv, p.stderr[-2000:])
             s = json.loads((out / "summary.json").read_text())
             assert s["duration_s"] > 7.9
-            if kv == "filter.smoother=rts":
-                assert s["smoothed"]["pos_rms_m"]["horiz"] is not None and (out / "nav_smoothed.csv").is_file()
+            effect = AT_REST.get(kv, EFFECTS[kv]) if source == "static" else EFFECTS[kv]
+            assert effect(s, out, base, base_s), (source, kv, "exit 0 but not what it should change:", effect.__doc__)
 
 
 def test_zero_velocity_updates_hold_a_simulated_bench_still(tmp_path):

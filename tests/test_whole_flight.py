@@ -27,7 +27,7 @@ def _truth(out):
 
 
 # ---------------------------------------------------------------- ground phases, a whole circuit
-def test_the_circuit_from_brake_release_to_a_stop_closes_under_5_cm(tmp_path):
+def test_the_circuit_from_brake_release_to_a_stop_closes_under_3_mm(tmp_path):
     # GIVEN the shipped circuit: taxi, takeoff, a traffic circuit, approach, landing, rollout, taxi
     out = tmp_path / "circuit"
     # WHEN the user runs it with an ideal IMU and a free INS
@@ -41,7 +41,8 @@ def test_the_circuit_from_brake_release_to_a_stop_closes_under_5_cm(tmp_path):
     assert height.max() > 280.0 and gs.max() > 35.0
     assert s["warnings"] == [], s["warnings"]
     # AND the INS stays on JSBSim's path through the gear's contact with the runway, both ends
-    assert s["errors"]["pos_max_m"]["3d"] < 0.05, s["errors"]
+    # (measured 1.45 mm, the README's 1.5 mm; the bound twice it)
+    assert s["errors"]["pos_max_m"]["3d"] < 3e-3, s["errors"]
 
 
 def test_the_circuit_rolls_on_the_centreline_rotates_at_vr_and_lands_at_the_aim_point():
@@ -180,7 +181,7 @@ def test_steady_wind_separates_airspeed_from_ground_speed_and_the_imu_still_clos
     np.testing.assert_allclose(ground - air, [0.0, 12.0, 0.0], atol=1e-6)
 
 
-def test_ten_minutes_of_moderate_turbulence_with_wind_shear_and_a_gust_close_under_half_a_metre(tmp_path):
+def test_ten_minutes_of_moderate_turbulence_with_wind_shear_and_a_gust_close_under_7_mm(tmp_path):
     scen = tmp_path / "rough.yaml"
     scen.write_text(f"extends: {ROOT / 'scenarios' / 'default.yaml'}\nname: rough\ntruth:\n  environment:\n"
                     "    wind: {from_deg: 250, speed_mps: 8, shear_mps_per_km: 5}\n"
@@ -190,7 +191,7 @@ def test_ten_minutes_of_moderate_turbulence_with_wind_shear_and_a_gust_close_und
     p = harness("run", str(scen), *FREE_IDEAL, "--no-plots", "--quiet", "--out", str(out))
     assert p.returncode == 0, p.stderr
     s = _summary(out)
-    assert s["errors"]["pos_max_m"]["3d"] < 0.5, s["errors"]
+    assert s["errors"]["pos_max_m"]["3d"] < 7e-3, s["errors"]      # measured 3.47 mm (README: 3 mm); twice it
     tr = _truth(out)
     # turbulence shakes the aircraft: roll rates well beyond the calm flight's
     roll = np.radians(tr["roll_deg"])
@@ -217,22 +218,51 @@ def _with_engines():
             if "<engine " in (root / n / f"{n}.xml").read_text(errors="replace")]
 
 
+def aircraft_table():
+    """tests/aircraft.yaml: the aircraft that fly (with their closure, m) and those refused (by the
+    words of the refusal); the README's aircraft list is generated from it."""
+    import yaml
+    d = yaml.safe_load((ROOT / "tests" / "aircraft.yaml").read_text())
+    refused = {n: words for words, names in d["refused"].items() for n in names}
+    return {str(k): v for k, v in d["flies"].items()}, refused
+
+
+FLIES, REFUSED = aircraft_table()
+CLOSURE_FACTOR = 3.0         # each aircraft's closure within 3x its own figure (the same JSBSim, the same steps)
+
+
+def test_the_aircraft_table_holds_every_bundled_aircraft_with_engines_once():
+    names = set(_with_engines())
+    assert names == set(FLIES) | set(REFUSED), (names ^ (set(FLIES) | set(REFUSED)))
+    assert not set(FLIES) & set(REFUSED)
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("name", _with_engines())
-def test_every_bundled_aircraft_with_engines_flies_and_closes_or_is_refused_in_one_line(name):
-    # in process, as the command runs it (a UserError is the command's exit 2 and its one line:
-    # the next test runs the command itself on one aircraft of each kind)
+@pytest.mark.parametrize("name", sorted(FLIES))
+def test_an_aircraft_that_flies_closes_within_3x_its_figure(name):
+    # in process, as the command runs it; an aircraft that stops flying (a refusal here) fails
+    sc, p = config.load(ROOT / "scenarios" / "default.yaml",
+                        [("truth.aircraft", name), ("imu.grade", "ideal"), ("filter.model", "none"),
+                         ("gnss.enabled", False)], duration_s=120)
+    r = api.run_scenario(sc, p)
+    assert r.t[-1] == pytest.approx(120.0)
+    closure = np.linalg.norm(r.err[:, 0:3], axis=1).max()
+    assert closure < CLOSURE_FACTOR * FLIES[name], (name, closure, FLIES[name])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(REFUSED))
+def test_an_aircraft_that_cannot_fly_is_refused_in_one_line_for_its_reason(name):
+    # a UserError is the command's exit 2 and its one line (the next test runs the command itself);
+    # one that starts flying fails here: move it to the table's flies
     from harness.errors import UserError
     sc, p = config.load(ROOT / "scenarios" / "default.yaml",
                         [("truth.aircraft", name), ("imu.grade", "ideal"), ("filter.model", "none"),
                          ("gnss.enabled", False)], duration_s=120)
-    try:
-        r = api.run_scenario(sc, p)
-    except UserError as e:
-        assert len(str(e).splitlines()) == 1 and ("truth.aircraft" in str(e) or "truth.manoeuvres" in str(e))
-        return
-    assert r.t[-1] == pytest.approx(120.0)
-    assert np.linalg.norm(r.err[:, 0:3], axis=1).max() < 0.5
+    with pytest.raises(UserError) as e:
+        api.run_scenario(sc, p)
+    msg = str(e.value)
+    assert len(msg.splitlines()) == 1 and REFUSED[name] in msg and name in msg, msg
 
 
 @pytest.mark.slow
