@@ -12,6 +12,9 @@ $(BIN)/python:
 $(STAMP): $(BIN)/python pyproject.toml
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[test]'
+	# MAVProxy for the client tests, without its GUI and map dependencies (vtk, opencv, wx); its test
+	# fails, not skips, where it is missing
+	$(BIN)/python -m pip install --quiet --no-deps MAVProxy==1.8.75 pynmeagps pyserial defusedxml
 	touch $(STAMP)
 
 demo: $(STAMP)

@@ -1,5 +1,5 @@
 """Third-party MAVLink clients against a streamed run: MAVSDK (its wheel ships the library
-it wraps) and MAVProxy (the test extra's 1.8.74, whose dependencies are GUI-free). Every wait
+it wraps) and MAVProxy (1.8.75, installed by the Makefile without its GUI dependencies). Every wait
 polls a condition against a deadline; nothing sleeps a fixed time for another process."""
 import json
 import os
@@ -91,7 +91,7 @@ def test_mavsdk_reads_telemetry_home_and_parameters_of_both_systems(tmp_path):
 
 
 def test_mavproxy_detects_both_vehicles_reads_parameters_and_home(tmp_path):
-    import MAVProxy  # noqa: F401  (the test extra's, GUI-free: 1.8.74 needs pymavlink, pyserial, numpy, pynmeagps)
+    import MAVProxy  # noqa: F401  (the Makefile's: missing, the test fails rather than skips)
     port = free_udp_port()
     mp = subprocess.Popen([sys.executable, "-m", "MAVProxy.mavproxy", f"--master=udpin:127.0.0.1:{port}", "--daemon",
                            "--non-interactive", "--target-system=1"], cwd=tmp_path, stdout=subprocess.PIPE,
@@ -101,10 +101,12 @@ def test_mavproxy_detects_both_vehicles_reads_parameters_and_home(tmp_path):
     reader.start()
     try:
         assert _until(lambda: any("Waiting for heartbeat" in x for x in lines), 60, mp), "".join(lines)
-        proc = _start_run(tmp_path / "run", f"udpout:127.0.0.1:{port}", 40, 8)
-        assert proc.wait(timeout=180) == 0, proc.stderr.read()
+        # streamed for 10 s of wall time: the parameters are awaited while it streams (a loaded
+        # machine starts MAVProxy's fetch later), not after it
+        proc = _start_run(tmp_path / "run", f"udpout:127.0.0.1:{port}", 120, 12)
         text = lambda: "".join(lines)                                            # noqa: E731
-        assert _until(lambda: "Received 6 parameters" in text(), 30, mp), text()
+        assert _until(lambda: "Received 6 parameters" in text(), 60, proc), text()
+        assert proc.wait(timeout=180) == 0, proc.stderr.read()
     finally:
         mp.kill()
         mp.wait()

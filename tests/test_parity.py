@@ -154,6 +154,21 @@ EFFECTS = {
 }
 
 
+def _in_process(*args):
+    """The command in this process (as `harness ...` gives it: exit code and stderr), without a
+    process start per case: 13 cases of each of five sources."""
+    import contextlib
+    import io
+    import signal
+    from types import SimpleNamespace
+    from harness import cli as command
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        rc = command.main([str(a) for a in args])
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    return SimpleNamespace(returncode=rc, stderr=err.getvalue())
+
+
 # on the static bench: a GNSS latency delays a fix of a point that does not move
 AT_REST = {"gnss.latency_s=0.2": _same("gnss.csv")}
 
@@ -164,7 +179,7 @@ def test_every_scenario_key_works_or_is_refused_in_one_line(tmp_path, source):
     exits 2 in one line naming it; exit 0 with nothing changed fails."""
     f = _scenario(tmp_path, source)
     base = tmp_path / "base"
-    p = harness("run", str(f), "--out", str(base), "--quiet", "--no-plots", "--duration", "8")
+    p = _in_process("run", str(f), "--out", str(base), "--quiet", "--no-plots", "--duration", "8")
     assert p.returncode == 0, p.stderr[-2000:]
     base_s = json.loads((base / "summary.json").read_text())
     for i, (kv, refused) in enumerate(KEYS):
@@ -172,7 +187,7 @@ def test_every_scenario_key_works_or_is_refused_in_one_line(tmp_path, source):
         if kv.startswith("filter.model=plugin"):
             args += ["--set", f"filter.plugin={PLUGIN}"]
         out = tmp_path / f"o{i}"
-        p = harness("run", str(f), "--out", str(out), "--quiet", "--no-plots", "--duration", "8", *args)
+        p = _in_process("run", str(f), "--out", str(out), "--quiet", "--no-plots", "--duration", "8", *args)
         if source in refused:
             key, words = refused[source]
             assert_one_line_error(p, f, key, words)

@@ -24,7 +24,8 @@ import numpy as np
 from harness.errors import ScenarioError
 from harness.filter import ekf, smoother
 from harness.filter.align import Aligner, RestDetector
-from harness.filter.states import MAX_EVENTS, MODELS, MP_CHANNELS, Acc, AidCfg, AidState, Aiding, Est, Event, Idx, Lp, Stat
+from harness.filter.states import (MAX_EVENTS, MODELS, MP_CHANNELS, Acc, AidCfg, AidState, Aiding, Est, Event, Idx, Lp,
+                                   Stat)
 from harness.filter.tuning import tuning
 from harness.ins import earth, mechanization
 from harness.layout import (ATT, FIX_R_POS, FIX_R_VEL, FIX_VEL, POS, VEL, Aid, AidOut, Err9, Fill, Fix, Innov, Nav9,
@@ -304,7 +305,7 @@ class EkfNavigator(Navigator):
     def __init__(self, spec, ins, frontend, dt, lever, rng, belief, cg=(0.0, 0.0, 0.0)):
         super().__init__(spec, ins, frontend, dt, lever, rng)
         self.model, self.nx = MODELS[spec.model]
-        self._aiding(spec.aiding, np.asarray(cg, float), spec.gate_max_rejections)
+        self._aiding(spec.aiding, np.asarray(cg, float))
         self.tight = spec.coupling == "tight"
         if self.tight:                             # the receiver clock: bias, drift (AidState.CLOCK)
             self.aid_idx[AidState.CLOCK] = self.nx
@@ -342,7 +343,7 @@ class EkfNavigator(Navigator):
         self.nodes = None                          # the start's node, until a chunk reports it
         self._no_nodes = np.full(1, -1, np.int64), np.zeros((1, 1)), np.zeros((1, 1, 1))
 
-    def _aiding(self, a, cg, max_rejections):
+    def _aiding(self, a, cg):
         """The aiding states after the model's (states.AidState), the updates' settings
         (states.AidCfg) and counters (states.Aiding); ``cg``: the CG (the aiding sensors) from
         the IMU, body axes, m."""
