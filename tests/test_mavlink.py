@@ -21,10 +21,13 @@ mav = mavutil.mavlink
 
 
 class Receiver:
-    """Collects raw datagrams on 127.0.0.1 (default socket buffer) and can answer the sender."""
+    """Collects raw datagrams on 127.0.0.1 and can answer the sender. Its socket asks for a 4 MB
+    buffer (the kernel may cap it): on a loaded machine this thread can be off the CPU for a
+    second while the run streams, and a lost datagram would be the test's, not the harness's."""
 
     def __init__(self):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
         self.sock.bind(("127.0.0.1", 0))
         self.sock.settimeout(0.2)
         self.port = self.sock.getsockname()[1]
@@ -98,14 +101,14 @@ def _requests(rx):
 
 @pytest.fixture(scope="module")
 def streamed(tmp_path_factory):
-    # GIVEN a 30 s run streamed at 10x real time with the truth as system 2 and an outage at 10-15 s
+    # GIVEN a 30 s run streamed at 5x real time with the truth as system 2 and an outage at 10-15 s
     out = tmp_path_factory.mktemp("mav") / "run"
     rx = Receiver()
     rx.on_first = _requests
     # GPS_RAW_INT asked for again once a fix has come
     rx.once["GPS_RAW_INT"] = lambda r: r.send(_command(1, mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_GPS_RAW_INT))
     p = harness("run", "--duration", "30", "--no-plots", "--quiet", "--out", str(out),
-                "--mavlink", f"udpout:127.0.0.1:{rx.port}", "--realtime", "10",
+                "--mavlink", f"udpout:127.0.0.1:{rx.port}", "--realtime", "5",
                 "--set", "mavlink.truth=true", "--set", "gnss.outages=[{start_s: 10, end_s: 15}]")
     assert p.returncode == 0, p.stderr
     rx.wait_for(len(hm.read_tlog(out / "run.tlog")))        # every packet sent is in the tlog
