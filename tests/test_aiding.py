@@ -402,12 +402,12 @@ def test_air_data_holds_the_outage_on_every_seed_and_never_steps_the_position():
     no air-data epoch moves the horizontal position by more than 3 sigma of its prior."""
     from harness import api, config
     from harness.montecarlo import fly
-    sc0, path = config.load(SCENARIO)
+    sc0, path = config.load(SCENARIO, duration_s=362)     # the outage ends at 360 s
     rec = fly(sc0, path)
     drift = {}
     for aids in (("baro", "mag"), ("baro", "mag", "airspeed")):
         for seed in range(1, 11):
-            sc, _ = config.load(SCENARIO, [("filter.aiding", list(aids))], seed=seed)
+            sc, _ = config.load(SCENARIO, [("filter.aiding", list(aids))], seed=seed, duration_s=362)
             r = api.run_scenario(sc, path, truth=rec)
             drift[aids[-1], seed] = r.summary["outages"][0]["horiz_drift_max_m"]
             if aids[-1] != "airspeed":

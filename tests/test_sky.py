@@ -220,13 +220,14 @@ def test_multipath_is_believed_as_correlated_loose_and_tight_over_20_seeds(tmp_p
     receiver's least squares into a loose fix) the NEES over 20 seeds is inside its 95 % band,
     loose and tight."""
     mp = "gnss.pseudorange.multipath_sigma_m=1.0"
+    short = ("duration_s=120", "imu.rate_hz=50")         # 20 seeds: NEES 10.28 loose, 10.74 tight (200 s: 10.02, 10.66)
     for coupling in ("loose", "tight"):
-        r = _campaign(tmp_path, coupling, SKY / "banked-s-turns.yaml", mp, f"filter.coupling={coupling}")
+        r = _campaign(tmp_path, coupling, SKY / "banked-s-turns.yaml", mp, *short, f"filter.coupling={coupling}")
         lo, hi = r["nees_bounds_95"]
         assert lo < r["nees_mean"] < hi, (coupling, r["nees_mean"], lo, hi)
     out = tmp_path / "white"
     p = harness("montecarlo", str(SKY / "banked-s-turns.yaml"), "--runs", "4", "--workers", "2", "--quiet", "--out",
-                str(out), "--set", mp, "--set", "filter.gnss_correlated=white")
+                str(out), "--set", mp, *[a for x in short for a in ("--set", x)], "--set", "filter.gnss_correlated=white")
     assert p.returncode == 0, p.stderr
     white = json.loads((out / "montecarlo.json").read_text())
     assert white["nees_mean"] > 2 * white["nees_bounds_95"][1], white["nees_mean"]
