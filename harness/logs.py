@@ -382,7 +382,11 @@ def velocity_lag(fixes):
     tm = 0.5 * (t[1:] + t[:-1])
     vd = np.column_stack([np.diff(pn) / step, np.diff(pe) / step])      # at the intervals' middles
     v = f[:, Fix.VN:Fix.VE + 1]
-    inner = (t > t[0] + LAG_SEARCH_S + step.max()) & (t < t[-1] - LAG_SEARCH_S - step.max())
+    margin = LAG_SEARCH_S + 2.0 * float(np.median(step))
+    inner = (t > t[0] + margin) & (t < t[-1] - margin)
+    # and away from the file's gaps (a difference across one is no velocity)
+    for g in np.flatnonzero(step > 3.0 * np.median(step)):
+        inner &= (t < t[g] - margin) | (t > t[g + 1] + margin)
     if inner.sum() < 10 or np.hypot(*v[inner].T).max() < 1.0:
         return 0.0
     lags = np.arange(-LAG_SEARCH_S, LAG_SEARCH_S + LAG_STEP_S / 2, LAG_STEP_S)

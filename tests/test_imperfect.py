@@ -117,6 +117,9 @@ def test_a_velocity_that_lags_its_position_is_found_and_retimed():
     assert lag == pytest.approx(0.125, abs=0.006)
     back = logs.retime_velocity(lagged, lag)
     assert np.abs(back[5:-5, Fix.VN] - f[5:-5, Fix.VN]).max() < 0.01
+    # a 10 s gap in the file: the differences across it are left out, the lag is the same
+    gap = np.r_[0:150, 190:400]
+    assert logs.velocity_lag(lagged[gap]) == pytest.approx(0.125, abs=0.006)
 
 
 def test_a_reference_at_the_antenna_is_moved_to_the_imu_along_its_course():
