@@ -231,6 +231,13 @@ FLIES, REFUSED = aircraft_table()
 CLOSURE_FACTOR = 3.0         # each aircraft's closure within 3x its own figure (the same JSBSim, the same steps)
 
 
+def _ideal_flight(name):
+    """The default flight's first 120 s on ``name`` with an ideal IMU and a free INS: (scenario, path)."""
+    return config.load(ROOT / "scenarios" / "default.yaml", [("truth.aircraft", name), ("imu.grade", "ideal"),
+                                                               ("filter.model", "none"), ("gnss.enabled", False)],
+                       duration_s=120)
+
+
 def test_the_aircraft_table_holds_every_bundled_aircraft_with_engines_once():
     names = set(_with_engines())
     assert names == set(FLIES) | set(REFUSED), (names ^ (set(FLIES) | set(REFUSED)))
@@ -241,10 +248,7 @@ def test_the_aircraft_table_holds_every_bundled_aircraft_with_engines_once():
 @pytest.mark.parametrize("name", sorted(FLIES))
 def test_an_aircraft_that_flies_closes_within_3x_its_figure(name):
     # in process, as the command runs it; an aircraft that stops flying (a refusal here) fails
-    sc, p = config.load(ROOT / "scenarios" / "default.yaml",
-                        [("truth.aircraft", name), ("imu.grade", "ideal"), ("filter.model", "none"),
-                         ("gnss.enabled", False)], duration_s=120)
-    r = api.run_scenario(sc, p)
+    r = api.run_scenario(*_ideal_flight(name))
     assert r.t[-1] == pytest.approx(120.0)
     closure = np.linalg.norm(r.err[:, 0:3], axis=1).max()
     assert closure < CLOSURE_FACTOR * FLIES[name], (name, closure, FLIES[name])
@@ -256,11 +260,8 @@ def test_an_aircraft_that_cannot_fly_is_refused_in_one_line_for_its_reason(name)
     # a UserError is the command's exit 2 and its one line (the next test runs the command itself);
     # one that starts flying fails here: move it to the table's flies
     from harness.errors import UserError
-    sc, p = config.load(ROOT / "scenarios" / "default.yaml",
-                        [("truth.aircraft", name), ("imu.grade", "ideal"), ("filter.model", "none"),
-                         ("gnss.enabled", False)], duration_s=120)
     with pytest.raises(UserError) as e:
-        api.run_scenario(sc, p)
+        api.run_scenario(*_ideal_flight(name))
     msg = str(e.value)
     assert len(msg.splitlines()) == 1 and REFUSED[name] in msg and name in msg, msg
 

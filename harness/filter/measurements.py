@@ -242,6 +242,22 @@ LS_CLOCK, LS_N = 3, 4     # the receiver's least squares: position (3), then the
 
 
 @njit(cache=True)
+def ned_frame(nav, off_n, off_e, off_d):
+    """The estimate's north, east and down axes in ECEF (C_e_n's rows) and, in ECEF, the point
+    (off_n, off_e, off_d) metres from it in NED (the antenna, or the IMU itself with zeros)."""
+    lat, lon, h = nav[Nav.LAT], nav[Nav.LON], nav[Nav.H]
+    sl, cl, so, co = math.sin(lat), math.cos(lat), math.sin(lon), math.cos(lon)
+    rn = EARTH_A / math.sqrt(1.0 - E2 * sl * sl)
+    nE = (-sl * co, -sl * so, cl)
+    eE = (-so, co, 0.0)
+    dE = (-cl * co, -cl * so, -sl)
+    r0 = (rn + h) * cl * co + nE[0] * off_n + eE[0] * off_e + dE[0] * off_d
+    r1 = (rn + h) * cl * so + nE[1] * off_n + eE[1] * off_e + dE[1] * off_d
+    r2 = (rn * (1.0 - E2) + h) * sl + nE[2] * off_n + eE[2] * off_e + dE[2] * off_d
+    return nE, eE, dE, r0, r1, r2
+
+
+@njit(cache=True)
 def satellite_range(nav, xb, raw, lc, lv, var_floor, i_clk, i_mp, mp, z, H, R, n):
     """One satellite's pseudorange and rate (a layout.Raw row: its broadcast position and
     velocity in the ECEF frame of reception, the receiver's corrections) at the antenna
@@ -251,16 +267,7 @@ def satellite_range(nav, xb, raw, lc, lv, var_floor, i_clk, i_mp, mp, z, H, R, n
     states (truth minus estimate). With a multipath state (``i_mp`` >= 0, its estimate ``mp``),
     the prediction holds it too, H is -1 on it and R keeps only the white part of VAR_PR."""
     _clear(H, R, n, 2)
-    lat, lon, h = nav[Nav.LAT], nav[Nav.LON], nav[Nav.H]
-    sl, cl, so, co = math.sin(lat), math.cos(lat), math.sin(lon), math.cos(lon)
-    rn = EARTH_A / math.sqrt(1.0 - E2 * sl * sl)
-    # C_e_n rows: north, east, down in ECEF
-    nE = (-sl * co, -sl * so, cl)
-    eE = (-so, co, 0.0)
-    dE = (-cl * co, -cl * so, -sl)
-    r0 = (rn + h) * cl * co + nE[0] * lc[0] + eE[0] * lc[1] + dE[0] * lc[2]
-    r1 = (rn + h) * cl * so + nE[1] * lc[0] + eE[1] * lc[1] + dE[1] * lc[2]
-    r2 = (rn * (1.0 - E2) + h) * sl + nE[2] * lc[0] + eE[2] * lc[1] + dE[2] * lc[2]
+    nE, eE, dE, r0, r1, r2 = ned_frame(nav, lc[0], lc[1], lc[2])
     d0, d1, d2 = raw[Raw.SAT_X] - r0, raw[Raw.SAT_Y] - r1, raw[Raw.SAT_Z] - r2
     rho = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
     u0, u1, u2 = d0 / rho, d1 / rho, d2 / rho
@@ -302,13 +309,7 @@ def fix_multipath(nav, xb, raw, first, count, ch, i_mp, z, H, R, n0):
     W: 1 / VAR_PR, from the fix's raw rows); so the prediction adds L m_est, H is -L on the
     channels' states and R keeps only the white part, the diagonal of C L (W^-1 - diag VAR_MP)
     L^T C^T less than the fix's."""
-    lat, lon, h = nav[Nav.LAT], nav[Nav.LON], nav[Nav.H]
-    sl, cl, so, co = math.sin(lat), math.cos(lat), math.sin(lon), math.cos(lon)
-    rn = EARTH_A / math.sqrt(1.0 - E2 * sl * sl)
-    nE = (-sl * co, -sl * so, cl)
-    eE = (-so, co, 0.0)
-    dE = (-cl * co, -cl * so, -sl)
-    r0, r1, r2 = (rn + h) * cl * co, (rn + h) * cl * so, (rn * (1.0 - E2) + h) * sl
+    nE, eE, dE, r0, r1, r2 = ned_frame(nav, 0.0, 0.0, 0.0)
     m = 0
     G = np.zeros((count, LS_N))           # per satellite: -u (NED) and 1 for the clock
     w = np.zeros(count)
