@@ -101,9 +101,9 @@ def test_mavproxy_detects_both_vehicles_reads_parameters_and_home(tmp_path):
     reader.start()
     try:
         assert _until(lambda: any("Waiting for heartbeat" in x for x in lines), 60, mp), "".join(lines)
-        # streamed for 10 s of wall time: the parameters are awaited while it streams (a loaded
+        # streamed for 20 s of wall time: the parameters are awaited while it streams (a loaded
         # machine starts MAVProxy's fetch later), not after it
-        proc = _start_run(tmp_path / "run", f"udpout:127.0.0.1:{port}", 120, 12)
+        proc = _start_run(tmp_path / "run", f"udpout:127.0.0.1:{port}", 240, 12)
         text = lambda: "".join(lines)                                            # noqa: E731
         assert _until(lambda: "Received 6 parameters" in text(), 60, proc), text()
         assert proc.wait(timeout=180) == 0, proc.stderr.read()
