@@ -4,14 +4,22 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-fast test-slow test-report interop bench check paper readme clean
+.PHONY: demo test test-fast test-slow test-report interop bench check paper readme docs clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 
 $(STAMP): $(BIN)/python pyproject.toml
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[test]'
+	# the distribution was called harness before flightnav-harness: an older .venv's copy goes
+	-@$(BIN)/python -m pip uninstall --quiet --yes harness >/dev/null 2>&1
+	$(BIN)/python -m pip install --quiet -e '.[test,docs]'
+	# EGM96 for MSL altitudes (PyPI has no geoid grid; Debian's proj-data does): where apt is there
+	@if [ -f /usr/share/proj/egm96_15.gtx ]; then :; \
+	elif command -v apt-get >/dev/null 2>&1; then \
+	  if [ "$$(id -u)" = 0 ]; then apt-get install -y -q proj-data >/dev/null 2>&1 || (apt-get update -q >/dev/null 2>&1 && apt-get install -y -q proj-data >/dev/null 2>&1) || echo "make: proj-data not installed: MSL altitudes will be ellipsoidal (a warning says so)"; \
+	  else sudo -n apt-get install -y -q proj-data >/dev/null 2>&1 || echo "make: proj-data not installed (needs root): MSL altitudes will be ellipsoidal (a warning says so)"; fi; \
+	else echo "make: no apt: install PROJ's egm96_15.gtx into PROJ_DATA for MSL altitudes"; fi
 	# MAVProxy for the client tests, without its GUI and map dependencies (vtk, opencv, wx); its test
 	# fails, not skips, where it is missing
 	$(BIN)/python -m pip install --quiet --no-deps MAVProxy==1.8.75 pynmeagps pyserial defusedxml
@@ -65,5 +73,10 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_montecarlo.py
 	$(BIN)/python benchmarks/bench_memory.py
 
+# the manual, as the suite builds it (tests/test_docs.py): site/index.html
+docs: $(STAMP)
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --quiet
+	@echo "the manual: site/index.html"
+
 clean:
-	rm -rf runs .pytest_cache
+	rm -rf runs site .pytest_cache

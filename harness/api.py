@@ -158,7 +158,7 @@ def check(sc, path):
     refused here, in seconds, rather than found after minutes of flight."""
     quiet = sc.model_copy(update={"mavlink": sc.mavlink.model_copy(update={"url": None})})
     parts = build.parts(quiet, path, build.RunOptions(plots=False, quiet=True, keep=False))
-    with build.named(path):
+    with build.named(path, sc):
         parts.navigator.start(parts.feed.initial())        # what the start refuses (a start without attitude)
         source = getattr(parts.feed, "source", None)
         if hasattr(source, "check_plan"):                   # targets above the ceiling, climbs it cannot make
@@ -183,7 +183,7 @@ def run_scenario(sc, path, *, out=None, plots=True, quiet=True, mavlink=None, tl
             parts = build.parts(sc, path, build.RunOptions(folder=folder, tlog=Path(tlog) if tlog else None,
                                                            wall0=wall0, **opts))
             from harness import stepper      # numba's kernels: loaded once the flight may be flying ahead
-            with build.named(path):
+            with build.named(path, sc):
                 summary = stepper.run(parts)
         if out is not None and tlog:
             files.copy_atomic(out / "run.tlog", tlog)

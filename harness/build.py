@@ -67,13 +67,24 @@ class Parts:
     smoothed: object = None                # the smoother's recorder (filter.smoother: rts; filter/smoother.py)
 
 
+def kernels_cached():
+    """Whether numba's on-disk cache holds the filter's chunk kernel (the largest to compile):
+    False on an installation's first run, which compiles every kernel once (about a minute)."""
+    from harness.filter import ekf
+    try:
+        return Path(ekf.run_chunk._cache._cache_file._index_path).is_file()
+    except AttributeError:                # another numba's internals: say nothing
+        return True
+
+
 @contextmanager
-def named(path):
-    """Give a component's ScenarioError the scenario file's name."""
+def named(path, sc=None):
+    """Give a component's ScenarioError the name of what wrote its key: the scenario file, or
+    the --set (config.where, when the scenario ``sc`` is given)."""
     try:
         yield
     except ScenarioError as e:
-        raise UserError(f"{path}: {e}") from None
+        raise UserError(f"{config.where(sc, path, e.key) if sc is not None else path}: {e}") from None
 
 
 def _file(path, key, name):
@@ -365,7 +376,7 @@ def recorded_feed(sc, path, chunk_s):
 # ---------------------------------------------------------------- the parts
 def parts(sc, path, opts: RunOptions):
     """The feed, the navigator and the sinks of one run."""
-    with named(path):
+    with named(path, sc):
         return _parts(config.resolve(sc), path, opts)
 
 
@@ -398,6 +409,10 @@ def _parts(sc, path, opts):
     if not recorded:
         from harness.truth.replay import ReplayTruth
         source = ReplayTruth(opts.truth) if opts.truth is not None else truth_source(sc, path)
+        if source.script and config.gives_way(sc, "imu.rate_hz") and source.rate_hz % sc.imu.rate_hz > 1e-6:
+            # the bundled default's 100 Hz gives way to the nearest rate a script's step allows
+            fits = [d for d in range(1, int(sc.imu.rate_hz) + 1) if abs(source.rate_hz / d - round(source.rate_hz / d)) < 1e-3]
+            sc = sc.model_copy(update={"imu": sc.imu.model_copy(update={"rate_hz": float(fits[-1])})})
         n_per, dt = imu_interval(source, sc.imu.rate_hz)
         chunk_epochs = max(1, int(round(chunk_s / dt)))
         if opts.ahead and sc.truth.source == "jsbsim" and opts.truth is None:
@@ -452,7 +467,7 @@ def _parts(sc, path, opts):
     windows = outages(sc.gnss)
     sinks, collector, series = [], None, None
     if not opts.quiet:
-        sinks.append(S.Progress(feed.n_epochs * dt, sc.name))
+        sinks.append(S.Progress(feed.n_epochs * dt, sc.name, compiling=not kernels_cached()))
     if opts.folder is not None:
         pulses = (not recorded) and imu_true.quantized
         raw = (not recorded) and sc.gnss.enabled and sc.gnss.mode == "pseudorange"

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import math
 
-from harness.errors import UserError
+from harness.errors import ScenarioError
 from harness.specs import divisors
 from harness.urls import check_url
 from harness.schema import (ALIGN_ATT_SIGMA_DEG, ATT_SIGMA_DEG, EKF_ONLY_KEYS, NO_BIAS_STATE_MODELS,
@@ -156,7 +156,7 @@ def check_consistency(sc, path):
     """Cross-key checks pydantic cannot express field by field, and which keys apply to which
     source: a key set where it cannot act is refused, naming why."""
     def refuse(key, why):
-        raise UserError(f"{path}: {key}: {why}")
+        raise ScenarioError(key, why)          # config names the file or the --set that wrote the key
 
     tr, imu, gnss, fl = sc.truth, sc.imu, sc.gnss, sc.filter
     src = tr.source

@@ -86,6 +86,12 @@ def cmd_validate(a):
     return 0
 
 
+def cmd_scenarios(a):
+    from harness.shipped import table
+    print(table())
+    return 0
+
+
 def cmd_grades(a):
     from harness.sensors.grades import table
     print(table())
@@ -130,7 +136,8 @@ def build_parser():
     sub = p.add_subparsers(dest="cmd", required=True)
 
     r = sub.add_parser("run", help="run one scenario", description="Run one scenario and write its output folder.")
-    r.add_argument("scenario", nargs="?", default=None, help="scenario YAML (default: the bundled default)")
+    r.add_argument("scenario", nargs="?", default=None,
+                   help="scenario YAML, or a shipped scenario's name (harness scenarios; default: the bundled default)")
     r.add_argument("--out", help="output folder (default runs/<scenario name>)")
     r.add_argument("--seed", type=int, help="override the scenario's seed")
     r.add_argument("--duration", type=float, help="override duration_s (seconds)")
@@ -184,8 +191,10 @@ def build_parser():
                         description="N seeded runs of a scenario (seeds seed..seed+N-1) sharing one truth flight; "
                                     "writes montecarlo.json, runs.csv and envelope/consistency/drift plots; resumes "
                                     "an interrupted campaign in the same folder.")
-    mc.add_argument("scenario", nargs="?", default=None, help="scenario YAML (default: the bundled default)")
+    mc.add_argument("scenario", nargs="?", default=None,
+                    help="scenario YAML or a shipped scenario's name (default: the bundled default)")
     mc.add_argument("--runs", type=int, required=True, metavar="N")
+    mc.add_argument("--duration", type=float, help="override duration_s (seconds) for every run")
     mc.add_argument("--out", help="campaign folder (default runs/<scenario name>-montecarlo)")
     mc.add_argument("--workers", type=int, metavar="K", help="local worker processes (default: the core count)")
     mc.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler, e.g. tcp://host:8786")
@@ -193,6 +202,11 @@ def build_parser():
     mc.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a scenario key (YAML value)")
     mc.add_argument("--quiet", action="store_true", help="no progress bar")
     mc.set_defaults(func=cmd_montecarlo)
+
+    sc = sub.add_parser("scenarios", help="the shipped scenarios, one line each; run one by its name",
+                        description="List the scenarios that ship with the harness (harness run NAME runs one, "
+                                    "e.g. harness run circuit).")
+    sc.set_defaults(func=cmd_scenarios)
 
     g = sub.add_parser("grades", help="the IMU grade presets, every term with its unit and source")
     g.set_defaults(func=cmd_grades)

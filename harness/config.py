@@ -15,7 +15,7 @@ from pydantic import BaseModel, ValidationError
 
 from harness.checks import (changed, check_consistency, first_fix_outside, resolve, resolve_init,  # noqa: F401
                             CLEARANCE_M, GROUND_KINDS)
-from harness.errors import UserError
+from harness.errors import ScenarioError, UserError
 from harness.schema import *  # noqa: F401,F403  (the schema's classes and constants)
 from harness.schema import (DEFAULT_SCENARIO, Altitude, Hold, RollDoublet, Scenario, STurns,  # noqa: F401
                             Turn)
@@ -62,19 +62,40 @@ def parse_overrides(pairs, source="command line"):
     return out
 
 
-def _format_error(path, err, model):
+def _close(word, choices):
+    """The choice a mistyped word most likely meant: the same word in another case, else the
+    nearest by difflib; None when nothing is near."""
+    import difflib
+    if not isinstance(word, str):
+        return None
+    lower = {c.lower(): c for c in choices}
+    if word.lower() in lower:
+        return lower[word.lower()]
+    near = difflib.get_close_matches(word.lower(), list(lower), n=1, cutoff=0.6)
+    return lower[near[0]] if near else None
+
+
+def _format_error(label, err, model):
+    """One line for pydantic's first error: where (``label(dotted key)``: the file or the
+    --set), the key, what is wrong, and a "did you mean" where a key or a value is a near miss."""
     loc = ".".join(str(p) for p in err["loc"] if not str(p).startswith("function-"))
     t = err["type"]
     if t == "extra_forbidden":
         allowed = _allowed_keys(model, err["loc"][:-1])
-        hint = f"; allowed: {', '.join(allowed)}" if allowed else ""
-        return f"{path}: {loc}: unknown key{hint}"
+        near = _close(str(err["loc"][-1]), allowed)
+        hint = (f"; did you mean {near!r}?" if near else "") + (f"; allowed: {', '.join(allowed)}" if allowed else "")
+        return f"{label(loc)}: {loc}: unknown key{hint}"
     msg = err["msg"]
+    near = None
     if t == "union_tag_invalid":
         msg = msg.replace("Input tag", "manoeuvre type")
+        near = _close(err.get("ctx", {}).get("tag"), re.findall(r"'([^']*)'", str(err.get("ctx", {}).get("expected_tags", ""))))
+    elif t == "literal_error":
+        near = _close(err.get("input"), re.findall(r"'([^']*)'", str(err.get("ctx", {}).get("expected", ""))))
     if msg.startswith("Value error, "):
         msg = msg[len("Value error, "):]
-    return f"{path}: {loc or '(top level)'}: {msg}"
+    hint = f"; did you mean {near!r}?" if near is not None and near != err.get("input") else ""
+    return f"{label(loc)}: {loc or '(top level)'}: {msg}{hint}"
 
 
 def _allowed_keys(model, loc):
@@ -157,11 +178,70 @@ def _with_base(raw, path, seen=()):
     return _merge(base, raw)
 
 
+def scenario_path(word):
+    """The scenario file a command-line word names: a file, else a shipped scenario by name
+    (``circuit``, ``sky/banked-s-turns``: harness.shipped); UserError naming the closest
+    shipped names when it is neither."""
+    from harness import shipped
+    p = Path(word)
+    if p.is_file() or p.exists():
+        return p
+    found = shipped.find_scenario(str(word))
+    if found is not None:
+        return found
+    close = shipped.names_like(str(word))
+    hint = f"; did you mean {' or '.join(close)}?" if close else ""
+    raise UserError(f"{word}: no such scenario file, nor a shipped scenario of that name{hint} "
+                    "(harness scenarios lists them)")
+
+
+class Origin:
+    """Where a scenario's keys came from, so that a message names what the user wrote: the
+    ``--set`` that set a key, else the file (or, when the user named none, the bundled default,
+    whose keys give way to a --set that makes them inapplicable)."""
+
+    def __init__(self, path, overrides, bundled):
+        self.path, self.bundled = Path(path), bundled
+        self.set = {k: v for k, v in overrides}
+
+    def set_key(self, key):
+        """The --set key that wrote ``key`` (itself, a section above it, or a key inside it), or None."""
+        for k in self.set:
+            if key == k or key.startswith(k + ".") or k.startswith(key + "."):
+                return k
+        return None
+
+    def label(self, key):
+        k = self.set_key(key) if key else None
+        if k is not None:
+            text = yaml.safe_dump(self.set[k], default_flow_style=True, width=10**6, sort_keys=False).strip()
+            text = text[:-4].rstrip() if text.endswith("\n...") else text.removesuffix("...").rstrip()
+            return f"--set {k}={text}"
+        if self.bundled:
+            return f"the bundled default scenario ({self.path})"
+        return str(self.path)
+
+
+def gives_way(sc, key):
+    """Whether ``key`` holds the bundled default's value, not one the user wrote (so that a run
+    may adapt it to what the user's --set asks, as a script's own step rate)."""
+    o = getattr(sc, "_origin", None)
+    return isinstance(o, Origin) and o.bundled and o.set_key(key) is None
+
+
+def where(sc, path, key):
+    """The words naming what wrote ``key`` of a loaded scenario: its --set, or its file."""
+    origin = getattr(sc, "_origin", None)
+    return origin.label(key) if isinstance(origin, Origin) else str(path)
+
+
 def load(path=None, overrides=(), duration_s=None, seed=None):
-    """Load and validate a scenario; returns (Scenario, the scenario file's Path)."""
-    path = Path(path) if path is not None else DEFAULT_SCENARIO
+    """Load and validate a scenario (a file, or a shipped scenario's name); returns (Scenario,
+    the scenario file's Path)."""
+    path = scenario_path(path) if path is not None else DEFAULT_SCENARIO
+    bundled = Path(path).resolve() == DEFAULT_SCENARIO.resolve()
     raw = _with_base(load_raw(path), path, (Path(path).resolve(),))
-    return _validate(raw, path, overrides, duration_s, seed), path
+    return _validate(raw, path, overrides, duration_s, seed, bundled), path
 
 
 def load_mapping(raw, overrides=(), duration_s=None, seed=None):
@@ -175,19 +255,42 @@ def load_mapping(raw, overrides=(), duration_s=None, seed=None):
     return _validate(raw, path, overrides, duration_s, seed), path
 
 
-def _validate(raw, path, overrides, duration_s, seed):
+def _pop_dotted(raw, key):
+    """Remove a dotted key from a raw mapping; whether it was there."""
+    *up, last = key.split(".")
+    node = raw
+    for k in up:
+        node = node.get(k) if isinstance(node, dict) else None
+    if isinstance(node, dict) and last in node:
+        del node[last]
+        return True
+    return False
+
+
+def _validate(raw, path, overrides, duration_s, seed, bundled=False):
+    origin = Origin(path, overrides, bundled)
     for k, v in overrides:
-        _set_dotted(raw, k, v, path)
+        _set_dotted(raw, k, v, origin.label(""))
     if duration_s is not None:
         raw["duration_s"] = duration_s
     if seed is not None:
         raw["seed"] = seed
-    try:
-        sc = Scenario.model_validate(raw)
-    except ValidationError as e:
-        raise UserError(_format_error(path, e.errors()[0], Scenario)) from None
-    check_consistency(sc, path)
-    return sc
+    gave_way = []
+    while True:
+        try:
+            sc = Scenario.model_validate(raw)
+        except ValidationError as e:
+            raise UserError(_format_error(origin.label, e.errors()[0], Scenario)) from None
+        try:
+            check_consistency(sc, path)
+        except ScenarioError as e:
+            # a key of the bundled default that the user's --set made inapplicable gives way
+            if bundled and origin.set_key(e.key) is None and len(gave_way) < 20 and _pop_dotted(raw, e.key):
+                gave_way.append(e.key)
+                continue
+            raise UserError(f"{origin.label(e.key)}: {e.key}: {e.message}") from None
+        sc._origin = origin
+        return sc
 
 
 def dump_resolved(sc):

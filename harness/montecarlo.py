@@ -168,7 +168,7 @@ def fly(sc, path):
     """A campaign's flight, flown once (truth/replay.py), in the feed's own blocks."""
     from harness import build
     from harness.truth import replay
-    with build.named(path):
+    with build.named(path, sc):
         source = build.truth_source(sc, path)
     return replay.record(source, sc.duration_s, max(1, int(round(build.CHUNK_S * source.rate_hz))))
 
@@ -197,7 +197,9 @@ class Flight(threading.Thread):
 
 
 def _bar(total, initial, quiet, label):
-    if quiet:
+    """A tqdm bar on a terminal; none under --quiet or when stderr is a file or a pipe (a log
+    gets no carriage returns; the campaign's lines say what finished)."""
+    if quiet or not sys.stderr.isatty():
         return None
     from tqdm import tqdm
     return tqdm(total=total, initial=initial, unit="run", desc=label, file=sys.stderr, leave=False,
@@ -224,7 +226,7 @@ def aggregate(out, seeds, failed, sc, wall_s):
     nees_dof = summaries[0].get("consistency", {}).get("nees_dof", 9)
 
     res = {
-        "runs": n, "seeds": ok, "scenario": sc.name, "filter_model": sc.filter.model,
+        "runs": n, "seeds": ok, "scenario": sc.name, "duration_s": sc.duration_s, "filter_model": sc.filter.model,
         "configuration": summaries[0].get("configuration"),
         "nees_mean": float(np.mean(nees)) if nees else None, "nees_dof": nees_dof,
         "nees_bounds_95": _bounds_95(n * nees_dof, n),
@@ -383,7 +385,7 @@ def main(a):
         points = [p + [(k, v, t)] for p in points for v, t in zip(vals, texts)]
     scs = []
     for p in points:
-        sc, path = config.load(a.scenario, ov + [(k, v) for k, v, _ in p])
+        sc, path = config.load(a.scenario, ov + [(k, v) for k, v, _ in p], duration_s=a.duration)
         scs.append((sc, path, p))
     out = Path(a.out) if a.out else Path("runs") / f"{scs[0][0].name}-montecarlo"
     from harness.outputs.files import check_out

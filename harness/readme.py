@@ -1,7 +1,8 @@
-"""The README's result tables, generated from real runs so that they cannot drift from the code:
+"""The manual's result tables, generated from real runs so that they cannot drift from the code:
 ``python -m harness.readme`` (``make readme``) runs the shipped scenarios and rewrites every
-section between ``<!-- generated: NAME -->`` and ``<!-- end: NAME -->``; ``--check`` only says
-(exit 1) whether the README differs from what the code produces now.
+section between ``<!-- generated: NAME -->`` and ``<!-- end: NAME -->`` in README.md and the
+pages of docs/; ``--check`` only says (exit 1) whether a page differs from what the code
+produces now.
 
 Sections: ``shipped`` (every shipped scenario's headline figures), ``check-sample`` (what
 ``harness check scenarios`` prints for them), ``paper`` (Li & Landry's experiments), ``ranges``
@@ -21,6 +22,11 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
+
+
+def pages():
+    """README.md and the manual's pages (docs/*.md): where the generated sections live."""
+    return [README, *sorted((ROOT / "docs").glob("*.md"))]
 MARK = re.compile(r"(<!-- generated: (?P<name>[\w-]+) -->\n)(?P<body>.*?)(<!-- end: (?P=name) -->)", re.S)
 PAPER = [("standalone-mems", "fig. 3-5", None), ("gnss-mems-uncompensated", "fig. 6-10", None),
          ("gnss-mems-compensated", "fig. 11-15", None), ("outage-mems", "fig. 16-19", None),
@@ -189,17 +195,23 @@ def render(text, results):
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m harness.readme", description=__doc__.splitlines()[0])
     ap.add_argument("--check", action="store_true", help="only say whether the README is up to date (exit 1 if not)")
-    ap.add_argument("--readme", action="append", help="the README (default: the project's); more than one are "
-                    "checked or rewritten from one set of runs")
+    ap.add_argument("--readme", action="append", help="a page (default: README.md and docs/*.md, which together "
+                    "hold each section once); more than one are checked or rewritten from one set of runs")
     ap.add_argument("--jobs", type=int, default=2)
     a = ap.parse_args(argv)
-    texts = {}
-    for path in map(Path, a.readme or [README]):
+    texts, seen = {}, []
+    for path in map(Path, a.readme or pages()):
         texts[path] = text = path.read_text()
         names = [m.group("name") for m in MARK.finditer(text)]
-        if sorted(names) != sorted(SECTIONS):
-            print(f"{path}: generated sections {names}, expected {sorted(SECTIONS)}", file=sys.stderr)
+        unknown = sorted(set(names) - set(SECTIONS))
+        if unknown:
+            print(f"{path}: unknown generated sections {unknown}; known: {sorted(SECTIONS)}", file=sys.stderr)
             return 2
+        seen += names
+    if not a.readme and sorted(seen) != sorted(SECTIONS):
+        print(f"README.md and docs/: generated sections {sorted(seen)}, expected each of {sorted(SECTIONS)} once",
+              file=sys.stderr)
+        return 2
     results = runs(a.jobs)
     rc = 0
     for path, text in texts.items():

@@ -8,14 +8,14 @@ resolved defaults checks.py's.
 from __future__ import annotations
 
 import re
-from pathlib import Path
 from typing import Annotated, Literal, Optional, Union
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, PrivateAttr, field_validator, model_validator
 
+from harness.shipped import scenarios_dir
 from harness.timescales import TIME_SYSTEMS
 
-DEFAULT_SCENARIO = Path(__file__).parent / "data" / "default.yaml"
+DEFAULT_SCENARIO = scenarios_dir() / "default.yaml"
 
 NonNeg = Annotated[float, Field(ge=0)]
 
@@ -602,6 +602,7 @@ class Grading(Strict):
 
 class Scenario(Strict):
     name: str = "default"
+    description: Annotated[str, Field(max_length=200)] = ""     # one line, for `harness scenarios`
     seed: Annotated[int, Field(ge=0, lt=2**63)] = 1
     duration_s: Duration = 600.0
     truth: Truth = Truth()
@@ -614,6 +615,7 @@ class Scenario(Strict):
     airdata: Airdata = Airdata()
     mavlink: Mavlink = Mavlink()
     grading: Grading = Grading()
+    _origin: object = PrivateAttr(default=None)     # where its keys came from (config.Origin), for messages
 
     @field_validator("name")
     @classmethod

@@ -4,6 +4,7 @@
 # field: -13.6 deg of declination here) and air data; filter psi15 aided by baro height (with a
 # baro-bias state), magnetic heading and true airspeed (with wind states).
 name: aiding
+description: "baro, magnetometer and air data (TAS, alpha, beta) through a 60 s GNSS outage in wind; commercial MEMS"
 seed: 1
 duration_s: 420
 truth:

@@ -3,6 +3,7 @@
 # glide path, lands, rolls out braking to a stop and taxis off to the south. Tactical IMU at
 # 100 Hz, GNSS at 1 Hz, filter psi15 with ZUPTs while the aircraft stands still.
 name: circuit
+description: "a whole c172x flight: taxi, takeoff, traffic circuit, 3 deg approach, landing, rollout and taxi off"
 seed: 1
 duration_s: 620
 truth:

@@ -45,7 +45,7 @@ def test_the_check_sees_a_bare_offset(tmp_path):
 
 # the layers, bottom first: a module may import from its own layer and those below it
 LAYERS = [
-    {"units", "errors", "layout", "specs", "urls", "tables", "timescales", "procs"},
+    {"units", "errors", "layout", "specs", "urls", "tables", "timescales", "procs", "shipped", "geoid"},
     {"ins"},
     {"truth"},
     {"sensors"},
@@ -139,7 +139,7 @@ def test_the_sinks_only_write_what_the_navigator_side_produced():
 
 
 ROOT_ENTRIES = {".ci", ".gitignore", "Makefile", "README.md", "aircraft", "benchmarks", "docs", "examples", "harness",
-                "pyproject.toml", "scenarios", "tests"}
+                "mkdocs.yml", "pyproject.toml", "scenarios", "tests"}
 
 
 def test_the_repository_root_holds_only_what_belongs_there():

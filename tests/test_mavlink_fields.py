@@ -5,6 +5,8 @@ the magnetometer from the World Magnetic Model, HIL_GPS as PX4 reads it (or as t
 definition has it)."""
 import math
 import os
+import subprocess
+import sys
 from collections import defaultdict
 
 import numpy as np
@@ -98,6 +100,33 @@ def test_attitude_is_wrapped_and_equals_the_csv(run, sysid, table):
     assert np.abs(d).max() < 1e-3
 
 
+def _msl(r):
+    """MSL height of a (t_s, lat_deg, lon_deg, alt_m, ...) row: the ellipsoidal height minus EGM96's N."""
+    from harness import geoid
+    return r[3] - geoid.height_m(math.radians(r[1]), math.radians(r[2]))
+
+
+def test_msl_is_the_ellipsoidal_height_minus_the_egm96_geoid_height(run):
+    """GPS_RAW_INT alt - alt_ellipsoid = -N; EGM96 gives N = -31.5 m at the default site (45.5 N,
+    73.6 W; a sign error or the ellipsoid for sea level is 31.5 or 63 m off). The grid comes from Debian's proj-data, which make
+    installs: without it this fails, saying so, rather than skipping."""
+    from harness import geoid
+    assert geoid.available(), geoid.INSTALL_HINT
+    assert geoid.height_m(math.radians(45.5), math.radians(-73.6)) == pytest.approx(-31.5, abs=0.1)
+    msgs, f = run
+    for sysid in (1, 2):
+        for _, m in msgs[(sysid, "GPS_RAW_INT")]:
+            assert (m.alt - m.alt_ellipsoid) / 1000 == pytest.approx(31.5, abs=0.1)
+
+
+def test_without_the_grid_msl_is_the_ellipsoid_with_a_warning_naming_the_package():
+    code = ("import harness.geoid as g; g.SYSTEM_DIRS = (); print(g.missing()); print(g.msl_m(0.8, -1.2, 100.0))")
+    env = {k: v for k, v in os.environ.items() if k not in ("PROJ_DATA", "PROJ_LIB")}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True).stdout
+    hint, h = out.splitlines()
+    assert "apt-get install proj-data" in hint and float(h) == 100.0
+
+
 @pytest.mark.parametrize("sysid,table", [(1, "nav"), (2, "truth")])
 def test_position_heading_and_altitudes(run, sysid, table):
     msgs, f = run
@@ -107,12 +136,12 @@ def test_position_heading_and_altitudes(run, sysid, table):
     home = msgs[(sysid, "HOME_POSITION")][0][1]
     first = _rows(msgs[(sysid, "HOME_POSITION")][:1], f[table])[0]
     assert (home.latitude, home.longitude) == (round(first[1] * 1e7), round(first[2] * 1e7))
-    assert home.altitude == round(first[3] * 1000) and (home.x, home.y, home.z) == (0, 0, 0)
+    assert home.altitude == round(_msl(first) * 1000) and (home.x, home.y, home.z) == (0, 0, 0)
     assert home.q[0] == 1.0
     for (t_us, m), r in zip(gpi, rows):
         assert abs(m.lat - r[1] * 1e7) <= 1 and abs(m.lon - r[2] * 1e7) <= 1
-        # MSL: without a geoid model, the ellipsoid (README); relative to home
-        assert abs(m.alt - r[3] * 1000) <= 1 and abs(m.relative_alt - (r[3] - first[3]) * 1000) <= 1
+        # MSL: EGM96 (harness.geoid); relative to home
+        assert abs(m.alt - _msl(r) * 1000) <= 1 and abs(m.relative_alt - (r[3] - first[3]) * 1000) <= 1
         assert abs(m.vx - r[4] * 100) <= 1 and abs(m.vy - r[5] * 100) <= 1 and abs(m.vz - r[6] * 100) <= 1
         # hdg is the vehicle's yaw, 0..359.99 deg, not the course over ground
         assert 0 <= m.hdg < 36000
@@ -120,7 +149,7 @@ def test_position_heading_and_altitudes(run, sysid, table):
     hud = msgs[(sysid, "VFR_HUD")]
     for (t_us, m), r in zip(hud, _rows(hud, f[table])):
         assert 0 <= m.heading < 360 and abs(_wrapped_deg(m.heading - r[9])) <= 0.5
-        assert m.alt == pytest.approx(r[3], abs=1e-3) and m.climb == pytest.approx(-r[6], abs=1e-4)
+        assert m.alt == pytest.approx(_msl(r), abs=1e-3) and m.climb == pytest.approx(-r[6], abs=1e-4)
         assert m.groundspeed == pytest.approx(math.hypot(r[4], r[5]), abs=1e-4)
     lpn = msgs[(sysid, "LOCAL_POSITION_NED")]
     for (t_us, m), r in zip(lpn, _rows(lpn, f[table])):
@@ -139,7 +168,7 @@ def test_gps_raw_int_and_hil_gps(run):
         assert [t for t, _ in raw] == [round(t * 1e6) for t in g[:, 0]]
         for (t_us, m), r in zip(raw, g):
             assert m.fix_type == mav.GPS_FIX_TYPE_3D_FIX and abs(m.lat - r[2] * 1e7) <= 1
-            assert abs(m.alt_ellipsoid - r[4] * 1000) <= 1 and m.alt == m.alt_ellipsoid    # MSL = ellipsoid, no geoid
+            assert abs(m.alt_ellipsoid - r[4] * 1000) <= 1 and abs(m.alt - _msl(r[1:]) * 1000) <= 1
             assert abs(m.cog / 100 - math.degrees(math.atan2(r[6], r[5])) % 360) <= 0.006
             assert 0 < m.eph < 1000 and m.h_acc == round(math.sqrt(2 * 1.5 ** 2) * 1000) and m.v_acc == 3000
             assert m.vel_acc == round(math.sqrt(2 * 0.05 ** 2) * 1000)
@@ -148,7 +177,7 @@ def test_gps_raw_int_and_hil_gps(run):
     for (t_us, m), r in zip(hil, g):
         # hil_profile px4 (default): eph/epv are the accuracies in cm, as PX4's bridge reads them
         assert (m.eph, m.epv) == (round(math.sqrt(2 * 1.5 ** 2) * 100), 300)
-        assert abs(m.vn - r[5] * 100) <= 1 and abs(m.alt - r[4] * 1000) <= 1
+        assert abs(m.vn - r[5] * 100) <= 1 and abs(m.alt - _msl(r[1:]) * 1000) <= 1
 
 
 def test_hil_gps_spec_profile_gives_the_dops(tmp_path):
@@ -204,7 +233,7 @@ def test_mavlink_keys_that_cannot_act_are_refused(tmp_path, sets, key):
     f.write_text("name: s\n")
     args = [a for s in sets for a in ("--set", s)]
     p = harness("run", str(f), *args, "--out", str(tmp_path / "o"), "--quiet")
-    assert_one_line_error(p, f, key, "")
+    assert_one_line_error(p, f"--set {sets[0].split('=')[0]}", key, "")      # the words name the user's --set
     assert not (tmp_path / "o").exists()
 
 

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from harness.errors import UserError
+from harness.geoid import missing as geoid_missing, msl_m
 from harness.layout import MAG_B, AirRow, BaroRow, Fix, Nav9
 from harness.outputs.links import TcpLink, UdpServer, mav, open_connection
 from harness.outputs.sinks import Sink
@@ -70,14 +71,6 @@ def boot_ms(us):
     return (us + 500) // 1000
 
 
-def msl_m(h_m):
-    """Height above mean sea level from the height above the ellipsoid. No geoid model: no
-    package on the registry ships a geoid grid (EGM96/EGM2008 come as separate downloads), so
-    the undulation is taken as zero, the ellipsoid standing for sea level as it does in JSBSim's
-    own atmosphere (README, MAVLink)."""
-    return h_m
-
-
 def version_word(version):
     """AUTOPILOT_VERSION's ``flight_sw_version`` from a package version: major, minor, patch
     bytes, then the release type (official for a plain x.y.z, development otherwise)."""
@@ -89,11 +82,8 @@ def version_word(version):
 
 
 def package_version():
-    from importlib.metadata import PackageNotFoundError, version
-    try:
-        return version("harness")
-    except PackageNotFoundError:
-        return "0.0.0+unknown"
+    from harness import __version__      # the one place the version is written (pyproject reads it too)
+    return __version__
 
 
 _REV8 = bytes(int(f"{i:08b}"[::-1], 2) for i in range(256))
@@ -214,7 +204,7 @@ class MavlinkSink(Sink):
         self.dt = dt
         self.imu_rate_hz = imu_rate_hz
         self.gnss_rate_hz = gnss_rate_hz
-        self.warnings = []
+        self.warnings = [w for w in [geoid_missing()] if w]
         self.conn = open_connection(spec.url, spec.where, spec.peers) if spec.url else None
         self.tlog = open(spec.tlog, "wb") if spec.tlog else None
         self.wire = _Wire(self.conn, self.tlog)
@@ -341,7 +331,7 @@ class MavlinkSink(Sink):
                           0b0000000111111 | air_bits, 0))
         elif name == "GLOBAL_POSITION_INT":
             m.send(name, (ms, int(round(lat * RAD_TO_DEG * 1e7)), int(round(lon * RAD_TO_DEG * 1e7)),
-                          int(round(msl_m(h) * 1000)), int(round((h - home_h) * 1000)),
+                          int(round(msl_m(lat, lon, h) * 1000)), int(round((h - home_h) * 1000)),
                           int(round(vn * 100)), int(round(ve * 100)), int(round(vd * 100)), cdeg(yaw)))
         elif name == "ATTITUDE_QUATERNION":
             cr, sr, cp, sp, cy, sy = (math.cos(roll / 2), math.sin(roll / 2), math.cos(pitch / 2),
@@ -354,12 +344,12 @@ class MavlinkSink(Sink):
                           home_h - h, vn, ve, vd))
         elif name == "HOME_POSITION":       # home is the origin of LOCAL_POSITION_NED: x, y, z = 0
             m.send(name, (int(round(home_lat * RAD_TO_DEG * 1e7)), int(round(home_lon * RAD_TO_DEG * 1e7)),
-                          int(round(msl_m(home_h) * 1000)), 0.0, 0.0, 0.0, (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, us))
+                          int(round(msl_m(home_lat, home_lon, home_h) * 1000)), 0.0, 0.0, 0.0, (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, us))
         elif name == "VFR_HUD":
             speed = math.hypot(vn, ve)
             air = self.latest.get("airdata")         # indicated airspeed: measured (system 1) or true (system 2)
             ias = speed if air is None else float(air[AirRow.IAS if s.sysid == ESTIMATE else AirRow.TRUE_IAS])
-            m.send(name, (ias, speed, int(round(math.degrees(yaw) % 360.0)) % 360, 0, msl_m(h), -vd))
+            m.send(name, (ias, speed, int(round(math.degrees(yaw) % 360.0)) % 360, 0, msl_m(lat, lon, h), -vd))
         elif name == "SCALED_PRESSURE":
             p_hpa, diff_hpa, _, temp_c, _ = self._air(h_env)
             m.send(name, (ms, p_hpa, diff_hpa, int(round(temp_c * 100)), 0))
@@ -409,7 +399,7 @@ class MavlinkSink(Sink):
             p_hpa, alt = baro[BaroRow.PRESSURE] / 100.0, float(baro[BaroRow.ALT])
             temp_c = float(baro[BaroRow.TEMPERATURE]) - 273.15
         else:
-            p_hpa, alt, temp_c = _isa_pressure_hpa(h_env), msl_m(h_env), _isa_temperature_c(h_env)
+            p_hpa, alt, temp_c = _isa_pressure_hpa(h_env), h_env, _isa_temperature_c(h_env)    # pressure altitude
         bits = FIELDS_PRESSURE_ALT | FIELDS_ABS_PRESSURE | FIELDS_TEMPERATURE
         diff_hpa = 0.0
         if air is not None:
@@ -427,7 +417,7 @@ class MavlinkSink(Sink):
             return (0, 0, 0, 0, UINT16_UNKNOWN, UINT16_UNKNOWN, UINT16_UNKNOWN, UINT16_UNKNOWN,
                     0, 0, 0, 0, 0, 0, 0)
         return (mav.GPS_FIX_TYPE_3D_FIX, int(round(lat * RAD_TO_DEG * 1e7)), int(round(lon * RAD_TO_DEG * 1e7)),
-                int(round(msl_m(h) * 1000)), _dop(hdop), _dop(vdop), int(round(math.hypot(vn, ve) * 100)),
+                int(round(msl_m(lat, lon, h) * 1000)), _dop(hdop), _dop(vdop), int(round(math.hypot(vn, ve) * 100)),
                 cdeg(math.atan2(ve, vn)), int(sats) if math.isfinite(sats) else 255, int(round(h * 1000)),
                 int(round(sh * 1000)), int(round(sv * 1000)), int(round(sspd * 1000)), 0, 0)
 
@@ -443,7 +433,7 @@ class MavlinkSink(Sink):
         else:
             eph, epv = _dop(hdop), _dop(vdop)
         return (mav.GPS_FIX_TYPE_3D_FIX, int(round(lat * RAD_TO_DEG * 1e7)), int(round(lon * RAD_TO_DEG * 1e7)),
-                int(round(msl_m(h) * 1000)), eph, epv, int(round(math.hypot(vn, ve) * 100)), int(round(vn * 100)),
+                int(round(msl_m(lat, lon, h) * 1000)), eph, epv, int(round(math.hypot(vn, ve) * 100)), int(round(vn * 100)),
                 int(round(ve * 100)), int(round(vd * 100)), cdeg(math.atan2(ve, vn)),
                 int(sats) if math.isfinite(sats) else 255, 0, 0)
 

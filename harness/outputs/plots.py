@@ -68,39 +68,78 @@ ATT_SIGMA_CAP_DEG = 180.0      # an attitude sigma beyond this says only "unknow
 BAND_OVER_ERROR = 3.0          # the panel shows the band up to this many times the largest error
 
 
-def errors(path, t, err, sig, outages, title):
+def _phases(ax, spans):
+    """Alternating light bands over the manoeuvres (summary.json ``manoeuvres``), named at the
+    top of the panel: which part of the flight an error belongs to."""
+    for i, (name, start, end) in enumerate(spans):
+        if i % 2:
+            ax.axvspan(start, end, color="C0", alpha=0.05, lw=0, zorder=0)
+
+
+def _phase_names(ax, spans):
+    ymax = ax.get_ylim()[1]
+    for name, start, end in spans:
+        ax.text(0.5 * (start + end), ymax, name, fontsize=6, ha="center", va="bottom", clip_on=False, color="0.35")
+
+
+def errors(path, t, err, sig, outages, title, phases=()):
     """Position, velocity and attitude errors against time, with the filter's +/-3 sigma as a
-    band behind them where it gives one. Each panel is scaled to its error (a band much wider
-    than the error runs off the panel rather than flattening the error to a line)."""
+    band behind them. Each panel's axis is the error's (1.3 times its largest): a band wider than
+    that is clipped, and the panel says how far it reaches. A quantity the run cannot grade (no
+    attitude reference in a recorded log) gets a panel saying so, not an empty one. Manoeuvres
+    are alternating bands, named above the top row."""
     fig, axes = plt.subplots(3, 3, figsize=(14, 9), sharex=True)
     have_sig = sig is not None and np.isfinite(sig).any()
     for ax, j, scale in _nine(axes, outages):
+        _phases(ax, phases)
         e = err[:, j] * scale
+        ax.set_xlim(t[0], t[-1])
+        if not np.isfinite(e).any():
+            ax.text(0.5, 0.5, "no reference to grade against", transform=ax.transAxes, ha="center", va="center",
+                    color="0.4")
+            ax.set_yticks([])
+            continue
         ax.plot(t, e, "C0-", lw=0.8, label="error", zorder=3)
-        emax = np.nanmax(np.abs(e)) if np.isfinite(e).any() else 1.0
-        lim = 1.3 * max(emax, 1e-9)
+        lim = 1.3 * max(float(np.nanmax(np.abs(e))), 1e-9)
         if have_sig and np.isfinite(sig[:, j]).any():
             band = 3 * sig[:, j] * scale
             if j >= 6:
                 band = np.minimum(band, ATT_SIGMA_CAP_DEG)
             ax.fill_between(t, -band, band, color="C3", alpha=0.18, lw=0, label="±3σ", zorder=1)
-            lim = max(lim, min(np.nanmax(band) * 1.05, BAND_OVER_ERROR * lim))
+            top = float(np.nanmax(band))
+            if top > lim:
+                ax.text(0.99, 0.97, f"3σ clipped: reaches {top:.3g}", transform=ax.transAxes, ha="right", va="top",
+                        fontsize=7, color="C3")
         ax.set_ylim(-lim, lim)
-        ax.set_xlim(t[0], t[-1])
-    axes[0, 0].legend(loc="upper left", fontsize=8)
+    for ax in axes[0]:
+        _phase_names(ax, phases)
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=3, fontsize=8, frameon=False)
     fig.suptitle(title + ("" if have_sig else " (free INS: no filter sigma)"))
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.03, 1, 0.97))
     save(fig, path)
 
 
-def innovations(path, t_fix, nis, dof, gate, outages, title):
-    """NIS of every GNSS fix with the two-sided 95 % chi-square bounds of one fix and the gate."""
+MARKERS = "o^sDv<>ph*"
+
+
+def innovations(path, t_fix, nis, dof, gate, outages, title, prn=None):
+    """NIS of every GNSS update against time with the two-sided 95 % chi-square bounds of one
+    update and the gate (inside the axis, with room above it). Tightly coupled, one series per
+    satellite (colour and marker by PRN); the legend sits outside the data, to the right."""
     from scipy.stats import chi2
-    fig, ax = plt.subplots(figsize=(12, 4.5))
+    fig, ax = plt.subplots(figsize=(13, 4.8))
     _shade(ax, outages)
     ok = np.isfinite(nis)
     acc = ok & (nis <= gate)
-    ax.semilogy(t_fix[acc], nis[acc], "C0.", ms=3, label="NIS (used)")
+    if prn is not None:
+        cmap = plt.get_cmap("tab20")
+        for i, p in enumerate(np.unique(prn[ok])):
+            s = acc & (prn == p)
+            ax.semilogy(t_fix[s], nis[s], linestyle="none", marker=MARKERS[i % len(MARKERS)], ms=3,
+                        color=cmap(i % 20), label=f"PRN {int(p)}")
+    else:
+        ax.semilogy(t_fix[acc], nis[acc], "C0.", ms=3, label="NIS (used)")
     if (ok & ~acc).any():
         ax.semilogy(t_fix[ok & ~acc], nis[ok & ~acc], "rx", ms=6, label="rejected by the gate")
     lo, hi = chi2.ppf([0.025, 0.975], dof)
@@ -108,10 +147,14 @@ def innovations(path, t_fix, nis, dof, gate, outages, title):
     ax.axhline(hi, color="C2", ls=":")
     ax.axhline(dof, color="C2", ls="-", lw=0.8, label=f"expected {dof}")
     ax.axhline(gate, color="C3", ls="--", lw=0.8, label="gate")
+    vals = nis[ok & (nis > 0)]
+    top = max(gate, float(vals.max()) if vals.size else gate) * 3.0
+    bottom = min(lo, float(vals.min()) if vals.size else lo) / 3.0
+    ax.set_ylim(bottom, top)
     mean = float(np.mean(nis[acc])) if acc.any() else float("nan")
     ax.set_xlabel("t [s]"); ax.set_ylabel("NIS"); ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8, loc="upper right")
-    ax.set_title(f"{title}\nmean NIS of used fixes {mean:.2f} (dof {dof})", fontsize=9)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), ncol=1 if prn is None else 2, frameon=False)
+    ax.set_title(f"{title}\nmean NIS of used updates {mean:.2f} (dof {dof})", fontsize=9)
     fig.tight_layout()
     save(fig, path)
 
@@ -223,10 +266,9 @@ def aiding(path, sensors, aid, outages, title):
         for ax in (a0, a1):
             _shade(ax, outages)
             ax.grid(True)
-        if name == "baro":
+        if name == "baro":           # one quantity per axis: the pressure altitude; its offset from the height
             a0.plot(x[:, 0], x[:, BaroRow.ALT], "C0-", lw=0.8, label="pressure altitude")
-            a0.plot(x[:, 0], x[:, BaroRow.TRUE_HEIGHT], "k-", lw=0.8, label="true height")
-            a0.set_ylabel("[m]")
+            a0.set_ylabel("pressure altitude [m]")
             a1.plot(x[:, 0], x[:, BaroRow.ALT] - x[:, BaroRow.TRUE_HEIGHT], "C0-", lw=0.6, label="true offset")
             if have and np.isfinite(aid[:, 1 + AidOut.BARO_BIAS]).any():
                 a1.plot(aid[:, 0], aid[:, 1 + AidOut.BARO_BIAS], "C3-", lw=1.0, label="filter's baro bias")
@@ -236,22 +278,25 @@ def aiding(path, sensors, aid, outages, title):
             a0.plot(x[:, 0], b, "C0-", lw=0.6, label="|measured field|")
             a0.plot(x[:, 0], np.linalg.norm(x[:, MagRow.TRUE_MX:MagRow.TRUE_MZ + 1], axis=1), "k-", lw=0.8,
                     label="|true field|")
-            a0.set_ylabel("[gauss]")
+            a0.set_ylabel("field strength [gauss]")
             a1.plot(x[:, 0], x[:, MagRow.DECLINATION] * RAD_TO_DEG, "k-", lw=0.8, label="declination")
-            a1.set_ylabel("[deg]")
+            a1.set_ylabel("declination [deg]")
         else:
             a0.plot(x[:, 0], x[:, AirRow.TAS], "C0-", lw=0.6, label="measured TAS")
             a0.plot(x[:, 0], x[:, AirRow.TRUE_TAS], "k-", lw=0.8, label="true TAS")
-            a0.plot(x[:, 0], x[:, AirRow.IAS], "C1-", lw=0.6, label="measured IAS")
-            a0.set_ylabel("[m/s]")
+            a0.set_ylabel("true airspeed [m/s]")
             a1.plot(x[:, 0], x[:, AirRow.WIND_N], "k-", lw=0.8, label="true wind north")
             a1.plot(x[:, 0], x[:, AirRow.WIND_E], "k--", lw=0.8, label="true wind east")
             if have and np.isfinite(aid[:, 1 + AidOut.WIND_N]).any():
                 a1.plot(aid[:, 0], aid[:, 1 + AidOut.WIND_N], "C3-", lw=1.0, label="filter's wind north")
                 a1.plot(aid[:, 0], aid[:, 1 + AidOut.WIND_E], "C3--", lw=1.0, label="filter's wind east")
-            a1.set_ylabel("[m/s]")
-        a0.legend(loc="upper left", fontsize=8)
-        a1.legend(loc="upper left", fontsize=8)
+            a1.set_ylabel("wind [m/s]")
+        a0.legend(loc="upper left", bbox_to_anchor=(0.0, 1.0), fontsize=7, framealpha=0.6)
+        a1.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, frameon=False)
+    t0 = min(float(sensors[n][0, 0]) for n in rows)
+    t1 = max(float(sensors[n][-1, 0]) for n in rows)
+    for ax in axes.flat:              # the run's span, not an outage's beyond its end
+        ax.set_xlim(t0, max(t1, t0 + 1e-6))
     for ax in axes[-1]:
         ax.set_xlabel("t [s]")
     fig.suptitle(title + ": aiding sensors")

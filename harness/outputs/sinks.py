@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from harness.layout import ATT, Err9, Fix, Imu6, Innov, Nav9
+from harness.layout import ATT, Err9, Fix, Imu6, Innov, Nav9, Raw
 from harness.outputs import files
 from harness.outputs.summary import stamp_wall
 
@@ -185,7 +185,8 @@ class Plots(_EveryNth):
         p["err"].append(rep.err[idx].astype(np.float32))
         p["sig"].append(rep.sig[idx].astype(np.float32))
         if rep.innov is not None and len(rep.innov):
-            self.nis.append(rep.innov)
+            tight = rep.raw is not None and len(rep.raw) == len(rep.innov)      # one update per satellite
+            self.nis.append(np.column_stack([rep.innov, rep.raw[:, Raw.PRN] if tight else np.full(len(rep.innov), np.nan)]))
 
     open = write
 
@@ -203,14 +204,17 @@ class Plots(_EveryNth):
         tn = earth.ned_error_m(tr[:, 0], tr[:, 1], tr[:, 2], *origin)
         nn = earth.ned_error_m(nv[:, 0], nv[:, 1], nv[:, 2], *origin)
         pl.trajectory(self.folder / "trajectory.png", tn, nn, self.title)
+        phases = [(m["type"], m["start_s"], m["end_s"]) for m in summary.get("manoeuvres") or []
+                  if m.get("start_s") is not None and m.get("end_s") is not None]
         pl.errors(self.folder / "errors.png", a["t"], a["err"].astype(float), a["sig"].astype(float), self.outages,
-                  self.title)
+                  self.title, phases)
         if self.nis:
             inn = np.concatenate(self.nis)
             if np.isfinite(inn[:, Innov.NIS]).any():
                 dof = int(inn[np.isfinite(inn[:, Innov.DOF]), Innov.DOF][0])
+                prn = inn[:, Innov.N] if np.isfinite(inn[:, Innov.N]).all() else None
                 pl.innovations(self.folder / "innovations.png", inn[:, Innov.T], inn[:, Innov.NIS], dof,
-                               self.gate(dof), self.outages, self.title)
+                               self.gate(dof), self.outages, self.title, prn)
         if self.sky:
             pl.sky(self.folder / "sky.png", np.concatenate(self.sky), np.concatenate(self.bank), self.outages,
                    self.title)
@@ -221,25 +225,46 @@ class Plots(_EveryNth):
 
 
 class Progress(Sink):
-    """A tqdm bar in simulation seconds with the speed as a multiple of real time (stderr)."""
+    """Progress in simulation seconds with the speed as a multiple of real time (stderr): a tqdm
+    bar on a terminal, else a plain line at each quarter (no carriage returns in a log). The
+    speed and the time left are counted from the first chunk on, so that a first run's
+    compilation does not show as "0x real time"."""
 
-    def __init__(self, total_s, label):
-        from tqdm import tqdm
-        self.bar = tqdm(total=round(total_s, 3), unit="sim-s", desc=label, file=sys.stderr,
-                        bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} sim-s "
-                                   "[{elapsed}<{remaining}, {postfix}]", leave=False)
-        self.t_wall0 = time.perf_counter()
-        self.t_last = 0.0
+    def __init__(self, total_s, label, compiling=False):
+        self.total, self.label, self.t_last, self.t_wall0, self.quarter = total_s, label, 0.0, None, 0
+        if compiling:
+            print("harness: first run of this installation: compiling the kernels (about a minute on 2 cores; "
+                  "cached for the next runs)", file=sys.stderr, flush=True)
+        self.bar = None
+        if sys.stderr.isatty():
+            from tqdm import tqdm
+            self.bar = tqdm(total=round(total_s, 3), unit="sim-s", desc=label, file=sys.stderr,
+                            bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} sim-s "
+                                       "[{elapsed}<{remaining}, {postfix}]", leave=False)
 
     def write(self, rep):
         t = float(rep.t[-1])
-        el = max(time.perf_counter() - self.t_wall0, 1e-9)
-        self.bar.set_postfix_str(f"{t / el:.0f}x real time", refresh=False)
-        self.bar.update(t - self.t_last)
+        now = time.perf_counter()
+        if self.t_wall0 is None:              # the first chunk: compilation and warm-up end here
+            self.t_wall0, self.t0 = now, t
+            if self.bar is not None:
+                self.bar.reset(total=round(self.total, 3))
+                self.bar.update(t)
+            self.t_last = t
+            return
+        speed = (t - self.t0) / max(now - self.t_wall0, 1e-9)
+        if self.bar is not None:
+            self.bar.set_postfix_str(f"{speed:.0f}x real time", refresh=False)
+            self.bar.update(t - self.t_last)
+        elif self.total > 0 and t >= (self.quarter + 1) * self.total / 4 and self.quarter < 3:
+            self.quarter = int(4 * t / self.total)
+            print(f"{self.label}: {min(self.quarter, 3) * 25}% ({t:.0f}/{self.total:.0f} sim-s, {speed:.0f}x real time)",
+                  file=sys.stderr, flush=True)
         self.t_last = t
 
     def close(self, summary):
-        self.bar.close()
+        if self.bar is not None:
+            self.bar.close()
 
 
 class Pacing(Sink):

@@ -1,6 +1,7 @@
 """What the harness adds to a JSBSim aircraft: lever arms and autopilot tuning.
 
-Looked up as ``aircraft/<name>/harness.yaml`` in the project (or beside the scenario); an
+Looked up as ``aircraft/<name>/harness.yaml`` beside the scenario, in the working directory, or
+in the shipped aircraft data (harness.shipped); an
 aircraft folder there that also holds ``<name>.xml`` is a user's own JSBSim model and is flown
 from there.
 """
@@ -12,9 +13,10 @@ from pathlib import Path
 
 import yaml
 
+from harness.shipped import aircraft_dir
 from harness.units import DEG_TO_RAD, KTS_TO_MPS
 
-PROJECT_AIRCRAFT = Path(__file__).resolve().parents[2] / "aircraft"
+PROJECT_AIRCRAFT = aircraft_dir()
 
 
 @dataclass(frozen=True)

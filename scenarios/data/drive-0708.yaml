@@ -3,6 +3,7 @@
 # added), aligns itself (levelled at rest, heading from GNSS velocity once moving) and is
 # scored against the RTK fixed solution; GNSS is withheld for 15 s every 60 s.
 name: drive-0708
+description: "a real car drive: consumer MEMS IMU at 100 Hz, u-blox RTK at 4 Hz (needs ../shared/data)"
 duration_s: 600
 truth:
   source: recorded

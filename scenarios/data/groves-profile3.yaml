@@ -2,6 +2,7 @@
 # as trajectory truth: the IMU is synthesised from it by inverse kinematics, then the tactical
 # error model, GNSS with a 60 s outage and the psi15 filter, as for a JSBSim flight.
 name: groves-profile3
+description: "Groves' 10 km, 200 m/s aircraft profile as trajectory truth; tactical IMU, 60 s outage (needs ../shared/data)"
 duration_s: 418
 truth:
   source: trajectory

@@ -3,6 +3,7 @@
 # the outage scenarios (100-160 s) covers a level turn and the roll-out after it.
 # Every file in scenarios/paper/ extends this one.
 name: paper-flight
+description: "the paper scenarios' reference flight: a c172x at 100 kts for 5 minutes"
 seed: 1
 duration_s: 300
 truth:

@@ -2,6 +2,7 @@
 # no compensation: the free INS diverges.
 extends: flight.yaml
 name: paper-standalone-mems
+description: "Li & Landry fig. 3-5: the free MEMS INS, no GNSS, no compensation: it diverges"
 imu: {grade: summit_65210a}
 gnss: {enabled: false}
 ins: {compensation: none}

@@ -5,6 +5,7 @@
 # broadcast ionosphere and the troposphere removed by the receiver, elevation-weighted noise;
 # commercial MEMS IMU at 100 Hz, filter psi15, loosely coupled (--set filter.coupling=tight).
 name: sky-banked-s-turns
+description: "tight coupling while the airframe hides satellites in 40 deg banks; multipath per channel"
 seed: 1
 duration_s: 200
 truth:

@@ -4,6 +4,7 @@
 # tightly coupled (--set filter.coupling=tight) it keeps updating with the three. Tactical IMU
 # at 100 Hz, filter psi15.
 name: sky-partial-blockage
+description: "a valley hides all but three satellites for 60 s: loose coasts, tight keeps pseudoranges"
 seed: 1
 duration_s: 380
 truth:
