@@ -87,11 +87,15 @@ def test_the_built_wheel_flies_a_shipped_scenario_by_name_outside_the_repository
                            cwd=away, capture_output=True, text=True, env=clean, check=True).stdout.split()
     assert all(Path(w).is_relative_to(env) for w in where), where
 
+    # both runs without numba's compilation (a new environment would compile every kernel, a
+    # minute and more, for what the rest of the suite tests compiled): the flight is the same
     args = ["run", "circuit", "--duration", "60", "--no-plots", "--quiet"]
+    plain = dict(clean, NUMBA_DISABLE_JIT="1")
     r = subprocess.run([str(env / "bin/harness"), *args, "--out", "out"], cwd=away, capture_output=True, text=True,
-                       env=clean, timeout=900)
+                       env=plain, timeout=900)
     assert r.returncode == 0, r.stderr[-2000:]
-    ours = harness(*args, "--out", str(tmp_path / "checkout"))
+    ours = subprocess.run([sys.executable, "-m", "harness", *args, "--out", str(tmp_path / "checkout")], cwd=ROOT,
+                          capture_output=True, text=True, env=plain, timeout=900)
     assert ours.returncode == 0, ours.stderr
     assert (away / "out/truth.csv").read_bytes() == (tmp_path / "checkout/truth.csv").read_bytes()
     s = json.loads((away / "out/summary.json").read_text())
