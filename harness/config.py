@@ -196,9 +196,10 @@ def scenario_path(word):
 
 
 class Origin:
-    """Where a scenario's keys came from, so that a message names what the user wrote: the
-    ``--set`` that set a key, else the file (or, when the user named none, the bundled default,
-    whose keys give way to a --set that makes them inapplicable)."""
+    """Where a scenario's keys came from, so that a message names what the user wrote: the file
+    and the ``--set`` that set a key, else the file; with the bundled default (which the user
+    did not write, and whose keys give way to a --set that makes them inapplicable), the --set
+    alone, or the default's own name."""
 
     def __init__(self, path, overrides, bundled):
         self.path, self.bundled = Path(path), bundled
@@ -216,7 +217,8 @@ class Origin:
         if k is not None:
             text = yaml.safe_dump(self.set[k], default_flow_style=True, width=10**6, sort_keys=False).strip()
             text = text[:-4].rstrip() if text.endswith("\n...") else text.removesuffix("...").rstrip()
-            return f"--set {k}={text}"
+            # the user's file and the --set on it; with the bundled default, the --set alone
+            return f"--set {k}={text}" if self.bundled else f"{self.path}: --set {k}={text}"
         if self.bundled:
             return f"the bundled default scenario ({self.path})"
         return str(self.path)

@@ -320,7 +320,7 @@ def test_a_bench_has_the_air_of_its_day(tmp_path):
 def test_aiding_keys_refused_where_they_cannot_act(sets, key, allowed):
     args = [a for s in sets for a in ("--set", s)]
     p = harness("run", *args, "--quiet", "--no-plots")
-    assert_one_line_error(p, "default.yaml", key, allowed)
+    assert_one_line_error(p, "--set ", key, allowed)          # the bundled default: the words name the --set
 
 
 # ---------------------------------------------------------------- the filter's gains (slow)

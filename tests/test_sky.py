@@ -187,7 +187,7 @@ def test_banked_flight_masks_by_the_true_attitude(banked):
 ])
 def test_tight_keys_refused_where_they_cannot_act(sets, key, allowed):
     args = [a for s in sets for a in ("--set", s)]
-    assert_one_line_error(harness("run", *args, "--quiet", "--no-plots"), "default.yaml", key, allowed)
+    assert_one_line_error(harness("run", *args, "--quiet", "--no-plots"), "--set ", key, allowed)
 
 
 # ---------------------------------------------------------------- tight against loose (slow)

@@ -80,7 +80,7 @@ def test_ground_manoeuvres_are_refused_where_the_aircraft_is_not(tmp_path):
     ]
     for setting, key, says in cases:
         p = harness("run", "--set", setting, "--quiet", "--out", str(tmp_path / "o"))
-        assert_one_line_error(p, "default.yaml", key, says)
+        assert_one_line_error(p, f"--set {setting.split('=')[0]}", key, says)     # the user's --set, not the default
     p = harness("run", str(ROOT / "scenarios" / "circuit.yaml"), "--set", "truth.initial.speed_kts=60",
                 "--quiet", "--out", str(tmp_path / "o"))
     assert_one_line_error(p, "circuit.yaml", "truth.initial.speed_kts", "at rest")
@@ -356,4 +356,4 @@ def test_environment_keys_that_cannot_act_are_refused(tmp_path):
     for setting, key in (("truth.environment.turbulence.severity=severe", "truth.environment.turbulence.severity"),
                          ("truth.environment.wind.ref_height_m=500", "truth.environment.wind.ref_height_m")):
         p = harness("run", "--set", setting, "--quiet", "--out", str(tmp_path / "o"))
-        assert_one_line_error(p, "default.yaml", key, "only used with")
+        assert_one_line_error(p, f"--set {setting.split('=')[0]}", key, "only used with")
