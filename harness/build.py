@@ -17,7 +17,7 @@ import numpy as np
 
 from harness import config
 from harness.errors import ScenarioError, UserError
-from harness.feeds import epochs, imu_interval, truth_blocks
+from harness.feeds import divides, epochs, imu_interval, truth_blocks
 from harness.specs import (AidingSpec, AirdataSpec, BaroSpec, BenchSpec, FilterSpec, MagSpec, FlightSpec, GnssLogSpec, GnssSpec, ImuLogSpec, InsSpec, Manoeuvre,
                            MavlinkSpec, PseudorangeSpec, TrajectorySpec)
 from harness.units import DEG_TO_RAD, DPH_TO_RADPS, FT_TO_M, G0_MPS2, GAUSS_TO_UT, KTS_TO_MPS
@@ -409,10 +409,10 @@ def _parts(sc, path, opts):
     if not recorded:
         from harness.truth.replay import ReplayTruth
         source = ReplayTruth(opts.truth) if opts.truth is not None else truth_source(sc, path)
-        if source.script and config.gives_way(sc, "imu.rate_hz") and source.rate_hz % sc.imu.rate_hz > 1e-6:
-            # the bundled default's 100 Hz gives way to the nearest rate a script's step allows
-            fits = [d for d in range(1, int(sc.imu.rate_hz) + 1) if abs(source.rate_hz / d - round(source.rate_hz / d)) < 1e-3]
-            sc = sc.model_copy(update={"imu": sc.imu.model_copy(update={"rate_hz": float(fits[-1])})})
+        if source.script and config.gives_way(sc, "imu.rate_hz") and not divides(source.rate_hz, sc.imu.rate_hz):
+            # the bundled default's 100 Hz gives way to the nearest rate below it that a script's step allows
+            rate = max(d for d in range(1, int(sc.imu.rate_hz) + 1) if divides(source.rate_hz, d))
+            sc = sc.model_copy(update={"imu": sc.imu.model_copy(update={"rate_hz": float(rate)})})
         n_per, dt = imu_interval(source, sc.imu.rate_hz)
         chunk_epochs = max(1, int(round(chunk_s / dt)))
         if opts.ahead and sc.truth.source == "jsbsim" and opts.truth is None:
@@ -477,7 +477,8 @@ def _parts(sc, path, opts):
         if opts.plots:
             title = f"{sc.name}: {feed.description}, IMU {sc.imu.grade}, filter {configuration_label(configuration(sc))}"
             from harness.filter.navigator import chi2_gate
-            sinks.append(S.Plots(Path(opts.folder) / "plots", title, windows, feed.n_epochs, gate=chi2_gate))
+            sinks.append(S.Plots(Path(opts.folder) / "plots", title, windows, feed.n_epochs, gate=chi2_gate,
+                                 per_satellite=sc.filter.coupling == "tight"))
     if url or tlog:
         from harness.outputs.mavlink import MavlinkSink
         # GPS_RAW_INT goes out with each fix (the nominal rate is what MESSAGE_INTERVAL reports)

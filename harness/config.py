@@ -215,8 +215,8 @@ class Origin:
     def label(self, key):
         k = self.set_key(key) if key else None
         if k is not None:
-            text = yaml.safe_dump(self.set[k], default_flow_style=True, width=10**6, sort_keys=False).strip()
-            text = text[:-4].rstrip() if text.endswith("\n...") else text.removesuffix("...").rstrip()
+            text = yaml.safe_dump(self.set[k], default_flow_style=True, width=10**6, sort_keys=False)
+            text = text.strip().removesuffix("\n...")          # a scalar's document end marker
             # the user's file and the --set on it; with the bundled default, the --set alone
             return f"--set {k}={text}" if self.bundled else f"{self.path}: --set {k}={text}"
         if self.bundled:

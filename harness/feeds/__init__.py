@@ -17,11 +17,17 @@ from harness.errors import ScenarioError
 from harness.specs import divisors
 
 
+def divides(truth_rate_hz, imu_rate_hz):
+    """Whether an IMU rate divides a truth rate (to 1e-3: scripts give dt = 0.008333 s)."""
+    ratio = truth_rate_hz / imu_rate_hz
+    return round(ratio) >= 1 and abs(ratio - round(ratio)) <= 1e-3 * ratio
+
+
 def imu_interval(source, imu_rate_hz):
     """(truth steps per IMU interval, the interval in s): the IMU rate must divide the truth's."""
     ratio = source.rate_hz / imu_rate_hz
     n_per = int(round(ratio))
-    if abs(ratio - n_per) > 1e-3 * ratio or n_per < 1:   # scripts give dt = 0.008333 s
+    if not divides(source.rate_hz, imu_rate_hz):
         raise ScenarioError("imu.rate_hz", f"{imu_rate_hz:g} Hz must divide the truth rate ({source.rate_hz:g} Hz from "
                             f"{'the script' if source.script else 'truth.rate_hz'}); allowed: {divisors(source.rate_hz)}")
     return n_per, n_per / source.rate_hz

@@ -65,13 +65,12 @@ def trajectory(path, truth_ned, nav_ned, title):
 
 
 ATT_SIGMA_CAP_DEG = 180.0      # an attitude sigma beyond this says only "unknown"
-BAND_OVER_ERROR = 3.0          # the panel shows the band up to this many times the largest error
 
 
 def _phases(ax, spans):
-    """Alternating light bands over the manoeuvres (summary.json ``manoeuvres``), named at the
-    top of the panel: which part of the flight an error belongs to."""
-    for i, (name, start, end) in enumerate(spans):
+    """Alternating light bands over the manoeuvres (summary.json ``manoeuvres``): which part of
+    the flight an error belongs to (``_phase_names`` names them above the top row)."""
+    for i, (_, start, end) in enumerate(spans):
         if i % 2:
             ax.axvspan(start, end, color="C0", alpha=0.05, lw=0, zorder=0)
 

@@ -157,13 +157,15 @@ MAX_PLOT_POINTS = 100_000
 class Plots(_EveryNth):
     """The run's figures (plots/), from series kept at no more than MAX_PLOT_POINTS epochs."""
 
-    def __init__(self, folder, title, outages, n_epochs, gate):
+    def __init__(self, folder, title, outages, n_epochs, gate, per_satellite=False):
         super().__init__(np.ceil((n_epochs + 1) / MAX_PLOT_POINTS))
         self.folder = Path(folder)
         self.gate = gate                   # the navigator's chi-square gate for a dof (its innovations' line)
+        self.per_satellite = per_satellite  # tight coupling: one update per gnss_raw row, plotted by PRN
         self.title, self.outages = title, outages
         self.parts = {"t": [], "truth": [], "nav": [], "err": [], "sig": []}
         self.nis = []
+        self.prn = []                      # with per_satellite, each update's PRN
         self.sensors = {}                  # the aiding sensors' rows, every ``every``-th
         self.aid = []
         self.sky = []                      # per receiver epoch: t, satellites measured and masked by cause
@@ -185,8 +187,9 @@ class Plots(_EveryNth):
         p["err"].append(rep.err[idx].astype(np.float32))
         p["sig"].append(rep.sig[idx].astype(np.float32))
         if rep.innov is not None and len(rep.innov):
-            tight = rep.raw is not None and len(rep.raw) == len(rep.innov)      # one update per satellite
-            self.nis.append(np.column_stack([rep.innov, rep.raw[:, Raw.PRN] if tight else np.full(len(rep.innov), np.nan)]))
+            self.nis.append(rep.innov)
+            if self.per_satellite:
+                self.prn.append(rep.raw[:, Raw.PRN])
 
     open = write
 
@@ -212,7 +215,7 @@ class Plots(_EveryNth):
             inn = np.concatenate(self.nis)
             if np.isfinite(inn[:, Innov.NIS]).any():
                 dof = int(inn[np.isfinite(inn[:, Innov.DOF]), Innov.DOF][0])
-                prn = inn[:, Innov.N] if np.isfinite(inn[:, Innov.N]).all() else None
+                prn = np.concatenate(self.prn) if self.per_satellite else None
                 pl.innovations(self.folder / "innovations.png", inn[:, Innov.T], inn[:, Innov.NIS], dof,
                                self.gate(dof), self.outages, self.title, prn)
         if self.sky:
