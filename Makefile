@@ -30,9 +30,12 @@ demo: $(STAMP)
 	@echo "plots: runs/default/plots/"
 	@echo "harness is in .venv/bin: '. .venv/bin/activate' puts it on the PATH for the README's commands"
 
-# two tiers: the fast one first (under 5 minutes on a quiet 2-core machine), then the long statistical one
-test: test-fast test-slow
+# both tiers in one session: the long statistical tests are handed out first and the short ones
+# fill the end (tests/conftest.py orders them), so neither worker waits long for the other
+test: $(STAMP)
+	$(BIN)/python -m pytest -n 2 tests
 
+# the fast tier alone (under 5 minutes on a quiet 2-core machine), and the long statistical one
 test-fast: $(STAMP)
 	$(BIN)/python -m pytest -n 2 -m "not slow" tests
 

@@ -201,6 +201,8 @@ def build_parser():
     mc.add_argument("--sweep", action="append", metavar="KEY=V1,V2", help="cross configurations (one folder each)")
     mc.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a scenario key (YAML value)")
     mc.add_argument("--quiet", action="store_true", help="no progress bar")
+    mc.add_argument("--no-plots", action="store_true", help="no envelope, consistency or drift figures (and no "
+                    "matplotlib): montecarlo.json and runs.csv alone")
     mc.set_defaults(func=cmd_montecarlo)
 
     sc = sub.add_parser("scenarios", help="the shipped scenarios, one line each; run one by its name",

@@ -85,6 +85,18 @@ def _stored(rdir, seeds):
     return done
 
 
+def _finished(sc, runs, folder):
+    """Whether a campaign's folder already holds every one of its runs, loadable (then a campaign
+    started again starts no workers: its figures come from the stored runs)."""
+    man = Path(folder) / "campaign.json"
+    try:
+        fp = json.loads(man.read_text()).get("fingerprint")
+    except (OSError, ValueError, UnicodeDecodeError, AttributeError):
+        return False
+    seeds = [sc.seed + i for i in range(runs)]
+    return fp == _fingerprint(sc, runs) and _stored(Path(folder) / "runs", seeds) == set(seeds)
+
+
 def start_client(workers, scheduler, scratch=None):
     from dask.distributed import Client, LocalCluster
     if scheduler:
@@ -100,9 +112,8 @@ def start_client(workers, scheduler, scratch=None):
     return Client(cluster), cluster
 
 
-def campaign(sc, path, runs, out, client, quiet=False, label=None, truth_cache=None):
+def campaign(sc, path, runs, out, client, quiet=False, label=None, truth_cache=None, figures=True):
     """Run (or finish) one campaign into ``out``; returns the montecarlo.json dict."""
-    from dask.distributed import as_completed
     out = Path(out)
     rdir = out / "runs"
     rdir.mkdir(parents=True, exist_ok=True)
@@ -125,6 +136,7 @@ def campaign(sc, path, runs, out, client, quiet=False, label=None, truth_cache=N
     t0 = time.perf_counter()
     failed = {}
     if todo:
+        from dask.distributed import as_completed
         rec_f = None
         if sc.truth.source != "recorded":       # a recorded log is its own truth; each run reads it
             key = _truth_key(sc)
@@ -137,7 +149,8 @@ def campaign(sc, path, runs, out, client, quiet=False, label=None, truth_cache=N
             rec_f = hit
         d = sc.model_dump(mode="json")
         futs = [client.submit(run_one, d, str(path), s, rec_f, pure=False) for s in todo]
-        from harness.outputs import plots  # noqa: F401  (matplotlib's import while the workers run, not after)
+        if figures:
+            from harness.outputs import plots  # noqa: F401  (matplotlib's import while the workers run, not after)
         bar = _bar(len(seeds), len(done), quiet, label or sc.name)
         try:
             for f in as_completed(futs):
@@ -153,7 +166,7 @@ def campaign(sc, path, runs, out, client, quiet=False, label=None, truth_cache=N
                 bar.close()
             for f in futs:
                 f.cancel()
-    result = aggregate(out, seeds, failed, sc, time.perf_counter() - t0)
+    result = aggregate(out, seeds, failed, sc, time.perf_counter() - t0, figures=figures)
     return result, len(todo) - len(failed), len(done)
 
 
@@ -206,8 +219,8 @@ def _bar(total, initial, quiet, label):
                 bar_format="{desc}: {n}/{total} runs |{bar}| {rate_fmt} [{elapsed}<{remaining}]")
 
 
-def aggregate(out, seeds, failed, sc, wall_s):
-    """montecarlo.json, runs.csv and the plots from the stored runs."""
+def aggregate(out, seeds, failed, sc, wall_s, figures=True):
+    """montecarlo.json, runs.csv and (with ``figures``) the plots from the stored runs."""
     rdir = Path(out) / "runs"
     summaries, series = [], []
     for s in seeds:
@@ -233,7 +246,7 @@ def aggregate(out, seeds, failed, sc, wall_s):
         "nis_mean": float(np.mean(nis)) if nis else None, "nis_dof": nis_dof,
         "nis_bounds_95": _bounds_95(n * nis_dof, n),
         "within_3sigma_min": _within_min(summaries),
-        **_epochs_in_band(series, nees_dof, nis_dof),
+        **epochs_in_band(series, (("nees", "t", "nees", nees_dof), ("nis", "nis_t", "nis", nis_dof))),
         **_accuracy([s["errors"] for s in summaries], [s.get("outages", []) for s in summaries]),
         "failed": [{"seed": k, "error": v} for k, v in sorted(failed.items())],
         "wall_s": round(wall_s, 3),
@@ -243,10 +256,14 @@ def aggregate(out, seeds, failed, sc, wall_s):
         sn = [x["consistency"]["nees_mean"] for x in smoothed if x["consistency"]["nees_mean"] is not None]
         res["smoothed"] = {"runs": len(smoothed), "nees_mean": float(np.mean(sn)) if sn else None, "nees_dof": 9,
                            "nees_bounds_95": _bounds_95(max(len(sn), 1) * 9, max(len(sn), 1)),
+                           **epochs_in_band(series, (("nees", "smoothed_t", "smoothed_nees", 9),)),
                            **_accuracy(smoothed, [x["outages"] for x in smoothed])}
+    res["warnings"] = consistency_warnings(res, series)
     out = Path(out)
     write_json(out / "montecarlo.json", res)
     _runs_csv(out / "runs.csv", summaries)
+    if not figures:
+        return res
     from harness.outputs import plots
     from harness.build import configuration_label, outages
     title = f"{sc.name} ({configuration_label(res['configuration'])})" if res.get("configuration") else sc.name
@@ -276,27 +293,107 @@ def _ensemble(times, values):
     return common, sums, counts
 
 
-def _epochs_in_band(series, nees_dof, nis_dof):
+def epochs_in_band(series, tests):
     """montecarlo.json's per-epoch test (../shared/interface.md): at each epoch the mean NEES over
     the campaign's runs against the two-sided 95 % band of chi-square(dof x runs) / runs, and the
     fraction of epochs inside it (0.95 for a consistent filter; a time-averaged NEES hides a
-    mistuned one); the same for the NIS at each fix. Epochs where fewer than all runs have a
-    value are left out."""
+    mistuned one); the same for the NIS at each fix, and for the smoothed NEES at the smoother's
+    nodes. ``tests``: (name, time key, value key, dof) per figure. Epochs where fewer than all
+    runs have a value are left out."""
     out = {}
-    for name, t_key, v_key, dof in (("nees", "t", "nees", nees_dof), ("nis", "nis_t", "nis", nis_dof)):
+    for name, t_key, v_key, dof in tests:
         have = [s for s in series if t_key in s and v_key in s]
-        if len(have) < 2 or not dof:
-            out[f"{name}_epochs_in_band"], out[f"{name}_epoch_band_95"], out[f"{name}_epochs"] = None, None, 0
+        mean = np.empty(0)
+        if len(have) >= 2 and dof:
+            n = len(have)
+            _, sums, counts = _ensemble([s[t_key] for s in have], [s[v_key] for s in have])
+            mean = sums[counts == n] / n
+        if not mean.size:
+            out.update({f"{name}_{k}": None for k in ("epochs_in_band", "epoch_band_95", "epochs_effective",
+                                                      "epoch_floor", "epochs_above_band", "epochs_below_band")})
+            out[f"{name}_epochs"] = 0
             continue
-        n = len(have)
-        _, sums, counts = _ensemble([s[t_key] for s in have], [s[v_key] for s in have])
-        full = counts == n
-        mean = sums[full] / n
         lo, hi = _bounds_95(n * dof, n)
-        out[f"{name}_epochs_in_band"] = round(float(np.mean((mean >= lo) & (mean <= hi))), 5) if mean.size else None
+        n_eff = _effective(mean)
+        out[f"{name}_epochs_in_band"] = round(float(np.mean((mean >= lo) & (mean <= hi))), 5)
         out[f"{name}_epoch_band_95"] = [lo, hi]
         out[f"{name}_epochs"] = int(mean.size)
+        out[f"{name}_epochs_effective"] = round(n_eff, 1)
+        out[f"{name}_epoch_floor"] = round(epoch_floor(n_eff), 4)
+        out[f"{name}_epochs_above_band"] = round(float(np.mean(mean > hi)), 5)
+        out[f"{name}_epochs_below_band"] = round(float(np.mean(mean < lo)), 5)
     return out
+
+
+def _effective(x):
+    """How many independent epochs a correlated series is worth: n / (1 + 2 sum of its
+    autocorrelation up to the first lag where that is not positive), the variance inflation of a
+    mean (or a fraction) of serially correlated samples. One epoch's ensemble NEES follows the
+    next (the filter's errors change over tens of seconds): 600 epochs of the default flight are
+    worth 10-30."""
+    x = np.asarray(x, float) - np.mean(x)
+    n = x.size
+    if n < 3 or not np.any(x):
+        return float(n)
+    f = np.fft.rfft(x, 2 * n)
+    ac = np.fft.irfft(f * np.conj(f))[:n]
+    ac = ac / ac[0]
+    stop = np.flatnonzero(ac[1:] <= 0.0)
+    k = stop[0] + 1 if stop.size else n
+    return float(n / (1.0 + 2.0 * ac[1:k].sum()))
+
+
+def epoch_floor(n_eff, p=0.95):
+    """The lowest fraction of epochs inside the per-epoch 95 % band that a consistent filter
+    gives: three binomial sigmas under 0.95 for ``n_eff`` independent epochs."""
+    return p - 3.0 * (p * (1.0 - p) / max(n_eff, 1.0)) ** 0.5
+
+
+def consistency_warnings(res, series):
+    """montecarlo.json's ``warnings``: each per-epoch test a campaign fails (NEES, NIS, the
+    smoothed NEES), with how it fails (the share of epochs over the band, over-confident, and
+    under it, conservative) and, for the NEES, the error column furthest from its sigma (the
+    mean over runs and epochs of (error / sigma)^2, 1 for a consistent filter)."""
+    out = []
+    blocks = [("", res, ("nees", "nis"))] + ([("smoothed ", res["smoothed"], ("nees",))] if "smoothed" in res else [])
+    for tag, r, names in blocks:
+        for name in names:
+            frac, floor = r.get(f"{name}_epochs_in_band"), r.get(f"{name}_epoch_floor")
+            if frac is None or frac >= floor:
+                continue
+            text = (f"{tag}{name.upper()} inside its per-epoch 95 % band at {frac:.3f} of {r[f'{name}_epochs']} "
+                    f"epochs, under the {floor:.3f} a consistent filter gives ({r[f'{name}_epochs_effective']:.0f} "
+                    f"independent epochs): over-confident at {r[f'{name}_epochs_above_band']:.0%} of them, "
+                    f"conservative at {r[f'{name}_epochs_below_band']:.0%}")
+            if name == "nees" and not tag:
+                text += _worst_columns(series)
+            out.append(text)
+    return out
+
+
+def _worst_columns(series):
+    """'; (error/sigma)^2 ...': the error columns furthest over and under 1, over the runs."""
+    from harness.layout import Err9
+    have = [s for s in series if "abs_err" in s and "sig" in s]
+    if not have:
+        return ""
+    n = min(len(s["abs_err"]) for s in have)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = np.stack([(s["abs_err"][:n].astype(float) / s["sig"][:n]) ** 2 for s in have])
+    r[~np.isfinite(r)] = np.nan
+    if not np.isfinite(r).any():
+        return ""
+    with np.errstate(invalid="ignore"):
+        col = np.nanmean(r, axis=(0, 1))
+    names = [c.name.lower() for c in Err9 if c is not Err9.SIZE]
+    ok = np.isfinite(col)
+    hi, lo = int(np.nanargmax(col)), int(np.nanargmin(col))
+    parts = []
+    if ok[hi] and col[hi] > 1.5:
+        parts.append(f"{names[hi]} {col[hi]:.2f}")
+    if ok[lo] and col[lo] < 1 / 1.5:
+        parts.append(f"{names[lo]} {col[lo]:.2f}")
+    return f"; (error/sigma)^2, 1 when consistent: {', '.join(parts)}" if parts else ""
 
 
 def _stat(vals):
@@ -388,6 +485,7 @@ def main(a):
         sc, path = config.load(a.scenario, ov + [(k, v) for k, v, _ in p], duration_s=a.duration)
         scs.append((sc, path, p))
     out = Path(a.out) if a.out else Path("runs") / f"{scs[0][0].name}-montecarlo"
+    folders = [out / _safe(",".join(f"{k}={t}" for k, _, t in p)) if p else out for _, _, p in scs]
     from harness.outputs.files import check_out
     check_out(out, [p for _, p, _ in scs], kind="campaign")
     if sweeps:
@@ -402,15 +500,16 @@ def main(a):
         try:
             t0 = time.perf_counter()
             first = scs[0][0]
-            with _signals_held():
-                if first.truth.source != "recorded":    # flown while the workers start
-                    cache[_truth_key(first)] = Flight(first, scs[0][1])
-                client, cluster = start_client(workers, a.scheduler, scratch)
+            if not all(_finished(sc, a.runs, f) for (sc, _, _), f in zip(scs, folders)):
+                with _signals_held():
+                    if first.truth.source != "recorded":    # flown while the workers start
+                        cache[_truth_key(first)] = Flight(first, scs[0][1])
+                    client, cluster = start_client(workers, a.scheduler, scratch)
             startup = time.perf_counter() - t0
-            for sc, path, p in scs:
+            for (sc, path, p), folder in zip(scs, folders):
                 name = ",".join(f"{k}={t}" for k, _, t in p)
-                folder = out / _safe(name) if p else out
                 res, ran, reused = campaign(sc, path, a.runs, folder, client, quiet=a.quiet, label=name or sc.name,
+                                            figures=not a.no_plots,
                                             truth_cache=cache)
                 results.append((name, folder, res))
                 counts.append((ran, reused))
@@ -431,8 +530,9 @@ def main(a):
     ran, reused = sum(c[0] for c in counts), sum(c[1] for c in counts)
     who = f"{workers} workers" if not a.scheduler else "the cluster"
     rate = f", {ran / wall:.2f} runs/s" if ran and wall > 0 else ""
+    started = f"; {startup:.1f} s to start the workers" if client is not None else "; no workers started"
     print(f"{ran} runs in {wall:.1f} s ({who}{rate})" + (f", {reused} reused from an earlier start" if reused else "") +
-          f"; {startup:.1f} s to start the workers")
+          started)
     return 0
 
 
@@ -570,11 +670,18 @@ def _print(name, folder, r):
           + f"  -> {folder}/")
     if "smoothed" in r:
         print(f"{name} smoothed: {_figures(r['smoothed'])}")
+    for w in r.get("warnings", []):
+        print(f"harness: warning: {name}: {w}", file=sys.stderr)
 
 
 def _figures(r):
-    lo, hi = r["nees_bounds_95"]
-    nees = f"{r['nees_mean']:.2f} in [{lo:.2f}, {hi:.2f}]" if r["nees_mean"] is not None else "-"
+    """A campaign's line: the time-averaged NEES (display), the per-epoch test that judges it
+    (the fraction of epochs in band and the floor of a consistent filter), the accuracy."""
+    nees = f"{r['nees_mean']:.2f}" if r["nees_mean"] is not None else "-"
+    if r.get("nees_epochs_in_band") is not None:
+        ok = "consistent" if r["nees_epochs_in_band"] >= r["nees_epoch_floor"] else "NOT consistent"
+        nees += (f" (in its per-epoch band at {r['nees_epochs_in_band']:.3f} of {r['nees_epochs']} epochs, "
+                 f"at least {r['nees_epoch_floor']:.3f} when consistent: {ok})")
     return (f"NEES {nees}, horizontal RMS {r['pos_rms_m']['horiz']['mean']:.2f} m (p95 {r['pos_rms_m']['horiz']['p95']:.2f})"
             + "".join(f", outage {o['start_s']:g}-{o['end_s']:g} s drift {o['horiz_drift_max_m']['mean']:.1f} m "
                       f"(p95 {o['horiz_drift_max_m']['p95']:.1f})" for o in r["outages"]

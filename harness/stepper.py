@@ -105,7 +105,7 @@ def _smoothed(smoother, outages, sinks):
         nees[~exact] = np.nan
         stats.add(t, err, nees, None, True, nees_dof=dof)
         for s in sinks:
-            s.write_smoothed(t, nav, sig)
+            s.write_smoothed(t, nav, sig, nees)
         if smoother.keep:
             for name, v in (("nav", nav), ("sig", sig), ("err", err), ("nees", nees)):
                 kept[name].append(v)

@@ -15,6 +15,12 @@ EXPECTED_SKIPS = ("only root can mount", "cannot mount a tmpfs here")
 _skipped = []
 
 
+def pytest_collection_modifyitems(config, items):
+    """The slow tests first, in their files' order, then the fast ones: in one session of both tiers
+    (make test) the long campaigns start early and the short tests even out the workers' ends."""
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
+
+
 def pytest_runtest_logreport(report):
     if report.skipped:
         reason = report.longrepr[2] if isinstance(report.longrepr, tuple) else str(report.longrepr)
@@ -70,6 +76,32 @@ def assert_one_line_error(p, path, key, allowed):
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in p.stderr, p.stderr
     assert str(path) in lines[0] and key in lines[0] and allowed in lines[0], lines[0]
+
+
+def assert_consistent(m, nis=True, min_epochs=50):
+    """A campaign's montecarlo.json (or its ``smoothed`` block) is consistent: at each epoch the
+    ensemble mean NEES over the runs lies in the chi-square(dof x runs)/runs 95 % band (and the
+    NIS at each fix, with ``nis``) for at least the share a consistent filter gives, three
+    binomial sigmas under 0.95 for the campaign's independent epochs (montecarlo.epoch_floor). The
+    time-averaged figure is for display: it sits inside the one-epoch band with 4x the process noise."""
+    for name in ("nees", "nis") if nis else ("nees",):
+        frac, n, floor = m[f"{name}_epochs_in_band"], m[f"{name}_epochs"], m[f"{name}_epoch_floor"]
+        assert n >= min_epochs and frac is not None, (name, n, frac)
+        assert frac >= floor, (f"{name}: {frac:.3f} of {n} epochs in {m[f'{name}_epoch_band_95']}, under {floor:.3f} "
+                               f"({m[f'{name}_epochs_effective']} independent); over {m[f'{name}_epochs_above_band']}, "
+                               f"under {m[f'{name}_epochs_below_band']}; time average {m[f'{name}_mean']:.2f}")
+    return m
+
+
+def assert_flagged(m, over_confident, column=None):
+    """A campaign whose filter is not consistent epoch by epoch says so: its NEES under the floor,
+    mostly ``over_confident`` (or conservative), and its warning naming the error ``column``
+    furthest from its sigma."""
+    assert m["nees_epochs_in_band"] < m["nees_epoch_floor"], m
+    above, below = m["nees_epochs_above_band"], m["nees_epochs_below_band"]
+    assert (above > below) == over_confident, (above, below)
+    w = [x for x in m["warnings"] if x.startswith("NEES inside its per-epoch")]
+    assert len(w) == 1 and (column is None or f" {column} " in w[0]), m["warnings"]
 
 
 TRUTH_HEADER = "t_s,lat_deg,lon_deg,alt_m,vn_mps,ve_mps,vd_mps,roll_deg,pitch_deg,yaw_deg"

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from conftest import ROOT, assert_one_line_error, harness
+from conftest import ROOT, assert_consistent, assert_one_line_error, harness
 from harness.filter import measurements as M
 from harness.filter.ekf import feedback_all
 from harness.filter.states import AidState, Err, Est, Model
@@ -351,12 +351,11 @@ def test_baro_holds_the_height_through_a_gnss_outage(tmp_path, grade):
 def test_magnetometer_keeps_mems_heading_consistent_on_straight_legs(tmp_path):
     straight = ["--set", "truth.manoeuvres=[{type: hold, duration_s: 600}]", "--set", "duration_s=240",
                 "--set", "imu.rate_hz=50"]
-    p = harness("montecarlo", str(SCENARIO), "--runs", "20", "--workers", "2", "--quiet", "--out", str(tmp_path / "mc"),
+    p = harness("montecarlo", str(SCENARIO), "--runs", "20", "--workers", "1", "--no-plots", "--quiet", "--out", str(tmp_path / "mc"),
                 *straight, "--set", "filter.aiding=[mag]")
     assert p.returncode == 0, p.stderr
     r = json.loads((tmp_path / "mc" / "montecarlo.json").read_text())
-    lo, hi = r["nees_bounds_95"]
-    assert lo < r["nees_mean"] < hi, r["nees_mean"]
+    assert_consistent(r)
     assert r["within_3sigma_min"]["err_yaw_deg"] > 0.97, r["within_3sigma_min"]
     runs = np.genfromtxt(tmp_path / "mc" / "runs.csv", delimiter=",", names=True)
     assert runs["errorsatt_rms_degyaw"].mean() < 1.0

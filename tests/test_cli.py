@@ -103,16 +103,22 @@ def test_the_jet_holds_level_with_its_own_gains_and_a_porpoise_is_flagged(tmp_pa
     assert warns["own"] == [] and any("pitch oscillates" in x for x in warns["dflt"]), warns
 
 
+@pytest.mark.slow
 def test_montecarlo_prints_its_json_figures_and_does_not_count_reused_runs(tmp_path):
-    args = ["montecarlo", "--runs", "2", "--workers", "1", "--quiet", "--out", str(tmp_path / "mc"),
+    args = ["montecarlo", "--runs", "2", "--workers", "1", "--quiet", "--no-plots", "--out", str(tmp_path / "mc"),
             "--set", "duration_s=20", "--set", "gnss.outages=[{start_s: 30, end_s: 40}]"]
     p = harness(*args)
     assert p.returncode == 0, p.stderr
     m = json.loads((tmp_path / "mc" / "montecarlo.json").read_text())
     assert f"2 runs in {m['wall_s']:.1f} s" in p.stdout, p.stdout
+    # the line gives the per-epoch test beside the time-averaged NEES; --no-plots draws nothing
+    assert f"in its per-epoch band at {m['nees_epochs_in_band']:.3f} of {m['nees_epochs']} epochs" in p.stdout
+    assert not list((tmp_path / "mc").glob("*.png"))
     assert m["outages"][0]["horiz_drift_max_m"]["mean"] is None           # beyond the 20 s runs: nothing to measure
+    # AND started again with every run stored, it reuses them and starts no workers
     again = harness(*args)
     assert again.returncode == 0 and "0 runs in" in again.stdout and "2 reused" in again.stdout, again.stdout
+    assert "no workers started" in again.stdout, again.stdout
 
 
 def test_check_finds_its_goldens_from_another_folder(tmp_path):

@@ -90,6 +90,7 @@ def test_mavsdk_reads_telemetry_home_and_parameters_of_both_systems(tmp_path):
     assert not warned, warned
 
 
+@pytest.mark.slow
 def test_mavproxy_detects_both_vehicles_reads_parameters_and_home(tmp_path):
     import MAVProxy  # noqa: F401  (the Makefile's: missing, the test fails rather than skips)
     port = free_udp_port()

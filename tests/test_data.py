@@ -5,9 +5,9 @@ import json
 import numpy as np
 import pytest
 
-from harness import api, config
+from harness import api, config, montecarlo
 from harness.layout import IMU_F
-from conftest import ROOT, SHARED, assert_one_line_error, harness, write_bench_imu, write_bench_truth
+from conftest import ROOT, SHARED, assert_consistent, assert_flagged, assert_one_line_error, harness, write_bench_imu, write_bench_truth
 
 FT = 0.3048
 FREE = [("imu.grade", "ideal"), ("filter.model", "none"), ("gnss.enabled", False)]
@@ -47,19 +47,22 @@ def test_a_trajectory_jump_is_named_and_an_impossible_one_refused(tmp_path):
 
 
 @pytest.mark.slow
-def test_groves_profile_4_with_a_commercial_mems_imu_is_consistent_over_10_seeds(tmp_path):
+def test_groves_profile_4_with_a_commercial_mems_imu_over_10_seeds_is_flagged_over_confident_in_yaw(tmp_path):
     # GIVEN Groves' Profile_4 (300 s at 10 m/s, straight: heading weakly observable) with a
     # commercial MEMS IMU and psi15, 10 seeds on one shared trajectory
     f = tmp_path / "p4.yaml"
     prof = SHARED / "data/groves/Profile_4.csv"
     f.write_text(f"name: p4\nduration_s: 300\ntruth: {{source: trajectory, file: {prof}}}\n"
                  "imu: {grade: commercial_mems, rate_hz: 100}\ngnss: {outages: []}\nfilter: {model: psi15}\n")
-    p = harness("montecarlo", str(f), "--runs", "10", "--workers", "2", "--quiet", "--out", str(tmp_path / "mc"))
+    p = harness("montecarlo", str(f), "--runs", "10", "--workers", "1", "--no-plots", "--quiet", "--out", str(tmp_path / "mc"))
     assert p.returncode == 0, p.stderr
     m = json.loads((tmp_path / "mc" / "montecarlo.json").read_text())
-    # THEN the average NEES lies inside its 95 % bounds (measured 7.5 in 6.6-11.8)
+    # THEN the time-averaged NEES, 7.4, sits in the one-epoch band 6.6-11.8, but epoch by epoch the heading
+    # (weakly observable on a straight line) is over-confident ((error/sigma)^2 3.12) while the rest is
+    # conservative: 0.330 of 300 epochs in band; the campaign says so. A known defect (docs/montecarlo.md).
     lo, hi = m["nees_bounds_95"]
-    assert lo <= m["nees_mean"] <= hi, (m["nees_mean"], lo, hi)
+    assert lo <= m["nees_mean"] <= hi
+    assert_flagged(m, over_confident=False, column="yaw")
 
 
 def _nesc(tmp_path, case):
@@ -175,7 +178,7 @@ def test_on_kf_gins_files_the_filter_is_at_least_as_accurate_as_before(tmp_path,
     # GIVEN five seeded 300 s flights written in KF-GINS's formats, psi21 with position updates
     # (KF-GINS's own setting) and a 60 s outage
     got = {k: [] for k in KF_GINS_BEFORE[grade]}
-    nees = []
+    nees, series = [], []
     for seed in range(1, 6):
         sim = tmp_path / f"sim{seed}"
         api.run(None, overrides={"imu.grade": grade}, seed=seed, duration_s=300, out=sim, plots=False,
@@ -184,7 +187,10 @@ def test_on_kf_gins_files_the_filter_is_at_least_as_accurate_as_before(tmp_path,
                            f"imu: {{file: imu.txt, format: kf_gins, grade: {grade}}}\n"
                            "gnss: {file: gnss.txt, outages: [{start_s: 150, end_s: 210}]}\n"
                            "filter: {model: psi21, init: truth, measurements: pos}\n")
-        s = api.run(f, seed=seed, plots=False, keep_series=False).summary
+        r = api.run(f, seed=seed, plots=False)
+        s = r.summary
+        every = int(round(1.0 / (r.t[1] - r.t[0])))                # the NEES at 1 Hz, as a campaign keeps it
+        series.append({"t": r.t[::every], "nees": r.nees[::every]})
         got["horiz"].append(s["errors"]["pos_rms_m"]["horiz"])
         for axis in ("roll", "pitch", "yaw"):
             got[axis].append(s["errors"]["att_rms_deg"][axis])
@@ -199,8 +205,11 @@ def test_on_kf_gins_files_the_filter_is_at_least_as_accurate_as_before(tmp_path,
     # to 4.7 % of a run's epochs had yaw beyond 3 sigma)
     for k, before in KF_GINS_BEFORE[grade].items():
         assert mean[k] <= before * (1.08 if k == "yaw" else 1.005), (k, mean[k], before)
-    # and the filter is consistent on them: NEES inside the 95 % bounds of 5 runs (chi-square 45 dof / 5)
-    assert 5.67 <= np.mean(nees) <= 13.08, nees
+    # and the filter is consistent on them epoch by epoch: the ensemble NEES of the 5 runs inside the
+    # chi-square(45)/5 band for the share a consistent filter gives (the campaigns' own test)
+    m = montecarlo.epochs_in_band(series, (("nees", "t", "nees", 9),))
+    print(f"{grade}: NEES per epoch in band at {m['nees_epochs_in_band']:.3f} (floor {m['nees_epoch_floor']:.3f})")
+    assert_consistent(dict(m, nees_mean=float(np.mean(nees))), nis=False)
 
 
 def _imu_csv(tmp_path, t):

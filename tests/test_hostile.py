@@ -560,7 +560,7 @@ def test_a_vanished_tcp_listener_never_stalls_the_run(tmp_path):
 def _campaign(tmp_path, runs=2):
     scen = tmp_path / "mc.yaml"
     scen.write_text("name: mc\nduration_s: 5\ntruth: {source: static}\ngnss: {outages: []}\n")
-    return ["montecarlo", str(scen), "--runs", str(runs), "--workers", "1", "--quiet", "--out", str(tmp_path / "mc")]
+    return ["montecarlo", str(scen), "--runs", str(runs), "--workers", "1", "--no-plots", "--quiet", "--out", str(tmp_path / "mc")]
 
 
 @pytest.mark.slow

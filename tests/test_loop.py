@@ -8,7 +8,7 @@ import pytest
 import harness
 from harness import config
 from harness.layout import ERR_COLS, Err9, Innov
-from conftest import ROOT, assert_one_line_error, harness as cli
+from conftest import ROOT, assert_consistent, assert_one_line_error, harness as cli
 
 SHIPPED = sorted(p.relative_to(ROOT) for p in (ROOT / "scenarios").rglob("*.yaml") if not p.name.startswith("."))
 PLUGIN = "examples/loosely_coupled.py:LooselyCoupled"
@@ -32,16 +32,18 @@ REPORTED = set({_kind(s): s for s in reversed(SHIPPED)}.values())     # the firs
 
 @pytest.mark.parametrize("scenario", SHIPPED, ids=[str(s) for s in SHIPPED])
 def test_the_command_runs_every_shipped_scenario_and_reports_it(tmp_path, scenario):
-    # GIVEN a shipped scenario, WHEN a user runs it as typed (summary printed, no --quiet)
+    # GIVEN a shipped scenario, WHEN a user runs it as typed (summary printed, no --quiet), over its
+    # first minute (test_check's `harness check scenarios` flies every one of them whole)
     out = tmp_path / "run"
-    p = cli("run", str(scenario), "--out", str(out), "--no-plots")
+    duration = min(60.0, config.load(ROOT / scenario)[0].duration_s)
+    p = cli("run", str(scenario), "--out", str(out), "--no-plots", "--duration", f"{duration:g}")
     # THEN it exits 0 with the summary on stdout and every file of the interface written
     assert p.returncode == 0, p.stderr[-2000:]
     assert "position RMS" in p.stdout and "outputs in" in p.stdout, p.stdout
     for f in ("summary.json", "truth.csv", "imu.csv", "nav.csv", "errors.csv", "gnss.csv", "scenario.resolved.yaml"):
         assert (out / f).is_file(), f
     s = json.loads((out / "summary.json").read_text())
-    assert s["schema"] == 1 and s["duration_s"] > 0
+    assert s["schema"] == 1 and s["duration_s"] == pytest.approx(duration, abs=0.05)
     # AND harness report builds its report from the folder (for one scenario of each kind of
     # source and filter: its matplotlib figures are what it costs)
     if scenario not in REPORTED:
@@ -100,19 +102,20 @@ def test_the_plugin_example_is_graded_as_the_harness_own_filter(tmp_path):
 
 
 @pytest.mark.slow
-def test_the_plugin_example_is_consistent_over_20_seeds_by_montecarlo(tmp_path):
-    # GIVEN a campaign of 20 seeds of a shortened default flight flown by the plug-in (IMU at 50 Hz)
-    p = cli("montecarlo", "--runs", "20", "--workers", "2", "--quiet", "--out", str(tmp_path / "mc"),
+def test_the_plugin_example_is_consistent_over_10_seeds_by_montecarlo(tmp_path):
+    # GIVEN a campaign of 10 seeds of a shortened default flight flown by the plug-in (IMU at 50 Hz; a
+    # Python navigator: 10 seeds, with their wider per-epoch band, where the built-in filter's tests take 20)
+    p = cli("montecarlo", "--runs", "10", "--workers", "1", "--no-plots", "--quiet", "--out", str(tmp_path / "mc"),
             "--set", "duration_s=100", "--set", "gnss.outages=[{start_s: 50, end_s: 70}]",
             "--set", "filter.model=plugin", "--set", f"filter.plugin={PLUGIN}", "--set", "imu.rate_hz=50",
             timeout=1200)
     assert p.returncode == 0, p.stderr[-3000:]
     m = json.loads((tmp_path / "mc" / "montecarlo.json").read_text())
-    # THEN harness montecarlo reports its NEES with the 95 % bounds, and it lies inside them
-    lo, hi = m["nees_bounds_95"]
-    print(f"\nplug-in NEES over {m['runs']} seeds: {m['nees_mean']:.2f} in [{lo:.2f}, {hi:.2f}]")
-    assert m["runs"] == 20 and not m["failed"]
-    assert lo <= m["nees_mean"] <= hi, m["nees_mean"]
+    # THEN it is consistent epoch by epoch, NEES and NIS
+    print(f"\nplug-in over {m['runs']} seeds: NEES epochs in band {m['nees_epochs_in_band']:.3f}, "
+          f"NIS {m['nis_epochs_in_band']:.3f}")
+    assert m["runs"] == 10 and not m["failed"]
+    assert_consistent(m)
 
 
 def test_a_plugin_that_cannot_load_or_misbehaves_is_one_line(tmp_path):

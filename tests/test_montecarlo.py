@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import ROOT, harness, sigint_default
+from conftest import ROOT, assert_consistent, harness, sigint_default
 
 SHORT = ["--set", "duration_s=120", "--set", "gnss.outages=[{start_s: 60, end_s: 90}]"]
 
@@ -37,26 +37,20 @@ def _figures(runs_csv):
     return [{k: v for k, v in r.items() if k.startswith(keep)} for r in rows]
 
 
-def in_band_floor(epochs, p=0.95):
-    """The lowest fraction of epochs in the 95 % band a consistent filter gives: three binomial
-    sigmas below 0.95 (epochs are correlated in time, so the fraction scatters more than a binomial
-    one; three sigmas leave room for it)."""
-    return p - 3.0 * (p * (1.0 - p) / epochs) ** 0.5
-
-
 @pytest.mark.slow
 def test_the_per_epoch_band_refuses_a_mistuned_filter_the_time_average_passes(tmp_path):
-    """20 runs of 120 s with four times the process noise: the time-averaged NEES, 7.86, sits inside
-    [7.24, 10.95], the band of one epoch; the epochs' ensemble means fall out of theirs."""
-    args = ["--runs", "20", "--set", "duration_s=120", "--set", "gnss.outages=[]"]
-    good = _mc(tmp_path / "q1", *args)
-    bad = _mc(tmp_path / "q4", *args, "--set", "filter.q_scale=4")
+    """20 runs of the default flight with four times the process noise: the time-averaged NEES, 7.49, sits
+    inside [7.24, 10.95], the band of one epoch; epoch by epoch it is in band at 0.660, under the 0.769 a
+    consistent filter gives for its 13 independent epochs (the filter as tuned: 0.858 over 0.749, test_filter's
+    psi15 test), conservative, and the campaign says so. Over the first 120 s alone the test cannot tell them
+    apart (Q x 4: 0.783 against a floor of 0.678 for 6 independent epochs): a short flight has too few."""
+    bad = _mc(tmp_path / "q4", "--runs", "20", "--workers", "1", "--no-plots", "--set", "filter.q_scale=4")
     lo, hi = bad["nees_bounds_95"]
     assert lo <= bad["nees_mean"] <= hi                     # the old test passed it
-    assert good["nees_epochs"] == bad["nees_epochs"] >= 100
-    floor = in_band_floor(good["nees_epochs"])
-    assert good["nees_epochs_in_band"] >= floor and good["nis_epochs_in_band"] >= in_band_floor(good["nis_epochs"])
-    assert bad["nees_epochs_in_band"] < floor, (bad["nees_epochs_in_band"], floor)
+    assert bad["nees_epochs"] == 600 and bad["nees_epochs_in_band"] < bad["nees_epoch_floor"], bad
+    assert bad["nees_epochs_below_band"] > 0.3 and bad["nees_epochs_above_band"] == 0     # too much Q: conservative
+    assert any(w.startswith("NEES inside its per-epoch 95 % band") and "conservative at 34%" in w
+               for w in bad["warnings"]), bad["warnings"]
 
 
 @pytest.mark.slow
@@ -64,12 +58,9 @@ def test_20_runs_are_consistent_and_independent_of_the_worker_count(tmp_path):
     # GIVEN 20 runs of the default scenario, psi15, tactical, over its first 120 s with an outage
     # (the whole 10-minute flight's 20 seeds are test_filter's psi15 consistency test)
     two = _mc(tmp_path / "w2", "--runs", "20", "--workers", "2", *SHORT)
-    # THEN the campaign's mean NEES lies inside its 95 % chi-square interval
-    lo, hi = two["nees_bounds_95"]
-    assert lo <= two["nees_mean"] <= hi, two["nees_mean"]
+    # THEN it is consistent epoch by epoch
     assert two["runs"] == 20 and two["seeds"] == list(range(1, 21)) and not two["failed"]
-    lo, hi = two["nis_bounds_95"]
-    assert lo <= two["nis_mean"] <= hi
+    assert_consistent(two)
     # AND one worker gives the same numbers for the same seeds (each run depends on its seed only)
     _mc(tmp_path / "w1", "--runs", "8", "--workers", "1", *SHORT)
     assert _figures(tmp_path / "w1" / "runs.csv") == _figures(tmp_path / "w2" / "runs.csv")[:8]
@@ -138,6 +129,7 @@ def test_an_interrupted_campaign_resumes_without_redoing_runs(tmp_path):
     assert _same(resumed, straight)
 
 
+@pytest.mark.slow
 def test_sweep_writes_one_campaign_per_point_and_a_comparison(tmp_path):
     p = harness("montecarlo", "--runs", "3", "--workers", "2", "--quiet", "--out", str(tmp_path / "sw"), *SHORT,
                 "--sweep", "imu.grade=tactical,commercial_mems")

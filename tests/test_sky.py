@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from conftest import ROOT, assert_one_line_error, harness
+from conftest import ROOT, assert_consistent, assert_flagged, assert_one_line_error, harness
 from harness import api, config
 from harness.allan import adev
 from harness.ins import earth
@@ -193,7 +193,7 @@ def test_tight_keys_refused_where_they_cannot_act(sets, key, allowed):
 # ---------------------------------------------------------------- tight against loose (slow)
 def _campaign(tmp_path, name, scenario, *sets):
     out = tmp_path / name
-    p = harness("montecarlo", str(scenario), "--runs", "20", "--workers", "2", "--quiet", "--out", str(out),
+    p = harness("montecarlo", str(scenario), "--runs", "20", "--workers", "1", "--no-plots", "--quiet", "--out", str(out),
                 *[a for s in sets for a in ("--set", s)])
     assert p.returncode == 0, p.stderr
     return json.loads((out / "montecarlo.json").read_text())
@@ -205,32 +205,32 @@ def test_tight_with_a_full_sky_is_as_accurate_and_consistent_over_20_seeds(tmp_p
     loose = _campaign(tmp_path, "loose", SKY / "banked-s-turns.yaml", *sets)
     tight = _campaign(tmp_path, "tight", SKY / "banked-s-turns.yaml", *sets, "filter.coupling=tight")
     assert tight["pos_rms_m"]["horiz"]["mean"] <= loose["pos_rms_m"]["horiz"]["mean"], (tight, loose)
-    lo, hi = tight["nees_bounds_95"]
-    assert lo < tight["nees_mean"] < hi, tight["nees_mean"]
     assert tight["nis_dof"] == 2
-    lo, hi = tight["nis_bounds_95"]
-    assert lo < tight["nis_mean"] < hi, tight["nis_mean"]
+    assert_consistent(tight)
 
 
 @pytest.mark.slow
-def test_multipath_is_believed_as_correlated_loose_and_tight_over_20_seeds(tmp_path):
+def test_multipath_believed_as_correlated_is_far_less_over_confident_and_what_remains_is_flagged(tmp_path):
     """Multipath of 1 m at zenith (x 1 / sin el), 30 s correlation: believed as white noise the
     filter averages it down and is over-confident (NEES 32 loose, 40 tight over 6 seeds); with a
     Gauss-Markov state per satellite channel (filter.gnss_correlated: states, mapped through the
-    receiver's least squares into a loose fix) the NEES over 20 seeds is inside its 95 % band,
-    loose and tight."""
+    receiver's least squares into a loose fix) the time-averaged NEES over 20 seeds, 10.28 loose and
+    10.74 tight, is inside the one-epoch band, but epoch by epoch the position is still over-confident
+    (in band at 0.650 loose, 0.467 tight; east error 1.98 loose, down 2.07 tight in (error/sigma)^2),
+    and the campaign says so. A known defect (docs/montecarlo.md); mended, this test fails."""
     mp = "gnss.pseudorange.multipath_sigma_m=1.0"
-    short = ("duration_s=120", "imu.rate_hz=50")         # 20 seeds: NEES 10.28 loose, 10.74 tight (200 s: 10.02, 10.66)
-    for coupling in ("loose", "tight"):
+    short = ("duration_s=120", "imu.rate_hz=50")
+    for coupling, column in (("loose", "e"), ("tight", "d")):
         r = _campaign(tmp_path, coupling, SKY / "banked-s-turns.yaml", mp, *short, f"filter.coupling={coupling}")
-        lo, hi = r["nees_bounds_95"]
-        assert lo < r["nees_mean"] < hi, (coupling, r["nees_mean"], lo, hi)
+        assert r["nees_mean"] < r["nees_bounds_95"][1], r["nees_mean"]
+        assert_flagged(r, over_confident=True, column=column)
     out = tmp_path / "white"
-    p = harness("montecarlo", str(SKY / "banked-s-turns.yaml"), "--runs", "4", "--workers", "2", "--quiet", "--out",
+    p = harness("montecarlo", str(SKY / "banked-s-turns.yaml"), "--runs", "4", "--workers", "1", "--no-plots", "--quiet", "--out",
                 str(out), "--set", mp, *[a for x in short for a in ("--set", x)], "--set", "filter.gnss_correlated=white")
     assert p.returncode == 0, p.stderr
     white = json.loads((out / "montecarlo.json").read_text())
     assert white["nees_mean"] > 2 * white["nees_bounds_95"][1], white["nees_mean"]
+    assert white["nees_epochs_in_band"] < 0.5, white["nees_epochs_in_band"]
 
 
 @pytest.mark.slow

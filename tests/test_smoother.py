@@ -8,7 +8,7 @@ import pytest
 
 from harness import cli
 from harness.filter import smoother
-from conftest import assert_one_line_error, harness
+from conftest import assert_consistent, assert_one_line_error, harness
 
 
 def _linear_case(seed, every):
@@ -186,7 +186,7 @@ def test_the_smoother_needs_the_builtin_filter(tmp_path, model):
 def test_smoothed_outage_error_is_a_third_of_the_forward_one_and_consistent_over_20_seeds(tmp_path):
     # GIVEN the default flight with its 60 s outage, tactical and MEMS, 20 seeds each, smoothed
     out = tmp_path / "mc"
-    p = harness("montecarlo", "--runs", "20", "--quiet", "--out", str(out), "--set", "filter.smoother=rts",
+    p = harness("montecarlo", "--runs", "20", "--workers", "1", "--no-plots", "--quiet", "--out", str(out), "--set", "filter.smoother=rts",
                 "--sweep", "imu.grade=tactical,commercial_mems")
     assert p.returncode == 0, p.stderr
     for grade in ("tactical", "commercial_mems"):
@@ -196,10 +196,11 @@ def test_smoothed_outage_error_is_a_third_of_the_forward_one_and_consistent_over
         fwd = np.array([float(r["outages.0.horiz_drift_max_m"]) for r in runs])
         smo = np.array([float(r["smoothed.outages.0.horiz_drift_max_m"]) for r in runs])
         print(f"\n{grade}: outage drift forward {fwd.mean():.2f} m, smoothed {smo.mean():.2f} m; smoothed NEES "
-              f"{m['smoothed']['nees_mean']:.2f} in {m['smoothed']['nees_bounds_95']}")
+              f"epochs in band {m['smoothed']['nees_epochs_in_band']:.3f}")
         # THEN inside the outage the smoothed horizontal error is at most a third of the forward one, in every run
         assert len(runs) == 20 and np.all(smo <= fwd / 3), (smo / fwd).max()
-        # and the smoothed estimate is consistent: its NEES inside the 95 % bounds over the 20 runs
-        lo, hi = m["smoothed"]["nees_bounds_95"]
-        assert m["smoothed"]["runs"] == 20 and lo <= m["smoothed"]["nees_mean"] <= hi
+        # and the smoothed estimate is consistent epoch by epoch over the 20 runs (at its nodes, where
+        # the smoothed covariance is exact)
+        assert m["smoothed"]["runs"] == 20
+        assert_consistent(m["smoothed"], nis=False)
         assert m["smoothed"]["outages"][0]["horiz_drift_max_m"]["mean"] < m["outages"][0]["horiz_drift_max_m"]["mean"] / 3

@@ -25,8 +25,9 @@ class Sink:
     def write(self, rep):
         pass
 
-    def write_smoothed(self, t, nav, sig):
-        """A block of the smoothed estimate (filter.smoother: rts), after the run, in time order."""
+    def write_smoothed(self, t, nav, sig, nees):
+        """A block of the smoothed estimate (filter.smoother: rts), after the run, in time order;
+        ``nees`` is NaN off the nodes (where the smoothed covariance is not exact)."""
         pass
 
     def finish(self):
@@ -52,7 +53,7 @@ class RunFiles(Sink):
         names += ["aiding.csv"] * aiding
         self.w = {n: files.CsvWriter(self.folder / n, *files.FILES[n]) for n in names}
 
-    def write_smoothed(self, t, nav, sig):
+    def write_smoothed(self, t, nav, sig, nees):
         if "nav_smoothed.csv" not in self.w:
             self.w["nav_smoothed.csv"] = files.CsvWriter(self.folder / "nav_smoothed.csv",
                                                          *files.FILES["nav_smoothed.csv"])
@@ -127,11 +128,17 @@ class _EveryNth(Sink):
 
 class Series(_EveryNth):
     """Decimated series for a Monte Carlo campaign's envelopes: |error|, sigma and NEES every
-    ``every`` epochs, and every fix's NIS."""
+    ``every`` epochs, every fix's NIS and, with the smoother, its NEES at every node."""
 
     def __init__(self, every):
         super().__init__(every)
-        self.parts = {"t": [], "abs_err": [], "sig": [], "nees": [], "nis_t": [], "nis": []}
+        self.parts = {"t": [], "abs_err": [], "sig": [], "nees": [], "nis_t": [], "nis": [],
+                      "smoothed_t": [], "smoothed_nees": []}
+
+    def write_smoothed(self, t, nav, sig, nees):
+        at = np.isfinite(nees)
+        self.parts["smoothed_t"].append(t[at])
+        self.parts["smoothed_nees"].append(nees[at].astype(np.float32))
 
     def write(self, rep):
         idx = self._kept(rep)
