@@ -42,10 +42,11 @@ test-fast: $(STAMP)
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -n 2 -m slow tests
 
-# the whole suite once, then the 20 slowest tests and every skip with its reason (runs/test-report.txt)
+# the whole suite once, then the 20 slowest tests and every skip with its reason (runs/test-report.txt);
+# it records every test's duration in tests/durations.json, which orders the tests of later runs
 test-report: $(STAMP)
 	@mkdir -p runs
-	$(BIN)/python -m pytest -n 2 --durations=20 tests > runs/test-report.txt 2>&1; s=$$?; \
+	HARNESS_RECORD_DURATIONS=1 $(BIN)/python -m pytest -n 2 --durations=20 tests > runs/test-report.txt 2>&1; s=$$?; \
 	sed -n '/slowest 20 durations/,$$p' runs/test-report.txt; exit $$s
 
 # the third-party client tests alone (MAVSDK, MAVProxy); make test runs them too

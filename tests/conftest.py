@@ -15,13 +15,27 @@ EXPECTED_SKIPS = ("only root can mount", "cannot mount a tmpfs here")
 _skipped = []
 
 
+# each test's last measured duration (s), written by `make test-report`: the longest tests are
+# handed out first, so that the two workers end together (xdist's load scheduling, which deals the
+# first quarter of the tests round-robin and the rest as the workers free up)
+DURATIONS = ROOT / "tests" / "durations.json"
+UNMEASURED_S = {True: 30.0, False: 2.0}          # a test not yet measured: slow, or fast
+LONG_S = 5.0            # shorter tests keep their files' order (a module's fixtures are set up once per worker)
+_durations = {}
+
+
 def pytest_collection_modifyitems(config, items):
-    """The slow tests first, in their files' order, then the fast ones: in one session of both tiers
-    (make test) the long campaigns start early and the short tests even out the workers' ends."""
-    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
+    import json
+    known = json.loads(DURATIONS.read_text()) if DURATIONS.is_file() else {}
+
+    def order(item):
+        d = known.get(item.nodeid, UNMEASURED_S[item.get_closest_marker("slow") is not None])
+        return (0, -d) if d >= LONG_S else (1, 0)
+    items.sort(key=order)
 
 
 def pytest_runtest_logreport(report):
+    _durations[report.nodeid] = _durations.get(report.nodeid, 0.0) + report.duration
     if report.skipped:
         reason = report.longrepr[2] if isinstance(report.longrepr, tuple) else str(report.longrepr)
         _skipped.append((report.nodeid, reason))
@@ -31,6 +45,11 @@ def pytest_sessionfinish(session, exitstatus):
     unexpected = [(n, r) for n, r in _skipped if not any(e in r for e in EXPECTED_SKIPS)]
     if unexpected and exitstatus == 0:
         session.exitstatus = 1
+    if os.environ.get("HARNESS_RECORD_DURATIONS") and _durations and not hasattr(session.config, "workerinput"):
+        import json
+        old = json.loads(DURATIONS.read_text()) if DURATIONS.is_file() else {}
+        old.update({k: round(v, 1) for k, v in _durations.items()})
+        DURATIONS.write_text(json.dumps(dict(sorted(old.items())), indent=0) + "\n")
 
 
 def pytest_terminal_summary(terminalreporter):

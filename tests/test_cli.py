@@ -64,6 +64,7 @@ def test_empty_scenarios_and_yaml_syntax_errors_are_one_line(tmp_path):
     assert_one_line_error(harness("validate", str(bad)), bad, "line 3", "column")
 
 
+@pytest.mark.slow
 def test_a_flight_that_is_not_what_was_asked_warns(tmp_path):
     # GIVEN a climb the c172x cannot make (8000 m at 10 m/s), and an outage beyond the run
     p = harness("run", "--out", str(tmp_path / "o"), "--quiet", "--no-plots", "--duration", "400",

@@ -142,6 +142,7 @@ def test_sweep_writes_one_campaign_per_point_and_a_comparison(tmp_path):
     assert m["outages"][0]["horiz_drift_max_m"]["mean"] > 3 * t["outages"][0]["horiz_drift_max_m"]["mean"]
 
 
+@pytest.mark.slow
 def test_bad_arguments_exit_2(tmp_path):
     p = harness("montecarlo", "--runs", "0", "--out", str(tmp_path / "x"))
     assert p.returncode == 2 and "--runs" in p.stderr

@@ -76,6 +76,7 @@ def test_report_refuses_a_folder_that_is_not_a_run(tmp_path):
     assert_one_line_error(p, tmp_path / "x", "not a run folder", "summary.json")
 
 
+@pytest.mark.slow
 def test_paper_scenarios_are_the_interface_names():
     names = {p.stem for p in PAPER.glob("*.yaml")}
     assert {"standalone-mems", "gnss-mems-uncompensated", "gnss-mems-compensated", "outage-mems",

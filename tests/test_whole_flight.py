@@ -181,6 +181,7 @@ def test_steady_wind_separates_airspeed_from_ground_speed_and_the_imu_still_clos
     np.testing.assert_allclose(ground - air, [0.0, 12.0, 0.0], atol=1e-6)
 
 
+@pytest.mark.slow
 def test_ten_minutes_of_moderate_turbulence_with_wind_shear_and_a_gust_close_under_7_mm(tmp_path):
     scen = tmp_path / "rough.yaml"
     scen.write_text(f"extends: {ROOT / 'scenarios' / 'default.yaml'}\nname: rough\ntruth:\n  environment:\n"
