@@ -30,28 +30,29 @@ demo: $(STAMP)
 	@echo "plots: runs/default/plots/"
 	@echo "harness is in .venv/bin: '. .venv/bin/activate' puts it on the PATH for the README's commands"
 
-# both tiers in one session: the long statistical tests are handed out first and the short ones
-# fill the end (tests/conftest.py orders them), so neither worker waits long for the other
+# both tiers in one session: the longest tests are handed out first, one at a time as a worker frees
+# up (--maxschedchunk 1; tests/conftest.py orders them), and the short ones fill the end, so neither
+# worker waits long for the other
 test: $(STAMP)
-	$(BIN)/python -m pytest -n 2 tests
+	$(BIN)/python -m pytest -n 2 --maxschedchunk 1 tests
 
 # the fast tier alone (under 5 minutes on a quiet 2-core machine), and the long statistical one
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -n 2 -m "not slow" tests
+	$(BIN)/python -m pytest -n 2 --maxschedchunk 1 -m "not slow" tests
 
 test-slow: $(STAMP)
-	$(BIN)/python -m pytest -n 2 -m slow tests
+	$(BIN)/python -m pytest -n 2 --maxschedchunk 1 -m slow tests
 
 # the whole suite once, then the 20 slowest tests and every skip with its reason (runs/test-report.txt);
 # it records every test's duration in tests/durations.json, which orders the tests of later runs
 test-report: $(STAMP)
 	@mkdir -p runs
-	HARNESS_RECORD_DURATIONS=1 $(BIN)/python -m pytest -n 2 --durations=20 tests > runs/test-report.txt 2>&1; s=$$?; \
+	HARNESS_RECORD_DURATIONS=1 $(BIN)/python -m pytest -n 2 --maxschedchunk 1 --durations=20 tests > runs/test-report.txt 2>&1; s=$$?; \
 	sed -n '/slowest 20 durations/,$$p' runs/test-report.txt; exit $$s
 
 # the third-party client tests alone (MAVSDK, MAVProxy); make test runs them too
 interop: $(STAMP)
-	$(BIN)/python -m pytest -n 2 tests/test_clients.py
+	$(BIN)/python -m pytest -n 2 --maxschedchunk 1 tests/test_clients.py
 
 check: $(STAMP)
 	$(BIN)/harness check scenarios --jobs 2
