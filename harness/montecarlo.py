@@ -371,6 +371,9 @@ def consistency_warnings(res, series):
     return out
 
 
+COLUMN_OFF = 1.5       # a warning names an error column whose mean (error/sigma)^2 is beyond 1.5 or under 1/1.5
+
+
 def _worst_columns(series):
     """'; (error/sigma)^2 ...': the error columns furthest over and under 1, over the runs."""
     from harness.layout import Err9
@@ -389,9 +392,9 @@ def _worst_columns(series):
     ok = np.isfinite(col)
     hi, lo = int(np.nanargmax(col)), int(np.nanargmin(col))
     parts = []
-    if ok[hi] and col[hi] > 1.5:
+    if ok[hi] and col[hi] > COLUMN_OFF:
         parts.append(f"{names[hi]} {col[hi]:.2f}")
-    if ok[lo] and col[lo] < 1 / 1.5:
+    if ok[lo] and col[lo] < 1 / COLUMN_OFF:
         parts.append(f"{names[lo]} {col[lo]:.2f}")
     return f"; (error/sigma)^2, 1 when consistent: {', '.join(parts)}" if parts else ""
 

@@ -16,8 +16,8 @@ _skipped = []
 
 
 # each test's last measured duration (s), written by `make test-report`: the longest tests are
-# handed out first, so that the two workers end together (xdist's load scheduling, which deals the
-# first quarter of the tests round-robin and the rest as the workers free up)
+# handed out first, one at a time as a worker frees up (the Makefile's --maxschedchunk 1), so that
+# the two workers end together
 DURATIONS = ROOT / "tests" / "durations.json"
 UNMEASURED_S = {True: 30.0, False: 2.0}          # a test not yet measured: slow, or fast
 LONG_S = 5.0            # shorter tests keep their files' order (a module's fixtures are set up once per worker)
