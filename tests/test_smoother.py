@@ -203,4 +203,5 @@ def test_smoothed_outage_error_is_a_third_of_the_forward_one_and_consistent_over
         # the smoothed covariance is exact)
         assert m["smoothed"]["runs"] == 20
         assert_consistent(m["smoothed"], nis=False)
+        assert_consistent(m)                  # and the forward estimate (Q x 2 fails the MEMS one: 0.743 < 0.797)
         assert m["smoothed"]["outages"][0]["horiz_drift_max_m"]["mean"] < m["outages"][0]["horiz_drift_max_m"]["mean"] / 3
