@@ -85,16 +85,16 @@ def _stored(rdir, seeds):
     return done
 
 
-def _finished(sc, runs, folder):
-    """Whether a campaign's folder already holds every one of its runs, loadable (then a campaign
-    started again starts no workers: its figures come from the stored runs)."""
+def _stored_runs(sc, runs, folder):
+    """The seeds a campaign's folder already holds, loadable (``_stored``), where it is this
+    campaign's folder (its campaign.json's fingerprint); None where it is not, or not yet. A
+    campaign started again with every run stored starts no workers."""
     man = Path(folder) / "campaign.json"
     try:
         fp = json.loads(man.read_text()).get("fingerprint")
     except (OSError, ValueError, UnicodeDecodeError, AttributeError):
-        return False
-    seeds = [sc.seed + i for i in range(runs)]
-    return fp == _fingerprint(sc, runs) and _stored(Path(folder) / "runs", seeds) == set(seeds)
+        return None
+    return _stored(Path(folder) / "runs", [sc.seed + i for i in range(runs)]) if fp == _fingerprint(sc, runs) else None
 
 
 def start_client(workers, scheduler, scratch=None):
@@ -112,8 +112,9 @@ def start_client(workers, scheduler, scratch=None):
     return Client(cluster), cluster
 
 
-def campaign(sc, path, runs, out, client, quiet=False, label=None, truth_cache=None, figures=True):
-    """Run (or finish) one campaign into ``out``; returns the montecarlo.json dict."""
+def campaign(sc, path, runs, out, client, quiet=False, label=None, truth_cache=None, figures=True, done=None):
+    """Run (or finish) one campaign into ``out``; returns the montecarlo.json dict. ``done``: the
+    seeds already stored (``_stored_runs``), where they are known."""
     out = Path(out)
     rdir = out / "runs"
     rdir.mkdir(parents=True, exist_ok=True)
@@ -131,7 +132,7 @@ def campaign(sc, path, runs, out, client, quiet=False, label=None, truth_cache=N
                             "give another --out or delete it")
     else:
         write_json(man, {"fingerprint": fp, "runs": runs, "seeds": seeds})
-    done = _stored(rdir, seeds)
+    done = _stored(rdir, seeds) if done is None else done
     todo = [s for s in seeds if s not in done]
     t0 = time.perf_counter()
     failed = {}
@@ -503,17 +504,17 @@ def main(a):
         try:
             t0 = time.perf_counter()
             first = scs[0][0]
-            if not all(_finished(sc, a.runs, f) for (sc, _, _), f in zip(scs, folders)):
+            stored = [_stored_runs(sc, a.runs, f) for (sc, _, _), f in zip(scs, folders)]
+            if not all(s is not None and len(s) == a.runs for s in stored):
                 with _signals_held():
                     if first.truth.source != "recorded":    # flown while the workers start
                         cache[_truth_key(first)] = Flight(first, scs[0][1])
                     client, cluster = start_client(workers, a.scheduler, scratch)
             startup = time.perf_counter() - t0
-            for (sc, path, p), folder in zip(scs, folders):
+            for (sc, path, p), folder, done in zip(scs, folders, stored):
                 name = ",".join(f"{k}={t}" for k, _, t in p)
                 res, ran, reused = campaign(sc, path, a.runs, folder, client, quiet=a.quiet, label=name or sc.name,
-                                            figures=not a.no_plots,
-                                            truth_cache=cache)
+                                            figures=not a.no_plots, truth_cache=cache, done=done)
                 results.append((name, folder, res))
                 counts.append((ran, reused))
         except KeyboardInterrupt as e:
