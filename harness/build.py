@@ -20,7 +20,7 @@ from harness.errors import ScenarioError, UserError
 from harness.feeds import divides, epochs, imu_interval, truth_blocks
 from harness.specs import (AidingSpec, AirdataSpec, BaroSpec, BenchSpec, FilterSpec, MagSpec, FlightSpec, GnssLogSpec, GnssSpec, ImuLogSpec, InsSpec, Manoeuvre,
                            MavlinkSpec, PseudorangeSpec, TrajectorySpec)
-from harness.units import DEG_TO_RAD, DPH_TO_RADPS, FT_TO_M, G0_MPS2, GAUSS_TO_UT, KTS_TO_MPS
+from harness.units import DEG_TO_RAD, DPH_TO_RADPS, FT_TO_M, G0_MPS2, GAUSS_TO_UT, KTS_TO_MPS, NM_TO_M
 
 # the run's random streams: default_rng([seed, n])
 RNG_IMU, RNG_GNSS, RNG_FILTER, RNG_TURBULENCE, RNG_BARO, RNG_MAG, RNG_AIRDATA = 1, 2, 3, 4, 5, 6, 7
@@ -65,6 +65,9 @@ class Parts:
     series: object = None
     wall0: float = 0.0                     # perf_counter at the command's start
     smoothed: object = None                # the smoother's recorder (filter.smoother: rts; filter/smoother.py)
+    lockstep: object = None                # autopilot.flies_on: estimate (lockstep.Lockstep), else None
+    legs: tuple = ()                       # the desired path's legs (truth/path.py), graded where flown
+    path: object = None                    # their sink (outputs/path.PathSink)
 
 
 def kernels_cached():
@@ -267,11 +270,14 @@ def manoeuvres(items):
                             ("bank_deg", "bank", DEG_TO_RAD), ("alt_m", "alt", 1.0), ("rate_mps", "rate", 1.0),
                             ("half_period_s", "half_period", 1.0), ("climb_m", "climb", 1.0),
                             ("glide_deg", "glide", DEG_TO_RAD), ("touchdown_m", "touchdown", 1.0),
-                            ("brake", "brake", 1.0), ("distance_m", "distance", 1.0), ("speed_mps", "speed", 1.0)):
+                            ("brake", "brake", 1.0), ("distance_m", "distance", 1.0), ("speed_mps", "speed", 1.0),
+                            ("max_rate_mps", "max_rate", 1.0), ("rnp_nm", "rnp", NM_TO_M)):
             if getattr(m, src, None) is not None and not (m.type == "approach" and src == "heading_deg"):
                 d[dst] = getattr(m, src) * k
         if m.type == "approach" and m.lat_deg is not None:
             d["runway"] = (m.lat_deg * DEG_TO_RAD, m.lon_deg * DEG_TO_RAD, m.height_m, m.heading_deg * DEG_TO_RAD)
+        if m.type == "route":
+            d["waypoints"] = tuple((w.lat_deg * DEG_TO_RAD, w.lon_deg * DEG_TO_RAD, w.alt_m) for w in m.waypoints)
         for name in ("direction", "count"):
             if hasattr(m, name):
                 d[name] = getattr(m, name)
@@ -308,7 +314,7 @@ def truth_source(sc, path):
                                   alt_given=config.changed(ini, "alt_m") is not None, on_ground=ini.on_ground,
                                   runway_heading=(ini.runway_heading_deg if ini.runway_heading_deg is not None
                                                   else ini.heading_deg) * DEG_TO_RAD,
-                                  autopilot_hz=tr.autopilot_hz, search_dir=Path(path).parent,
+                                  autopilot_hz=tr.autopilot_hz, flies_on=sc.autopilot.flies_on, search_dir=Path(path).parent,
                                   environment=environment(tr.environment, sc.seed),
                                   air=any(getattr(sc, n).enabled for n in ("baro", "mag", "airdata"))))
 
@@ -415,7 +421,15 @@ def _parts(sc, path, opts):
             sc = sc.model_copy(update={"imu": sc.imu.model_copy(update={"rate_hz": float(rate)})})
         n_per, dt = imu_interval(source, sc.imu.rate_hz)
         chunk_epochs = max(1, int(round(chunk_s / dt)))
-        if opts.ahead and sc.truth.source == "jsbsim" and opts.truth is None:
+        steered = getattr(source, "steered", False)
+        if steered:                   # the autopilot's period in IMU epochs: the lockstep's short chunks
+            if source.ap_every % n_per:
+                raise ScenarioError("autopilot.flies_on", f"'estimate': the autopilot's period ({source.ap_every} truth "
+                                    f"steps, truth.autopilot_hz) must be a whole number of IMU intervals ({n_per} "
+                                    "steps): the estimate exists at IMU epochs; give truth.autopilot_hz "
+                                    f"{sc.imu.rate_hz / max(1, round(sc.imu.rate_hz / sc.truth.autopilot_hz)):g}")
+            batch_epochs, chunk_epochs = chunk_epochs, source.ap_every // n_per
+        elif opts.ahead and sc.truth.source == "jsbsim" and opts.truth is None:
             source = _flown_ahead(source, truth_blocks(epochs(sc.duration_s, dt), chunk_epochs, n_per))
     # the rest of the run's parts (and numba, their kernels) while the flight may be flying ahead
     from harness.filter.navigator import EkfNavigator, FreeInertial
@@ -492,6 +506,14 @@ def _parts(sc, path, opts):
         sinks.append(MavlinkSink(mspec, 1.0 / dt, gnss_rate, dt))
     elif paced:
         sinks.append(S.Pacing(realtime))
+    legs = tuple(getattr(source, "legs", ((), ()))[0]) if not recorded else ()
+    path_sink = None
+    if legs:
+        from harness.outputs.path import PathSink
+        path_sink = PathSink(legs, Path(opts.folder) if opts.folder is not None else None,
+                             keep=opts.plots and opts.folder is not None, outages=windows,
+                             title=f"{sc.name}: the desired path, flown on the {sc.autopilot.flies_on}")
+        sinks.append(path_sink)
     if opts.keep:
         collector = S.Collector()
         sinks.append(collector)
@@ -513,8 +535,13 @@ def _parts(sc, path, opts):
     header = {"schema": SCHEMA, "scenario": sc.name, "seed": sc.seed, "duration_s": None, **rates,
               "filter_model": sc.filter.model, "wall_s": None, "loop_s": None, "speed_x_realtime": None,
               "truth": feed.description, "configuration": configuration(sc)}
+    lock = None
+    if not recorded and steered:
+        from harness.lockstep import Lockstep
+        lock = Lockstep(source, m_imu, dt, batch_epochs)
     return Parts(scenario=sc, feed=feed, navigator=nav, sinks=sinks, header=header, outages=windows,
-                 collector=collector, series=series, wall0=wall0, smoothed=smoothed)
+                 collector=collector, series=series, wall0=wall0, smoothed=smoothed, lockstep=lock, legs=legs,
+                 path=path_sink)
 
 
 SCHEMA = 1

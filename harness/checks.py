@@ -174,6 +174,9 @@ def check_consistency(sc, path):
                    "only flown with truth.source jsbsim") + "; allowed: [] (--set 'truth.manoeuvres=[]')")
         if changed(tr, "autopilot_hz"):
             refuse("truth.autopilot_hz", "only used to fly truth.manoeuvres (truth.source jsbsim, no script)")
+    if sc.autopilot.flies_on == "estimate" and (kind != "jsbsim" or not tr.manoeuvres):
+        refuse("autopilot.flies_on", "'estimate': the internal autopilot flies truth.manoeuvres (truth.source jsbsim "
+               "without a script)" + ("; give some" if kind == "jsbsim" else f"; {kind} truth is not flown by it"))
     ini = tr.initial
     if ini.runway_heading_deg is not None and not ini.on_ground:
         refuse("truth.initial.runway_heading_deg", "only used with truth.initial.on_ground: true")

@@ -208,17 +208,31 @@ class Report:
     nodes: Optional[np.ndarray] = None   # the navigator's smoother nodes (filter/smoother.py), if any
     sensors: Optional[dict] = None       # the aiding sensors' rows of the chunk (feeds.Chunk.sensors)
     aid: Optional[np.ndarray] = None     # (c, layout.AidOut) the filter's aiding states, if any
+    leg: Optional[np.ndarray] = None     # (c,) int64: the leg of the desired path flown (truth/path.py), or -1
+    path: Optional[np.ndarray] = None    # (c, truth/path.COLUMNS) the path errors (truth/path.errors), or None
 
     @property
     def size(self):
         return self.t.size
 
 
-def report(k0, t, truth, imu, est, fixes, fix_at, pulses=None, raw=None, sensors=None):
-    """Grade a navigator's Estimate for the epochs at t."""
+def report(k0, t, truth, imu, est, fixes, fix_at, pulses=None, raw=None, sensors=None, leg=None, legs=(),
+           flown_on_estimate=False):
+    """Grade a navigator's Estimate for the epochs at t; on a leg of the desired path (``leg``,
+    of ``legs``), the path errors of the position the autopilot flew on too: the estimate's, or
+    the truth's (then the navigation system error is nil)."""
     nav = est.nav
     nav[:, ATT] = wrap(nav[:, ATT])
     err, sig, nees, dof = grade(nav, truth, est.P9)
     return Report(k0=k0, t=t, truth=truth, imu=imu, nav=nav, sig=sig, err=err, nees=nees, nees_dof=dof, fixes=fixes,
                   fix_at=fix_at, innov=est.innov, pulses=pulses, raw=raw, has_cov=est.P9 is not None,
-                  nodes=est.nodes, sensors=sensors, aid=est.aid)
+                  nodes=est.nodes, sensors=sensors, aid=est.aid, leg=leg,
+                  path=_path(leg, legs, truth, nav if flown_on_estimate else truth) if leg is not None and legs else None)
+
+
+def _path(leg, legs, truth, nav):
+    if not (leg >= 0).any():
+        return None
+    from harness.truth import path
+    return path.errors(leg, legs, truth[:, Nav9.LAT], truth[:, Nav9.LON], truth[:, Nav9.H], nav[:, Nav9.LAT],
+                       nav[:, Nav9.LON], nav[:, Nav9.H])

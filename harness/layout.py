@@ -313,5 +313,7 @@ MAG_COLS = ("t_s", "mx_gauss", "my_gauss", "mz_gauss", "true_mx_gauss", "true_my
             "declination_deg", "inclination_deg")
 AIRDATA_COLS = ("t_s", "ias_mps", "tas_mps", "alpha_deg", "beta_deg", "true_ias_mps", "true_tas_mps",
                 "true_alpha_deg", "true_beta_deg", "wind_n_mps", "wind_e_mps", "wind_d_mps")
+PATH_COLS = ("t_s", "leg", "xtrack_tse_m", "xtrack_nse_m", "xtrack_fte_m", "vert_tse_m", "vert_nse_m", "vert_fte_m",
+             "desired_lat_deg", "desired_lon_deg", "desired_h_m", "along_m")   # path.csv (truth/path.py)
 AIDING_COLS = ("t_s", "baro_bias_m", "wind_n_mps", "wind_e_mps", "sig_baro_bias_m", "sig_wind_n_mps",
                "sig_wind_e_mps")

@@ -139,7 +139,7 @@ def campaign(sc, path, runs, out, client, quiet=False, label=None, truth_cache=N
     if todo:
         from dask.distributed import as_completed
         rec_f = None
-        if sc.truth.source != "recorded":       # a recorded log is its own truth; each run reads it
+        if shares_flight(sc):
             key = _truth_key(sc)
             hit = truth_cache.get(key) if truth_cache is not None else None
             if hit is None or isinstance(hit, Flight):
@@ -169,6 +169,12 @@ def campaign(sc, path, runs, out, client, quiet=False, label=None, truth_cache=N
                 f.cancel()
     result = aggregate(out, seeds, failed, sc, time.perf_counter() - t0, figures=figures)
     return result, len(todo) - len(failed), len(done)
+
+
+def shares_flight(sc):
+    """Whether a campaign's runs share one flight: not a recorded log (each run reads it, its own
+    truth), nor a flight flown on the estimate (each run's flight is its own navigator's)."""
+    return sc.truth.source != "recorded" and sc.autopilot.flies_on == "truth"
 
 
 def _truth_key(sc):
@@ -507,7 +513,7 @@ def main(a):
             stored = [_stored_runs(sc, a.runs, f) for (sc, _, _), f in zip(scs, folders)]
             if not all(s is not None and len(s) == a.runs for s in stored):
                 with _signals_held():
-                    if first.truth.source != "recorded":    # flown while the workers start
+                    if shares_flight(first):               # flown while the workers start
                         cache[_truth_key(first)] = Flight(first, scs[0][1])
                     client, cluster = start_client(workers, a.scheduler, scratch)
             startup = time.perf_counter() - t0

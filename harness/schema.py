@@ -97,7 +97,7 @@ class StrictManoeuvre(BaseModel):
     _no_boolean_as_number = field_validator("duration_s", "heading_deg", "bank_deg", "direction", "alt_m", "rate_mps",
                                             "half_period_s", "count", "climb_m", "glide_deg", "touchdown_m",
                                             "lat_deg", "lon_deg", "height_m", "brake", "distance_m", "speed_mps",
-                                            mode="before",
+                                            "rnp_nm", "max_rate_mps", mode="before",
                                             check_fields=False)(classmethod(_no_boolean))
 
 
@@ -156,6 +156,26 @@ class Approach(StrictManoeuvre):
     lon_deg: Optional[Annotated[float, Field(ge=-180, le=360)]] = None
     height_m: Optional[Altitude_m] = None
     heading_deg: Optional[Heading] = None
+    rnp_nm: Optional[Annotated[float, Field(gt=0, le=30.0)]] = None   # path.json containment on the final approach
+
+
+class Waypoint(Strict):
+    lat_deg: Annotated[float, Field(ge=-89.9, le=89.9)]
+    lon_deg: Annotated[float, Field(ge=-180, le=360)]
+    alt_m: Altitude_m                                 # above the ellipsoid
+
+
+class Route(StrictManoeuvre):
+    """Track-to-fix legs between consecutive waypoints (n waypoints, n - 1 legs), flown in turn:
+    the aircraft steers onto the first leg from where it is, and turns onto the next leg a turn
+    radius's anticipation before each fly-by waypoint, at up to bank_deg; the height follows the
+    straight line between the waypoints' altitudes at up to max_rate_mps. rnp_nm: the navigation
+    specification the legs are flown to (summary.json path: within 1x and 2x RNP)."""
+    type: Literal["route"]
+    waypoints: Annotated[list[Waypoint], Field(min_length=2, max_length=1000)]
+    bank_deg: Annotated[float, Field(gt=0, le=45)] = 25.0
+    max_rate_mps: Annotated[float, Field(gt=0, le=20)] = 4.0
+    rnp_nm: Optional[Annotated[float, Field(gt=0, le=30.0)]] = None
 
 
 class Land(StrictManoeuvre):
@@ -172,7 +192,7 @@ class Taxi(StrictManoeuvre):
     speed_mps: Annotated[float, Field(gt=0, le=15.0)] = 5.0
 
 
-Manoeuvre = Annotated[Union[Hold, Turn, Altitude, STurns, RollDoublet, Takeoff, Approach, Land, Taxi],
+Manoeuvre = Annotated[Union[Hold, Turn, Altitude, STurns, RollDoublet, Takeoff, Approach, Land, Taxi, Route],
                       Field(discriminator="type")]
 
 
@@ -584,6 +604,13 @@ class Mavlink(Strict):
     peers: Literal["all", "first"] = "all"   # udpin: stream to every address heard from, or to the first only
 
 
+class Autopilot(Strict):
+    """What the internal autopilot flies on: the truth (JSBSim's state), or the navigator's
+    estimate at the autopilot's rate, in lockstep (the truth still drives the sensors and the
+    grading)."""
+    flies_on: Literal["truth", "estimate"] = "truth"
+
+
 class Window(Strict):
     """A named evaluation window (grading.windows): absolute (start_s, end_s, run time) or
     relative to a manoeuvre's start as flown (manoeuvre: its index in truth.manoeuvres; from_s
@@ -615,6 +642,7 @@ class Scenario(Strict):
     airdata: Airdata = Airdata()
     mavlink: Mavlink = Mavlink()
     grading: Grading = Grading()
+    autopilot: Autopilot = Autopilot()
     _origin: object = PrivateAttr(default=None)     # where its keys came from (config.Origin), for messages
 
     @field_validator("name")

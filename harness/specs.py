@@ -123,6 +123,9 @@ class Manoeuvre:
     brake: float = 0.0                 # 0-1 (land)
     distance: float = 0.0              # m (taxi)
     speed: float = 0.0                 # m/s (taxi)
+    waypoints: tuple = ()              # ((lat rad, lon rad, alt m), ...) (route)
+    max_rate: float = 0.0              # m/s (route)
+    rnp: Optional[float] = None        # m (route, approach): the navigation specification's RNP value
 
 
 @dataclass(frozen=True)
@@ -166,6 +169,7 @@ class FlightSpec:
     on_ground: bool = False            # at rest on a runway at height alt, heading runway_heading
     runway_heading: Optional[float] = None
     autopilot_hz: float = 50.0
+    flies_on: str = "truth"            # truth | estimate: what the autopilot reads (autopilot.flies_on)
     search_dir: Optional[Path] = None  # where aircraft/ folders are looked for first
     environment: EnvironmentSpec = EnvironmentSpec()
     air: bool = False                  # also read the air (layout.Air) for the aiding sensors

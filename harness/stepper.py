@@ -16,7 +16,7 @@ import time
 import numpy as np
 
 from harness import grading
-from harness.errors import RunError
+from harness.errors import FlightEnded, RunError
 from harness.layout import ATT, IMU_F, IMU_W, Fix, Imu6
 from harness.outputs.summary import Statistics, Windows, stamp_wall
 from harness.watchdog import Watchdog
@@ -49,24 +49,38 @@ def run(parts):
         if smoother is not None:
             smoother.write(rep)
         t_end = 0.0
-        for chunk in feed.chunks():
-            imu = np.empty((chunk.size, Imu6.N))
-            imu[:, IMU_W], imu[:, IMU_F] = chunk.dtheta / feed.dt, chunk.dv / feed.dt
-            rep = grading.report(chunk.k0, chunk.t, chunk.truth, imu, navigator.step(chunk), chunk.fixes,
-                                 chunk.fix_at, chunk.pulses, chunk.raw, chunk.sensors)
-            started = _check(rep, started)
-            stats.add(rep.t, rep.err, rep.nees, rep.innov, rep.has_cov, rep.sig, rep.nees_dof)
-            watch.add(rep)
-            windows.mark(chunk.marks)
-            windows.add(rep.t, rep.err)
-            for s in sinks:
-                s.write(rep)
-            if smoother is not None:
-                smoother.write(rep)
-            t_end = float(chunk.t[-1])
+        lock, ended = parts.lockstep, None
+        if lock is not None:                  # the autopilot flies on the estimate (lockstep.py)
+            lock.start(rep.nav[0], init.w)
+        pairs = lock.chunks(feed, navigator) if lock is not None else ((c, navigator.step(c)) for c in feed.chunks())
+        try:
+            for chunk, est in pairs:
+                imu = np.empty((chunk.size, Imu6.N))
+                imu[:, IMU_W], imu[:, IMU_F] = chunk.dtheta / feed.dt, chunk.dv / feed.dt
+                rep = grading.report(chunk.k0, chunk.t, chunk.truth, imu, est, chunk.fixes,
+                                     chunk.fix_at, chunk.pulses, chunk.raw, chunk.sensors, chunk.leg, parts.legs,
+                                     lock is not None)
+                started = _check(rep, started)
+                stats.add(rep.t, rep.err, rep.nees, rep.innov, rep.has_cov, rep.sig, rep.nees_dof)
+                watch.add(rep)
+                windows.mark(chunk.marks)
+                windows.add(rep.t, rep.err, rep.path)
+                for s in sinks:
+                    s.write(rep)
+                if smoother is not None:
+                    smoother.write(rep)
+                t_end = float(chunk.t[-1])
+        except FlightEnded as e:              # the flight up to here is kept; the run fails after (api)
+            ended = e
         if not started:
             raise navigator.not_started()
         summary = _summary(parts, stats, watch, navigator, feed, sinks, t_end, time.perf_counter() - loop0)
+        if lock is not None:
+            summary["autopilot"] = {"flies_on": "estimate",
+                                    "on_truth_until_s": round(float(feed.source.on_truth_until), 3)}
+        if ended is not None:
+            summary["ended"] = {"t_s": round(float(ended.t), 3), "reason": str(ended)}
+            summary["warnings"].append(f"the run ended early: {ended}")
         summary["windows"], summary["manoeuvres"] = windows.blocks(t_end)
         if smoother is not None:
             summary["smoothed"] = _smoothed(smoother, parts.outages, sinks)

@@ -76,6 +76,7 @@ class Chunk:
     marks: tuple = ()                      # (t s, manoeuvre index): the manoeuvres that began up to this chunk's end
     fill: Optional[np.ndarray] = None      # (c, layout.Fill): per interval filled across a gap in the IMU log, the
                                            # variances its angle and velocity increments may be wrong by
+    leg: Optional[np.ndarray] = None       # (c,) int64: the leg of the desired path flown (truth/path.py), or -1
 
     @property
     def size(self):
@@ -87,3 +88,36 @@ def place_fixes(fixes, fix_epochs, c):
     at = np.full(c, -1, np.int64)
     at[np.asarray(fix_epochs, np.int64)] = np.arange(len(fix_epochs))
     return at
+
+
+def concat(chunks):
+    """One chunk of consecutive chunks (the lockstep's short ones, stepper._lockstep): every
+    per-epoch field joined, and the row indices into fixes, raw and aid moved on."""
+    if len(chunks) == 1:
+        return chunks[0]
+    first = chunks[0]
+
+    def cat(name):
+        parts = [getattr(c, name) for c in chunks]
+        return None if parts[0] is None else np.concatenate(parts)
+
+    fix_at, raw_first, aid_at = [], [], []
+    n_fix = n_raw = n_aid = 0
+    for c in chunks:
+        fix_at.append(np.where(c.fix_at >= 0, c.fix_at + n_fix, -1))
+        if c.raw_first is not None:
+            raw_first.append(c.raw_first + n_raw)
+        if c.aid_at is not None:
+            aid_at.append(np.where(c.aid_at >= 0, c.aid_at + n_aid, -1))
+        n_fix += c.fixes.shape[0]
+        n_raw += c.raw.shape[0] if c.raw is not None else 0
+        n_aid += c.aid.shape[0] if c.aid is not None else 0
+    sensors = None
+    if first.sensors is not None:
+        sensors = {k: np.concatenate([c.sensors[k] for c in chunks]) for k in first.sensors}
+    return Chunk(k0=first.k0, t=cat("t"), dtheta=cat("dtheta"), dv=cat("dv"), truth=cat("truth"), fixes=cat("fixes"),
+                 fix_at=np.concatenate(fix_at), pulses=cat("pulses"), raw=cat("raw"),
+                 raw_first=np.concatenate(raw_first) if first.raw_first is not None else None,
+                 raw_count=cat("raw_count"), aid=cat("aid"),
+                 aid_at=np.concatenate(aid_at) if first.aid_at is not None else None, sensors=sensors,
+                 marks=tuple(m for c in chunks for m in c.marks), fill=cat("fill"), leg=cat("leg"))

@@ -116,9 +116,11 @@ class SimulatedFeed:
             t = (k + 1 + np.arange(c_eff)) * self.dt
             fixes, fix_epochs, raw, (first, count) = self._fixes(k, c_eff, t, truth_cg, w_ib)
             aid, aid_at, sensors = self._aid(k, t, ends) if self.aiding else (None, None, None)
+            legs = getattr(self.source, "leg_rows", None)
+            leg = legs[n_per - 1:c_eff * n_per:n_per].astype(np.int64) if legs is not None and legs.size else None
             yield Chunk(k0=k, t=t, dtheta=dth, dv=dv, truth=truth, fixes=fixes,
                         fix_at=place_fixes(fixes, fix_epochs, c_eff), pulses=pulses, raw=raw, aid=aid, aid_at=aid_at,
-                        sensors=sensors, raw_first=first, raw_count=count, marks=self._marks(t[-1]))
+                        sensors=sensors, raw_first=first, raw_count=count, marks=self._marks(t[-1]), leg=leg)
             last = allrows[c_eff * n_per]
             k += c_eff
             if ended:

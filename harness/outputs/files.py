@@ -24,7 +24,7 @@ import numpy as np
 from harness.errors import UserError
 from harness.procs import remove_leftovers
 from harness.layout import (AIDING_COLS, AIRDATA_COLS, ATT, BARO_COLS, GNSS_COLS, GNSS_RAW_COLS, IMU_COLS, MAG_COLS,
-                            NAV_COLS, PULSE_COLS, TRUTH_COLS, ERR_COLS, FIX_VEL, AirRow, Fix, MagRow, Mask, Nav9, Raw)
+                            NAV_COLS, PATH_COLS, PULSE_COLS, TRUTH_COLS, ERR_COLS, FIX_VEL, AirRow, Fix, MagRow, Mask, Nav9, Raw)
 from harness.units import RAD_TO_DEG
 
 NAV_FMT = ("%.4f", "%.10f", "%.10f", "%.4f", "%.5f", "%.5f", "%.5f", "%.6f", "%.6f", "%.6f")
@@ -38,6 +38,7 @@ BARO_FMT = ("%.4f", "%.3f", "%.4f", "%.3f", "%.4f", "%.4f")
 MAG_FMT = ("%.4f",) + ("%.7f",) * 6 + ("%.5f", "%.5f")
 AIRDATA_FMT = ("%.4f", "%.4f", "%.4f", "%.5f", "%.5f", "%.4f", "%.4f", "%.5f", "%.5f", "%.4f", "%.4f", "%.4f")
 AIDING_FMT = ("%.4f",) + ("%.5f",) * 6
+PATH_FMT = ("%.4f", "%d") + ("%.4f",) * 6 + ("%.10f", "%.10f", "%.4f", "%.3f")
 FLUSH_ROWS = 4096
 
 
@@ -106,6 +107,14 @@ def airdata_rows(rows):
     return r
 
 
+def path_rows(t, leg, p):
+    """path.csv's rows: truth/path.errors rows (the desired point in rad) with their time and leg."""
+    out = np.empty((len(t), len(PATH_COLS)))
+    out[:, 0], out[:, 1], out[:, 2:] = t, leg, p[:, :len(PATH_COLS) - 2]
+    out[:, 8:10] = np.degrees(p[:, 6:8])
+    return out
+
+
 def aiding_rows(t, aid, sensors):
     """aiding.csv: the filter's aiding states at the epochs where an aiding sensor sampled."""
     times = np.unique(np.concatenate([r[:, 0] for r in (sensors or {}).values()] or [np.empty(0)]))
@@ -119,7 +128,7 @@ FILES = {  # name: (columns, formats)
     "gnss_raw.csv": (GNSS_RAW_COLS, RAW_FMT),
     "nav_smoothed.csv": (NAV_COLS, NAV_FMT + SIG_FMT),
     "baro.csv": (BARO_COLS, BARO_FMT), "mag.csv": (MAG_COLS, MAG_FMT), "airdata.csv": (AIRDATA_COLS, AIRDATA_FMT),
-    "aiding.csv": (AIDING_COLS, AIDING_FMT),
+    "aiding.csv": (AIDING_COLS, AIDING_FMT), "path.csv": (PATH_COLS, PATH_FMT),
 }
 
 

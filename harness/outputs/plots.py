@@ -324,3 +324,44 @@ def sky(path, counts, bank, outages, title):
     fig.suptitle(title + ": the sky")
     fig.tight_layout()
     save(fig, path)
+
+
+def path_figure(path, legs, t, leg, rows, truth, nav, outages, title):
+    """plots/path.png: the plan view of the desired path (each leg), the true and the estimated
+    track, with 1x and 2x RNP about RNP legs; under it the cross-track and vertical TSE, NSE and
+    FTE against time (truth/path.py)."""
+    origin = legs[0]
+    fig = plt.figure(figsize=(12, 9))
+    ax = fig.add_subplot(2, 1, 1)
+    for g in legs:
+        lo = -3000.0 if g.kind == "final" else 0.0
+        xs = np.array([lo, g.length])
+        for off, style in ((0.0, "C0-"),) + (((g.rnp, "C0:"), (-g.rnp, "C0:"), (2 * g.rnp, "C3:"), (-2 * g.rnp, "C3:"))
+                                             if g.rnp else ()):
+            lat, lon = g.point(xs, off)
+            ax.plot(_east(origin, lat, lon), _north(origin, lat, lon), style, lw=1.5 if off == 0 else 0.8)
+    ax.plot(_east(origin, truth[:, 0], truth[:, 1]), _north(origin, truth[:, 0], truth[:, 1]), "k-", lw=1.0,
+            label="true track")
+    ax.plot(_east(origin, nav[:, 0], nav[:, 1]), _north(origin, nav[:, 0], nav[:, 1]), "C1--", lw=1.0,
+            label="estimated track")
+    ax.plot([], [], "C0-", label="desired path")
+    if any(g.rnp for g in legs):
+        ax.plot([], [], "C0:", label="1 x RNP"); ax.plot([], [], "C3:", label="2 x RNP")
+    ax.set_xlabel("east of the first leg's start [m]"); ax.set_ylabel("north [m]"); ax.axis("equal"); ax.grid(True)
+    ax.legend(fontsize=8); ax.set_title(title, fontsize=9)
+    for k, (name, cols) in enumerate((("cross-track", (0, 1, 2)), ("vertical", (3, 4, 5)))):
+        a = fig.add_subplot(2, 2, 3 + k)
+        _shade(a, outages)
+        for c, lab, style in zip(cols, ("TSE", "NSE", "FTE"), ("k.", "C1.", "C2.")):
+            a.plot(t, rows[:, c], style, ms=1.0, label=lab)
+        a.set_xlabel("t [s]"); a.set_ylabel(f"{name} error [m]"); a.grid(True); a.legend(fontsize=8, markerscale=8)
+    fig.tight_layout()
+    save(fig, path)
+
+
+def _north(origin, lat, lon):
+    return origin.frame(lat, lon)[0] * np.cos(origin.course) - origin.frame(lat, lon)[1] * np.sin(origin.course)
+
+
+def _east(origin, lat, lon):
+    return origin.frame(lat, lon)[0] * np.sin(origin.course) + origin.frame(lat, lon)[1] * np.cos(origin.course)

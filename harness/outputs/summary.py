@@ -230,11 +230,20 @@ class Window:
         self.name, self.start, self.end, self.extra = name, float(start), float(end), extra
         self.sq = np.zeros(7)               # horiz, 3d, vel 3d, roll, pitch, yaw (deg), and the count
         self.max = np.full(2, -np.inf)      # horiz, 3d
+        self.path = None                    # outputs/path.Figures, once a leg of the desired path is flown in it
 
-    def add(self, t, err):
+    def add(self, t, err, path=None):
         m = (t >= self.start - 1e-9) & (t <= self.end + 1e-9)
         if not m.any():
             return
+        if path is not None:
+            p = path[m]
+            p = p[np.isfinite(p[:, 0]) & np.isfinite(p[:, 2])]
+            if len(p):
+                if self.path is None:
+                    from harness.outputs.path import Figures
+                    self.path = Figures()
+                self.path.add(p)
         e = err[m]
         h = np.hypot(e[:, Err9.N], e[:, Err9.E])
         d3 = np.sqrt(h ** 2 + e[:, Err9.D] ** 2)
@@ -260,7 +269,8 @@ class Window:
                 else None,
                 "horiz_drift_max_m": _figure(self.max[0]), "drift_3d_max_m": _figure(self.max[1]),
                 "pos_rms_m": {"horiz": rms(0), "3d": rms(1)}, "vel_rms_mps": {"3d": rms(2)},
-                "att_rms_deg": {"roll": rms(3), "pitch": rms(4), "yaw": rms(5)}, "epochs": int(n)}
+                "att_rms_deg": {"roll": rms(3), "pitch": rms(4), "yaw": rms(5)}, "epochs": int(n),
+                **({"path": self.path.block()} if self.path is not None else {})}
 
 
 class Windows:
@@ -292,11 +302,11 @@ class Windows:
                     if b is None:
                         self.open.append(w)
 
-    def add(self, t, err):
+    def add(self, t, err, path=None):
         for w in self.windows:
-            w.add(t, err)
+            w.add(t, err, path)
         for w in self.manoeuvres[-3:]:              # only the latest can still take rows
-            w.add(t, err)
+            w.add(t, err, path)
 
     def blocks(self, t_end):
         return [w.block(t_end) for w in self.windows], [w.block(t_end) for w in self.manoeuvres]

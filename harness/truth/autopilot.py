@@ -14,7 +14,11 @@ import math
 from dataclasses import dataclass
 from typing import Optional
 
-from harness.units import DEG_TO_RAD
+from harness.units import DEG_TO_RAD, G0_MPS2 as G0
+
+ROUTE_LOOKAHEAD_S = 3.0          # a route's leg is steered onto towards a point this many seconds ahead on it ...
+ROUTE_LOOKAHEAD_MIN_M = 150.0    # ... and at least this far
+TURN_BANK_FRACTION = 0.75        # a route's fly-by turns are planned at this fraction of its bank, for wind
 
 
 def wrap_angle(a):
@@ -65,8 +69,10 @@ class Guidance:
     """Walks the manoeuvre list (specs.Manoeuvre, SI); ``update`` returns (bank_cmd rad,
     climb_cmd m/s, done flag)."""
 
-    def __init__(self, manoeuvres, gains, heading0, alt0, phases, dt, on_ground=False):
+    def __init__(self, manoeuvres, gains, heading0, alt0, phases, dt, on_ground=False, legs=((), ())):
         self.plan = list(manoeuvres)
+        self.legs, self.first_leg = legs      # truth/path.legs: the plan's legs, and each manoeuvre's first
+        self.leg = -1                         # the leg flown now (path.csv's leg), or -1
         self.g = gains
         self.i = -1
         self.heading_hold = heading0
@@ -87,8 +93,11 @@ class Guidance:
         self.i += 1
         self.t_start = t
         self.phase = 0
+        self.leg = -1
         if self.i < len(self.plan):
             m = self.plan[self.i]
+            if m.kind == "route":
+                self.leg = self.first_leg[self.i]
             if m.kind in self.phases.KINDS:
                 self.phases.start(m, st)
                 self.on_ground = m.kind in ("land", "taxi")
@@ -106,6 +115,43 @@ class Guidance:
                 self.turn_sign = 1.0 if err >= 0 else -1.0
                 self.turn_left = abs(err)          # heading still to go, rad
                 self.last_heading = heading
+
+    def _route(self, m, st):
+        """A route's leg: steer onto it and along it (``steer_leg``), turn onto the next leg where
+        its fly-by turn begins (truth/path.turn_onto: R tan(dpsi / 2) before the waypoint), follow
+        the height profile; None past the last waypoint (or where the turn onto an approach's
+        final begins)."""
+        last = self.first_leg[self.i] + len(m.waypoints) - 2
+        bank_max = min(m.bank, self.max_bank)
+        # the last waypoint is flown by too when an approach follows: onto its final
+        then = self.plan[self.i + 1].kind if self.i + 1 < len(self.plan) else None
+        while True:
+            leg = self.legs[self.leg]
+            x, _ = leg.frame(st.lat, st.lon)
+            nxt = self.legs[self.leg + 1] if self.leg < last or then == "approach" else None
+            if x >= leg.length - (nxt.arc[1] if nxt is not None and nxt.arc is not None else 0.0):
+                if self.leg == last:
+                    self.heading_hold, self.alt_hold = leg.course, leg.h_end
+                    return None
+                self.leg += 1
+                continue
+            break
+        climb = st.gs * leg.grade * (0.0 <= x <= leg.length) + self.g.alt_kp * (leg.height(x) - st.h)
+        return Command(bank=self.steer_leg(leg, st, bank_max), climb=max(-m.max_rate, min(m.max_rate, climb)))
+
+    def steer_leg(self, leg, st, bank_max, lookahead=None):
+        """Bank (rad) that flies the leg (truth/path.Leg): in its fly-by turn, the turn's bank for
+        the ground speed plus a course onto the arc; else a course towards a point ahead on the line."""
+        x, y = leg.frame(st.lat, st.lon)
+        ahead = lookahead if lookahead is not None else max(ROUTE_LOOKAHEAD_MIN_M, ROUTE_LOOKAHEAD_S * st.gs)
+        if leg.on_arc(x, y):
+            xt, tangent = leg.arc_xtrack(x, y)
+            sign, radius = leg.arc[3], leg.arc[2]
+            bank = (sign * math.atan(st.gs * st.gs / (G0 * radius))
+                    + self.g.heading_kp * wrap_angle(float(tangent) - math.atan2(float(xt), ahead) - st.track))
+        else:
+            bank = self.g.heading_kp * wrap_angle(leg.course - math.atan2(y, ahead) - st.track)
+        return max(-bank_max, min(bank_max, bank))
 
     def _hold_heading(self, heading):
         return max(-self.max_bank, min(self.max_bank, self.g.heading_kp * wrap_angle(self.heading_hold - heading)))
@@ -125,9 +171,17 @@ class Guidance:
                 return Command(bank=self._hold_heading(heading), climb=self._hold_alt(alt)), True
             m = self.plan[self.i]
             el = t - self.t_start
+            if m.kind == "route":
+                cmd = self._route(m, st)
+                if cmd is None:
+                    self._next(st)
+                    continue
+                return cmd, False
             if m.kind in self.phases.KINDS:
+                self.leg = self.first_leg[self.i] if m.kind == "approach" else -1
                 cmd, finished = self.phases.step(m, st, self)
                 if finished:
+                    self.leg = -1
                     self._next(st)
                     continue
                 return cmd, False

@@ -115,10 +115,16 @@ class Phases:
             return None, True
         tan_g = math.tan(m.glide)
         h_path = self.line.height + max(0.0, m.touchdown - x) * tan_g
+        leg = g.legs[g.leg] if g.leg >= 0 else None
+        if leg is not None and h_path > leg.h_cap:         # level at the route's last height until the glide path
+            h_path, tan_g = leg.h_cap, 0.0
         climb = -st.gs * tan_g + GLIDE_GAIN * (h_path - st.h)
         climb = max(-MAX_DESCENT_MPS, min(1.0, climb))
-        return Command(bank=g.bank_for_track(course_to_line(self.line, st), st), climb=climb,
-                       speed=p.approach_speed), False
+        if leg is not None and leg.arc is not None and leg.on_arc(*leg.frame(st.lat, st.lon)):
+            bank = g.steer_leg(leg, st, g.max_bank)          # the fly-by turn onto the final from a route
+        else:
+            bank = g.bank_for_track(course_to_line(self.line, st), st)
+        return Command(bank=bank, climb=climb, speed=p.approach_speed), False
 
     # ------------------------------------------------------------------ land
     def _land(self, m, st, g):

@@ -26,16 +26,16 @@ from pathlib import Path
 
 import numpy as np
 
-from harness.errors import RunError, ScenarioError
+from harness.errors import FlightEnded, RunError, ScenarioError
 from harness.layout import TRUTH_F, TRUTH_W, Air, Truth
 from harness.specs import FlightSpec
-from harness.truth import aircraft as aircraft_db
-from harness.truth.autopilot import Autopilot, Guidance, State
+from harness.truth import aircraft as aircraft_db, path
+from harness.truth.autopilot import TURN_BANK_FRACTION, Autopilot, Guidance, State
 from harness.truth.environment import UPDATE_HZ, Environment
 from harness.truth.ground import Phases, Runway
 from harness.truth.monitor import FlightMonitor
-from harness.units import (FT_TO_M, IN_TO_M, K_TO_R, KTS_TO_MPS, LBF_TO_N, PSF_TO_PA, RAD_TO_DEG, SLUG_FT3_TO_KG_M3,
-                           SLUG_TO_KG)
+from harness.units import (DEG_TO_RAD, FT_TO_M, G0_MPS2, IN_TO_M, K_TO_R, KTS_TO_MPS, LBF_TO_N, PSF_TO_PA, RAD_TO_DEG,
+                           SLUG_FT3_TO_KG_M3, SLUG_TO_KG)
 
 os.environ.setdefault("JSBSIM_DEBUG", "0")
 import jsbsim  # noqa: E402
@@ -53,7 +53,8 @@ class Raw(IntEnum):
     RULE_ATT = Truth.N + 15       # simulation/integrator/position/rotational
     HOLD = Truth.N + 16           # forces/hold-down
     PLAN = Truth.N + 17           # the manoeuvre the autopilot flies (its index in the plan; -1: none yet)
-    N = Truth.N + 18
+    LEG = Truth.N + 18            # the leg of the desired path it flies (truth/path.py; -1: none)
+    N = Truth.N + 19
 
 
 READ = ["simulation/sim-time-sec", "position/lat-geod-rad", "position/long-gc-rad", "position/geod-alt-ft",
@@ -67,9 +68,10 @@ READ = ["simulation/sim-time-sec", "position/lat-geod-rad", "position/long-gc-ra
         "accelerations/uidot-ft_sec2", "accelerations/vidot-ft_sec2", "accelerations/widot-ft_sec2",
         "inertia/cg-x-in", "inertia/cg-y-in", "inertia/cg-z-in",
         "simulation/integrator/rate/translational", "simulation/integrator/position/translational",
-        "simulation/integrator/position/rotational", "forces/hold-down", "harness/manoeuvre"]
+        "simulation/integrator/position/rotational", "forces/hold-down", "harness/manoeuvre", "harness/leg"]
 assert len(READ) == Raw.N
-PLAN_NODE = "harness/manoeuvre"     # the harness's own property: written by the autopilot, read with the rest
+PLAN_NODE = "harness/manoeuvre"     # the harness's own properties: written by the autopilot, read with the rest
+LEG_NODE = "harness/leg"
 # the air (layout.Air), after the raw row when an aiding sensor asks for it, and its units to SI
 AIR_READ = {Air.P: ("atmosphere/P-psf", PSF_TO_PA), Air.T: ("atmosphere/T-R", 1.0 / K_TO_R),
             Air.RHO: ("atmosphere/rho-slugs_ft3", SLUG_FT3_TO_KG_M3), Air.TAS: ("velocities/vtrue-fps", FT_TO_M),
@@ -207,6 +209,7 @@ class JsbsimTruth:
     def __init__(self, spec: FlightSpec):
         self.spec = spec
         self.guidance = self.autopilot = self.monitor = None
+        self.legs = ((), ())
         self._tried = False         # a trim was attempted on self.fdm
         self.last = None            # the autopilot's last view: t, altitude, heading
         self.ap_every = 1
@@ -270,6 +273,7 @@ class JsbsimTruth:
             self.ap_every = max(1, int(round(spec.rate_hz / spec.autopilot_hz)))
             dt_ap = self.ap_every / spec.rate_hz
             runway = (Runway(spec.lat, spec.lon, spec.alt, spec.runway_heading) if spec.on_ground else None)
+            self.legs = None              # (the route's turns need the cruise speed, below)
             self.guidance = Guidance(spec.manoeuvres, g, f["attitude/psi-rad"], f["position/geod-alt-ft"] * FT_TO_M,
                                      Phases(params, runway), dt_ap, on_ground=spec.on_ground)
             # the airspeed held where a manoeuvre names none: the trim's, or after a takeoff the circuit's
@@ -281,6 +285,12 @@ class JsbsimTruth:
                 cruise = params.climb_speed
             self.autopilot = Autopilot(g, dt_ap, f["attitude/theta-rad"], f["fcs/elevator-cmd-norm"],
                                        f["fcs/throttle-cmd-norm"], cruise)
+            # a route's fly-by turns: at the cruise speed and a fraction of the bank, for wind
+            self.legs = path.legs(spec.manoeuvres, (spec.lat, spec.lon, spec.alt, spec.runway_heading)
+                                  if spec.on_ground else None,
+                                  lambda m: cruise ** 2 / (G0_MPS2 * math.tan(TURN_BANK_FRACTION * min(m.bank,
+                                                                                g.max_bank_deg * DEG_TO_RAD))))
+            self.guidance.legs, self.guidance.first_leg = self.legs
             start = ("on the ground" if spec.on_ground else
                      f"trimmed at {self.trim_speed / KTS_TO_MPS:.0f} kts, {self.trim_alt:.0f} m")
             self.description = f"JSBSim {spec.aircraft}, {start}, {len(spec.manoeuvres)} manoeuvres"
@@ -291,6 +301,12 @@ class JsbsimTruth:
         pm = self.fdm.get_property_manager()
         self._plan_node = pm.get_node(PLAN_NODE, True)
         self._plan_node.set_double_value(-1.0)
+        self._leg_node = pm.get_node(LEG_NODE, True)
+        self._leg_node.set_double_value(-1.0)
+        self.steered = spec.flies_on == "estimate" and self.guidance is not None
+        self.estimate = None        # flown on the estimate: (Nav9 row, body rate rad/s), the loop's (``steer``)
+        self.on_truth_until = 0.0   # ... and the time until which it flew on the truth (no estimate yet)
+        self.leg_rows = np.empty(0)  # the legs of the rows last turned into truth (``to_truth``)
         self.marks = []             # (t s, manoeuvre index) where each manoeuvre began, run side, in flight
                                     # order; the index len(manoeuvres): where the plan was done
         self._plan_seen = -1
@@ -523,6 +539,11 @@ class JsbsimTruth:
         if self.guidance is not None:
             self._fly(row)
 
+    def steer(self, nav, w_body):
+        """Flying on the estimate: the navigator's estimate at JSBSim's time now (layout.Nav9, SI)
+        and the body rate the gyros measure (rad/s, body axes), for the autopilot's next update."""
+        self.estimate = (nav, w_body)
+
     def _fly(self, row):
         n = self._ap_nodes
         vn, ve = row[VN] * FT_TO_M, row[VE] * FT_TO_M
@@ -534,17 +555,43 @@ class JsbsimTruth:
                    on_ground=n[AP_GEAR].get_double_value() != 0.0)
         gd = self.guidance
         kind = gd.plan[gd.i].kind if 0 <= gd.i < len(gd.plan) else None
+        flown = self._on_estimate(st) if self.steered else st
         if agl < 5.0 * FT_TO_M and not gd.on_ground and kind not in Phases.KINDS:
-            raise ScenarioError("truth.manoeuvres", f"the {self.aircraft} hit the ground at t = {st.t:.2f} s, flying "
-                                f"{kind or 'the hold after the plan'}: air it cannot fly through "
+            where = f"the {self.aircraft} hit the ground at t = {st.t:.2f} s, flying {kind or 'the hold after the plan'}"
+            if flown is not st:
+                raise FlightEnded(st.t, f"{where} on the estimate: its height was {flown.h - st.h:+.0f} m off, its "
+                                  f"position {self._off_m(flown, st):.0f} m")
+            raise ScenarioError("truth.manoeuvres", f"{where}: air it cannot fly through "
                                 "(truth.environment), or autopilot gains "
                                 f"that do not hold this aircraft (tune them in aircraft/{self.aircraft}/harness.yaml)")
-        cmd, _ = gd.update(st)
+        cmd, _ = gd.update(flown)
         self._plan_node.set_double_value(float(min(gd.i, len(gd.plan))))
+        self._leg_node.set_double_value(float(gd.leg))
         self.monitor.step(st.t, gd, st.phi, st.theta, st.psi, st.h, st.climb, st.speed)
         self.last = (st.t, st.h, st.psi)
-        for node, value in zip(n[:AP_OUT], self.autopilot.update(cmd, st)):
+        for node, value in zip(n[:AP_OUT], self.autopilot.update(cmd, flown)):
             node.set_double_value(value)
+
+    def _on_estimate(self, st):
+        """What the autopilot sees flying on the estimate: position, height, velocity and attitude
+        from the navigator, body rates from the gyros; airspeed (the pitot), weight on wheels and
+        the terrain's height under the aircraft stay the aircraft's own. The truth ``st`` until
+        the navigator has a finite estimate."""
+        if self.estimate is None or not np.isfinite(self.estimate[0]).all():
+            self.on_truth_until = st.t
+            return st
+        nav, w = self.estimate
+        lat, lon, h, vn, ve, vd, phi, theta, psi = (float(v) for v in nav)
+        agl = st.agl + (h - st.h)
+        return State(t=st.t, lat=lat, lon=lon, h=h, agl=agl, agl_wheels=agl - self.cg_height, phi=phi, theta=theta,
+                     psi=psi, p=float(w[0]), q=float(w[1]), r=float(w[2]), climb=-vd, speed=st.speed,
+                     gs=math.hypot(vn, ve), track=math.atan2(ve, vn), on_ground=st.on_ground)
+
+    @staticmethod
+    def _off_m(a, b):
+        from harness.truth.ground import Runway
+        x, y = Runway(b.lat, b.lon, b.h, 0.0).frame(a.lat, a.lon)
+        return math.hypot(x, y)
 
     def convert(self, raw):
         """Truth rows (layout.Truth, SI) of raw rows (``fly``), in flight order."""
@@ -562,6 +609,9 @@ class JsbsimTruth:
         if not np.all(np.isfinite(out)) or np.any(out[:, Truth.H] < -500.0):
             bad = np.argmax(~np.all(np.isfinite(out), axis=1) | (out[:, Truth.H] < -500.0))
             where = f"at t = {out[bad, Truth.T]:.2f} s (height {out[bad, Truth.H]:.0f} m)"
+            if self.steered and self.on_truth_until < out[bad, Truth.T]:
+                raise FlightEnded(float(out[bad, Truth.T]), f"the {self.aircraft}'s flight on the estimate diverged "
+                                  f"{where}")
             if self.guidance is not None:       # flown by the autopilot: the plan or the gains
                 raise ScenarioError("truth.manoeuvres", f"the {self.aircraft}'s flight diverged {where}: autopilot "
                                     f"gains that do not hold this aircraft (tune them in aircraft/{self.aircraft}/"
@@ -588,6 +638,7 @@ class JsbsimTruth:
         motion do not explain, and whether the truth ended (the script, or such a step)."""
         raw, jumped = self._checked(raw)
         self._mark(raw)
+        self.leg_rows = raw[:, Raw.LEG]
         return self.convert(raw), ended or jumped
 
     def _mark(self, raw):
