@@ -199,4 +199,9 @@ def run_scenario(sc, path, *, out=None, plots=True, quiet=True, mavlink=None, tl
         res.gnss, res.innov, res.pulses, res.gnss_raw = a["fixes"], a["innov"], a["pulses"], a["raw"]
     res.series = parts.series.arrays() if parts.series is not None else None
     res.smoothed = parts.smoothed.series if parts.smoothed is not None else None
+    if summary.get("ended"):                 # flown on the estimate, the flight ended early: kept, then failed
+        kept = f"; the flight up to t = {summary['ended']['t_s']:g} s is in {out}" if out is not None else ""
+        err = RunError(summary["ended"]["reason"] + kept)
+        err.result = res
+        raise err
     return res

@@ -45,6 +45,7 @@ class Lockstep:
     def __init__(self, source, mounting, dt, batch):
         self.source = source
         self.mounting = np.asarray(mounting, float)
+        self.mounted = not np.array_equal(self.mounting, np.eye(3))
         self.dt = dt
         self.batch = max(1, int(batch))
         self.started = False
@@ -54,9 +55,10 @@ class Lockstep:
         self._steer(np.asarray(nav0, float), np.asarray(w0_imu, float))
 
     def _steer(self, nav, w_imu):
-        if np.isfinite(nav).all():
+        nav = nav.tolist()                 # plain floats: the autopilot reads them one by one
+        if not self.started and all(map(math.isfinite, nav)):
             self.started = True
-        self.source.steer(nav.copy(), self.mounting @ w_imu)
+        self.source.steer(nav, (self.mounting @ w_imu if self.mounted else w_imu).tolist())
 
     def chunks(self, feed, navigator):
         """(chunk, estimate) pairs of ``batch`` epochs, as the open loop's are."""
@@ -93,14 +95,14 @@ class Lockstep:
             raise FlightEnded(float(sub.t[bad]), f"flying on the estimate, the navigation solution became non-finite "
                               f"at t = {sub.t[bad]:.3f} s")
         if fin[-1]:
-            self._diverged(nav[-1], sub.truth[-1], t)
+            self._diverged(nav[-1].tolist(), sub.truth[-1].tolist(), t)
         return est
 
     @staticmethod
     def _diverged(nav, truth, t):
         """Every autopilot period: a spherical Earth is plenty for a 50 km threshold."""
-        lat, lon, h, vn, ve, vd = (float(v) for v in nav[:Nav9.VD + 1])
-        tlat, tlon, th, tvn, tve, tvd = (float(v) for v in truth[:Nav9.VD + 1])
+        lat, lon, h, vn, ve, vd = nav[:Nav9.VD + 1]
+        tlat, tlon, th, tvn, tve, tvd = truth[:Nav9.VD + 1]
         dn = (lat - tlat) * EARTH_R_M
         de = (lon - tlon) * EARTH_R_M * math.cos(tlat)
         off_m = math.sqrt(dn * dn + de * de + (h - th) ** 2)

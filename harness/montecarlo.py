@@ -39,7 +39,13 @@ def run_one(sc_dict, path, seed, rec):
     try:
         r = api.run_scenario(sc, Path(path), truth=rec, keep_series=False, series_every_s=1.0 / FIELDS_KEPT_HZ)
     except (RunError, UserError) as e:
-        return seed, None, str(e)
+        r = getattr(e, "result", None)
+        if r is None:
+            return seed, None, str(e)
+        # flown on the estimate, a flight that ended early is a run of the campaign: its path
+        # figures up to there (containment lost), its summary's ``ended`` the reason
+        if r.summary.get("path"):
+            r.summary["path"]["ended_early"] = True
     return seed, r.summary, r.series
 
 
@@ -258,6 +264,9 @@ def aggregate(out, seeds, failed, sc, wall_s, figures=True):
         "failed": [{"seed": k, "error": v} for k, v in sorted(failed.items())],
         "wall_s": round(wall_s, 3),
     }
+    paths = [s["path"] for s in summaries if s.get("path") and s["path"].get("epochs")]
+    if paths:
+        res["path"] = path_figures(paths)
     smoothed = [s["smoothed"] for s in summaries if s.get("smoothed")]
     if smoothed:                     # filter.smoother rts: the same figures of the smoothed estimates
         sn = [x["consistency"]["nees_mean"] for x in smoothed if x["consistency"]["nees_mean"] is not None]
@@ -422,6 +431,30 @@ def _accuracy(errors, outages):
             "outages": [{"start_s": o["start_s"], "end_s": o["end_s"],
                          "horiz_drift_max_m": _stat([r[i]["horiz_drift_max_m"] for r in outages])}
                         for i, o in enumerate(outages[0] if outages else [])]}
+
+
+def path_figures(paths):
+    """montecarlo.json's ``path``: each run's 95 % and largest path errors over the runs (mean,
+    p95, max), and with an RNP the containment: the fraction of runs whose cross-track TSE stayed
+    within 2 x RNP at every epoch, with its Clopper-Pearson 95 % interval (the runs are
+    independent; neighbouring epochs are not; a flight ended early on its estimate is not
+    contained), and the fraction of all epochs within 1x and 2x."""
+    from scipy.special import betaincinv
+    out = {k: _stat([p[k] for p in paths]) for k in ("tse_xtrack_95_m", "nse_xtrack_95_m", "fte_xtrack_95_m",
+                                                    "tse_vert_95_m", "nse_vert_95_m", "fte_vert_95_m")}
+    out["tse_xtrack_max_m"] = _stat([p["max"]["tse_xtrack_m"] for p in paths])
+    out["runs"] = len(paths)
+    rnp = [p for p in paths if p.get("rnp_epochs")]
+    if rnp:
+        n, k = len(rnp), sum(1 for p in rnp if p["within_2x_rnp"] >= 1.0 and not p.get("ended_early"))
+        lo = float(betaincinv(k, n - k + 1, 0.025)) if k > 0 else 0.0
+        hi = float(betaincinv(k + 1, n - k, 0.975)) if k < n else 1.0
+        epochs = sum(p["rnp_epochs"] for p in rnp)
+        out.update(rnp_nm=rnp[0]["rnp_nm"], runs_contained=k, runs_with_rnp=n, contained_fraction=k / n,
+                   contained_interval_95=[round(lo, 6), round(hi, 6)],
+                   within_1x_rnp=sum(p["within_1x_rnp"] * p["rnp_epochs"] for p in rnp) / epochs,
+                   within_2x_rnp=sum(p["within_2x_rnp"] * p["rnp_epochs"] for p in rnp) / epochs)
+    return out
 
 
 def _within_min(summaries):
@@ -692,10 +725,18 @@ def _figures(r):
         ok = "consistent" if r["nees_epochs_in_band"] >= r["nees_epoch_floor"] else "NOT consistent"
         nees += (f" (in its per-epoch band at {r['nees_epochs_in_band']:.3f} of {r['nees_epochs']} epochs, "
                  f"at least {r['nees_epoch_floor']:.3f} when consistent: {ok})")
+    path = r.get("path")
+    route = ""
+    if path:
+        route = f", 95 % cross-track TSE {path['tse_xtrack_95_m']['mean']:.1f} m (p95 {path['tse_xtrack_95_m']['p95']:.1f})"
+        if "contained_fraction" in path:
+            lo, hi = path["contained_interval_95"]
+            route += (f", within 2 x RNP {path['runs_contained']} of {path['runs_with_rnp']} runs "
+                      f"({lo:.3f}-{hi:.3f}, 95 %)")
     return (f"NEES {nees}, horizontal RMS {r['pos_rms_m']['horiz']['mean']:.2f} m (p95 {r['pos_rms_m']['horiz']['p95']:.2f})"
             + "".join(f", outage {o['start_s']:g}-{o['end_s']:g} s drift {o['horiz_drift_max_m']['mean']:.1f} m "
                       f"(p95 {o['horiz_drift_max_m']['p95']:.1f})" for o in r["outages"]
-                      if o["horiz_drift_max_m"]["mean"] is not None))
+                      if o["horiz_drift_max_m"]["mean"] is not None) + route)
 
 
 def _comparison(out, results):

@@ -78,9 +78,8 @@ def run(parts):
         if lock is not None:
             summary["autopilot"] = {"flies_on": "estimate",
                                     "on_truth_until_s": round(float(feed.source.on_truth_until), 3)}
-        if ended is not None:
+        if ended is not None:               # (the run fails with the reason once its folder is written: api)
             summary["ended"] = {"t_s": round(float(ended.t), 3), "reason": str(ended)}
-            summary["warnings"].append(f"the run ended early: {ended}")
         summary["windows"], summary["manoeuvres"] = windows.blocks(t_end)
         if smoother is not None:
             summary["smoothed"] = _smoothed(smoother, parts.outages, sinks)

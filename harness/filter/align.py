@@ -12,7 +12,10 @@
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit
 
 from harness.layout import Fix
 from harness.units import G0_MPS2
@@ -42,16 +45,40 @@ def at_rest(w, a, dt, window_s=REST_WINDOW_S):
     return (wn < REST_RATE_MAX) & (dev < REST_FORCE_DEV_MAX) & (np.abs(np.linalg.norm(am, axis=1) - G0_MPS2) < REST_G_TOL)
 
 
-def _trailing_mean(x, n):
-    """Mean of the n rows ending at each row; NaN where the window is not full of finite rows."""
-    bad = ~np.isfinite(x)
-    zero = np.zeros((1,) + x.shape[1:])
-    c = np.cumsum(np.concatenate([zero, np.where(bad, 0.0, x)]), axis=0)
-    nb = np.cumsum(np.concatenate([zero, bad.astype(float)]), axis=0)
-    out = np.full(x.shape, np.nan)
-    ok = (nb[n:] - nb[:-n]) == 0
-    out[n - 1:] = np.where(ok, (c[n:] - c[:-n]) / n, np.nan)
-    return out
+@njit(cache=True)
+def _rest_stream(w, a, n, wn_buf, a_buf, d_buf, state, out):
+    """The trailing-window rest test, sample by sample: ring buffers of the last n |omega|, f and
+    |f - mean f| (``state``: samples seen, ring position); each window's mean summed afresh in
+    buffer order, so that the flags do not depend on how the stream is cut into chunks. A window
+    not yet full, or holding a non-finite sample, is not at rest."""
+    for i in range(w.shape[0]):
+        seen, pos = state[0], state[1]
+        wn_buf[pos] = math.sqrt(w[i, 0] ** 2 + w[i, 1] ** 2 + w[i, 2] ** 2)
+        for j in range(3):
+            a_buf[pos, j] = a[i, j]
+        seen += 1
+        full = seen >= n
+        m0 = m1 = m2 = s_w = 0.0
+        if full:
+            for k in range(n):
+                s_w += wn_buf[k]
+                m0 += a_buf[k, 0]
+                m1 += a_buf[k, 1]
+                m2 += a_buf[k, 2]
+            m0, m1, m2, s_w = m0 / n, m1 / n, m2 / n, s_w / n
+            d_buf[pos] = math.sqrt((a[i, 0] - m0) ** 2 + (a[i, 1] - m1) ** 2 + (a[i, 2] - m2) ** 2)
+        else:
+            d_buf[pos] = math.nan
+        rest = False
+        if seen >= 2 * n - 1:
+            dev = 0.0
+            for k in range(n):
+                dev += d_buf[k]
+            dev /= n
+            g = math.sqrt(m0 * m0 + m1 * m1 + m2 * m2)
+            rest = s_w < REST_RATE_MAX and dev < REST_FORCE_DEV_MAX and abs(g - G0_MPS2) < REST_G_TOL
+        out[i] = rest
+        state[0], state[1] = seen, (pos + 1) % n
 
 
 class RestDetector:
@@ -59,22 +86,15 @@ class RestDetector:
     windows of ``window_s``; the first ones are not at rest until the windows are full)."""
 
     def __init__(self, dt, window_s=REST_WINDOW_S):
-        self.n = max(2, int(round(window_s / dt)))
-        self.keep = 2 * self.n - 2
-        self.w = np.empty((0, 3))
-        self.a = np.empty((0, 3))
+        self.n = n = max(2, int(round(window_s / dt)))
+        self.wn, self.a, self.d = np.zeros(n), np.zeros((n, 3)), np.zeros(n)
+        self.state = np.zeros(2, np.int64)
 
     def flags(self, w, a):
-        n = self.n
-        ew = np.vstack([self.w, w])
-        ea = np.vstack([self.a, a])
-        wn = _trailing_mean(np.linalg.norm(ew, axis=1), n)
-        am = _trailing_mean(ea, n)
-        dev = _trailing_mean(np.linalg.norm(ea - am, axis=1), n)
-        rest = (wn < REST_RATE_MAX) & (dev < REST_FORCE_DEV_MAX) & \
-            (np.abs(np.linalg.norm(am, axis=1) - G0_MPS2) < REST_G_TOL)
-        self.w, self.a = ew[-self.keep:], ea[-self.keep:]
-        return rest[-w.shape[0]:] if w.shape[0] else np.zeros(0, bool)
+        out = np.zeros(w.shape[0], np.bool_)
+        _rest_stream(np.ascontiguousarray(w, float), np.ascontiguousarray(a, float), self.n, self.wn, self.a, self.d,
+                     self.state, out)
+        return out
 
 
 def level_over(w, f, dt):

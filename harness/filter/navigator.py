@@ -304,7 +304,8 @@ class EkfNavigator(Navigator):
 
     def __init__(self, spec, ins, frontend, dt, lever, rng, belief, cg=(0.0, 0.0, 0.0)):
         super().__init__(spec, ins, frontend, dt, lever, rng)
-        self.model, self.nx = MODELS[spec.model]
+        model, self.nx = MODELS[spec.model]
+        self.model = int(model)            # a plain int: numba types an IntEnum argument slowly (130 us a call)
         self._aiding(spec.aiding, np.asarray(cg, float))
         self.tight = spec.coupling == "tight"
         if self.tight:                             # the receiver clock: bias, drift (AidState.CLOCK)

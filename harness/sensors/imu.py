@@ -56,20 +56,57 @@ class IdealImu:
         """
         n = self.n
         k = (rows.shape[0] - 1) // n
-        W = rows[:k * n + 1, TRUTH_W]
-        a = W[:k * n].reshape(k, n, 3) * self.dt
-        f = rows[:k * n, TRUTH_F]
-        if np.any(self.r):
-            wr = np.cross(W, self.r)
-            f = f + (wr[1:] - wr[:-1]) / self.dt + np.cross(W[:-1], wr[:-1])
-        dw = W[n::n] - W[:-1:n]
-        phi = a[:, 0, :].copy() if n == 1 else _compose(a)
-        prev = np.vstack([self.phi_prev[None, :], phi[:-1]])
-        dtheta = phi - np.cross(prev, phi) / 12.0
-        self.phi_prev = phi[-1].copy()
-        dv = np.empty((k, 3))
-        _sculling_free(np.ascontiguousarray(f.reshape(k, n, 3)), a, dtheta, self.dt, self.prev, dv)
+        dtheta, dv, dw = np.empty((k, 3)), np.empty((k, 3)), np.empty((k, 3))
+        _increments(np.ascontiguousarray(rows[:k * n + 1, TRUTH_W]), np.ascontiguousarray(rows[:k * n, TRUTH_F]),
+                    self.r, self.dt, n, self.phi_prev, self.prev, dtheta, dv, dw)
         return dtheta, dv, dw
+
+
+@njit(cache=True)
+def _increments(W, F, r, dt, n, phi_prev, prev, dtheta, dv, dw):
+    """``IdealImu.increments`` in one pass (the same operations in the same order, so the same
+    bits): the IMU's specific force at the lever arm r per truth step, the interval's rotation
+    vector (composed steps) less the coning term, the sculling-free dv; phi_prev and prev updated."""
+    k = dtheta.shape[0]
+    f = np.empty((k, n, 3))
+    a = np.empty((k, n, 3))
+    lever = r[0] != 0.0 or r[1] != 0.0 or r[2] != 0.0
+    for j in range(k * n):
+        for i in range(3):
+            a[j // n, j % n, i] = W[j, i] * dt
+        w0, w1, w2 = W[j, 0], W[j, 1], W[j, 2]
+        if lever:
+            # (omega_k+1 x r - omega_k x r) / dt + omega_k x (omega_k x r)
+            q0, q1, q2 = W[j + 1, 0], W[j + 1, 1], W[j + 1, 2]
+            c0, c1, c2 = w1 * r[2] - w2 * r[1], w2 * r[0] - w0 * r[2], w0 * r[1] - w1 * r[0]
+            d0, d1, d2 = q1 * r[2] - q2 * r[1], q2 * r[0] - q0 * r[2], q0 * r[1] - q1 * r[0]
+            e0, e1, e2 = w1 * c2 - w2 * c1, w2 * c0 - w0 * c2, w0 * c1 - w1 * c0
+            f[j // n, j % n, 0] = (F[j, 0] + (d0 - c0) / dt) + e0
+            f[j // n, j % n, 1] = (F[j, 1] + (d1 - c1) / dt) + e1
+            f[j // n, j % n, 2] = (F[j, 2] + (d2 - c2) / dt) + e2
+        else:
+            for i in range(3):
+                f[j // n, j % n, i] = F[j, i]
+    for m in range(k):
+        for i in range(3):
+            dw[m, i] = W[(m + 1) * n, i] - W[m * n, i]
+    phi = np.empty((k, 3))
+    if n == 1:
+        for m in range(k):
+            for i in range(3):
+                phi[m, i] = a[m, 0, i]
+    else:
+        phi[:, :] = _compose(a)
+    p0, p1, p2 = phi_prev[0], phi_prev[1], phi_prev[2]
+    for m in range(k):
+        x0, x1, x2 = phi[m, 0], phi[m, 1], phi[m, 2]
+        dtheta[m, 0] = x0 - (p1 * x2 - p2 * x1) / 12.0
+        dtheta[m, 1] = x1 - (p2 * x0 - p0 * x2) / 12.0
+        dtheta[m, 2] = x2 - (p0 * x1 - p1 * x0) / 12.0
+        p0, p1, p2 = x0, x1, x2
+    if k:
+        phi_prev[0], phi_prev[1], phi_prev[2] = p0, p1, p2
+    _sculling_free(f, a, dtheta, dt, prev, dv)
 
 
 @njit(cache=True)

@@ -87,6 +87,11 @@ T, LAT, LON, H, VN, VE, VD, ROLL, PITCH, YAW, WX, WY, WZ = (int(c) for c in (  #
     Truth.T, Truth.LAT, Truth.LON, Truth.H, Truth.VN, Truth.VE, Truth.VD,    # reads, as plain ints
     Truth.ROLL, Truth.PITCH, Truth.YAW, Truth.WX, Truth.WY, Truth.WZ))
 FT_COLUMNS = [Truth.H, Truth.VN, Truth.VE, Truth.VD]
+FT_COLS = np.array(FT_COLUMNS, np.int64)                               # (for multistep.to_si)
+F_COLS = np.arange(Truth.FX, Truth.FZ + 1, dtype=np.int64)
+NO_AIR = np.zeros(0)
+H_MIN_M = -500.0                # truth below this height is no flight
+CHECK_ROWS = 1000               # flown on the estimate, the equations of motion are checked over this many rows
 CG_MOVE_M = 1e-3                # a centre of gravity moving more than this in a step names the cause
 SPEED_LADDER_KTS = (100, 80, 120, 150, 200, 250, 300)     # every bundled aircraft that trims, trims at one
 SETTLE_S = 1.0                  # a script's state jumps this early are its setup: the truth starts after them
@@ -307,6 +312,7 @@ class JsbsimTruth:
         self.estimate = None        # flown on the estimate: (Nav9 row, body rate rad/s), the loop's (``steer``)
         self.on_truth_until = 0.0   # ... and the time until which it flew on the truth (no estimate yet)
         self.leg_rows = np.empty(0)  # the legs of the rows last turned into truth (``to_truth``)
+        self._unchecked, self._n_unchecked = [], 0      # rows flown on the estimate, not yet checked
         self.marks = []             # (t s, manoeuvre index) where each manoeuvre began, run side, in flight
                                     # order; the index len(manoeuvres): where the plan was done
         self._plan_seen = -1
@@ -540,8 +546,9 @@ class JsbsimTruth:
             self._fly(row)
 
     def steer(self, nav, w_body):
-        """Flying on the estimate: the navigator's estimate at JSBSim's time now (layout.Nav9, SI)
-        and the body rate the gyros measure (rad/s, body axes), for the autopilot's next update."""
+        """Flying on the estimate: the navigator's estimate at JSBSim's time now (layout.Nav9, SI;
+        a list of floats) and the body rate the gyros measure (rad/s, body axes), for the
+        autopilot's next update."""
         self.estimate = (nav, w_body)
 
     def _fly(self, row):
@@ -577,15 +584,14 @@ class JsbsimTruth:
         from the navigator, body rates from the gyros; airspeed (the pitot), weight on wheels and
         the terrain's height under the aircraft stay the aircraft's own. The truth ``st`` until
         the navigator has a finite estimate."""
-        if self.estimate is None or not np.isfinite(self.estimate[0]).all():
+        if self.estimate is None or not all(map(math.isfinite, self.estimate[0])):
             self.on_truth_until = st.t
             return st
-        nav, w = self.estimate
-        lat, lon, h, vn, ve, vd, phi, theta, psi = (float(v) for v in nav)
+        (lat, lon, h, vn, ve, vd, phi, theta, psi), (p, q, r) = self.estimate
         agl = st.agl + (h - st.h)
         return State(t=st.t, lat=lat, lon=lon, h=h, agl=agl, agl_wheels=agl - self.cg_height, phi=phi, theta=theta,
-                     psi=psi, p=float(w[0]), q=float(w[1]), r=float(w[2]), climb=-vd, speed=st.speed,
-                     gs=math.hypot(vn, ve), track=math.atan2(ve, vn), on_ground=st.on_ground)
+                     psi=psi, p=p, q=q, r=r, climb=-vd, speed=st.speed, gs=math.hypot(vn, ve),
+                     track=math.atan2(ve, vn), on_ground=st.on_ground)
 
     @staticmethod
     def _off_m(a, b):
@@ -597,17 +603,11 @@ class JsbsimTruth:
         """Truth rows (layout.Truth, SI) of raw rows (``fly``), in flight order."""
         if raw.shape[0] == 0:
             return np.empty((0, Truth.N + (Air.N if self.air else 0)))
-        if self.air:
-            out = np.empty((raw.shape[0], Truth.N + Air.N))
-            out[:, :Truth.N] = raw[:, :Truth.N]
-            out[:, Truth.N:] = raw[:, Raw.N:] * AIR_SCALE
-        else:
-            out = raw[:, :Truth.N].copy()
-        out[:, Truth.T] -= self.t0
-        out[:, FT_COLUMNS] *= FT_TO_M
-        out[:, TRUTH_F] = raw[:, TRUTH_F] / raw[:, Raw.MASS:Raw.MASS + 1] * LBS_PER_SLUG_TO_MPS2
-        if not np.all(np.isfinite(out)) or np.any(out[:, Truth.H] < -500.0):
-            bad = np.argmax(~np.all(np.isfinite(out), axis=1) | (out[:, Truth.H] < -500.0))
+        out = np.empty((raw.shape[0], Truth.N + (Air.N if self.air else 0)))
+        bad = self._kernels()[2](np.ascontiguousarray(raw), self.t0, int(Truth.N), FT_COLS, F_COLS, int(Raw.MASS),
+                                 LBS_PER_SLUG_TO_MPS2, FT_TO_M, int(Raw.N), AIR_SCALE if self.air else NO_AIR, H_MIN_M,
+                                 out)
+        if bad >= 0:
             where = f"at t = {out[bad, Truth.T]:.2f} s (height {out[bad, Truth.H]:.0f} m)"
             if self.steered and self.on_truth_until < out[bad, Truth.T]:
                 raise FlightEnded(float(out[bad, Truth.T]), f"the {self.aircraft}'s flight on the estimate diverged "
@@ -630,22 +630,42 @@ class JsbsimTruth:
         live on the run's side, so that a flight flying ahead never imports numba."""
         if self._conventions is None:
             from harness.truth import multistep
-            self._conventions = (multistep.Effective(self.dt), multistep.Continuity())
+            self._conventions = (multistep.Effective(self.dt), multistep.Continuity(), multistep.to_si)
         return self._conventions
 
     def to_truth(self, raw, ended):
         """Truth rows (``convert``) of raw rows (``fly``) up to the first step JSBSim's equations of
         motion do not explain, and whether the truth ended (the script, or such a step)."""
-        raw, jumped = self._checked(raw)
+        if self.steered:                   # flown on the estimate: in the autopilot's short steps
+            jumped = self._checked_later(raw, ended)
+        else:
+            raw, jumped = self._checked(raw)
         self._mark(raw)
         self.leg_rows = raw[:, Raw.LEG]
         return self.convert(raw), ended or jumped
+
+    def _checked_later(self, raw, ended):
+        """Flown on the estimate, the rows come an autopilot period at a time: the equations of
+        motion are checked over CHECK_ROWS of them at once (and at the end). A flight the
+        autopilot flies has no script to reset it, so a step they do not explain means the
+        truth is broken: the flight ends there (errors.FlightEnded), the rows before it kept."""
+        self._unchecked.append(raw)
+        self._n_unchecked += raw.shape[0]
+        if self._n_unchecked >= CHECK_ROWS or ended:
+            rows = np.concatenate(self._unchecked)
+            self._unchecked, self._n_unchecked = [], 0
+            kept, jumped = self._checked(rows)
+            if jumped:
+                raise FlightEnded(float(rows[kept.shape[0], Truth.T] - self.t0), self.jump_warnings[-1])
+        return False
 
     def _mark(self, raw):
         """Where a manoeuvre begins (the rows' plan column steps): ``marks``, on the run side."""
         if not raw.shape[0] or self.guidance is None:
             return
         plan = raw[:, Raw.PLAN]
+        if (plan == self._plan_seen).all():
+            return
         for j in np.flatnonzero(np.diff(np.concatenate([[self._plan_seen], plan])) != 0):
             i = int(plan[j])
             if 0 <= i <= len(self.spec.manoeuvres):        # the plan's length: it is done
@@ -657,7 +677,10 @@ class JsbsimTruth:
         one was found); refuses integrators the conventions do not reproduce."""
         from harness.truth import multistep
         for col, what in ((Raw.RULE_VEL, "rate/translational"), (Raw.RULE_ATT, "position/rotational")):
-            for kind in np.unique(raw[:, col]):
+            rules = raw[:, col]
+            if rules.size and int(rules[0]) in multistep.RULES and (rules == rules[0]).all():
+                continue                            # (the common case, without np.unique's cost)
+            for kind in np.unique(rules):
                 if int(kind) not in multistep.RULES:
                     raise ScenarioError("truth.script", f"the script selects {multistep.rule_name(kind)} for "
                                         f"simulation/integrator/{what}; the truth conventions reproduce "
@@ -689,6 +712,11 @@ class JsbsimTruth:
     def warnings(self):
         """Where the flight was not what was asked (truth/monitor.py) and where the truth ended
         early; call once, at the end."""
+        if self._n_unchecked:
+            try:
+                self._checked_later(np.empty((0, self.width)), True)
+            except FlightEnded:              # the last rows: the warning says where the truth broke
+                pass
         if self.monitor is None or self.last is None:
             return list(self.jump_warnings)
         return list(self.jump_warnings) + self.monitor.finish(*self.last)

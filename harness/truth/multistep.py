@@ -178,3 +178,30 @@ class Continuity:
         if k < 0:
             return None
         return offset + k, float(res[0] * FT_TO_M), float(res[1] * FT_TO_M)
+
+
+@njit(cache=True)
+def to_si(raw, t0, n_truth, ft_cols, f_cols, mass_col, f_scale, ft_to_m, air_from, air_scale, h_min, out):
+    """Raw JSBSim rows into truth rows (truth/jsbsim.py ``convert``), every column as its numpy
+    form computes it (the same bits), in one pass: time less t0, the feet columns in metres, the
+    force columns over the mass times f_scale, the air columns (``air_from`` on, in out after
+    n_truth) times their scales. Returns the first row that is not finite or lies below h_min
+    (column 3 of out: the height), else -1."""
+    n_air = air_scale.shape[0]
+    for k in range(raw.shape[0]):
+        for c in range(n_truth):
+            out[k, c] = raw[k, c]
+        out[k, 0] = raw[k, 0] - t0
+        for c in ft_cols:
+            out[k, c] = raw[k, c] * ft_to_m
+        for c in f_cols:
+            out[k, c] = raw[k, c] / raw[k, mass_col] * f_scale
+        for c in range(n_air):
+            out[k, n_truth + c] = raw[k, air_from + c] * air_scale[c]
+    for k in range(raw.shape[0]):
+        if not out[k, 3] >= h_min:
+            return k
+        for c in range(out.shape[1]):
+            if not math.isfinite(out[k, c]):
+                return k
+    return -1
