@@ -14,7 +14,7 @@ autopilot:
   pitch_kp: 3.0
   pitch_kd: 0.8
   pitch_ki: 0.5
-  climb_kp: 0.03
+  climb_kp: 0.08        # 0.03 left a 1.5 m, 10 s porpoise in holds; 0.08 damps it to 0.3 m
   climb_ki: 0.01
   alt_kp: 0.15
   heading_kp: 1.2

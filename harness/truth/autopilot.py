@@ -18,6 +18,7 @@ from harness.units import DEG_TO_RAD, G0_MPS2 as G0
 
 ROUTE_LOOKAHEAD_S = 3.0          # a route's leg is steered onto towards a point this many seconds ahead on it ...
 ROUTE_LOOKAHEAD_MIN_M = 150.0    # ... and at least this far
+CLIMB_ACCEL_MPS2 = 1.5          # the autopilot's climb-rate command slews at most this fast (0.15 g)
 TURN_BANK_FRACTION = 0.75        # a route's fly-by turns are planned at this fraction of its bank, for wind
 
 
@@ -240,6 +241,7 @@ class Autopilot:
         self.thr0 = throttle_trim
         self.speed_cmd = speed_cmd
         self.i_roll = self.i_pitch = self.i_climb = self.i_speed = self.i_gs = 0.0
+        self.climb_cmd = 0.0              # the climb rate asked, slew-limited (m/s)
         self.r_wash = 0.0
         self.max_pitch = gains.max_pitch_deg * DEG_TO_RAD
 
@@ -251,7 +253,11 @@ class Autopilot:
         self.i_roll = max(-0.3, min(0.3, self.i_roll + g.roll_ki * e * dt))
         ail = g.roll_kp * e - g.roll_kd * st.p + self.i_roll
         if cmd.pitch is None:
-            ec = cmd.climb - st.climb
+            # the climb rate asked changes at most CLIMB_ACCEL_MPS2: a climb or descent is entered
+            # at a load factor of about 1 +/- CLIMB_ACCEL_MPS2 / g, not by a step in pitch
+            step = CLIMB_ACCEL_MPS2 * dt
+            self.climb_cmd = max(self.climb_cmd - step, min(self.climb_cmd + step, cmd.climb))
+            ec = self.climb_cmd - st.climb
             self.i_climb = max(-0.2, min(0.2, self.i_climb + g.climb_ki * ec * dt))
             # more pitch in a bank to hold the climb rate: the climb loop's integrator does the rest
             theta_cmd = self.theta0 + g.climb_kp * ec + self.i_climb
@@ -297,6 +303,7 @@ class Autopilot:
             elev = 0.0
         # the air loops start afresh from what the ground left
         self.i_roll = self.i_climb = self.i_speed = 0.0
+        self.climb_cmd = st.climb
         self.r_wash = st.r
         # nose wheel (where the model steers it), rudder (positive yaws left), and the brake on the
         # side to turn to, which is what turns a light aircraft at walking pace

@@ -87,6 +87,7 @@ T, LAT, LON, H, VN, VE, VD, ROLL, PITCH, YAW, WX, WY, WZ = (int(c) for c in (  #
     Truth.T, Truth.LAT, Truth.LON, Truth.H, Truth.VN, Truth.VE, Truth.VD,    # reads, as plain ints
     Truth.ROLL, Truth.PITCH, Truth.YAW, Truth.WX, Truth.WY, Truth.WZ))
 FT_COLUMNS = [Truth.H, Truth.VN, Truth.VE, Truth.VD]
+FZ, MASS = int(Truth.FZ), int(Raw.MASS)
 FT_COLS = np.array(FT_COLUMNS, np.int64)                               # (for multistep.to_si)
 F_COLS = np.arange(Truth.FX, Truth.FZ + 1, dtype=np.int64)
 NO_AIR = np.zeros(0)
@@ -574,7 +575,8 @@ class JsbsimTruth:
         cmd, _ = gd.update(flown)
         self._plan_node.set_double_value(float(min(gd.i, len(gd.plan))))
         self._leg_node.set_double_value(float(gd.leg))
-        self.monitor.step(st.t, gd, st.phi, st.theta, st.psi, st.h, st.climb, st.speed)
+        self.monitor.step(st.t, gd, st.phi, st.theta, st.psi, st.h, st.climb, st.speed,
+                          -row[FZ] / row[MASS] * LBS_PER_SLUG_TO_MPS2 / G0_MPS2)
         self.last = (st.t, st.h, st.psi)
         for node, value in zip(n[:AP_OUT], self.autopilot.update(cmd, flown)):
             node.set_double_value(value)

@@ -25,6 +25,9 @@ STALL_MARGIN = 1.1
 LOW_SPEED_FRACTION = 0.6
 PITCH_SWING_DEG = 4.0
 PITCH_WINDOW_S = 20.0
+ALT_SWING_M = 1.0
+NZ_LIMITS_G = (-1.52, 3.8)
+NZ_LEVEL_DEV_G = 0.5
 RATE_FRACTION = 0.5
 UNWATCHED = ("takeoff", "approach", "land", "taxi", "parked")    # the ends of a flight: slow, on wheels, not level
 
@@ -42,11 +45,14 @@ class FlightMonitor:
         self.i = None
         self.slowest = None              # (speed, t) below the limit
         self.pitch = _Window(PITCH_WINDOW_S)   # pitch over the last PITCH_WINDOW_S of the current hold
-        self.swung = False
+        self.height = _Window(PITCH_WINDOW_S)  # and height
+        self.swung = self.porpoised = False
+        self.nz_out = None                     # (nz, t, kind) beyond the limits, the worst
+        self.nz_level = None                   # (nz, t, kind) off 1 g in a climb, descent or hold, the worst
 
     # ------------------------------------------------------------ per autopilot step
-    def step(self, t, g, phi, theta, psi, alt, climb, speed):
-        """``g``: the Guidance, after its update for this step."""
+    def step(self, t, g, phi, theta, psi, alt, climb, speed, nz=1.0):
+        """``g``: the Guidance, after its update for this step; ``nz`` the load factor (g)."""
         if g.i != self.i:
             self._close(t, alt, psi, ended=False)
             self._open(t, g, alt)
@@ -54,6 +60,11 @@ class FlightMonitor:
         kind = m.kind if m is not None else ("parked" if g.on_ground else "hold")
         if kind in UNWATCHED:
             return
+        if not NZ_LIMITS_G[0] <= nz <= NZ_LIMITS_G[1] and (self.nz_out is None or abs(nz - 1) > abs(self.nz_out[0] - 1)):
+            self.nz_out = (nz, t, kind)
+        if kind in ("hold", "climb", "descend") and abs(nz - 1.0) > NZ_LEVEL_DEV_G and \
+                (self.nz_level is None or abs(nz - 1) > abs(self.nz_level[0] - 1)):
+            self.nz_level = (nz, t, kind)
         self.max_bank = max(self.max_bank, abs(phi))
         if kind in ("hold", "climb", "descend") and t - self.t0 > SETTLE_S:
             self.max_heading_dev = max(self.max_heading_dev, abs(wrap_angle(psi - g.heading_hold)))
@@ -67,6 +78,15 @@ class FlightMonitor:
                     self.swung = True
                     self.notes.append(f"pitch oscillates {swing:.1f} deg peak to peak in the hold at t = {t:.0f} s: the "
                                       f"autopilot gains (aircraft/{self.aircraft}/harness.yaml) do not suit this flight")
+        if kind == "hold" and not self.porpoised:
+            self.height.add(t, alt)
+            if t - self.t0 > 2 * SETTLE_S and self.height.span() >= 0.9 * PITCH_WINDOW_S:
+                swing = self.height.swing()
+                if swing > ALT_SWING_M:
+                    self.porpoised = True
+                    self.notes.append(f"height swings {swing:.1f} m peak to peak in the hold at t = {t:.0f} s (a "
+                                      f"porpoise, more than {ALT_SWING_M:g} m): turbulence, or autopilot gains "
+                                      f"(aircraft/{self.aircraft}/harness.yaml: climb_kp, alt_kp) that do not damp it")
 
     def _open(self, t, g, alt):
         self.i = g.i
@@ -76,6 +96,7 @@ class FlightMonitor:
         self.max_heading_dev = 0.0
         self.held = g.heading_hold
         self.pitch = _Window(PITCH_WINDOW_S)
+        self.height = _Window(PITCH_WINDOW_S)
 
     def _close(self, t, alt, psi, ended):
         """Judge the manoeuvre that just finished (or that the end of the run cut short)."""
@@ -106,6 +127,14 @@ class FlightMonitor:
         """The warnings of the whole flight (called once, at its end)."""
         self._close(t, alt, psi, ended=True)
         self.i = None
+        if self.nz_out is not None:
+            nz, ts, kind = self.nz_out
+            self.notes.insert(0, f"load factor {nz:.2f} g at t = {ts:.0f} s, flying {kind}: beyond the normal category's "
+                              f"limits ({NZ_LIMITS_G[0]:g} to +{NZ_LIMITS_G[1]:g} g, CS-23 / 14 CFR 23.337)")
+        if self.nz_level is not None:
+            nz, ts, kind = self.nz_level
+            self.notes.append(f"load factor {nz:.2f} g at t = {ts:.0f} s, flying {kind}: more than {NZ_LEVEL_DEV_G:g} g "
+                              f"from level flight's 1 g (autopilot gains in aircraft/{self.aircraft}/harness.yaml)")
         if self.slowest is not None:
             v, ts = self.slowest
             self.notes.insert(0, f"airspeed fell to {v / KTS_TO_MPS:.0f} kt at t = {ts:.0f} s, {self.slow_what}")
