@@ -41,6 +41,7 @@ nav:
       - Aiding sensors: aiding.md
       - Bring your own data: data.md
       - Monte Carlo campaigns: montecarlo.md
+      - Navigation in the loop, routes and RNP: loop.md
       - Watching a run (MAVLink): mavlink.md
       - Reproducing Li & Landry: paper.md
       - Bad input and faults: bad-input.md

@@ -6,7 +6,7 @@ import numpy as np
 
 from conftest import ROOT, harness as cli
 
-HOLD = ("duration_s: 130\nimu: {grade: ideal}\ngnss: {enabled: false}\nfilter: {model: none}\n"
+HOLD = ("duration_s: 200\nimu: {grade: ideal}\ngnss: {enabled: false}\nfilter: {model: none}\n"
         "truth:\n  manoeuvres: [{type: hold, duration_s: 30}, {type: climb, alt_m: 1100, rate_mps: 3}, "
         "{type: hold, duration_s: 600}]\n")
 

@@ -52,7 +52,7 @@ LAYERS = [
     {"logs"},
     {"feeds"},
     {"filter"},
-    {"grading", "watchdog"},
+    {"grading", "watchdog", "lockstep"},
     {"outputs", "pacing"},
     {"stepper"},
     {"schema"},

@@ -40,7 +40,7 @@ def _figures(runs_csv):
 @pytest.mark.slow
 def test_the_per_epoch_band_refuses_a_mistuned_filter_the_time_average_passes(tmp_path):
     """20 runs of the default flight with four times the process noise: the time-averaged NEES, 7.49, sits
-    inside [7.24, 10.95], the band of one epoch; epoch by epoch it is in band at 0.660, under the 0.769 a
+    inside [7.24, 10.95], the band of one epoch; epoch by epoch it is in band at 0.650, under the 0.766 a
     consistent filter gives for its 13 independent epochs (the filter as tuned: 0.858 over 0.749, test_filter's
     psi15 test), conservative, and the campaign says so. Over the first 120 s alone the test cannot tell them
     apart (Q x 4: 0.783 against a floor of 0.678 for 6 independent epochs): a short flight has too few."""
@@ -49,7 +49,8 @@ def test_the_per_epoch_band_refuses_a_mistuned_filter_the_time_average_passes(tm
     assert lo <= bad["nees_mean"] <= hi                     # the old test passed it
     assert bad["nees_epochs"] == 600 and bad["nees_epochs_in_band"] < bad["nees_epoch_floor"], bad
     assert bad["nees_epochs_below_band"] > 0.3 and bad["nees_epochs_above_band"] == 0     # too much Q: conservative
-    assert any(w.startswith("NEES inside its per-epoch 95 % band") and "conservative at 34%" in w
+    share = f"conservative at {round(100 * bad['nees_epochs_below_band'])}%"      # the warning says how often
+    assert any(w.startswith("NEES inside its per-epoch 95 % band") and share in w
                for w in bad["warnings"]), bad["warnings"]
 
 

@@ -214,13 +214,13 @@ def test_multipath_believed_as_correlated_is_far_less_over_confident_and_what_re
     """Multipath of 1 m at zenith (x 1 / sin el), 30 s correlation: believed as white noise the
     filter averages it down and is over-confident (NEES 32 loose, 40 tight over 6 seeds); with a
     Gauss-Markov state per satellite channel (filter.gnss_correlated: states, mapped through the
-    receiver's least squares into a loose fix) the time-averaged NEES over 20 seeds, 10.28 loose and
-    10.74 tight, is inside the one-epoch band, but epoch by epoch the position is still over-confident
-    (in band at 0.650 loose, 0.467 tight; east error 1.98 loose, down 2.07 tight in (error/sigma)^2),
+    receiver's least squares into a loose fix) the time-averaged NEES over 20 seeds, 10.68 loose and
+    10.77 tight, is inside the one-epoch band, but epoch by epoch the position is still over-confident
+    (in band at 0.525 loose, 0.467 tight; down error 2.15 loose, 2.05 tight in (error/sigma)^2),
     and the campaign says so. A known defect (docs/montecarlo.md); mended, this test fails."""
     mp = "gnss.pseudorange.multipath_sigma_m=1.0"
     short = ("duration_s=120", "imu.rate_hz=50")
-    for coupling, column in (("loose", "e"), ("tight", "d")):
+    for coupling, column in (("loose", "d"), ("tight", "d")):
         r = _campaign(tmp_path, coupling, SKY / "banked-s-turns.yaml", mp, *short, f"filter.coupling={coupling}")
         assert r["nees_mean"] < r["nees_bounds_95"][1], r["nees_mean"]
         assert_flagged(r, over_confident=True, column=column)

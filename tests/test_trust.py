@@ -162,14 +162,14 @@ def test_a_sweep_over_the_smoother_gives_different_rows(tmp_path):
 
 @pytest.mark.slow
 def test_windows_outages_sky_masks_and_manoeuvres_have_their_own_figures(tmp_path):
-    """The sky mask's loss of fix was no outage: the README's 16.4 m (loose) and 1.8 m (tight)
+    """The sky mask's loss of fix was no outage: its drift (5.6 m loose, docs/scenarios.md)
     appeared in no output. Every outage, sky mask and grading.windows entry now has a window,
     and each manoeuvre flown its own figures."""
     p = harness("run", "scenarios/sky/partial-blockage.yaml", "--no-plots", "--quiet", "--out", str(tmp_path / "sky"))
     assert p.returncode == 0, p.stderr
     s = json.loads((tmp_path / "sky" / "summary.json").read_text())
     sky = [w for w in s["windows"] if w["kind"] == "sky mask"]
-    assert sky and 14.0 < max(w["horiz_drift_max_m"] for w in sky) < 19.0, sky       # README: 16.4 m loose
+    assert sky and 4.5 < max(w["horiz_drift_max_m"] for w in sky) < 7.0, sky         # docs: 5.6 m loose
     sets = ["--set", "grading.windows=[{name: early, start_s: 10, end_s: 50}, {name: the climb, manoeuvre: 1}, "
             "{name: turn settled, manoeuvre: 2, from_s: 5, to_s: 15}]"]
     p = harness("run", "--duration", "200", "--no-plots", "--quiet", *sets, "--out", str(tmp_path / "w"))

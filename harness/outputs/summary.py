@@ -241,7 +241,6 @@ class Window:
             p = p[np.isfinite(p[:, 0]) & np.isfinite(p[:, 2])]
             if len(p):
                 if self.path is None:
-                    from harness.outputs.path import Figures
                     self.path = Figures()
                 self.path.add(p)
         e = err[m]
@@ -310,3 +309,71 @@ class Windows:
 
     def blocks(self, t_end):
         return [w.block(t_end) for w in self.windows], [w.block(t_end) for w in self.manoeuvres]
+
+
+# ---------------------------------------------------------------- path errors (outputs/path.py)
+# the columns of truth/path.errors
+X_TSE, X_NSE, X_FTE, V_TSE, V_NSE, V_FTE, D_LAT, D_LON, D_H, ALONG, RNP = range(11)
+ERRS = (("tse_xtrack", X_TSE), ("nse_xtrack", X_NSE), ("fte_xtrack", X_FTE),
+        ("tse_vert", V_TSE), ("nse_vert", V_NSE), ("fte_vert", V_FTE))
+HIST_LO_M, HIST_DECADES, HIST_PER_DECADE = 1e-4, 10, 1000
+HIST_BINS = HIST_DECADES * HIST_PER_DECADE
+
+
+class Figures:
+    """95 % and largest magnitudes of the six path errors, and RNP containment, over the epochs
+    added."""
+
+    def __init__(self):
+        self.hist = None
+        self.max = np.full(len(ERRS), -np.inf)
+        self.n = 0
+        self.rnp_n = 0
+        self.within = np.zeros(2, np.int64)        # epochs within 1x and 2x RNP
+        self.rnp = set()
+
+    def add(self, p):
+        """``p``: rows of truth/path.errors whose errors are finite."""
+        if not len(p):
+            return
+        rnp = p[:, RNP]
+        if self.hist is None:
+            self.hist = np.zeros((len(ERRS), HIST_BINS + 1), np.int64)
+        for k, (_, col) in enumerate(ERRS):
+            a = np.abs(p[:, col])
+            self.max[k] = max(self.max[k], float(a.max()))
+            self.hist[k] += np.bincount(_bins(a), minlength=HIST_BINS + 1)
+        self.n += len(p)
+        has = np.isfinite(rnp)
+        if has.any():
+            x = np.abs(p[has, X_TSE])
+            self.rnp_n += int(has.sum())
+            self.within += [int(np.sum(x <= rnp[has])), int(np.sum(x <= 2.0 * rnp[has]))]
+            self.rnp.update(np.unique(rnp[has]).tolist())
+
+    def block(self):
+        if not self.n:
+            return None
+        out = {f"{name}_95_m": _quantile(self.hist[k], self.n, 0.95) for k, (name, _) in enumerate(ERRS)}
+        out["max"] = {f"{name}_m": round(float(self.max[k]), 4) for k, (name, _) in enumerate(ERRS)}
+        out["epochs"] = int(self.n)
+        if self.rnp_n:
+            out["rnp_nm"] = sorted(round(r / 1852.0, 4) for r in self.rnp)
+            out["within_1x_rnp"] = round(float(self.within[0] / self.rnp_n), 6)
+            out["within_2x_rnp"] = round(float(self.within[1] / self.rnp_n), 6)
+            out["rnp_epochs"] = int(self.rnp_n)
+        return out
+
+
+def _bins(a):
+    with np.errstate(divide="ignore"):
+        i = np.floor(np.log10(np.maximum(a, 1e-300) / HIST_LO_M) * HIST_PER_DECADE)
+    return np.clip(i, 0, HIST_BINS).astype(np.int64)
+
+
+def _quantile(hist, n, q):
+    """The q-quantile of the magnitudes counted, at its bin's geometric centre (m)."""
+    k = int(np.searchsorted(np.cumsum(hist), q * n))
+    if k == 0:
+        return 0.0 if hist[0] else HIST_LO_M
+    return round(float(HIST_LO_M * 10 ** ((min(k, HIST_BINS - 1) + 0.5) / HIST_PER_DECADE)), 4)

@@ -26,6 +26,7 @@ LOW_SPEED_FRACTION = 0.6
 PITCH_SWING_DEG = 4.0
 PITCH_WINDOW_S = 20.0
 ALT_SWING_M = 1.0
+HEIGHT_SETTLE_S = 60.0           # a hold's height is watched after this long (a jet captures slowly)
 NZ_LIMITS_G = (-1.52, 3.8)
 NZ_LEVEL_DEV_G = 0.5
 RATE_FRACTION = 0.5
@@ -80,7 +81,7 @@ class FlightMonitor:
                                       f"autopilot gains (aircraft/{self.aircraft}/harness.yaml) do not suit this flight")
         if kind == "hold" and not self.porpoised:
             self.height.add(t, alt)
-            if t - self.t0 > 2 * SETTLE_S and self.height.span() >= 0.9 * PITCH_WINDOW_S:
+            if t - self.t0 > HEIGHT_SETTLE_S and self.height.span() >= 0.9 * PITCH_WINDOW_S:
                 swing = self.height.swing()
                 if swing > ALT_SWING_M:
                     self.porpoised = True
