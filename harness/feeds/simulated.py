@@ -105,7 +105,8 @@ class SimulatedFeed:
                 dth, dv, dw = self._imu_axes(dth), self._imu_axes(dv), self._imu_axes(dw)
             dth, dv, pulses = self.errors.apply(dth, dv, dw)
             # checked on the measured stream, so a NaN from the sensor model is caught too
-            if not (np.isfinite(dth).all() and np.isfinite(dv).all()):
+            if not (math.isfinite(dth.sum()) and math.isfinite(dv.sum())) and \
+                    not (np.isfinite(dth).all() and np.isfinite(dv).all()):
                 bad = k + 1 + int(np.argmax(~(np.isfinite(dth).all(1) & np.isfinite(dv).all(1))))
                 raise RunError(f"non-finite IMU sample at epoch {bad} (t = {bad * self.dt:.3f} s)")
             ends = allrows[n_per:c_eff * n_per + 1:n_per]
@@ -140,14 +141,18 @@ class SimulatedFeed:
         interpolation between IMU epochs, through the receiver model; with its raw rows (pseudorange
         mode) and, per fix, the first of them and their count."""
         h_truth, h_w, h0 = self._hist
-        ext_truth = np.vstack([h_truth, truth_cg])
-        ext_w = np.vstack([h_w, w_ib])
-        keep = max(0, ext_truth.shape[0] - self.hist_len)
-        self._hist = ext_truth[keep:], ext_w[keep:], h0 + keep
+        due = [j for j in range(c) if (k + 1 + j) % self.gnss_every == 0] if self.receiver is not None else []
+        n_new, n_all = truth_cg.shape[0], h_truth.shape[0] + truth_cg.shape[0]
+        keep = max(0, n_all - self.hist_len)
+        if not due and n_new >= self.hist_len:     # (no fix to interpolate: the history is the chunk's end)
+            self._hist = truth_cg[n_new - self.hist_len:], w_ib[n_new - self.hist_len:], h0 + keep
+        else:
+            ext_truth = np.vstack([h_truth, truth_cg])
+            ext_w = np.vstack([h_w, w_ib])
+            self._hist = ext_truth[keep:], ext_w[keep:], h0 + keep
         if self.receiver is None:
             return np.empty((0, Fix.N)), [], None, (None, None)
         rows, epochs = [], []
-        due = [j for j in range(c) if (k + 1 + j) % self.gnss_every == 0]
         # the antenna's truth at every epoch of the history and the chunk, in one pass (row by row
         # the same numbers as two rows at a time)
         ant_all = lever.at_point(ext_truth, ext_w, self.r_ant) if due else None

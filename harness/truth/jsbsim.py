@@ -666,7 +666,7 @@ class JsbsimTruth:
         if not raw.shape[0] or self.guidance is None:
             return
         plan = raw[:, Raw.PLAN]
-        if (plan == self._plan_seen).all():
+        if plan[0] == self._plan_seen == plan[-1]:       # the plan only moves on: nothing began in between
             return
         for j in np.flatnonzero(np.diff(np.concatenate([[self._plan_seen], plan])) != 0):
             i = int(plan[j])
