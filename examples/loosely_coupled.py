@@ -4,7 +4,10 @@ kernels), written against the harness's plug-in contract (harness/filter/plugin.
     harness run --set filter.model=plugin --set filter.plugin=examples/loosely_coupled.py:LooselyCoupled
     harness montecarlo --runs 20 --set filter.model=plugin --set filter.plugin=examples/loosely_coupled.py:LooselyCoupled
 
-or from Python: ``harness.run(navigator=LooselyCoupled)``.
+or from Python: ``harness.run(navigator=LooselyCoupled)``. Flown in the control loop, the autopilot
+flying on its estimate (docs/loop.md: the route's path errors, TSE = NSE + FTE, RNP containment):
+
+    harness run route --set filter.model=plugin --set filter.plugin=examples/loosely_coupled.py:LooselyCoupled --set filter.zupt=false
 
 The filter: 15 error states (position NED m, velocity NED m/s, attitude psi rad, gyro and
 accelerometer biases) in the psi-angle model (Groves ch. 14; error = estimate minus truth,

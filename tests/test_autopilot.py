@@ -3,6 +3,7 @@ at a gentle load factor, and a warning when an aircraft's gains do neither."""
 import json
 
 import numpy as np
+import pytest
 
 from conftest import ROOT, harness as cli
 
@@ -37,6 +38,7 @@ def test_holds_do_not_porpoise_and_a_climb_is_entered_gently(tmp_path):
     assert h[late].mean() > 1090.0 and not s["warnings"]
 
 
+@pytest.mark.slow
 def test_gains_that_porpoise_or_jerk_are_warned(tmp_path):
     s, _, _ = _fly(tmp_path / "a", "soft", climb_kp=0.03)
     assert any("porpoise" in w for w in s["warnings"]), s["warnings"]

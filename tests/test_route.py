@@ -182,21 +182,46 @@ def test_flying_on_the_estimate_is_refused_where_the_autopilot_does_not_fly(tmp_
                           "whole number of IMU intervals")
 
 
+DOWNWIND = """name: route-downwind
+duration_s: 340
+truth:
+  rate_hz: 100
+  initial: {lat_deg: 45.526992, lon_deg: -73.548777, alt_m: 300, heading_deg: 270, speed_kts: 85}
+  manoeuvres:
+    - type: route
+      rnp_nm: 0.3
+      waypoints:
+        - {lat_deg: 45.526992, lon_deg: -73.548777, alt_m: 300}
+        - {lat_deg: 45.526992, lon_deg: -73.651223, alt_m: 300}
+        - {lat_deg: 45.500000, lon_deg: -73.651223, alt_m: 230}
+    - {type: approach, glide_deg: 3, touchdown_m: 300, rnp_nm: 0.3, lat_deg: 45.5, lon_deg: -73.6, height_m: 0,
+       heading_deg: 90}
+    - {type: land, brake: 0.6}
+autopilot: {flies_on: estimate}
+imu: {grade: commercial_mems, rate_hz: 50}
+gnss: {outages: [{start_s: 200, end_s: 320}]}
+"""
+
+
 @pytest.mark.slow
 def test_a_campaign_of_50_seeds_reports_tse_and_containment_with_its_interval(tmp_path):
-    """50 seeds of the route, commercial MEMS with the outage on the final: each seed flies its
-    own flight (no shared truth); montecarlo.json's path block gives the 95 % TSE over runs and
-    the fraction of runs contained within 2 x RNP with its Clopper-Pearson interval."""
+    """50 seeds of the route's downwind, base and final (flown from the downwind, at 50 Hz, for
+    the suite's time), commercial MEMS with 120 s without GNSS from the base leg to the rollout:
+    each seed flies its own flight (no shared truth); montecarlo.json's path block gives the 95 %
+    TSE over runs and the fraction of runs contained within 2 x RNP with its Clopper-Pearson
+    interval. (The whole route, 50 seeds: 45 contained, 0.78-0.97; README.)"""
+    f = tmp_path / "downwind.yaml"
+    f.write_text(DOWNWIND)
     out = tmp_path / "mc"
-    p = cli("montecarlo", "route", "--runs", "50", "--out", str(out), "--no-plots", "--quiet",
-            "--set", "imu.grade=commercial_mems", "--set", OUTAGE_ON_FINAL, "--set", "duration_s=545", timeout=1800)
+    p = cli("montecarlo", str(f), "--runs", "50", "--out", str(out), "--no-plots", "--quiet", timeout=1800)
     assert p.returncode == 0, p.stderr
     r = json.loads((out / "montecarlo.json").read_text())
     path = r["path"]
-    assert path["runs"] == 50 == path["runs_with_rnp"]
+    assert path["runs"] == 50 == path["runs_with_rnp"] and not r["failed"]
     lo, hi = path["contained_interval_95"]
     k = path["runs_contained"]
     assert lo <= k / 50 <= hi and 0 < hi - lo < 0.35
     assert path["tse_xtrack_95_m"]["p95"] > path["tse_xtrack_95_m"]["mean"] > 50.0
-    flights = {json.loads(np.load(f)["summary"].item())["path"]["max"]["tse_xtrack_m"] for f in (out / "runs").glob("*.npz")}
+    assert path["fte_xtrack_95_m"]["max"] < 30.0                    # the navigation, not the flying, takes it out
+    flights = {json.loads(np.load(g)["summary"].item())["path"]["max"]["tse_xtrack_m"] for g in (out / "runs").glob("*.npz")}
     assert len(flights) == 50                                       # each seed flew its own flight
