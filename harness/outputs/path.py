@@ -38,15 +38,14 @@ class PathSink(Sink):
         if not on.size:
             return
         rows, legs = p[on], rep.leg[on]
-        ok = np.isfinite(rows[:, X_TSE]) & np.isfinite(rows[:, X_FTE])
         if self.csv is not None:
             self.csv.write(files.path_rows(rep.t[on], legs, rows))
-        rows, legs = rows[ok], legs[ok]
         self.all.add(rows)
         for j in np.unique(legs):
             self.per_leg[int(j)].add(rows[legs == j])
         if self.keep:
-            self.kept.append((rep.t[on][ok], legs, rows, rep.truth[on][ok, :3], rep.nav[on][ok, :3]))
+            ok = np.isfinite(rows[:, X_TSE]) & np.isfinite(rows[:, X_FTE])
+            self.kept.append((rep.t[on][ok], legs[ok], rows[ok], rep.truth[on][ok, :3], rep.nav[on][ok, :3]))
 
     def finish(self):
         block = self.all.block() or {"epochs": 0}

@@ -330,7 +330,13 @@ def path_figure(path, legs, t, leg, rows, truth, nav, outages, title):
     """plots/path.png: the plan view of the desired path (each leg), the true and the estimated
     track, with 1x and 2x RNP about RNP legs; under it the cross-track and vertical TSE, NSE and
     FTE against time (truth/path.py)."""
-    origin = legs[0]
+    from harness.ins.earth import ned_error_m
+    o = (legs[0].lat, legs[0].lon, legs[0].h0)
+
+    def en(lat, lon):                        # east and north of the first leg's start, m
+        d = ned_error_m(np.asarray(lat, float), np.asarray(lon, float), np.full(np.shape(lat), o[2]), *o)
+        return d[..., 1], d[..., 0]
+
     fig = plt.figure(figsize=(12, 9))
     ax = fig.add_subplot(2, 1, 1)
     for g in legs:
@@ -338,12 +344,9 @@ def path_figure(path, legs, t, leg, rows, truth, nav, outages, title):
         xs = np.array([lo, g.length])
         for off, style in ((0.0, "C0-"),) + (((g.rnp, "C0:"), (-g.rnp, "C0:"), (2 * g.rnp, "C3:"), (-2 * g.rnp, "C3:"))
                                              if g.rnp else ()):
-            lat, lon = g.point(xs, off)
-            ax.plot(_east(origin, lat, lon), _north(origin, lat, lon), style, lw=1.5 if off == 0 else 0.8)
-    ax.plot(_east(origin, truth[:, 0], truth[:, 1]), _north(origin, truth[:, 0], truth[:, 1]), "k-", lw=1.0,
-            label="true track")
-    ax.plot(_east(origin, nav[:, 0], nav[:, 1]), _north(origin, nav[:, 0], nav[:, 1]), "C1--", lw=1.0,
-            label="estimated track")
+            ax.plot(*en(*g.point(xs, off)), style, lw=1.5 if off == 0 else 0.8)
+    ax.plot(*en(truth[:, 0], truth[:, 1]), "k-", lw=1.0, label="true track")
+    ax.plot(*en(nav[:, 0], nav[:, 1]), "C1--", lw=1.0, label="estimated track")
     ax.plot([], [], "C0-", label="desired path")
     if any(g.rnp for g in legs):
         ax.plot([], [], "C0:", label="1 x RNP"); ax.plot([], [], "C3:", label="2 x RNP")
@@ -358,10 +361,3 @@ def path_figure(path, legs, t, leg, rows, truth, nav, outages, title):
     fig.tight_layout()
     save(fig, path)
 
-
-def _north(origin, lat, lon):
-    return origin.frame(lat, lon)[0] * np.cos(origin.course) - origin.frame(lat, lon)[1] * np.sin(origin.course)
-
-
-def _east(origin, lat, lon):
-    return origin.frame(lat, lon)[0] * np.sin(origin.course) + origin.frame(lat, lon)[1] * np.cos(origin.course)

@@ -14,7 +14,7 @@ import numpy as np
 from numba import njit
 
 from harness.layout import ERR_COLS, Err9, Innov, Recovery
-from harness.units import RAD_TO_DEG
+from harness.units import NM_TO_M, RAD_TO_DEG
 
 
 ERR_NAMES = {"pos_rms_m": ("n", "e", "d", "horiz", "3d"), "vel_rms_mps": ("n", "e", "d", "3d"),
@@ -236,13 +236,10 @@ class Window:
         m = (t >= self.start - 1e-9) & (t <= self.end + 1e-9)
         if not m.any():
             return
-        if path is not None:
-            p = path[m]
-            p = p[np.isfinite(p[:, 0]) & np.isfinite(p[:, 2])]
-            if len(p):
-                if self.path is None:
-                    self.path = Figures()
-                self.path.add(p)
+        if path is not None and np.isfinite(path[m, X_TSE]).any():
+            if self.path is None:
+                self.path = Figures()
+            self.path.add(path[m])
         e = err[m]
         h = np.hypot(e[:, Err9.N], e[:, Err9.E])
         d3 = np.sqrt(h ** 2 + e[:, Err9.D] ** 2)
@@ -333,7 +330,8 @@ class Figures:
         self.rnp = set()
 
     def add(self, p):
-        """``p``: rows of truth/path.errors whose errors are finite."""
+        """``p``: rows of truth/path.errors; those off every leg (not finite) are left out."""
+        p = p[np.isfinite(p[:, X_TSE]) & np.isfinite(p[:, X_FTE])]
         if not len(p):
             return
         rnp = p[:, RNP]
@@ -358,7 +356,7 @@ class Figures:
         out["max"] = {f"{name}_m": round(float(self.max[k]), 4) for k, (name, _) in enumerate(ERRS)}
         out["epochs"] = int(self.n)
         if self.rnp_n:
-            out["rnp_nm"] = sorted(round(r / 1852.0, 4) for r in self.rnp)
+            out["rnp_nm"] = sorted(round(r / NM_TO_M, 4) for r in self.rnp)
             out["within_1x_rnp"] = round(float(self.within[0] / self.rnp_n), 6)
             out["within_2x_rnp"] = round(float(self.within[1] / self.rnp_n), 6)
             out["rnp_epochs"] = int(self.rnp_n)

@@ -279,7 +279,6 @@ class JsbsimTruth:
             self.ap_every = max(1, int(round(spec.rate_hz / spec.autopilot_hz)))
             dt_ap = self.ap_every / spec.rate_hz
             runway = (Runway(spec.lat, spec.lon, spec.alt, spec.runway_heading) if spec.on_ground else None)
-            self.legs = None              # (the route's turns need the cruise speed, below)
             self.guidance = Guidance(spec.manoeuvres, g, f["attitude/psi-rad"], f["position/geod-alt-ft"] * FT_TO_M,
                                      Phases(params, runway), dt_ap, on_ground=spec.on_ground)
             # the airspeed held where a manoeuvre names none: the trim's, or after a takeoff the circuit's
