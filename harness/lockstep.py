@@ -25,6 +25,7 @@ import numpy as np
 from harness.errors import FlightEnded, RunError
 from harness.feeds import concat
 from harness.filter.navigator import Estimate
+from harness.grading import all_finite
 from harness.layout import Nav9
 
 DIVERGED_M = 50_000.0          # an estimate this far from the truth has diverged ...
@@ -52,10 +53,10 @@ class Lockstep:
 
     def start(self, nav0, w0_imu):
         """The estimate the navigator starts from (t = 0), for the autopilot's first update."""
-        self._steer(np.asarray(nav0, float), np.asarray(w0_imu, float))
+        self._steer(np.asarray(nav0, float).tolist(), np.asarray(w0_imu, float))
 
     def _steer(self, nav, w_imu):
-        nav = nav.tolist()                 # plain floats: the autopilot reads them one by one
+        """nav: a list of floats (the autopilot reads them one by one)."""
         if not self.started and all(map(math.isfinite, nav)):
             self.started = True
         self.source.steer(nav, (self.mounting @ w_imu if self.mounted else w_imu).tolist())
@@ -65,11 +66,11 @@ class Lockstep:
         chunks, ests, n = [], [], 0
         try:
             for sub in feed.chunks():
-                est = self._navigate(navigator, sub)
+                est, last = self._navigate(navigator, sub)
                 chunks.append(sub)
                 ests.append(est)
                 n += sub.size
-                self._steer(est.nav[-1], sub.dtheta[-1] / self.dt)
+                self._steer(last, sub.dtheta[-1] / self.dt)
                 if n >= self.batch:
                     yield concat(chunks), join(ests)
                     chunks, ests, n = [], [], 0
@@ -89,14 +90,18 @@ class Lockstep:
                 raise
             raise FlightEnded(t, f"flying on the estimate, the navigator failed at t = {t:.2f} s: {e}") from None
         nav = est.nav
-        fin = np.isfinite(nav).all(axis=1)
-        if self.started and not fin.all():
-            bad = int(np.argmax(~fin))
-            raise FlightEnded(float(sub.t[bad]), f"flying on the estimate, the navigation solution became non-finite "
-                              f"at t = {sub.t[bad]:.3f} s")
-        if fin[-1]:
-            self._diverged(nav[-1].tolist(), sub.truth[-1].tolist(), t)
-        return est
+        finite = all_finite(nav)                       # (the common case in one test)
+        if not finite:
+            fin = np.isfinite(nav).all(axis=1)
+            if self.started and not fin.all():
+                bad = int(np.argmax(~fin))
+                raise FlightEnded(float(sub.t[bad]), f"flying on the estimate, the navigation solution became "
+                                  f"non-finite at t = {sub.t[bad]:.3f} s")
+            finite = bool(fin[-1])
+        last = nav[-1].tolist()
+        if finite:
+            self._diverged(last, sub.truth[-1].tolist(), t)
+        return est, last
 
     @staticmethod
     def _diverged(nav, truth, t):

@@ -86,7 +86,8 @@ class Chunk:
 def place_fixes(fixes, fix_epochs, c):
     """``fix_at`` for a chunk of c epochs from the fixes' epoch indices within it (-1 elsewhere)."""
     at = np.full(c, -1, np.int64)
-    at[np.asarray(fix_epochs, np.int64)] = np.arange(len(fix_epochs))
+    if len(fix_epochs):
+        at[np.asarray(fix_epochs, np.int64)] = np.arange(len(fix_epochs))
     return at
 
 
@@ -101,23 +102,29 @@ def concat(chunks):
         parts = [getattr(c, name) for c in chunks]
         return None if parts[0] is None else np.concatenate(parts)
 
-    fix_at, raw_first, aid_at = [], [], []
-    n_fix = n_raw = n_aid = 0
+    sizes = [c.t.size for c in chunks]
+
+    def moved(at_name, rows):
+        """The chunks' row indices (-1: none) into their joined rows: each moved on by the rows before it."""
+        at = np.concatenate([getattr(c, at_name) for c in chunks])
+        n = np.fromiter((rows(c) for c in chunks), np.int64, len(chunks))
+        if not n.any():
+            return at
+        return np.where(at >= 0, at + np.repeat(np.cumsum(n) - n, sizes), -1)
+
+    fix_at = moved("fix_at", lambda c: c.fixes.shape[0])
+    aid_at = moved("aid_at", lambda c: c.aid.shape[0] if c.aid is not None else 0) if first.aid_at is not None else None
+    raw_first, n_raw = [], 0
     for c in chunks:
-        fix_at.append(np.where(c.fix_at >= 0, c.fix_at + n_fix, -1))
         if c.raw_first is not None:
             raw_first.append(c.raw_first + n_raw)
-        if c.aid_at is not None:
-            aid_at.append(np.where(c.aid_at >= 0, c.aid_at + n_aid, -1))
-        n_fix += c.fixes.shape[0]
         n_raw += c.raw.shape[0] if c.raw is not None else 0
-        n_aid += c.aid.shape[0] if c.aid is not None else 0
     sensors = None
     if first.sensors is not None:
         sensors = {k: np.concatenate([c.sensors[k] for c in chunks]) for k in first.sensors}
     return Chunk(k0=first.k0, t=cat("t"), dtheta=cat("dtheta"), dv=cat("dv"), truth=cat("truth"), fixes=cat("fixes"),
-                 fix_at=np.concatenate(fix_at), pulses=cat("pulses"), raw=cat("raw"),
+                 fix_at=fix_at, pulses=cat("pulses"), raw=cat("raw"),
                  raw_first=np.concatenate(raw_first) if first.raw_first is not None else None,
                  raw_count=cat("raw_count"), aid=cat("aid"),
-                 aid_at=np.concatenate(aid_at) if first.aid_at is not None else None, sensors=sensors,
+                 aid_at=aid_at, sensors=sensors,
                  marks=tuple(m for c in chunks for m in c.marks), fill=cat("fill"), leg=cat("leg"))

@@ -18,7 +18,7 @@ from harness.feeds import Chunk, Initial, epochs, place_fixes
 from harness.ins.earth import wrap_pi
 from harness.layout import ATT, MAG_B, Aid, AirRow, BaroRow, Fix, TRUTH_NAV9, TRUTH_W, Truth
 from harness.sensors.gnss import Outliers
-from harness.sensors.imu import IdealImu
+from harness.sensors.imu import IdealImu, measured
 from harness.truth import lever
 
 
@@ -79,8 +79,7 @@ class SimulatedFeed:
         row = self.source.initial_row()[0]
         self._last = row
         self._hist = row[None, TRUTH_NAV9].copy(), row[None, TRUTH_W].copy(), 0
-        truth = lever.at_point(row[None, TRUTH_NAV9], row[None, TRUTH_W], self.r_imu)[0].copy()
-        truth[ATT] = wrap_pi(truth[ATT])
+        truth = lever.at_point(row[None, TRUTH_NAV9], row[None, TRUTH_W], self.r_imu, wrap=True)[0]
         fix = None
         if self.want_fix0 and self.receiver is not None:
             fix = self.receiver.measure(0.0, lever.at_point(row[None, TRUTH_NAV9], row[None, TRUTH_W], self.r_ant)[0])
@@ -96,25 +95,20 @@ class SimulatedFeed:
         while k < K:
             c = min(self.chunk, K - k)
             rows, ended = self.source.advance(c * n_per)
-            allrows = np.vstack([last[None, :], rows])
+            allrows = np.concatenate((last[None, :], rows))
             c_eff = (allrows.shape[0] - 1) // n_per
             if c_eff == 0:
                 break
-            dth, dv, dw = self.ideal.increments(allrows[:c_eff * n_per + 1])
-            if self.mounted:
-                dth, dv, dw = self._imu_axes(dth), self._imu_axes(dv), self._imu_axes(dw)
-            dth, dv, pulses = self.errors.apply(dth, dv, dw)
+            dth, dv, pulses, finite = measured(self.ideal, self.errors, allrows[:c_eff * n_per + 1],
+                                               self.to_imu if self.mounted else None)
             # checked on the measured stream, so a NaN from the sensor model is caught too
-            if not (math.isfinite(dth.sum()) and math.isfinite(dv.sum())) and \
-                    not (np.isfinite(dth).all() and np.isfinite(dv).all()):
+            if not finite:
                 bad = k + 1 + int(np.argmax(~(np.isfinite(dth).all(1) & np.isfinite(dv).all(1))))
                 raise RunError(f"non-finite IMU sample at epoch {bad} (t = {bad * self.dt:.3f} s)")
             ends = allrows[n_per:c_eff * n_per + 1:n_per]
             truth_cg, w_ib = ends[:, TRUTH_NAV9], ends[:, TRUTH_W]
-            truth = lever.at_point(truth_cg, w_ib, self.r_imu)
-            truth = truth.copy() if truth is truth_cg else truth
-            truth[:, ATT] = wrap_pi(truth[:, ATT])
-            t = (k + 1 + np.arange(c_eff)) * self.dt
+            truth = lever.at_point(truth_cg, w_ib, self.r_imu, wrap=True)
+            t = np.arange(k + 1, k + 1 + c_eff) * self.dt
             fixes, fix_epochs, raw, (first, count) = self._fixes(k, c_eff, t, truth_cg, w_ib)
             aid, aid_at, sensors = self._aid(k, t, ends) if self.aiding else (None, None, None)
             legs = getattr(self.source, "leg_rows", None)
@@ -141,14 +135,15 @@ class SimulatedFeed:
         interpolation between IMU epochs, through the receiver model; with its raw rows (pseudorange
         mode) and, per fix, the first of them and their count."""
         h_truth, h_w, h0 = self._hist
-        due = [j for j in range(c) if (k + 1 + j) % self.gnss_every == 0] if self.receiver is not None else []
+        # the epochs k+1+j that are multiples of gnss_every
+        due = list(range((-(k + 1)) % self.gnss_every, c, self.gnss_every)) if self.receiver is not None else []
         n_new, n_all = truth_cg.shape[0], h_truth.shape[0] + truth_cg.shape[0]
         keep = max(0, n_all - self.hist_len)
         if not due and n_new >= self.hist_len:     # (no fix to interpolate: the history is the chunk's end)
             self._hist = truth_cg[n_new - self.hist_len:], w_ib[n_new - self.hist_len:], h0 + keep
         else:
-            ext_truth = np.vstack([h_truth, truth_cg])
-            ext_w = np.vstack([h_w, w_ib])
+            ext_truth = np.concatenate((h_truth, truth_cg))
+            ext_w = np.concatenate((h_w, w_ib))
             self._hist = ext_truth[keep:], ext_w[keep:], h0 + keep
         if self.receiver is None:
             return np.empty((0, Fix.N)), [], None, (None, None)

@@ -46,16 +46,19 @@ def at_rest(w, a, dt, window_s=REST_WINDOW_S):
 
 
 @njit(cache=True)
-def _rest_stream(w, a, n, wn_buf, a_buf, d_buf, state, out):
+def _rest_stream(w, a, dt, k0, every, n, wn_buf, a_buf, d_buf, state, out):
     """The trailing-window rest test, sample by sample: ring buffers of the last n |omega|, f and
     |f - mean f| (``state``: samples seen, ring position); each window's mean summed afresh in
     buffer order, so that the flags do not depend on how the stream is cut into chunks. A window
-    not yet full, or holding a non-finite sample, is not at rest."""
+    not yet full, or holding a non-finite sample, is not at rest. The samples are w / dt and
+    a / dt (increments and their interval; rates and 1); out[i] is set only where k0 + i is a
+    multiple of ``every``."""
     for i in range(w.shape[0]):
         seen, pos = state[0], state[1]
-        wn_buf[pos] = math.sqrt(w[i, 0] ** 2 + w[i, 1] ** 2 + w[i, 2] ** 2)
+        w0, w1, w2 = w[i, 0] / dt, w[i, 1] / dt, w[i, 2] / dt
+        wn_buf[pos] = math.sqrt(w0 ** 2 + w1 ** 2 + w2 ** 2)
         for j in range(3):
-            a_buf[pos, j] = a[i, j]
+            a_buf[pos, j] = a[i, j] / dt
         seen += 1
         full = seen >= n
         m0 = m1 = m2 = s_w = 0.0
@@ -66,7 +69,7 @@ def _rest_stream(w, a, n, wn_buf, a_buf, d_buf, state, out):
                 m1 += a_buf[k, 1]
                 m2 += a_buf[k, 2]
             m0, m1, m2, s_w = m0 / n, m1 / n, m2 / n, s_w / n
-            d_buf[pos] = math.sqrt((a[i, 0] - m0) ** 2 + (a[i, 1] - m1) ** 2 + (a[i, 2] - m2) ** 2)
+            d_buf[pos] = math.sqrt((a_buf[pos, 0] - m0) ** 2 + (a_buf[pos, 1] - m1) ** 2 + (a_buf[pos, 2] - m2) ** 2)
         else:
             d_buf[pos] = math.nan
         rest = False
@@ -77,7 +80,7 @@ def _rest_stream(w, a, n, wn_buf, a_buf, d_buf, state, out):
             dev /= n
             g = math.sqrt(m0 * m0 + m1 * m1 + m2 * m2)
             rest = s_w < REST_RATE_MAX and dev < REST_FORCE_DEV_MAX and abs(g - G0_MPS2) < REST_G_TOL
-        out[i] = rest
+        out[i] = rest and (k0 + i) % every == 0
         state[0], state[1] = seen, (pos + 1) % n
 
 
@@ -92,9 +95,14 @@ class RestDetector:
 
     def flags(self, w, a):
         out = np.zeros(w.shape[0], np.bool_)
-        _rest_stream(np.ascontiguousarray(w, float), np.ascontiguousarray(a, float), self.n, self.wn, self.a, self.d,
-                     self.state, out)
+        _rest_stream(np.ascontiguousarray(w, float), np.ascontiguousarray(a, float), 1.0, 0, 1, self.n, self.wn, self.a,
+                     self.d, self.state, out)
         return out
+
+    def flags_of_increments(self, dtheta, dv, dt, k0, every, out):
+        """``flags`` of the rates dtheta / dt and dv / dt into ``out``, only at the samples whose
+        index k0 + i is a multiple of ``every`` (the zero-velocity updates' rate)."""
+        _rest_stream(dtheta, dv, dt, k0, every, self.n, self.wn, self.a, self.d, self.state, out)
 
 
 def level_over(w, f, dt):

@@ -198,8 +198,12 @@ class Navigator:
         dth, dv = self.frontend.apply(chunk.dtheta, chunk.dv)
         self._see(chunk, dth, dv)
         c = chunk.size
-        nav = np.full((c, Nav9.N), np.nan)
-        P9 = np.full((c, Err9.SIZE, Err9.SIZE), np.nan) if self.has_covariance else None
+        if self.started and self.writes_every_row:
+            nav = np.empty((c, Nav9.N))
+            P9 = np.empty((c, Err9.SIZE, Err9.SIZE)) if self.has_covariance else None
+        else:
+            nav = np.full((c, Nav9.N), np.nan)
+            P9 = np.full((c, Err9.SIZE, Err9.SIZE), np.nan) if self.has_covariance else None
         innov = self._innov_rows(chunk)
         lo = 0
         if not self.started:
@@ -216,6 +220,8 @@ class Navigator:
                 self.steps += c - lo
             self.chunks_seen += 1
         return Estimate(nav=nav, P9=P9, innov=innov)
+
+    writes_every_row = False      # whether _navigate writes every row of nav and P9 (then not filled first)
 
     def _see(self, chunk, dth, dv):
         """Hook: every chunk's compensated body-axis increments, before the start too."""
@@ -237,12 +243,15 @@ class Navigator:
             self.aligner.add(dth[done:] / self.dt, dv[done:] / self.dt)
         return None
 
+    _no_innov = np.empty((0, Innov.N))
+
     @staticmethod
     def _innov_rows(chunk):
+        if not len(chunk.fixes):
+            return Navigator._no_innov
         innov = np.full((len(chunk.fixes), Innov.N), np.nan)
-        if len(chunk.fixes):
-            innov[:, Innov.T] = chunk.fixes[:, Fix.T]
-            innov[:, Innov.USED] = innov[:, Innov.FORCED] = 0.0
+        innov[:, Innov.T] = chunk.fixes[:, Fix.T]
+        innov[:, Innov.USED] = innov[:, Innov.FORCED] = 0.0
         return innov
 
     def summary(self):
@@ -343,6 +352,7 @@ class EkfNavigator(Navigator):
         self.phi_acc = np.eye(self.nx)
         self.nodes = None                          # the start's node, until a chunk reports it
         self._no_nodes = np.full(1, -1, np.int64), np.zeros((1, 1)), np.zeros((1, 1, 1))
+        self._scratches = {}
 
     def _aiding(self, a, cg):
         """The aiding states after the model's (states.AidState), the updates' settings
@@ -441,7 +451,7 @@ class EkfNavigator(Navigator):
         and the reference field at the estimate's position (magfield.py, held per second)."""
         at = chunk.aid_at[lo:] if chunk.aid_at is not None and self.aid.any else None
         if at is None or not (at >= 0).any():
-            return np.full(chunk.size - lo, -1, np.int64), self._no_aid
+            return self._scratch(chunk.size - lo)[0], self._no_aid
         table = np.full(chunk.aid.shape, np.nan)
         table[:, self.aid_cols] = chunk.aid[:, self.aid_cols]
         if self.field is not None:
@@ -452,7 +462,17 @@ class EkfNavigator(Navigator):
     _no_aid = np.full((1, Aid.N), np.nan)
     _no_raw = np.zeros(1, np.int64), np.zeros(1, np.int64), np.zeros((1, Raw.N))
     _no_channels = np.full(1, -1, np.int64), np.zeros(1, np.bool_)
+    _no_fix = np.zeros((1, Fix.N))
     _fix0 = None
+
+    def _scratch(self, c):
+        """Per chunk size, arrays the kernel only reads or whose output is not kept: c epochs of
+        -1 (no aid row, no fill), an aid output nobody reads, one innovation row for a chunk
+        without fixes (the lockstep's chunks are all of one size)."""
+        got = self._scratches.get(c)
+        if got is None:
+            got = self._scratches[c] = (np.full(c, -1, np.int64), np.zeros((c, AidOut.N)), np.zeros((1, Innov.N)))
+        return got
 
     def _begin(self, fix, truth9, w_b):
         self._fix0 = fix                           # the tight filter's clock starts from the receiver's
@@ -469,15 +489,39 @@ class EkfNavigator(Navigator):
             innov[:, Innov.USED] = innov[:, Innov.FORCED] = 0.0
         return innov
 
+    writes_every_row = True           # run_chunk writes each epoch's row
+
     def _see(self, chunk, dth, dv):
         """Zero-velocity updates where the IMU stands still (the detector sees every sample)."""
         self._aid_out = np.full((chunk.size, AidOut.N), np.nan) if self.aid.any else None
         self._zupt = np.zeros(chunk.size, np.bool_)
         if self.rest is not None:
-            rest = self.rest.flags(dth / self.dt, dv / self.dt)
-            self._zupt = rest & ((chunk.k0 + np.arange(chunk.size)) % self.zupt_every == 0)
+            self.rest.flags_of_increments(dth, dv, self.dt, chunk.k0, self.zupt_every, self._zupt)
+
+    def _settings(self):
+        """run_chunk's arguments that stay the same from chunk to chunk (arrays it changes in
+        place, settings), gathered once the filter has started: (before dth, between dv and
+        fix_at, between zupt and out_nav, between phi and aid_at, between aid and out_aid,
+        after raw_fresh)."""
+        s = self._settings_of
+        if s is None or s[0][0] is not self.nav or s[0][2] is not self.P:
+            t = self.tune
+            s = self._settings_of = (
+                (self.nav, self.xb, self.P),
+                (self.dt, self.gravity, self.model, self.nx, self.prop_every, t.tau_g, t.tau_a, t.qc, t.un,
+                 self.spec.unmodelled_tau),
+                (self.use_vel, self.lever, self.gate, self.stats),
+                (ZUPT_SIGMA_MPS ** 2, self.zupt_gate, self.zstats, self.acc, self.f_lp),
+                (self.aid_idx, self.aid_cfg, self.astats),
+                (self.events,),
+                (self.mp_var,))
+        return s
+
+    _settings_of = None
 
     def _navigate(self, chunk, dth, dv, lo, nav, P9, innov):
+        c = chunk.size - lo
+        no_rows, scratch_aid, no_innov = self._scratch(c)
         zupt = self._zupt[lo:]
         if self.smooth:
             node_at = smoother.node_epochs(chunk.k0 + 1 + np.arange(lo, chunk.size), chunk.fix_at[lo:], zupt,
@@ -490,7 +534,7 @@ class EkfNavigator(Navigator):
             n, node_at, dx, p_prior = 0, *self._no_nodes
             p_post = phi = p_prior
         aid_at, aid = self._aid_table(chunk, lo)
-        aid_out = self._aid_out[lo:] if self._aid_out is not None else np.zeros((chunk.size - lo, AidOut.N))
+        aid_out = self._aid_out[lo:] if self._aid_out is not None else scratch_aid
         tight = self.tight and chunk.raw_first is not None
         raw_first, raw_count, raw = self._no_raw
         raw_ch, raw_fresh = self._no_channels
@@ -500,15 +544,12 @@ class EkfNavigator(Navigator):
             raw = chunk.raw if len(chunk.raw) else raw
             if self.channels is not None:
                 raw_ch, raw_fresh = self.channels.assign(raw, raw_first, raw_count)
-        ekf.run_chunk(self.nav, self.xb, self.P, dth, dv, self.dt, self.gravity, self.model, self.nx,
-                      self.prop_every, self.tune.tau_g, self.tune.tau_a, self.tune.qc, self.tune.un,
-                      self.spec.unmodelled_tau, chunk.fix_at[lo:],
-                      chunk.fixes if len(chunk.fixes) else np.zeros((1, Fix.N)), self.use_vel, self.lever,
-                      self.gate, self.stats, zupt, ZUPT_SIGMA_MPS ** 2, self.zupt_gate, self.zstats, self.acc, self.f_lp,
-                      nav[lo:], P9[lo:], innov if len(innov) else np.zeros((1, Innov.N)), self.smooth, node_at,
-                      self.phi_acc, dx, p_prior, p_post, phi, aid_at, aid, self.aid_idx, self.aid_cfg, self.astats,
-                      aid_out, tight, raw_first, raw_count, raw, *self._fill(chunk, lo), self.events, raw_ch, raw_fresh,
-                      self.mp_var)
+        fill_at, fill = self._fill(chunk, lo, no_rows)
+        state, model, meas, zupt_set, aid_set, events, mp = self._settings()
+        ekf.run_chunk(*state, dth, dv, *model, chunk.fix_at[lo:], chunk.fixes if len(chunk.fixes) else self._no_fix,
+                      *meas, zupt, *zupt_set, nav[lo:], P9[lo:], innov if len(innov) else no_innov, self.smooth,
+                      node_at, self.phi_acc, dx, p_prior, p_post, phi, aid_at, aid, *aid_set, aid_out, tight, raw_first,
+                      raw_count, raw, fill_at, fill, *events, raw_ch, raw_fresh, *mp)
         if n:
             rec["k"] = chunk.k0 + 1 + lo + np.flatnonzero(node_at >= 0)
             rec["dx"], rec["p_prior"], rec["p_post"], rec["phi"] = dx[:n], p_prior[:n], p_post[:n], phi[:n]
@@ -517,16 +558,16 @@ class EkfNavigator(Navigator):
     _no_fill = np.zeros((1, Fill.N))
 
     @staticmethod
-    def _fill(chunk, lo):
+    def _fill(chunk, lo, no_rows):
         """(fill_at, fill) for the kernel: the chunk's intervals filled across a gap in the IMU
-        log from ``lo`` (Chunk.fill), and their variances."""
-        at = np.full(chunk.size - lo, -1, np.int64)
+        log from ``lo`` (Chunk.fill), and their variances (``no_rows``: -1 at every epoch)."""
         if chunk.fill is None:
-            return at, EkfNavigator._no_fill
+            return no_rows, EkfNavigator._no_fill
         var = chunk.fill[lo:]
         rows = np.flatnonzero(var.any(axis=1))
         if not rows.size:
-            return at, EkfNavigator._no_fill
+            return no_rows, EkfNavigator._no_fill
+        at = np.full(chunk.size - lo, -1, np.int64)
         at[rows] = np.arange(rows.size)
         return at, np.ascontiguousarray(var[rows])
 

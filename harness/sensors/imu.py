@@ -24,6 +24,7 @@ from enum import IntEnum
 import numpy as np
 from numba import njit
 
+from harness.grading import all_finite
 from harness.layout import Imu6, TRUTH_F, TRUTH_W
 from harness.specs import ImuSpec
 
@@ -219,6 +220,7 @@ class Draw(IntEnum):
 
 
 IMU6_N = int(Imu6.N)            # numba allocates with plain ints
+DRAW_BLOCK = 256                # intervals of draws made at once
 
 
 class ImuErrorModel:
@@ -258,14 +260,85 @@ class ImuErrorModel:
         if self.ideal:
             return dtheta, dv, None
         k = dtheta.shape[0]
-        z = self.rng.standard_normal((k, Draw.N)) if self.random else np.zeros((k, Draw.N))
-        out = np.empty((k, Imu6.N))
-        pulses = np.zeros((k, Imu6.N), np.int64)
-        s = self.spec
-        _apply_kernel(dtheta, dv, dw, self.dt, z, self.sd, self.phi_g, self.phi_a, self.state, self.A_g, self.A_a,
-                      self.b_const, s.G_g, self.sf, self.sf_asym, s.r_size, s.k_aniso, s.pulse_g, s.pulse_a,
-                      out, pulses)
-        return out[:, Imu6.WX:Imu6.WZ + 1], out[:, Imu6.FX:Imu6.FZ + 1], (pulses if self.quantized else None)
+        z, out, pulses = self._draws(k)
+        _apply_kernel(dtheta, dv, dw, self.dt, z, *self._args(), out, pulses)
+        return out[0], out[1], (pulses if self.quantized else None)
+
+    def _draws(self, k):
+        """The next k intervals' standard-normal draws, and the output arrays for them. Drawn
+        DRAW_BLOCK intervals at a time: the generator fills an array in sequence, so the numbers
+        are those drawn k at a time (the lockstep asks for two at a time)."""
+        if not self.random:
+            z = np.zeros((k, Draw.N))
+        else:
+            left = self._z.shape[0] - self._z_at
+            if k > left:                 # what is left of the block, then a new block (or k's rest)
+                fresh = self.rng.standard_normal((max(k - left, DRAW_BLOCK), Draw.N))
+                self._z, self._z_at = np.concatenate([self._z[self._z_at:], fresh]), 0
+            z = self._z[self._z_at:self._z_at + k]
+            self._z_at += k
+        # out[0] the gyros', out[1] the accelerometers' (each contiguous, as the navigator takes them)
+        return z, np.empty((2, k, 3)), np.zeros((k, Imu6.N), np.int64)
+
+    _z = np.empty((0, int(Draw.N)))
+    _z_at = 0
+
+    def _args(self):
+        """The kernel's arguments after the draws: the model's constants and its state (arrays
+        changed in place), gathered once."""
+        if self._kernel_args is None:
+            s = self.spec
+            self._kernel_args = (self.sd, self.phi_g, self.phi_a, self.state, self.A_g, self.A_a, self.b_const, s.G_g,
+                                 self.sf, self.sf_asym, s.r_size, s.k_aniso, s.pulse_g, s.pulse_a)
+        return self._kernel_args
+
+    _kernel_args = None
+
+
+def measured(ideal, errors, rows, to_imu=None):
+    """``IdealImu.increments`` of truth rows, turned into the IMU's axes (``to_imu``: x_imu =
+    x_body @ to_imu, or None) and through ``errors.apply``, in one kernel: the same numbers
+    (the lockstep's two epochs at a time cost little more than the kernel's own work).
+
+    Returns dtheta, dv (K, 3) as measured, the pulse counts (K, Imu6.N) or None, and whether
+    every increment is finite."""
+    n = ideal.n
+    k = (rows.shape[0] - 1) // n
+    dtheta, dv, dw = np.empty((k, 3)), np.empty((k, 3)), np.empty((k, 3))
+    mount = _NO_MOUNT if to_imu is None else to_imu
+    W, F = rows[:k * n + 1, TRUTH_W], rows[:k * n, TRUTH_F]
+    if errors.ideal:
+        finite = _ideal_measured(W, F, ideal.r, ideal.dt, n, ideal.phi_prev, ideal.prev, mount, to_imu is not None,
+                                 dtheta, dv, dw)
+        return dtheta, dv, None, finite
+    z, out, pulses = errors._draws(k)
+    finite = _measured(W, F, ideal.r, ideal.dt, n, ideal.phi_prev, ideal.prev, mount, to_imu is not None, dtheta, dv,
+                       dw, errors.dt, z, *errors._args(), out, pulses)
+    return out[0], out[1], (pulses if errors.quantized else None), finite
+
+
+_NO_MOUNT = np.eye(3)
+
+
+@njit(cache=True)
+def _ideal_measured(W, F, r, dt, n, phi_prev, prev, mount, mounted, dtheta, dv, dw):
+    _increments(np.ascontiguousarray(W), np.ascontiguousarray(F), r, dt, n, phi_prev, prev, dtheta, dv, dw)
+    if mounted:                          # x_imu = x_body @ mount, row by row
+        for x in (dtheta, dv, dw):
+            for m in range(x.shape[0]):
+                a0, a1, a2 = x[m, 0], x[m, 1], x[m, 2]
+                for i in range(3):
+                    x[m, i] = a0 * mount[0, i] + a1 * mount[1, i] + a2 * mount[2, i]
+    return all_finite(dtheta) and all_finite(dv)
+
+
+@njit(cache=True)
+def _measured(W, F, r, dt, n, phi_prev, prev, mount, mounted, dtheta, dv, dw, dt_imu, z, sd, phi_g, phi_a, st, Ag, Aa,
+              b, Gg, sf, sfa, r_size, k_aniso, wq_g, wq_a, out, pulses):
+    _ideal_measured(W, F, r, dt, n, phi_prev, prev, mount, mounted, dtheta, dv, dw)
+    _apply_kernel(dtheta, dv, dw, dt_imu, z, sd, phi_g, phi_a, st, Ag, Aa, b, Gg, sf, sfa, r_size, k_aniso, wq_g, wq_a,
+                  out, pulses)
+    return all_finite(out[0]) and all_finite(out[1])
 
 
 @njit(cache=True)
@@ -314,4 +387,4 @@ def _apply_kernel(dth, dv, dw, dt, z, sd, phi_g, phi_a, st, Ag, Aa, b, Gg, sf, s
                 st[State.RESID + i] = acc - p * wq
                 pulses[k, i] = np.int64(p)
                 y = p * wq
-            out[k, i] = y
+            out[i // 3, k, i % 3] = y           # (Imu6 order: the gyros, then the accelerometers)

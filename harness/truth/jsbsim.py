@@ -605,9 +605,15 @@ class JsbsimTruth:
         if raw.shape[0] == 0:
             return np.empty((0, Truth.N + (Air.N if self.air else 0)))
         out = np.empty((raw.shape[0], Truth.N + (Air.N if self.air else 0)))
-        bad = self._kernels()[2](np.ascontiguousarray(raw), self.t0, int(Truth.N), FT_COLS, F_COLS, int(Raw.MASS),
-                                 LBS_PER_SLUG_TO_MPS2, FT_TO_M, int(Raw.N), AIR_SCALE if self.air else NO_AIR, H_MIN_M,
-                                 out)
+        # what JSBSim applies over [t_k, t_k+1]: the attitude rule (rectangular Euler by default) on
+        # the rates, the velocity rule (Adams-Bashforth 2 by default) on the inertial acceleration,
+        # the force seen in the body axes of mid-interval, b_k+1/2, as a rate-integrating sensor would
+        effective, _, convert = self._kernels()
+        if self._si is None or self._si[0] != self.t0:
+            self._si = (self.t0, int(Truth.N), FT_COLS, F_COLS, int(Raw.MASS), LBS_PER_SLUG_TO_MPS2, FT_TO_M,
+                        int(Raw.N), AIR_SCALE if self.air else NO_AIR, H_MIN_M)
+        bad = convert(np.ascontiguousarray(raw), self._si, effective, int(Truth.FX), int(Truth.WX), int(Raw.RULE_ATT),
+                      int(Raw.RULE_VEL), out)
         if bad >= 0:
             where = f"at t = {out[bad, Truth.T]:.2f} s (height {out[bad, Truth.H]:.0f} m)"
             if self.steered and self.on_truth_until < out[bad, Truth.T]:
@@ -618,20 +624,16 @@ class JsbsimTruth:
                                     f"gains that do not hold this aircraft (tune them in aircraft/{self.aircraft}/"
                                     "harness.yaml), or a flight plan outside its envelope")
             raise RunError(f"JSBSim truth left the envelope {where}")
-        # what JSBSim applies over [t_k, t_k+1]: the attitude rule (rectangular Euler by default) on
-        # the rates, the velocity rule (Adams-Bashforth 2 by default) on the inertial acceleration,
-        # the force seen in the body axes of mid-interval, b_k+1/2, as a rate-integrating sensor would
-        effective = self._kernels()[0]
-        out[:, TRUTH_F], out[:, TRUTH_W] = effective.step(out[:, TRUTH_F], out[:, TRUTH_W], raw[:, Raw.RULE_ATT],
-                                                          raw[:, Raw.RULE_VEL])
         return out
+
+    _si = None
 
     def _kernels(self):
         """(Effective, Continuity) of this flight, made at the first rows turned into truth: they
         live on the run's side, so that a flight flying ahead never imports numba."""
         if self._conventions is None:
             from harness.truth import multistep
-            self._conventions = (multistep.Effective(self.dt), multistep.Continuity(), multistep.to_si)
+            self._conventions = (multistep.Effective(self.dt), multistep.Continuity(), multistep.convert)
         return self._conventions
 
     def to_truth(self, raw, ended):

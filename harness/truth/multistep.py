@@ -112,12 +112,43 @@ class Effective:
         self.hist = None
 
     def step(self, f, w, rule_att, rule_vel):
-        if self.hist is None:
-            self.hist = (np.repeat(f[:1], DEPTH, axis=0), np.repeat(w[:1], DEPTH, axis=0), np.zeros((DEPTH, 3)))
+        self._start(f, w)
         out_f, out_w = np.empty_like(f), np.empty_like(w)
         _effective(np.ascontiguousarray(f), np.ascontiguousarray(w), np.ascontiguousarray(rule_att),
                    np.ascontiguousarray(rule_vel), self.dt, COEF, *self.hist, out_f, out_w)
         return out_f, out_w
+
+    def _start(self, f, w):
+        if self.hist is None:
+            self.hist = (np.repeat(f[:1], DEPTH, axis=0), np.repeat(w[:1], DEPTH, axis=0), np.zeros((DEPTH, 3)))
+
+
+def convert(raw, si, effective, f_col, w_col, att_col, vel_col, out):
+    """``to_si`` of raw rows into ``out`` (``si``: its arguments between raw and out), then
+    ``effective.step`` on out's force and rate columns (from f_col and w_col, three each) with
+    the rules in raw's columns att_col and vel_col, in place: one kernel for both (the lockstep
+    converts four rows at a time). Returns to_si's bad row (then nothing is made effective)."""
+    if effective.hist is None:                     # the first rows start the history
+        bad = to_si(raw, *si, out)
+        if bad < 0:
+            out[:, f_col:f_col + 3], out[:, w_col:w_col + 3] = effective.step(
+                out[:, f_col:f_col + 3], out[:, w_col:w_col + 3], raw[:, att_col], raw[:, vel_col])
+        return bad
+    return _convert(raw, *si, out, f_col, w_col, att_col, vel_col, effective.dt, COEF, *effective.hist)
+
+
+@njit(cache=True)
+def _convert(raw, t0, n_truth, ft_cols, f_cols, mass_col, f_scale, ft_to_m, air_from, air_scale, h_min, out, f_col,
+             w_col, att_col, vel_col, dt, coef, hist_f, hist_w, hist_a):
+    bad = to_si(raw, t0, n_truth, ft_cols, f_cols, mass_col, f_scale, ft_to_m, air_from, air_scale, h_min, out)
+    if bad >= 0:
+        return bad
+    out_f, out_w = np.empty((raw.shape[0], 3)), np.empty((raw.shape[0], 3))
+    _effective(out[:, f_col:f_col + 3].copy(), out[:, w_col:w_col + 3].copy(), raw[:, att_col].copy(),
+               raw[:, vel_col].copy(), dt, coef, hist_f, hist_w, hist_a, out_f, out_w)
+    out[:, f_col:f_col + 3] = out_f
+    out[:, w_col:w_col + 3] = out_w
+    return -1
 
 
 @njit(cache=True)
