@@ -53,27 +53,28 @@ class Lockstep:
 
     def start(self, nav0, w0_imu):
         """The estimate the navigator starts from (t = 0), for the autopilot's first update."""
-        self._steer(np.asarray(nav0, float).tolist(), np.asarray(w0_imu, float))
+        self._steer(np.asarray(nav0, float).tolist(), np.asarray(w0_imu, float).tolist())
 
     def _steer(self, nav, w_imu):
-        """nav: a list of floats (the autopilot reads them one by one)."""
+        """nav: a list of floats (the autopilot reads them one by one); w_imu: the body rate the
+        gyros give, IMU axes (a list)."""
         if not self.started and all(map(math.isfinite, nav)):
             self.started = True
-        self.source.steer(nav, (self.mounting @ w_imu if self.mounted else w_imu).tolist())
+        self.source.steer(nav, (self.mounting @ np.array(w_imu)).tolist() if self.mounted else w_imu)
 
     def chunks(self, feed, navigator):
         """(chunk, estimate) pairs of ``batch`` epochs, as the open loop's are."""
-        chunks, ests, n = [], [], 0
+        chunks, ests, n, dt = [], [], 0, self.dt
         try:
             for sub in feed.chunks():
                 est, last = self._navigate(navigator, sub)
                 chunks.append(sub)
                 ests.append(est)
                 n += sub.size
-                self._steer(last, sub.dtheta[-1] / self.dt)
+                self._steer(last, [x / dt for x in sub.dtheta[-1].tolist()])
                 if n >= self.batch:
                     yield concat(chunks), join(ests)
-                    chunks, ests, n = [], [], 0
+                    chunks, ests, n, dt = [], [], 0, self.dt
         except FlightEnded:
             if chunks:                     # the flight up to the end, then the reason
                 yield concat(chunks), join(ests)

@@ -22,6 +22,9 @@ from harness.sensors.imu import IdealImu, measured
 from harness.truth import lever
 
 
+_NO_FIXES = np.empty((0, Fix.N)), [], None, (None, None)      # (nothing in them is ever written)
+
+
 class SimulatedFeed:
     """Chunks from a truth source through the IMU error model and a GNSS receiver.
 
@@ -124,7 +127,7 @@ class SimulatedFeed:
     def _marks(self, t_end):
         """The manoeuvres that began by t_end and were not given yet (the truth source's marks)."""
         marks = getattr(self.source, "marks", None)
-        if not marks:
+        if not marks or len(marks) == self._marks_given:
             return ()
         new = [m for m in marks[self._marks_given:] if m[0] <= t_end + 1e-9]
         self._marks_given += len(new)
@@ -145,8 +148,8 @@ class SimulatedFeed:
             ext_truth = np.concatenate((h_truth, truth_cg))
             ext_w = np.concatenate((h_w, w_ib))
             self._hist = ext_truth[keep:], ext_w[keep:], h0 + keep
-        if self.receiver is None:
-            return np.empty((0, Fix.N)), [], None, (None, None)
+        if self.receiver is None or (not due and self.gnss.mode == "pv"):      # (a pv receiver has no raw rows)
+            return _NO_FIXES
         rows, epochs = [], []
         # the antenna's truth at every epoch of the history and the chunk, in one pass (row by row
         # the same numbers as two rows at a time)

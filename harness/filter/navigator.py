@@ -214,7 +214,9 @@ class Navigator:
             lo = j + 1
         if lo < c:
             t0 = time.thread_time()
-            self._navigate(chunk, np.ascontiguousarray(dth[lo:]), np.ascontiguousarray(dv[lo:]), lo, nav, P9, innov)
+            if lo:
+                dth, dv = dth[lo:], dv[lo:]
+            self._navigate(chunk, np.ascontiguousarray(dth), np.ascontiguousarray(dv), lo, nav, P9, innov)
             if self.chunks_seen:              # the first chunk warms the kernels up
                 self.cpu += time.thread_time() - t0
                 self.steps += c - lo

@@ -499,7 +499,10 @@ class JsbsimTruth:
         self._step = step
         self._row = vals[-w:] if vals else last
         m = len(vals) // w
-        raw[i0:i0 + m] = np.fromiter(vals, float, m * w).reshape(m, w)
+        if i0 == 0 and m == n:                # (the rows as they were read: no copy)
+            raw = np.fromiter(vals, float, m * w).reshape(m, w)
+        else:
+            raw[i0:i0 + m] = np.fromiter(vals, float, m * w).reshape(m, w)
         for i, force in held:
             raw[i, TRUTH_F] = force
         return (raw[:i0 + m], True) if ended else (raw, False)

@@ -75,7 +75,10 @@ class Leg:
         return self.lat + (x * c - y * s) / sn, self.lon + (x * s + y * c) / se
 
     def height(self, x):
-        """The desired height (m) at x along the leg."""
+        """The desired height (m) at x along the leg (an array, or a float: the autopilot's, every period)."""
+        if isinstance(x, float):
+            h = self.h_end + self.grade * (min(max(x, self.x_lo), self.length) - self.length)
+            return min(h, self.h_cap)
         h = self.h_end + self.grade * (np.clip(x, self.x_lo, self.length) - self.length)
         return np.minimum(h, self.h_cap) if self.h_cap < math.inf else h
 
