@@ -65,22 +65,25 @@ class Lockstep:
     def chunks(self, feed, navigator):
         """(chunk, estimate) pairs of ``batch`` epochs, as the open loop's are."""
         chunks, ests, n, dt = [], [], 0, self.dt
+        # a simulated feed's periods (feeds/simulated.py) are joined without copying them
+        subs, joined = (feed.periods(self.batch), feed.join_periods) if hasattr(feed, "periods") else \
+            (feed.chunks(), concat)
         try:
-            for sub in feed.chunks():
+            for sub in subs:
                 est, last = self._navigate(navigator, sub)
                 chunks.append(sub)
                 ests.append(est)
                 n += sub.size
                 self._steer(last, [x / dt for x in sub.dtheta[-1].tolist()])
                 if n >= self.batch:
-                    yield concat(chunks), join(ests)
-                    chunks, ests, n, dt = [], [], 0, self.dt
+                    yield joined(chunks), join(ests)
+                    chunks, ests, n = [], [], 0
         except FlightEnded:
             if chunks:                     # the flight up to the end, then the reason
-                yield concat(chunks), join(ests)
+                yield joined(chunks), join(ests)
             raise
         if chunks:
-            yield concat(chunks), join(ests)
+            yield joined(chunks), join(ests)
 
     def _navigate(self, navigator, sub):
         t = float(sub.t[-1])

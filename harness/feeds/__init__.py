@@ -91,14 +91,21 @@ def place_fixes(fixes, fix_epochs, c):
     return at
 
 
-def concat(chunks):
-    """One chunk of consecutive chunks (the lockstep's short ones, stepper._lockstep): every
-    per-epoch field joined, and the row indices into fixes, raw and aid moved on."""
+PER_EPOCH = ("t", "dtheta", "dv", "truth", "pulses", "leg")      # a Chunk's rows by epoch (with fix_at, aid_at, fill)
+
+
+def concat(chunks, joined=None):
+    """One chunk of consecutive chunks (the lockstep's short ones, lockstep.py): every per-epoch
+    field joined, and the row indices into fixes, raw and aid moved on. ``joined``: per-epoch
+    fields (PER_EPOCH) already joined (the feed's buffers: SimulatedFeed.periods)."""
     if len(chunks) == 1:
         return chunks[0]
     first = chunks[0]
+    joined = joined or {}
 
     def cat(name):
+        if name in joined:
+            return joined[name]
         parts = [getattr(c, name) for c in chunks]
         return None if parts[0] is None else np.concatenate(parts)
 

@@ -12,17 +12,21 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 from harness.errors import RunError
-from harness.feeds import Chunk, Initial, epochs, place_fixes
+from harness.feeds import Chunk, Initial, concat, epochs, place_fixes
 from harness.ins.earth import wrap_pi
-from harness.layout import ATT, MAG_B, Aid, AirRow, BaroRow, Fix, TRUTH_NAV9, TRUTH_W, Truth
+from harness.layout import ATT, MAG_B, Aid, AirRow, BaroRow, Fix, Imu6, Nav9, TRUTH_NAV9, TRUTH_W, Truth
 from harness.sensors.gnss import Outliers
-from harness.sensors.imu import IdealImu, measured
+from harness.sensors.imu import _NO_MOUNT, Draw, IdealImu, _ideal_measured, _measured, measured
 from harness.truth import lever
+from harness.truth.lever import _at_point
+from harness.truth.multistep import _convert
 
 
 _NO_FIXES = np.empty((0, Fix.N)), [], None, (None, None)      # (nothing in them is ever written)
+NAV_COL = int(Truth.LAT)                                       # a truth row's Nav9 part starts here
 
 
 class SimulatedFeed:
@@ -124,6 +128,78 @@ class SimulatedFeed:
             if ended:
                 break
 
+    def periods(self, batch):
+        """The lockstep's chunks (lockstep.py), from a JSBSim source flown on the estimate
+        (``fly_period``): one autopilot period of ``chunk`` epochs each, the numbers ``chunks``
+        gives, made in one kernel per period (the rows to SI, the IMU and its errors, the truth at
+        the IMU, the times and legs), their per-epoch arrays views into buffers of at least
+        ``batch`` epochs; ``join_periods`` joins a batch's chunks without copying them."""
+        from harness.truth.jsbsim import Raw
+        if self._last is None:
+            self.initial()
+        src, n_per, c, dt, leg_col = self.source, self.n_per, self.chunk, self.dt, int(Raw.LEG)
+        k, K, last = 0, self.n_epochs, self._last
+        ideal, errors = self.ideal, self.errors
+        imu_args = (ideal.r, ideal.dt, n_per, ideal.phi_prev, ideal.prev, self.to_imu if self.mounted else _NO_MOUNT,
+                    self.mounted)
+        scratch = np.empty((3, c, 3))
+        no_draws = np.zeros((c, Draw.N))
+        self._batch, self._at = max(int(batch), c) + c, None
+        while k < K:
+            if self._at is None or self._at + c > self._batch:
+                self._buffers()
+            j = self._at
+            conv = src.convert_args()
+            raw, ended = src.fly_period(min(c, K - k) * n_per)
+            ce = raw.shape[0] // n_per
+            if ce == 0:
+                break
+            rows = np.empty((raw.shape[0] + 1, last.shape[0]))
+            tb, ob, trb, pb, lb = self._buf
+            z = no_draws[:ce] if errors.ideal or not errors.random else errors.draws(ce)
+            bad, finite = _period(raw, *conv[0], rows, last, *conv[1], *imu_args, scratch[0, :ce], scratch[1, :ce],
+                                  scratch[2, :ce], errors.ideal, errors.dt, z, *errors.kernel_args(),
+                                  ob[:, j:j + ce], pb[j:j + ce], self.r_imu, NAV_COL, trb[j:j + ce], k + 1, dt,
+                                  tb[j:j + ce], leg_col, lb[j:j + ce])
+            if bad >= 0:                     # the source says what is wrong (and raises)
+                src.convert(raw)
+                raise RunError(f"JSBSim truth left the envelope at t = {(k + 1) * dt:.2f} s")
+            dth, dv, t = ob[0, j:j + ce], ob[1, j:j + ce], tb[j:j + ce]
+            if not finite:
+                bad = k + 1 + int(np.argmax(~(np.isfinite(dth).all(1) & np.isfinite(dv).all(1))))
+                raise RunError(f"non-finite IMU sample at epoch {bad} (t = {bad * self.dt:.3f} s)")
+            ends = rows[n_per:ce * n_per + 1:n_per]
+            fixes, fix_epochs, gnss_raw, (first, count) = self._fixes(k, ce, t, ends[:, TRUTH_NAV9], ends[:, TRUTH_W])
+            aid, aid_at, sensors = self._aid(k, t, ends) if self.aiding else (None, None, None)
+            self._at = j + ce
+            yield Chunk(k0=k, t=t, dtheta=dth, dv=dv, truth=trb[j:j + ce], fixes=fixes,
+                        fix_at=place_fixes(fixes, fix_epochs, ce), pulses=pb[j:j + ce] if errors.quantized else None,
+                        raw=gnss_raw, aid=aid, aid_at=aid_at, sensors=sensors, raw_first=first, raw_count=count,
+                        marks=self._marks(t[-1]), leg=lb[j:j + ce])
+            last = rows[ce * n_per]
+            k += ce
+            if ended:
+                break
+
+    def _buffers(self):
+        """New buffers for a batch of periods: times, increments (gyros, accelerometers), truth
+        at the IMU, pulse counts, legs."""
+        b = self._batch
+        self._buf = (np.empty(b), np.empty((2, b, 3)), np.empty((b, Nav9.N)), np.zeros((b, Imu6.N), np.int64),
+                     np.empty(b, np.int64))
+        self._at = 0
+
+    def join_periods(self, subs):
+        """One chunk of the chunks ``periods`` gave since the last join (``concat``, the per-epoch
+        arrays the buffers' slice); the next period starts new buffers."""
+        n = sum(sub.size for sub in subs)
+        tb, ob, trb, pb, lb = self._buf
+        assert subs[0].t.base is tb and self._at == n
+        joined = {"t": tb[:n], "dtheta": ob[0, :n], "dv": ob[1, :n], "truth": trb[:n],
+                  "pulses": pb[:n] if subs[0].pulses is not None else None, "leg": lb[:n]}
+        self._at = None
+        return concat(subs, joined) if len(subs) > 1 else subs[0]
+
     def _marks(self, t_end):
         """The manoeuvres that began by t_end and were not given yet (the truth source's marks)."""
         marks = getattr(self.source, "marks", None)
@@ -207,3 +283,34 @@ class SimulatedFeed:
     def warnings(self):
         return self.source.warnings() if hasattr(self.source, "warnings") else []
 
+
+
+@njit(cache=True)
+def _period(raw, t0, n_truth, ft_cols, f_cols, mass_col, f_scale, ft_to_m, air_from, air_scale, h_min, rows, last,
+            f_col, w_col, att_col, vel_col, dt_truth, coef, hist_f, hist_w, hist_a, r, dt_step, n_per, phi_prev, prev,
+            mount, mounted, dtheta, dv, dw, ideal, dt_imu, z, sd, phi_g, phi_a, st, Ag, Aa, b, Gg, sf, sfa, r_size,
+            k_aniso, wq_g, wq_a, out, pulses, r_imu, nav_col, truth, k1, dt, t, leg_col, leg):
+    """One period of ``SimulatedFeed.periods``: raw JSBSim rows to SI after ``last`` (rows[0];
+    truth/multistep._convert), the ideal IMU and its errors (sensors/imu._measured) into out
+    (gyros, accelerometers) and pulses, the truth at the IMU at each epoch (truth/lever), the
+    epochs' times from epoch k1 and their legs. Returns (the first bad raw row or -1, whether
+    the increments are finite)."""
+    rows[0, :] = last
+    bad = _convert(raw, t0, n_truth, ft_cols, f_cols, mass_col, f_scale, ft_to_m, air_from, air_scale, h_min,
+                   rows[1:], f_col, w_col, att_col, vel_col, dt_truth, coef, hist_f, hist_w, hist_a)
+    if bad >= 0:
+        return bad, True
+    W, F = rows[:, w_col:w_col + 3], rows[:rows.shape[0] - 1, f_col:f_col + 3]
+    if ideal:
+        finite = _ideal_measured(W, F, r, dt_step, n_per, phi_prev, prev, mount, mounted, dtheta, dv, dw)
+        out[0, :, :] = dtheta
+        out[1, :, :] = dv
+    else:
+        finite = _measured(W, F, r, dt_step, n_per, phi_prev, prev, mount, mounted, dtheta, dv, dw, dt_imu, z, sd,
+                           phi_g, phi_a, st, Ag, Aa, b, Gg, sf, sfa, r_size, k_aniso, wq_g, wq_a, out, pulses)
+    ends = rows[n_per::n_per]
+    _at_point(ends[:, nav_col:nav_col + 9], ends[:, w_col:w_col + 3], r_imu, True, truth)
+    for i in range(t.shape[0]):
+        t[i] = (k1 + i) * dt
+        leg[i] = np.int64(raw[(i + 1) * n_per - 1, leg_col])
+    return -1, finite

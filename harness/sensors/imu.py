@@ -260,14 +260,14 @@ class ImuErrorModel:
         if self.ideal:
             return dtheta, dv, None
         k = dtheta.shape[0]
-        z, out, pulses = self._draws(k)
-        _apply_kernel(dtheta, dv, dw, self.dt, z, *self._args(), out, pulses)
+        z, (out, pulses) = self.draws(k), self.outputs(k)
+        _apply_kernel(dtheta, dv, dw, self.dt, z, *self.kernel_args(), out, pulses)
         return out[0], out[1], (pulses if self.quantized else None)
 
-    def _draws(self, k):
-        """The next k intervals' standard-normal draws, and the output arrays for them. Drawn
-        DRAW_BLOCK intervals at a time: the generator fills an array in sequence, so the numbers
-        are those drawn k at a time (the lockstep asks for two at a time)."""
+    def draws(self, k):
+        """The next k intervals' standard-normal draws. Drawn DRAW_BLOCK intervals at a time: the
+        generator fills an array in sequence, so the numbers are those drawn k at a time (the
+        lockstep asks for two at a time)."""
         if not self.random:
             z = np.zeros((k, Draw.N))
         else:
@@ -277,13 +277,18 @@ class ImuErrorModel:
                 self._z, self._z_at = np.concatenate([self._z[self._z_at:], fresh]), 0
             z = self._z[self._z_at:self._z_at + k]
             self._z_at += k
-        # out[0] the gyros', out[1] the accelerometers' (each contiguous, as the navigator takes them)
-        return z, np.empty((2, k, 3)), np.zeros((k, Imu6.N), np.int64)
+        return z
+
+    @staticmethod
+    def outputs(k):
+        """The kernel's output arrays for k intervals: the increments (out[0] the gyros', out[1]
+        the accelerometers', each contiguous as the navigator takes them) and the pulse counts."""
+        return np.empty((2, k, 3)), np.zeros((k, Imu6.N), np.int64)
 
     _z = np.empty((0, int(Draw.N)))
     _z_at = 0
 
-    def _args(self):
+    def kernel_args(self):
         """The kernel's arguments after the draws: the model's constants and its state (arrays
         changed in place), gathered once."""
         if self._kernel_args is None:
@@ -311,9 +316,9 @@ def measured(ideal, errors, rows, to_imu=None):
         finite = _ideal_measured(W, F, ideal.r, ideal.dt, n, ideal.phi_prev, ideal.prev, mount, to_imu is not None,
                                  dtheta, dv, dw)
         return dtheta, dv, None, finite
-    z, out, pulses = errors._draws(k)
+    z, (out, pulses) = errors.draws(k), errors.outputs(k)
     finite = _measured(W, F, ideal.r, ideal.dt, n, ideal.phi_prev, ideal.prev, mount, to_imu is not None, dtheta, dv,
-                       dw, errors.dt, z, *errors._args(), out, pulses)
+                       dw, errors.dt, z, *errors.kernel_args(), out, pulses)
     return out[0], out[1], (pulses if errors.quantized else None), finite
 
 

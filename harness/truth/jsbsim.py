@@ -650,6 +650,27 @@ class JsbsimTruth:
         self.leg_rows = raw[:, Raw.LEG]
         return self.convert(raw), ended or jumped
 
+    def fly_period(self, n):
+        """Flown on the estimate, for the feed's period kernel (feeds/simulated.py ``periods``):
+        ``advance`` without the conversion. n steps' raw rows, checked as ``to_truth`` checks
+        them, and whether the truth ended; ``convert_args`` converts them in the kernel."""
+        raw, ended = self.fly(n)
+        jumped = self._checked_later(raw, ended)
+        self._mark(raw)
+        self.leg_rows = raw[:, Raw.LEG]
+        return raw, ended or jumped
+
+    def convert_args(self):
+        """``convert``'s kernel arguments (multistep._convert: those between raw and out, those
+        after out), or None before the first rows were converted; ``convert`` itself says what is
+        wrong with rows the kernel finds bad."""
+        effective = self._kernels()[0]
+        if effective.hist is None or self._si is None:
+            return None
+        from harness.truth.multistep import COEF
+        return self._si, (int(Truth.FX), int(Truth.WX), int(Raw.RULE_ATT), int(Raw.RULE_VEL), effective.dt, COEF,
+                          *effective.hist)
+
     def _checked_later(self, raw, ended):
         """Flown on the estimate, the rows come an autopilot period at a time: the equations of
         motion are checked over CHECK_ROWS of them at once (and at the end). A flight the
