@@ -194,7 +194,7 @@ class SimulatedFeed:
         arrays the buffers' slice); the next period starts new buffers."""
         n = sum(sub.size for sub in subs)
         tb, ob, trb, pb, lb = self._buf
-        assert subs[0].t.base is tb and self._at == n
+        assert subs[0].t.base is tb and self._at >= n      # (a period after them may have been made)
         joined = {"t": tb[:n], "dtheta": ob[0, :n], "dv": ob[1, :n], "truth": trb[:n],
                   "pulses": pb[:n] if subs[0].pulses is not None else None, "leg": lb[:n]}
         self._at = None
