@@ -142,25 +142,29 @@ class SimulatedFeed:
         ideal, errors = self.ideal, self.errors
         imu_args = (ideal.r, ideal.dt, n_per, ideal.phi_prev, ideal.prev, self.to_imu if self.mounted else _NO_MOUNT,
                     self.mounted)
+        err_args = (errors.ideal, errors.dt)
+        err_state = errors.kernel_args()
+        si, conv = src.convert_args()            # (the first row, converted by initial(), started them)
         scratch = np.empty((3, c, 3))
         no_draws = np.zeros((c, Draw.N))
+        every = self.gnss_every
+        pv = self.receiver is not None and self.gnss.mode == "pv"
         self._batch, self._at = max(int(batch), c) + c, None
         while k < K:
             if self._at is None or self._at + c > self._batch:
                 self._buffers()
             j = self._at
-            conv = src.convert_args()
             raw, ended = src.fly_period(min(c, K - k) * n_per)
             ce = raw.shape[0] // n_per
             if ce == 0:
                 break
             rows = np.empty((raw.shape[0] + 1, last.shape[0]))
-            tb, ob, trb, pb, lb = self._buf
+            tb, ob, trb, pb, lb, fb = self._buf
             z = no_draws[:ce] if errors.ideal or not errors.random else errors.draws(ce)
-            bad, finite = _period(raw, *conv[0], rows, last, *conv[1], *imu_args, scratch[0, :ce], scratch[1, :ce],
-                                  scratch[2, :ce], errors.ideal, errors.dt, z, *errors.kernel_args(),
-                                  ob[:, j:j + ce], pb[j:j + ce], self.r_imu, NAV_COL, trb[j:j + ce], k + 1, dt,
-                                  tb[j:j + ce], leg_col, lb[j:j + ce])
+            fix_at = fb[j:j + ce]
+            bad, finite = _period(raw, *si, rows, last, *conv, *imu_args, scratch[0, :ce], scratch[1, :ce],
+                                  scratch[2, :ce], *err_args, z, *err_state, ob[:, j:j + ce], pb[j:j + ce], self.r_imu,
+                                  NAV_COL, trb[j:j + ce], k + 1, dt, tb[j:j + ce], leg_col, lb[j:j + ce], fix_at)
             if bad >= 0:                     # the source says what is wrong (and raises)
                 src.convert(raw)
                 raise RunError(f"JSBSim truth left the envelope at t = {(k + 1) * dt:.2f} s")
@@ -169,13 +173,20 @@ class SimulatedFeed:
                 bad = k + 1 + int(np.argmax(~(np.isfinite(dth).all(1) & np.isfinite(dv).all(1))))
                 raise RunError(f"non-finite IMU sample at epoch {bad} (t = {bad * self.dt:.3f} s)")
             ends = rows[n_per:ce * n_per + 1:n_per]
-            fixes, fix_epochs, gnss_raw, (first, count) = self._fixes(k, ce, t, ends[:, TRUTH_NAV9], ends[:, TRUTH_W])
+            if pv and (-(k + 1)) % every >= ce and ce >= self.hist_len:   # no fix due: the history is the ends
+                self._hist = ends[ce - self.hist_len:, TRUTH_NAV9], ends[ce - self.hist_len:, TRUTH_W], \
+                    self._hist[2] + self._hist[0].shape[0] + ce - self.hist_len
+                fixes, gnss_raw, first, count = _NO_FIXES[0], None, None, None
+            else:
+                fixes, fix_epochs, gnss_raw, (first, count) = self._fixes(k, ce, t, ends[:, TRUTH_NAV9],
+                                                                          ends[:, TRUTH_W])
+                if len(fix_epochs):
+                    fix_at[fix_epochs] = np.arange(len(fix_epochs))
             aid, aid_at, sensors = self._aid(k, t, ends) if self.aiding else (None, None, None)
             self._at = j + ce
-            yield Chunk(k0=k, t=t, dtheta=dth, dv=dv, truth=trb[j:j + ce], fixes=fixes,
-                        fix_at=place_fixes(fixes, fix_epochs, ce), pulses=pb[j:j + ce] if errors.quantized else None,
-                        raw=gnss_raw, aid=aid, aid_at=aid_at, sensors=sensors, raw_first=first, raw_count=count,
-                        marks=self._marks(t[-1]), leg=lb[j:j + ce])
+            yield Chunk(k0=k, t=t, dtheta=dth, dv=dv, truth=trb[j:j + ce], fixes=fixes, fix_at=fix_at,
+                        pulses=pb[j:j + ce] if errors.quantized else None, raw=gnss_raw, aid=aid, aid_at=aid_at,
+                        sensors=sensors, raw_first=first, raw_count=count, marks=self._marks(t[-1]), leg=lb[j:j + ce])
             last = rows[ce * n_per]
             k += ce
             if ended:
@@ -186,14 +197,14 @@ class SimulatedFeed:
         at the IMU, pulse counts, legs."""
         b = self._batch
         self._buf = (np.empty(b), np.empty((2, b, 3)), np.empty((b, Nav9.N)), np.zeros((b, Imu6.N), np.int64),
-                     np.empty(b, np.int64))
+                     np.empty(b, np.int64), np.empty(b, np.int64))
         self._at = 0
 
     def join_periods(self, subs):
         """One chunk of the chunks ``periods`` gave since the last join (``concat``, the per-epoch
         arrays the buffers' slice); the next period starts new buffers."""
         n = sum(sub.size for sub in subs)
-        tb, ob, trb, pb, lb = self._buf
+        tb, ob, trb, pb, lb, _ = self._buf
         assert subs[0].t.base is tb and self._at >= n      # (a period after them may have been made)
         joined = {"t": tb[:n], "dtheta": ob[0, :n], "dv": ob[1, :n], "truth": trb[:n],
                   "pulses": pb[:n] if subs[0].pulses is not None else None, "leg": lb[:n]}
@@ -289,11 +300,11 @@ class SimulatedFeed:
 def _period(raw, t0, n_truth, ft_cols, f_cols, mass_col, f_scale, ft_to_m, air_from, air_scale, h_min, rows, last,
             f_col, w_col, att_col, vel_col, dt_truth, coef, hist_f, hist_w, hist_a, r, dt_step, n_per, phi_prev, prev,
             mount, mounted, dtheta, dv, dw, ideal, dt_imu, z, sd, phi_g, phi_a, st, Ag, Aa, b, Gg, sf, sfa, r_size,
-            k_aniso, wq_g, wq_a, out, pulses, r_imu, nav_col, truth, k1, dt, t, leg_col, leg):
+            k_aniso, wq_g, wq_a, out, pulses, r_imu, nav_col, truth, k1, dt, t, leg_col, leg, fix_at):
     """One period of ``SimulatedFeed.periods``: raw JSBSim rows to SI after ``last`` (rows[0];
     truth/multistep._convert), the ideal IMU and its errors (sensors/imu._measured) into out
     (gyros, accelerometers) and pulses, the truth at the IMU at each epoch (truth/lever), the
-    epochs' times from epoch k1 and their legs. Returns (the first bad raw row or -1, whether
+    epochs' times from epoch k1 and their legs, no fix at any (fix_at). Returns (the first bad raw row or -1, whether
     the increments are finite)."""
     rows[0, :] = last
     bad = _convert(raw, t0, n_truth, ft_cols, f_cols, mass_col, f_scale, ft_to_m, air_from, air_scale, h_min,
@@ -313,4 +324,5 @@ def _period(raw, t0, n_truth, ft_cols, f_cols, mass_col, f_scale, ft_to_m, air_f
     for i in range(t.shape[0]):
         t[i] = (k1 + i) * dt
         leg[i] = np.int64(raw[(i + 1) * n_per - 1, leg_col])
+        fix_at[i] = -1
     return -1, finite

@@ -662,11 +662,10 @@ class JsbsimTruth:
 
     def convert_args(self):
         """``convert``'s kernel arguments (multistep._convert: those between raw and out, those
-        after out), or None before the first rows were converted; ``convert`` itself says what is
-        wrong with rows the kernel finds bad."""
+        after out), once the first rows were converted (their arrays change in place);
+        ``convert`` itself says what is wrong with rows the kernel finds bad."""
         effective = self._kernels()[0]
-        if effective.hist is None or self._si is None:
-            return None
+        assert effective.hist is not None and self._si is not None
         from harness.truth.multistep import COEF
         return self._si, (int(Truth.FX), int(Truth.WX), int(Raw.RULE_ATT), int(Raw.RULE_VEL), effective.dt, COEF,
                           *effective.hist)
