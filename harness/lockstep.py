@@ -26,7 +26,7 @@ from harness.errors import FlightEnded, RunError
 from harness.feeds import concat
 from harness.filter.navigator import Estimate
 from harness.grading import all_finite
-from harness.layout import Nav9
+from harness.layout import Err9, Nav9
 
 DIVERGED_M = 50_000.0          # an estimate this far from the truth has diverged ...
 DIVERGED_MPS = 100.0           # ... or one this fast off it
@@ -65,30 +65,39 @@ class Lockstep:
     def chunks(self, feed, navigator):
         """(chunk, estimate) pairs of ``batch`` epochs, as the open loop's are."""
         chunks, ests, n, dt = [], [], 0, self.dt
-        # a simulated feed's periods (feeds/simulated.py) are joined without copying them
+        # a simulated feed's periods (feeds/simulated.py) are joined without copying them, and so
+        # are the estimates, written into buffers of the batch
         subs, joined = (feed.periods(self.batch), feed.join_periods) if hasattr(feed, "periods") else \
             (feed.chunks(), concat)
+        cov = navigator.has_covariance
+        room = self.batch + max(1, getattr(feed, "chunk", 1))
+        nav_buf = P9_buf = None
         try:
             for sub in subs:
-                est, last = self._navigate(navigator, sub)
+                if nav_buf is None:
+                    nav_buf = np.empty((room, Nav9.N))
+                    P9_buf = np.empty((room, Err9.SIZE, Err9.SIZE)) if cov else None
+                c = sub.size
+                out = (nav_buf[n:n + c], P9_buf[n:n + c] if cov else None) if n + c <= room else None
+                est, last = self._navigate(navigator, sub, out)
                 chunks.append(sub)
                 ests.append(est)
-                n += sub.size
+                n += c
                 self._steer(last, [x / dt for x in sub.dtheta[-1].tolist()])
                 if n >= self.batch:
-                    yield joined(chunks), join(ests)
-                    chunks, ests, n = [], [], 0
+                    yield joined(chunks), join(ests, nav_buf, P9_buf)
+                    chunks, ests, n, nav_buf = [], [], 0, None
         except FlightEnded:
             if chunks:                     # the flight up to the end, then the reason
-                yield joined(chunks), join(ests)
+                yield joined(chunks), join(ests, nav_buf, P9_buf)
             raise
         if chunks:
-            yield joined(chunks), join(ests)
+            yield joined(chunks), join(ests, nav_buf, P9_buf)
 
-    def _navigate(self, navigator, sub):
+    def _navigate(self, navigator, sub, out=None):
         t = float(sub.t[-1])
         try:
-            est = navigator.step(sub)
+            est = navigator.step(sub, out) if out is not None else navigator.step(sub)
         except RunError as e:
             if not self.started:
                 raise
@@ -122,16 +131,20 @@ class Lockstep:
                               f"{DIVERGED_M / 1000:g} km or {DIVERGED_MPS:g} m/s)")
 
 
-def join(ests):
-    """One Estimate of consecutive ones."""
+def join(ests, nav_buf=None, P9_buf=None):
+    """One Estimate of consecutive ones; their nav and P9 the buffers' first rows where they
+    were written there (``Lockstep.chunks``)."""
     if len(ests) == 1:
         return ests[0]
 
-    def cat(name):
+    def cat(name, buf=None):
         parts = [getattr(e, name) for e in ests]
+        if buf is not None and all(p.base is buf for p in parts):      # (written there in order)
+            return buf[:sum(p.shape[0] for p in parts)]
         if all(p is None for p in parts):
             return None
         return np.concatenate([p for p in parts if p is not None])
 
-    return Estimate(nav=cat("nav"), P9=cat("P9"), innov=cat("innov"), nodes=cat("nodes"), aid=cat("aid"))
+    return Estimate(nav=cat("nav", nav_buf), P9=cat("P9", P9_buf), innov=cat("innov"), nodes=cat("nodes"),
+                    aid=cat("aid"))
 

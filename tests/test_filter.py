@@ -277,19 +277,20 @@ def test_outliers_are_rejected_and_counted():
 
 
 def test_nan_in_the_imu_stream_stops_the_run_naming_the_epoch(monkeypatch, tmp_path, capsys):
-    real = imu_model.ImuErrorModel.apply
+    # a NaN in the error model's draws for epoch 250 makes its increments NaN inside the kernel
+    real = imu_model.ImuErrorModel.draws
     state = {"k": 0}
 
-    def poisoned(self, dth, dv, dw):
-        g, a, p = real(self, dth, dv, dw)
+    def poisoned(self, k):
+        z = real(self, k)
         k0 = state["k"]
-        state["k"] += g.shape[0]
-        if k0 <= 249 < k0 + g.shape[0]:
-            g = g.copy()
-            g[250 - k0 - 1, 1] = np.nan          # epoch 250 is row 249 of the run's increments
-        return g, a, p
+        state["k"] += k
+        if k0 <= 249 < k0 + k:
+            z = z.copy()
+            z[250 - k0 - 1, 1] = np.nan          # epoch 250 is row 249 of the run's increments
+        return z
 
-    monkeypatch.setattr(imu_model.ImuErrorModel, "apply", poisoned)
+    monkeypatch.setattr(imu_model.ImuErrorModel, "draws", poisoned)
     with pytest.raises(RunError, match=r"epoch 250 \(t = 2.500 s\)"):
         _run([], duration_s=10)
     state["k"] = 0

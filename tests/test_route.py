@@ -152,6 +152,30 @@ class Drift(LooselyCoupled):
 '''
 
 
+@pytest.mark.parametrize("scenario, sets", [("route", ()), ("aiding", (("filter.coupling", "tight"),
+                                                                         ("gnss.mode", "pseudorange")))])
+def test_the_lockstep_fast_path_gives_the_bytes_of_the_plain_one(tmp_path, monkeypatch, scenario, sets):
+    # GIVEN a flight on the estimate three ways: the feed's periods (one kernel a period, written
+    # into buffers) with the estimates in buffers; the feed's plain chunks joined by copying; and
+    # the navigator making its own arrays too
+    from harness import api
+    from harness.feeds.simulated import SimulatedFeed
+    from harness.filter.navigator import EkfNavigator
+    ov = {"autopilot.flies_on": "estimate", **dict(sets)}
+    api.run(scenario, ov, duration_s=40, out=tmp_path / "fast", plots=False)
+    monkeypatch.delattr(SimulatedFeed, "periods")
+    api.run(scenario, ov, duration_s=40, out=tmp_path / "plain", plots=False)
+    step = EkfNavigator.step
+    monkeypatch.setattr(EkfNavigator, "step", lambda self, chunk, out=None: step(self, chunk))
+    api.run(scenario, ov, duration_s=40, out=tmp_path / "own", plots=False)
+    # THEN every file the same, byte for byte
+    files = sorted(p.name for p in (tmp_path / "fast").glob("*.csv"))
+    assert "nav.csv" in files and "truth.csv" in files and "imu.csv" in files
+    for name in files:
+        for other in ("plain", "own"):
+            assert (tmp_path / "fast" / name).read_bytes() == (tmp_path / other / name).read_bytes(), (name, other)
+
+
 @pytest.mark.parametrize("cls, words", [("Lost", "not finite"), ("Boom", "raised ValueError: out of memory"),
                                         ("Drift", "diverged at t = 31")])
 def test_a_navigator_that_fails_while_flown_on_ends_the_run_and_keeps_the_flight(tmp_path, cls, words):

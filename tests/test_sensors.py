@@ -395,6 +395,50 @@ def test_ideal_imu_unchanged_by_the_error_model():
     assert g is dth and a is dv and p is None
 
 
+def test_the_runs_one_kernel_gives_the_error_models_numbers_bit_for_bit():
+    # GIVEN JSBSim-like rows and a quantized IMU mounted turned in the airframe, two models drawn alike
+    from harness.sensors.imu import measured
+    from harness.ins.mechanization import dcm_from_euler
+    rng = np.random.default_rng(5)
+    n, dt, k = 2, 0.005, 30
+    rows = np.zeros((k * n + 1, Truth.N))
+    rows[:, Truth.WX:Truth.WZ + 1] = rng.normal(0.0, 0.3, (k * n + 1, 3))
+    rows[:, Truth.FX:Truth.FZ + 1] = rng.normal(0.0, 3.0, (k * n + 1, 3)) + [0.0, 0.0, -9.8]
+    sc, _ = config.load(None, [("imu.grade", "commercial_mems")])
+    spec = build.imu_specs(sc)[0]
+    assert spec.quantized and not spec.ideal
+    mount = dcm_from_euler(0.1, -0.2, 0.3)
+    for to_imu in (None, mount):
+        a, b = (ImuErrorModel(spec, n * dt, np.random.default_rng(7)) for _ in range(2))
+        ia, ib = IdealImu(n, dt, (0.3, -0.1, 0.2)), IdealImu(n, dt, (0.3, -0.1, 0.2))
+        got, want = [], []
+        # WHEN one goes through the run's kernel two intervals at a time (the lockstep's) and the
+        # other through increments, the mounting and apply in one block
+        for j in range(0, k, 2):
+            g, f, p, finite = measured(ia, a, rows[j * n:(j + 2) * n + 1], to_imu)
+            assert finite
+            got.append((g.copy(), f.copy(), p.copy()))
+        dth, dv, dw = ib.increments(rows)
+        if to_imu is not None:
+            dth, dv, dw = dth @ to_imu, dv @ to_imu, dw @ to_imu
+        wg, wf, wp = b.apply(dth, dv, dw)
+        # THEN the same numbers, to the bit
+        np.testing.assert_array_equal(np.concatenate([x[0] for x in got]), wg)
+        np.testing.assert_array_equal(np.concatenate([x[1] for x in got]), wf)
+        np.testing.assert_array_equal(np.concatenate([x[2] for x in got]), wp)
+
+
+def test_a_nan_in_a_quantized_imus_error_model_stays_a_nan():
+    # numba's floor of a NaN is an integer: a NaN went through the quantizer as a finite pulse count
+    e = _errs(gyro__pulse_weight_arcsec=0.5)
+    assert e.model.quantized
+    dth, dv, dw = _const()
+    dth[4, 1] = np.nan
+    g, a, _ = e.apply(dth, dv, dw)
+    assert np.isnan(g[4]).all()                   # (the misalignment's zeros times NaN: each axis of the epoch)
+    assert np.isfinite(np.delete(g, 4, axis=0)).all()    # and the quantizer's residual is left as it was
+
+
 def _ins_velocity_increment(dtheta, dv):
     """What the INS makes of the increments (ins/mechanization.py): dv + dtheta x dv / 2 +
     (dtheta_prev x dv + dv_prev x dtheta) / 12, in each interval's start axes."""

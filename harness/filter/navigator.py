@@ -45,6 +45,9 @@ NEVER = 1e30                   # a run of rejections that never forces an update
 _PROPAGATE_US = {}             # model -> microseconds per propagation, measured once per process
 
 
+TIME_SHORT = 16                  # of chunks shorter than this (epochs), one in so many is timed (step_us)
+
+
 @dataclass
 class Estimate:
     """A navigator's report for the epochs of a chunk."""
@@ -193,12 +196,19 @@ class Navigator:
         mechanization.write_nav_row(self.nav, nav, j)
 
     # ------------------------------------------------------------ per chunk
-    def step(self, chunk):
-        """The estimate at the chunk's epochs."""
+    def step(self, chunk, out=None):
+        """The estimate at the chunk's epochs (written into ``out``, arrays for its nav and P9,
+        where given: the lockstep's buffers)."""
         dth, dv = self.frontend.apply(chunk.dtheta, chunk.dv)
         self._see(chunk, dth, dv)
         c = chunk.size
-        if self.started and self.writes_every_row:
+        if out is not None:
+            nav, P9 = out
+            if not (self.started and self.writes_every_row):
+                nav.fill(np.nan)
+                if P9 is not None:
+                    P9.fill(np.nan)
+        elif self.started and self.writes_every_row:
             nav = np.empty((c, Nav9.N))
             P9 = np.empty((c, Err9.SIZE, Err9.SIZE)) if self.has_covariance else None
         else:
@@ -213,11 +223,15 @@ class Navigator:
             self._write_start(nav, P9, j)
             lo = j + 1
         if lo < c:
-            t0 = time.thread_time()
+            # the CPU a step takes: of every chunk but the first (it warms the kernels up), of one
+            # in TIME_SHORT of the lockstep's short ones (the clock costs a system call)
+            timed = self.chunks_seen and (c >= TIME_SHORT or self.chunks_seen % TIME_SHORT == 0)
+            if timed:
+                t0 = time.thread_time()
             if lo:
                 dth, dv = dth[lo:], dv[lo:]
             self._navigate(chunk, np.ascontiguousarray(dth), np.ascontiguousarray(dv), lo, nav, P9, innov)
-            if self.chunks_seen:              # the first chunk warms the kernels up
+            if timed:
                 self.cpu += time.thread_time() - t0
                 self.steps += c - lo
             self.chunks_seen += 1
@@ -436,9 +450,9 @@ class EkfNavigator(Navigator):
         self.k_first = 0
         return self._with_nodes(super().start(init))
 
-    def step(self, chunk):
+    def step(self, chunk, out=None):
         self.k_first = chunk.k0 + 1
-        est = self._with_nodes(super().step(chunk))
+        est = self._with_nodes(super().step(chunk, out))
         est.aid = self._aid_out
         return est
 

@@ -386,7 +386,7 @@ def _apply_kernel(dth, dv, dw, dt, z, sd, phi_g, phi_a, st, Ag, Aa, b, Gg, sf, s
             sgn = 1.0 if u[i] > 0 else (-1.0 if u[i] < 0 else 0.0)
             y = (1.0 + sf[i] + sfa[i] * sgn) * u[i] * dt
             wq = wq_g if i < Imu6.FX else wq_a
-            if wq > 0:
+            if wq > 0 and math.isfinite(y):    # (numba's floor of a NaN is an integer: a non-finite y stays so)
                 acc = st[State.RESID + i] + y
                 p = math.floor(acc / wq + 0.5)
                 st[State.RESID + i] = acc - p * wq
