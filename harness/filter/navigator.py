@@ -484,10 +484,11 @@ class EkfNavigator(Navigator):
     def _scratch(self, c):
         """Per chunk size, arrays the kernel only reads or whose output is not kept: c epochs of
         -1 (no aid row, no fill), an aid output nobody reads, one innovation row for a chunk
-        without fixes (the lockstep's chunks are all of one size)."""
+        without fixes, the rest detector's flags (the lockstep's chunks are all of one size)."""
         got = self._scratches.get(c)
         if got is None:
-            got = self._scratches[c] = (np.full(c, -1, np.int64), np.zeros((c, AidOut.N)), np.zeros((1, Innov.N)))
+            got = self._scratches[c] = (np.full(c, -1, np.int64), np.zeros((c, AidOut.N)), np.zeros((1, Innov.N)),
+                                        np.zeros(c, np.bool_))
         return got
 
     def _begin(self, fix, truth9, w_b):
@@ -510,9 +511,11 @@ class EkfNavigator(Navigator):
     def _see(self, chunk, dth, dv):
         """Zero-velocity updates where the IMU stands still (the detector sees every sample)."""
         self._aid_out = np.full((chunk.size, AidOut.N), np.nan) if self.aid.any else None
-        self._zupt = np.zeros(chunk.size, np.bool_)
-        if self.rest is not None:
+        if self.rest is not None:              # (it writes every flag: the chunk size's array again)
+            self._zupt = self._scratch(chunk.size)[3]
             self.rest.flags_of_increments(dth, dv, self.dt, chunk.k0, self.zupt_every, self._zupt)
+        else:
+            self._zupt = np.zeros(chunk.size, np.bool_)
 
     def _settings(self):
         """run_chunk's arguments that stay the same from chunk to chunk (arrays it changes in
@@ -537,11 +540,12 @@ class EkfNavigator(Navigator):
 
     def _navigate(self, chunk, dth, dv, lo, nav, P9, innov):
         c = chunk.size - lo
-        no_rows, scratch_aid, no_innov = self._scratch(c)
-        zupt = self._zupt[lo:]
+        no_rows, scratch_aid, no_innov, _ = self._scratch(c)
+        zupt, fix_at = self._zupt, chunk.fix_at
+        if lo:
+            zupt, fix_at, nav, P9 = zupt[lo:], fix_at[lo:], nav[lo:], P9[lo:]
         if self.smooth:
-            node_at = smoother.node_epochs(chunk.k0 + 1 + np.arange(lo, chunk.size), chunk.fix_at[lo:], zupt,
-                                           self.node_every)
+            node_at = smoother.node_epochs(chunk.k0 + 1 + np.arange(lo, chunk.size), fix_at, zupt, self.node_every)
             n = int(node_at.max()) + 1 if node_at.size else 0
             rec = np.zeros(n, smoother.node_dtype(self.nx))
             dx = np.zeros((max(n, 1), self.nx))
@@ -549,7 +553,7 @@ class EkfNavigator(Navigator):
         else:
             n, node_at, dx, p_prior = 0, *self._no_nodes
             p_post = phi = p_prior
-        aid_at, aid = self._aid_table(chunk, lo)
+        aid_at, aid = self._aid_table(chunk, lo) if self.aid.any else (no_rows, self._no_aid)
         aid_out = self._aid_out[lo:] if self._aid_out is not None else scratch_aid
         tight = self.tight and chunk.raw_first is not None
         raw_first, raw_count, raw = self._no_raw
@@ -560,10 +564,10 @@ class EkfNavigator(Navigator):
             raw = chunk.raw if len(chunk.raw) else raw
             if self.channels is not None:
                 raw_ch, raw_fresh = self.channels.assign(raw, raw_first, raw_count)
-        fill_at, fill = self._fill(chunk, lo, no_rows)
+        fill_at, fill = self._fill(chunk, lo, no_rows) if chunk.fill is not None else (no_rows, self._no_fill)
         state, model, meas, zupt_set, aid_set, events, mp = self._settings()
-        ekf.run_chunk(*state, dth, dv, *model, chunk.fix_at[lo:], chunk.fixes if len(chunk.fixes) else self._no_fix,
-                      *meas, zupt, *zupt_set, nav[lo:], P9[lo:], innov if len(innov) else no_innov, self.smooth,
+        ekf.run_chunk(*state, dth, dv, *model, fix_at, chunk.fixes if len(chunk.fixes) else self._no_fix,
+                      *meas, zupt, *zupt_set, nav, P9, innov if len(innov) else no_innov, self.smooth,
                       node_at, self.phi_acc, dx, p_prior, p_post, phi, aid_at, aid, *aid_set, aid_out, tight, raw_first,
                       raw_count, raw, fill_at, fill, *events, raw_ch, raw_fresh, *mp)
         if n:
