@@ -160,15 +160,13 @@ class SimulatedFeed:
                 break
             rows = np.empty((raw.shape[0] + 1, last.shape[0]))
             tb, ob, trb, pb, lb, fb = self._buf
-            z = no_draws[:ce] if errors.ideal or not errors.random else errors.draws(ce)
-            fix_at = fb[j:j + ce]
-            bad, finite = _period(raw, *si, rows, last, *conv, *imu_args, scratch[0, :ce], scratch[1, :ce],
-                                  scratch[2, :ce], *err_args, z, *err_state, ob[:, j:j + ce], pb[j:j + ce], self.r_imu,
-                                  NAV_COL, trb[j:j + ce], k + 1, dt, tb[j:j + ce], leg_col, lb[j:j + ce], fix_at)
+            z = no_draws if errors.ideal or not errors.random else errors.draws(ce)
+            bad, finite = _period(raw, *si, rows, last, *conv, *imu_args, scratch, ce, *err_args, z, *err_state,
+                                  self.r_imu, NAV_COL, k + 1, dt, leg_col, j, *self._buf)
             if bad >= 0:                     # the source says what is wrong (and raises)
                 src.convert(raw)
                 raise RunError(f"JSBSim truth left the envelope at t = {(k + 1) * dt:.2f} s")
-            dth, dv, t = ob[0, j:j + ce], ob[1, j:j + ce], tb[j:j + ce]
+            dth, dv, t, fix_at = ob[0, j:j + ce], ob[1, j:j + ce], tb[j:j + ce], fb[j:j + ce]
             if not finite:
                 bad = k + 1 + int(np.argmax(~(np.isfinite(dth).all(1) & np.isfinite(dv).all(1))))
                 raise RunError(f"non-finite IMU sample at epoch {bad} (t = {bad * self.dt:.3f} s)")
@@ -299,13 +297,18 @@ class SimulatedFeed:
 @njit(cache=True)
 def _period(raw, t0, n_truth, ft_cols, f_cols, mass_col, f_scale, ft_to_m, air_from, air_scale, h_min, rows, last,
             f_col, w_col, att_col, vel_col, dt_truth, coef, hist_f, hist_w, hist_a, r, dt_step, n_per, phi_prev, prev,
-            mount, mounted, dtheta, dv, dw, ideal, dt_imu, z, sd, phi_g, phi_a, st, Ag, Aa, b, Gg, sf, sfa, r_size,
-            k_aniso, wq_g, wq_a, out, pulses, r_imu, nav_col, truth, k1, dt, t, leg_col, leg, fix_at):
-    """One period of ``SimulatedFeed.periods``: raw JSBSim rows to SI after ``last`` (rows[0];
-    truth/multistep._convert), the ideal IMU and its errors (sensors/imu._measured) into out
+            mount, mounted, scratch, ce, ideal, dt_imu, z, sd, phi_g, phi_a, st, Ag, Aa, b, Gg, sf, sfa, r_size,
+            k_aniso, wq_g, wq_a, r_imu, nav_col, k1, dt, leg_col, j, t_buf, out_buf, truth_buf, pulses_buf, leg_buf,
+            fix_at_buf):
+    """One period of ``SimulatedFeed.periods``, its ce epochs written at row j of the buffers:
+    raw JSBSim rows to SI after ``last`` (rows[0]; truth/multistep._convert), the ideal IMU
+    (scratch: its increments) and its errors (sensors/imu._measured) into the increments
     (gyros, accelerometers) and pulses, the truth at the IMU at each epoch (truth/lever), the
-    epochs' times from epoch k1 and their legs, no fix at any (fix_at). Returns (the first bad raw row or -1, whether
-    the increments are finite)."""
+    epochs' times from epoch k1 and their legs, no fix at any. Returns (the first bad raw row or
+    -1, whether the increments are finite)."""
+    dtheta, dv, dw = scratch[0, :ce], scratch[1, :ce], scratch[2, :ce]
+    out, pulses, truth = out_buf[:, j:j + ce], pulses_buf[j:j + ce], truth_buf[j:j + ce]
+    t, leg, fix_at = t_buf[j:j + ce], leg_buf[j:j + ce], fix_at_buf[j:j + ce]
     rows[0, :] = last
     bad = _convert(raw, t0, n_truth, ft_cols, f_cols, mass_col, f_scale, ft_to_m, air_from, air_scale, h_min,
                    rows[1:], f_col, w_col, att_col, vel_col, dt_truth, coef, hist_f, hist_w, hist_a)
@@ -317,7 +320,7 @@ def _period(raw, t0, n_truth, ft_cols, f_cols, mass_col, f_scale, ft_to_m, air_f
         out[0, :, :] = dtheta
         out[1, :, :] = dv
     else:
-        finite = _measured(W, F, r, dt_step, n_per, phi_prev, prev, mount, mounted, dtheta, dv, dw, dt_imu, z, sd,
+        finite = _measured(W, F, r, dt_step, n_per, phi_prev, prev, mount, mounted, dtheta, dv, dw, dt_imu, z[:ce], sd,
                            phi_g, phi_a, st, Ag, Aa, b, Gg, sf, sfa, r_size, k_aniso, wq_g, wq_a, out, pulses)
     ends = rows[n_per::n_per]
     _at_point(ends[:, nav_col:nav_col + 9], ends[:, w_col:w_col + 3], r_imu, True, truth)
