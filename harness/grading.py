@@ -109,15 +109,6 @@ def _quad_inv(P, e, L):
 
 
 @njit(cache=True)
-def all_finite(a):
-    """Whether every element of an array is finite (one pass, no temporary arrays)."""
-    for x in a.flat:
-        if not math.isfinite(x):
-            return False
-    return True
-
-
-@njit(cache=True)
 def _finite(row, lo, hi):
     for i in range(lo, hi):
         if not math.isfinite(row[i]):

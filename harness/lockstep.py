@@ -25,8 +25,8 @@ import numpy as np
 from harness.errors import FlightEnded, RunError
 from harness.feeds import concat
 from harness.filter.navigator import Estimate
-from harness.grading import all_finite
 from harness.layout import Err9, Nav9
+from harness.sensors.imu import all_finite
 
 DIVERGED_M = 50_000.0          # an estimate this far from the truth has diverged ...
 DIVERGED_MPS = 100.0           # ... or one this fast off it

@@ -26,7 +26,7 @@ from harness.truth.multistep import _convert
 
 
 _NO_FIXES = np.empty((0, Fix.N)), [], None, (None, None)      # (nothing in them is ever written)
-NAV_COL = int(Truth.LAT)                                       # a truth row's Nav9 part starts here
+NAV_COL, NAV9_N = int(Truth.LAT), int(Nav9.N)                 # a truth row's Nav9 part: its start, its width
 
 
 class SimulatedFeed:
@@ -293,7 +293,6 @@ class SimulatedFeed:
         return self.source.warnings() if hasattr(self.source, "warnings") else []
 
 
-
 @njit(cache=True)
 def _period(raw, t0, n_truth, ft_cols, f_cols, mass_col, f_scale, ft_to_m, air_from, air_scale, h_min, rows, last,
             f_col, w_col, att_col, vel_col, dt_truth, coef, hist_f, hist_w, hist_a, r, dt_step, n_per, phi_prev, prev,
@@ -323,7 +322,7 @@ def _period(raw, t0, n_truth, ft_cols, f_cols, mass_col, f_scale, ft_to_m, air_f
         finite = _measured(W, F, r, dt_step, n_per, phi_prev, prev, mount, mounted, dtheta, dv, dw, dt_imu, z[:ce], sd,
                            phi_g, phi_a, st, Ag, Aa, b, Gg, sf, sfa, r_size, k_aniso, wq_g, wq_a, out, pulses)
     ends = rows[n_per::n_per]
-    _at_point(ends[:, nav_col:nav_col + 9], ends[:, w_col:w_col + 3], r_imu, True, truth)
+    _at_point(ends[:, nav_col:nav_col + NAV9_N], ends[:, w_col:w_col + 3], r_imu, True, truth)
     for i in range(t.shape[0]):
         t[i] = (k1 + i) * dt
         leg[i] = np.int64(raw[(i + 1) * n_per - 1, leg_col])

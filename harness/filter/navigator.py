@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import namedtuple
 from dataclasses import dataclass
 from typing import Optional
 
@@ -45,6 +46,7 @@ NEVER = 1e30                   # a run of rejections that never forces an update
 _PROPAGATE_US = {}             # model -> microseconds per propagation, measured once per process
 
 
+Scratch = namedtuple("Scratch", "no_rows aid_out innov zupt")      # EkfNavigator._scratch
 TIME_SHORT = 16                  # of chunks shorter than this (epochs), one in so many is timed (step_us)
 
 
@@ -467,7 +469,7 @@ class EkfNavigator(Navigator):
         and the reference field at the estimate's position (magfield.py, held per second)."""
         at = chunk.aid_at[lo:] if chunk.aid_at is not None and self.aid.any else None
         if at is None or not (at >= 0).any():
-            return self._scratch(chunk.size - lo)[0], self._no_aid
+            return self._scratch(chunk.size - lo).no_rows, self._no_aid
         table = np.full(chunk.aid.shape, np.nan)
         table[:, self.aid_cols] = chunk.aid[:, self.aid_cols]
         if self.field is not None:
@@ -487,8 +489,8 @@ class EkfNavigator(Navigator):
         without fixes, the rest detector's flags (the lockstep's chunks are all of one size)."""
         got = self._scratches.get(c)
         if got is None:
-            got = self._scratches[c] = (np.full(c, -1, np.int64), np.zeros((c, AidOut.N)), np.zeros((1, Innov.N)),
-                                        np.zeros(c, np.bool_))
+            got = self._scratches[c] = Scratch(np.full(c, -1, np.int64), np.zeros((c, AidOut.N)),
+                                               np.zeros((1, Innov.N)), np.zeros(c, np.bool_))
         return got
 
     def _begin(self, fix, truth9, w_b):
@@ -512,7 +514,7 @@ class EkfNavigator(Navigator):
         """Zero-velocity updates where the IMU stands still (the detector sees every sample)."""
         self._aid_out = np.full((chunk.size, AidOut.N), np.nan) if self.aid.any else None
         if self.rest is not None:              # (it writes every flag: the chunk size's array again)
-            self._zupt = self._scratch(chunk.size)[3]
+            self._zupt = self._scratch(chunk.size).zupt
             self.rest.flags_of_increments(dth, dv, self.dt, chunk.k0, self.zupt_every, self._zupt)
         else:
             self._zupt = np.zeros(chunk.size, np.bool_)

@@ -24,7 +24,6 @@ from enum import IntEnum
 import numpy as np
 from numba import njit
 
-from harness.grading import all_finite
 from harness.layout import Imu6, TRUTH_F, TRUTH_W
 from harness.specs import ImuSpec
 
@@ -326,6 +325,16 @@ _NO_MOUNT = np.eye(3)
 
 
 @njit(cache=True)
+def all_finite(a):
+    """Whether every element of an array is finite (one pass, no temporary arrays): the measured
+    stream's check here, the estimate's in the lockstep."""
+    for x in a.flat:
+        if not math.isfinite(x):
+            return False
+    return True
+
+
+@njit(cache=True)
 def _ideal_measured(W, F, r, dt, n, phi_prev, prev, mount, mounted, dtheta, dv, dw):
     _increments(np.ascontiguousarray(W), np.ascontiguousarray(F), r, dt, n, phi_prev, prev, dtheta, dv, dw)
     if mounted:                          # x_imu = x_body @ mount, row by row
@@ -392,4 +401,7 @@ def _apply_kernel(dth, dv, dw, dt, z, sd, phi_g, phi_a, st, Ag, Aa, b, Gg, sf, s
                 st[State.RESID + i] = acc - p * wq
                 pulses[k, i] = np.int64(p)
                 y = p * wq
-            out[i // 3, k, i % 3] = y           # (Imu6 order: the gyros, then the accelerometers)
+            if i < Imu6.FX:                     # (Imu6 order: the gyros, then the accelerometers)
+                out[0, k, i] = y
+            else:
+                out[1, k, i - Imu6.FX] = y

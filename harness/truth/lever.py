@@ -14,6 +14,7 @@ import numpy as np
 from numba import njit
 
 from harness.ins import earth
+from harness.layout import Nav9
 
 _A, _E2, _W_IE = earth.A, earth.E2, earth.OMEGA_IE
 _TWO_PI = 2.0 * math.pi
@@ -25,7 +26,7 @@ def at_point(truth9, w_ib, r_b, wrap=False):
     ``w_ib`` (K, 3) is the body rate w.r.t. inertial space in body axes at the same epochs;
     with ``wrap`` the attitude comes wrapped to [-pi, pi) (earth.wrap_pi).
     """
-    out = np.empty((truth9.shape[0], 9))
+    out = np.empty((truth9.shape[0], Nav9.N))
     _at_point(truth9, w_ib, np.asarray(r_b, float), wrap, out)
     return out
 
@@ -34,9 +35,9 @@ def at_point(truth9, w_ib, r_b, wrap=False):
 def _at_point(t9, w_ib, r, wrap, out):
     lever = r[0] != 0.0 or r[1] != 0.0 or r[2] != 0.0
     for k in range(t9.shape[0]):
-        lat, lon, h = t9[k, 0], t9[k, 1], t9[k, 2]
-        vn, ve, vd = t9[k, 3], t9[k, 4], t9[k, 5]
-        roll, pitch, yaw = t9[k, 6], t9[k, 7], t9[k, 8]
+        lat, lon, h = t9[k, Nav9.LAT], t9[k, Nav9.LON], t9[k, Nav9.H]
+        vn, ve, vd = t9[k, Nav9.VN], t9[k, Nav9.VE], t9[k, Nav9.VD]
+        roll, pitch, yaw = t9[k, Nav9.ROLL], t9[k, Nav9.PITCH], t9[k, Nav9.YAW]
         if lever:
             cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
             cy, sy = math.cos(yaw), math.sin(yaw)
@@ -49,9 +50,9 @@ def _at_point(t9, w_ib, r, wrap, out):
             s = math.sin(lat)
             d = 1.0 - _E2 * s * s
             r_n, r_e = _A * (1.0 - _E2) / (d * math.sqrt(d)), _A / math.sqrt(d)
-            out[k, 0] = lat + dn / (r_n + h)
-            out[k, 1] = lon + de / ((r_e + h) * math.cos(lat))
-            out[k, 2] = h - dd
+            out[k, Nav9.LAT] = lat + dn / (r_n + h)
+            out[k, Nav9.LON] = lon + de / ((r_e + h) * math.cos(lat))
+            out[k, Nav9.H] = h - dd
             # w_nb = w_ib - C_n_b w_in, then C_b_n (w_nb x r)
             i0 = _W_IE * math.cos(lat) + ve / (r_e + h)
             i1 = -vn / (r_n + h)
@@ -60,15 +61,15 @@ def _at_point(t9, w_ib, r, wrap, out):
             w1 = w_ib[k, 1] - (c01 * i0 + c11 * i1 + c21 * i2)
             w2 = w_ib[k, 2] - (c02 * i0 + c12 * i1 + c22 * i2)
             x0, x1, x2 = w1 * r[2] - w2 * r[1], w2 * r[0] - w0 * r[2], w0 * r[1] - w1 * r[0]
-            out[k, 3] = vn + (c00 * x0 + c01 * x1 + c02 * x2)
-            out[k, 4] = ve + (c10 * x0 + c11 * x1 + c12 * x2)
-            out[k, 5] = vd + (c20 * x0 + c21 * x1 + c22 * x2)
+            out[k, Nav9.VN] = vn + (c00 * x0 + c01 * x1 + c02 * x2)
+            out[k, Nav9.VE] = ve + (c10 * x0 + c11 * x1 + c12 * x2)
+            out[k, Nav9.VD] = vd + (c20 * x0 + c21 * x1 + c22 * x2)
         else:
-            out[k, 0], out[k, 1], out[k, 2] = lat, lon, h
-            out[k, 3], out[k, 4], out[k, 5] = vn, ve, vd
+            out[k, Nav9.LAT], out[k, Nav9.LON], out[k, Nav9.H] = lat, lon, h
+            out[k, Nav9.VN], out[k, Nav9.VE], out[k, Nav9.VD] = vn, ve, vd
         if wrap:
-            out[k, 6] = (roll + math.pi) % _TWO_PI - math.pi
-            out[k, 7] = (pitch + math.pi) % _TWO_PI - math.pi
-            out[k, 8] = (yaw + math.pi) % _TWO_PI - math.pi
+            out[k, Nav9.ROLL] = (roll + math.pi) % _TWO_PI - math.pi
+            out[k, Nav9.PITCH] = (pitch + math.pi) % _TWO_PI - math.pi
+            out[k, Nav9.YAW] = (yaw + math.pi) % _TWO_PI - math.pi
         else:
-            out[k, 6], out[k, 7], out[k, 8] = roll, pitch, yaw
+            out[k, Nav9.ROLL], out[k, Nav9.PITCH], out[k, Nav9.YAW] = roll, pitch, yaw
