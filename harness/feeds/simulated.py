@@ -110,8 +110,7 @@ class SimulatedFeed:
                                                self.to_imu if self.mounted else None)
             # checked on the measured stream, so a NaN from the sensor model is caught too
             if not finite:
-                bad = k + 1 + int(np.argmax(~(np.isfinite(dth).all(1) & np.isfinite(dv).all(1))))
-                raise RunError(f"non-finite IMU sample at epoch {bad} (t = {bad * self.dt:.3f} s)")
+                self._non_finite(k, dth, dv)
             ends = allrows[n_per:c_eff * n_per + 1:n_per]
             truth_cg, w_ib = ends[:, TRUTH_NAV9], ends[:, TRUTH_W]
             truth = lever.at_point(truth_cg, w_ib, self.r_imu, wrap=True)
@@ -147,8 +146,6 @@ class SimulatedFeed:
         si, conv = src.convert_args()            # (the first row, converted by initial(), started them)
         scratch = np.empty((3, c, 3))
         no_draws = np.zeros((c, Draw.N))
-        every = self.gnss_every
-        pv = self.receiver is not None and self.gnss.mode == "pv"
         self._batch, self._at = max(int(batch), c) + c, None
         while k < K:
             if self._at is None or self._at + c > self._batch:
@@ -168,18 +165,11 @@ class SimulatedFeed:
                 raise RunError(f"JSBSim truth left the envelope at t = {(k + 1) * dt:.2f} s")
             dth, dv, t, fix_at = ob[0, j:j + ce], ob[1, j:j + ce], tb[j:j + ce], fb[j:j + ce]
             if not finite:
-                bad = k + 1 + int(np.argmax(~(np.isfinite(dth).all(1) & np.isfinite(dv).all(1))))
-                raise RunError(f"non-finite IMU sample at epoch {bad} (t = {bad * self.dt:.3f} s)")
+                self._non_finite(k, dth, dv)
             ends = rows[n_per:ce * n_per + 1:n_per]
-            if pv and (-(k + 1)) % every >= ce and ce >= self.hist_len:   # no fix due: the history is the ends
-                self._hist = ends[ce - self.hist_len:, TRUTH_NAV9], ends[ce - self.hist_len:, TRUTH_W], \
-                    self._hist[2] + self._hist[0].shape[0] + ce - self.hist_len
-                fixes, gnss_raw, first, count = _NO_FIXES[0], None, None, None
-            else:
-                fixes, fix_epochs, gnss_raw, (first, count) = self._fixes(k, ce, t, ends[:, TRUTH_NAV9],
-                                                                          ends[:, TRUTH_W])
-                if len(fix_epochs):
-                    fix_at[fix_epochs] = np.arange(len(fix_epochs))
+            fixes, fix_epochs, gnss_raw, (first, count) = self._fixes(k, ce, t, ends[:, TRUTH_NAV9], ends[:, TRUTH_W])
+            if len(fix_epochs):
+                fix_at[fix_epochs] = np.arange(len(fix_epochs))
             aid, aid_at, sensors = self._aid(k, t, ends) if self.aiding else (None, None, None)
             self._at = j + ce
             yield Chunk(k0=k, t=t, dtheta=dth, dv=dv, truth=trb[j:j + ce], fixes=fixes, fix_at=fix_at,
@@ -208,6 +198,11 @@ class SimulatedFeed:
                   "pulses": pb[:n] if subs[0].pulses is not None else None, "leg": lb[:n]}
         self._at = None
         return concat(subs, joined) if len(subs) > 1 else subs[0]
+
+    def _non_finite(self, k, dth, dv):
+        """A non-finite measured increment after epoch k: the run stops naming the first."""
+        bad = k + 1 + int(np.argmax(~(np.isfinite(dth).all(1) & np.isfinite(dv).all(1))))
+        raise RunError(f"non-finite IMU sample at epoch {bad} (t = {bad * self.dt:.3f} s)")
 
     def _marks(self, t_end):
         """The manoeuvres that began by t_end and were not given yet (the truth source's marks)."""

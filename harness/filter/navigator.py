@@ -464,12 +464,13 @@ class EkfNavigator(Navigator):
             est.nodes, self.nodes = self.nodes, None
         return est
 
-    def _aid_table(self, chunk, lo):
+    def _aid_table(self, chunk, lo, no_rows):
         """The chunk's aid rows from ``lo`` with only this filter's columns, where it has rows,
-        and the reference field at the estimate's position (magfield.py, held per second)."""
+        and the reference field at the estimate's position (magfield.py, held per second);
+        ``no_rows``: -1 at every epoch."""
         at = chunk.aid_at[lo:] if chunk.aid_at is not None and self.aid.any else None
         if at is None or not (at >= 0).any():
-            return self._scratch(chunk.size - lo).no_rows, self._no_aid
+            return no_rows, self._no_aid
         table = np.full(chunk.aid.shape, np.nan)
         table[:, self.aid_cols] = chunk.aid[:, self.aid_cols]
         if self.field is not None:
@@ -555,7 +556,7 @@ class EkfNavigator(Navigator):
         else:
             n, node_at, dx, p_prior = 0, *self._no_nodes
             p_post = phi = p_prior
-        aid_at, aid = self._aid_table(chunk, lo) if self.aid.any else (no_rows, self._no_aid)
+        aid_at, aid = self._aid_table(chunk, lo, no_rows)
         aid_out = self._aid_out[lo:] if self._aid_out is not None else scratch_aid
         tight = self.tight and chunk.raw_first is not None
         raw_first, raw_count, raw = self._no_raw
@@ -566,7 +567,7 @@ class EkfNavigator(Navigator):
             raw = chunk.raw if len(chunk.raw) else raw
             if self.channels is not None:
                 raw_ch, raw_fresh = self.channels.assign(raw, raw_first, raw_count)
-        fill_at, fill = self._fill(chunk, lo, no_rows) if chunk.fill is not None else (no_rows, self._no_fill)
+        fill_at, fill = self._fill(chunk, lo, no_rows)
         state, model, meas, zupt_set, aid_set, events, mp = self._settings()
         ekf.run_chunk(*state, dth, dv, *model, fix_at, chunk.fixes if len(chunk.fixes) else self._no_fix,
                       *meas, zupt, *zupt_set, nav, P9, innov if len(innov) else no_innov, self.smooth,

@@ -642,20 +642,22 @@ class JsbsimTruth:
     def to_truth(self, raw, ended):
         """Truth rows (``convert``) of raw rows (``fly``) up to the first step JSBSim's equations of
         motion do not explain, and whether the truth ended (the script, or such a step)."""
-        if self.steered:                   # flown on the estimate: in the autopilot's short steps
-            jumped = self._checked_later(raw, ended)
-        else:
-            raw, jumped = self._checked(raw)
-        self._mark(raw)
-        self.leg_rows = raw[:, Raw.LEG]
-        return self.convert(raw), ended or jumped
+        raw, ended = self._checked_rows(raw, ended)
+        return self.convert(raw), ended
 
     def fly_period(self, n):
         """Flown on the estimate, for the feed's period kernel (feeds/simulated.py ``periods``):
         ``advance`` without the conversion. n steps' raw rows, checked as ``to_truth`` checks
         them, and whether the truth ended; ``convert_args`` converts them in the kernel."""
-        raw, ended = self.fly(n)
-        jumped = self._checked_later(raw, ended)
+        return self._checked_rows(*self.fly(n))
+
+    def _checked_rows(self, raw, ended):
+        """``to_truth``'s raw rows, checked (their manoeuvres marked, their legs kept), and
+        whether the truth ended."""
+        if self.steered:                   # flown on the estimate: in the autopilot's short steps
+            jumped = self._checked_later(raw, ended)
+        else:
+            raw, jumped = self._checked(raw)
         self._mark(raw)
         self.leg_rows = raw[:, Raw.LEG]
         return raw, ended or jumped

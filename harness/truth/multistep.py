@@ -6,7 +6,7 @@ x_k+1 = x_k + dt sum_j c_j xdot_k-j. Defaults: rectangular Euler for attitude, A
 for velocity, 3 for position. Past derivatives start equal to the first one (JSBSim fills its
 history at initialisation).
 
-- ``Effective`` turns a step's body rate and specific force into what JSBSim applies over the
+- ``convert`` turns a step's body rate and specific force into what JSBSim applies over the
   step under the rules in force (truth/jsbsim.py): the rate the attitude rule integrates, the
   force the velocity rule integrates, each past force turned exactly into the step's axes.
 - ``Continuity`` checks each step of the ECI position and velocity against the rule that made it.
@@ -103,37 +103,30 @@ def _effective(f, w, rule_att, rule_vel, dt, coef, hist_f, hist_w, hist_a, out_f
 
 
 class Effective:
-    """``step(f, w, rule_att, rule_vel)`` on each chunk in flight order: the effective specific
-    force (mid-step axes) and rate of every row. Before the first row JSBSim's history holds the
-    first row's force and rate, and no rotation."""
+    """The history ``convert`` makes each chunk's force and rate effective with, in flight order
+    (its kernel changes it in place): before the first row JSBSim's history holds the first
+    row's force and rate, and no rotation."""
 
     def __init__(self, dt):
         self.dt = dt
         self.hist = None
 
-    def step(self, f, w, rule_att, rule_vel):
-        self._start(f, w)
-        out_f, out_w = np.empty_like(f), np.empty_like(w)
-        _effective(np.ascontiguousarray(f), np.ascontiguousarray(w), np.ascontiguousarray(rule_att),
-                   np.ascontiguousarray(rule_vel), self.dt, COEF, *self.hist, out_f, out_w)
-        return out_f, out_w
-
-    def _start(self, f, w):
-        if self.hist is None:
-            self.hist = (np.repeat(f[:1], DEPTH, axis=0), np.repeat(w[:1], DEPTH, axis=0), np.zeros((DEPTH, 3)))
+    def start(self, f, w):
+        """The history before the first row, of its force and rate (SI, body axes)."""
+        self.hist = (np.repeat(f[:1], DEPTH, axis=0), np.repeat(w[:1], DEPTH, axis=0), np.zeros((DEPTH, 3)))
 
 
 def convert(raw, si, effective, f_col, w_col, att_col, vel_col, out):
-    """``to_si`` of raw rows into ``out`` (``si``: its arguments between raw and out), then
-    ``effective.step`` on out's force and rate columns (from f_col and w_col, three each) with
-    the rules in raw's columns att_col and vel_col, in place: one kernel for both (the lockstep
-    converts four rows at a time). Returns to_si's bad row (then nothing is made effective)."""
+    """``to_si`` of raw rows into ``out`` (``si``: its arguments between raw and out), then their
+    effective force and rate (``_effective``, the history in ``effective``) in out's force and
+    rate columns (from f_col and w_col, three each) with the rules in raw's columns att_col and
+    vel_col, in one kernel (the lockstep converts four rows at a time). Returns to_si's bad row
+    (then nothing is made effective)."""
     if effective.hist is None:                     # the first rows start the history
         bad = to_si(raw, *si, out)
-        if bad < 0:
-            out[:, f_col:f_col + 3], out[:, w_col:w_col + 3] = effective.step(
-                out[:, f_col:f_col + 3], out[:, w_col:w_col + 3], raw[:, att_col], raw[:, vel_col])
-        return bad
+        if bad >= 0:
+            return bad
+        effective.start(out[:, f_col:f_col + 3], out[:, w_col:w_col + 3])
     return _convert(raw, *si, out, f_col, w_col, att_col, vel_col, effective.dt, COEF, *effective.hist)
 
 
