@@ -15,10 +15,11 @@ from typing import Optional
 
 import numpy as np
 
-from harness import config
+from harness import config, flightlog
 from harness.errors import ScenarioError, UserError
 from harness.feeds import divides, epochs, imu_interval, truth_blocks
-from harness.specs import (AidingSpec, AirdataSpec, BaroSpec, BenchSpec, FilterSpec, MagSpec, FlightSpec, GnssLogSpec, GnssSpec, ImuLogSpec, InsSpec, Manoeuvre,
+from harness.flightlog import FORMATS as LOG_FORMATS
+from harness.specs import (AidLogSpec, AidingSpec, AirdataSpec, BaroSpec, BenchSpec, FilterSpec, MagSpec, FlightSpec, GnssLogSpec, GnssSpec, ImuLogSpec, InsSpec, Manoeuvre,
                            MavlinkSpec, PseudorangeSpec, TrajectorySpec)
 from harness.units import DEG_TO_RAD, DPH_TO_RADPS, FT_TO_M, G0_MPS2, GAUSS_TO_UT, KTS_TO_MPS, NM_TO_M
 
@@ -207,17 +208,26 @@ def aiding_sensors(sc, dt):
     return out
 
 
-def mag_year(sc):
+def mag_year(sc, path=None):
+    """The magnetic model's date: mag.date_year, else a recorded log's own date where it tells
+    it, else the run's epoch."""
     from harness.sensors.magfield import EPOCH_YEAR
-    return sc.mag.date_year if sc.mag.date_year is not None else EPOCH_YEAR
+    if sc.mag.date_year is not None:
+        return sc.mag.date_year
+    log = config.sensor_log(sc, "mag") if sc.truth.source == "recorded" and path is not None else None
+    if log is not None:
+        year = flightlog.read(_file(path, "mag.file", log[0]), log[1]).year
+        if year is not None:
+            return year
+    return EPOCH_YEAR
 
 
-def aiding_belief(sc):
+def aiding_belief(sc, path=None):
     """What the filter believes of its aiding (specs.AidingSpec): each update's noise from the
     sensor's own terms (the navigator turns them into metres and radians where it starts)."""
     on = set(sc.filter.aiding)
     if not on:
-        return AidingSpec()
+        return AidingSpec(mag_year=mag_year(sc, path))       # the date also serves a magnetometer alignment
     b, m, a, bel = sc.baro, sc.mag, sc.airdata, sc.filter.aid
     drift_rw_pa = math.sqrt(2.0 * b.drift_sigma_pa ** 2 / b.drift_tau_s)
     iron_ut = math.hypot(math.hypot(*m.hard_iron_ut), float(np.linalg.norm(m.soft_iron)) * MAG_FIELD_MAX_UT)
@@ -235,7 +245,7 @@ def aiding_belief(sc):
                       baro_bias_state=bel.baro_bias_state,
                       baro_bias_sigma=bel.baro_bias_sigma_m, baro_bias_rw=bel.baro_bias_rw_m_rths,
                       baro_drift_rw_pa=drift_rw_pa, wind_sigma=bel.wind_sigma_mps, wind_rw=bel.wind_rw_mps_rths,
-                      mag_year=mag_year(sc))
+                      mag_year=mag_year(sc, path))
 
 
 def multipath_states(sc):
@@ -256,7 +266,7 @@ def filter_spec(sc, path):
                       use_velocity=f.measurements == "pos_vel", gate_max_rejections=f.gate_max_rejections,
                       propagation_hz=f.propagation_hz, q_scale=f.q_scale, unmodelled_tau=f.unmodelled_tau_s,
                       bias_tau=None if f.bias_tau_s == "grade" else f.bias_tau_s, plugin=f.plugin, plugin_options=dict(f.plugin_options),
-                      plugin_dir=Path(path).parent, smoother=f.smoother, aiding=aiding_belief(sc), coupling=f.coupling,
+                      plugin_dir=Path(path).parent, smoother=f.smoother, aiding=aiding_belief(sc, path), coupling=f.coupling,
                       multipath_tau=(sc.gnss.pseudorange.multipath_tau_s if multipath_states(sc) else None),
                       clock_noise=(sc.gnss.pseudorange.clock_bias_noise_m_rths,
                                    sc.gnss.pseudorange.clock_drift_noise_mps_rths))
@@ -352,23 +362,37 @@ def recorded_feed(sc, path, chunk_s):
     log = ImuLogSpec(file=_file(path, "imu.file", imu.file), format=imu.format, sampling=imu.sampling,
                      columns=imu.columns, time_scale=TIME[u.time], rate_scale=RATE[u.rate], accel_scale=ACCEL[u.accel],
                      time_offset=imu.time_offset_s, rate_hz=imu.rate_hz if "rate_hz" in imu.model_fields_set else None,
-                     time_system=imu.time_system)
+                     time_system=imu.time_system, instance=imu.instance)
     glog = None
     if g.enabled:
         from harness.logs import gnss_format
-        gfile = _file(path, "gnss.file", g.file)
-        fmt = gnss_format(gfile)
+        glog_of = config.sensor_log(sc, "gnss")
+        gfile = _file(path, "gnss.file", g.file if g.file is not None else glog_of[0])
+        fmt = glog_of[1] if glog_of else gnss_format(gfile)
         k = config.changed(g, "pos_sigma_m", "vel_sigma_mps")
-        if k and fmt != "csv":
+        if k and fmt not in ("csv", *LOG_FORMATS):
             how = "RTKLIB .pos: scale them with gnss.quality_scale" if fmt == "pos" else "KF-GINS"
             raise UserError(f"{path}: gnss.{k}: the file gives its own sigmas ({how}); only used with gnss.csv's format")
+        if k and fmt in LOG_FORMATS and flightlog.read(gfile, fmt).gnss_sigmas:
+            raise UserError(f"{path}: gnss.{k}: the log gives its receiver's own accuracies; only used with a log "
+                            "that has none (its fixes then take these)")
         if config.changed(g, "quality_scale") and fmt != "pos":
             raise UserError(f"{path}: gnss.quality_scale: only used with an RTKLIB .pos file")
         glog = GnssLogSpec(file=gfile, quality_scale=dict(g.quality_scale), min_sigma=g.min_sigma_m,
                            min_vel_sigma=g.min_vel_sigma_mps, pos_sigma=_v(g.pos_sigma_m), vel_sigma=_v(g.vel_sigma_mps),
                            outages=outages(g), outlier_every=g.outliers.every_s,
-                           outlier_size=g.outliers.size_m, time_system=g.time_system, velocity_lag=g.velocity_lag_s)
+                           outlier_size=g.outliers.size_m, time_system=g.time_system, velocity_lag=g.velocity_lag_s,
+                           format=fmt if fmt in LOG_FORMATS else None, instance=g.instance)
     ref = _file(path, "truth.file", sc.truth.file) if sc.truth.file else None
+    ref_format = flightlog.format_of(ref) if ref is not None else None
+    aiding = {}
+    for name in ("baro", "mag", "airdata"):
+        sec = getattr(sc, name)
+        if sec.enabled:
+            f, fmt = config.sensor_log(sc, name)
+            aiding[name] = AidLogSpec(file=_file(path, f"{name}.file", f), format=fmt, instance=sec.instance,
+                                      rate_hz=sec.rate_hz if "rate_hz" in sec.model_fields_set else None)
+    autopilot = (log.file, imu.format) if imu.format in LOG_FORMATS else None
     start = {"align": "moving_fix", "gnss": "first_fix", "truth": "reference"}[sc.filter.init]
     desc = f"recorded {Path(imu.file).name}" + (f" against {Path(sc.truth.file).name}" if sc.truth.file else "")
     # the reference's point from the IMU (body axes), where it is not the IMU's
@@ -376,7 +400,8 @@ def recorded_feed(sc, path, chunk_s):
     if sc.truth.lever_arm_m is not None:
         ref_offset = _v(sc.truth.lever_arm_m) - _v(sc.imu.lever_arm_m or (0.0, 0.0, 0.0))
     return RecordedFeed(log, glog, ref, duration=sc.duration_s, start=start, align_speed=sc.filter.align_speed_mps,
-                        chunk_s=chunk_s, description=desc, ref_offset=ref_offset)
+                        chunk_s=chunk_s, description=desc, ref_offset=ref_offset, ref_format=ref_format,
+                        aiding=aiding, autopilot=autopilot)
 
 
 # ---------------------------------------------------------------- the parts
@@ -485,7 +510,7 @@ def _parts(sc, path, opts):
     if opts.folder is not None:
         pulses = (not recorded) and imu_true.quantized
         raw = (not recorded) and sc.gnss.enabled and sc.gnss.mode == "pseudorange"
-        sensors = [n for n in ("baro", "mag", "airdata") if getattr(sc, n).enabled] if not recorded else []
+        sensors = [n for n in ("baro", "mag", "airdata") if getattr(sc, n).enabled]
         files_sink = S.RunFiles(opts.folder, config.dump_resolved(sc), wall0, pulses=pulses, raw=raw, sensors=sensors,
                                 aiding=bool(sc.filter.aiding))
         if opts.plots:
@@ -514,6 +539,10 @@ def _parts(sc, path, opts):
                              keep=opts.plots and opts.folder is not None, outages=windows,
                              title=f"{sc.name}: the desired path, flown on the {sc.autopilot.flies_on}")
         sinks.append(path_sink)
+    if getattr(feed, "autopilot", None) is not None:
+        from harness.outputs.autopilot import AutopilotSink
+        sinks.append(AutopilotSink(feed.autopilot, feed.autopilot_name,
+                                   Path(opts.folder) if opts.folder is not None else None, feed.reference_at))
     if opts.keep:
         collector = S.Collector()
         sinks.append(collector)

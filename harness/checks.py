@@ -10,7 +10,7 @@ import math
 from harness.errors import ScenarioError
 from harness.specs import divisors
 from harness.urls import check_url
-from harness.schema import (ALIGN_ATT_SIGMA_DEG, ATT_SIGMA_DEG, EKF_ONLY_KEYS, NO_BIAS_STATE_MODELS,
+from harness.schema import (ALIGN_ATT_SIGMA_DEG, ATT_SIGMA_DEG, EKF_ONLY_KEYS, LOG_FORMATS, NO_BIAS_STATE_MODELS,
                             PV_RECEIVER_KEYS)
 
 
@@ -109,8 +109,31 @@ def _check_windows(sc, kind, refuse):
 AID_SENSOR = {"baro": "baro", "mag": "mag", "airspeed": "airdata"}
 
 
+LOG_ONLY_KEYS = ("file", "format", "instance")
+SIMULATED_ONLY = {"baro": ("bias_pa", "lag_s"), "mag": (), "airdata": ("lag_s",)}
+
+
+def sensor_log(sc, name):
+    """(file, format) of the log a recorded section reads (imu, gnss, baro, mag, airdata): its own
+    file and format, else the IMU's log where imu.format is an autopilot log; None where the
+    section has no log (a CSV or .pos of its own, or nothing)."""
+    sec = getattr(sc, name)
+    imu = sc.imu
+    own = getattr(sec, "format", None)
+    if name == "imu":
+        return (imu.file, imu.format) if imu.format in LOG_FORMATS else None
+    if sec.file is not None:
+        from harness.flightlog import format_of
+        fmt = own or (format_of(sec.file) if name != "gnss" else None)
+        return (sec.file, fmt) if fmt else None
+    if own is not None or imu.format in LOG_FORMATS:
+        return (imu.file, own or imu.format)
+    return None
+
+
 def _check_aiding(sc, refuse):
-    """The aiding sensors simulate from a truth; the filter's aiding needs its sensor and a filter."""
+    """The aiding sensors simulate from a truth, or are a recorded log's own; the filter's aiding
+    needs its sensor and a filter."""
     fl, src = sc.filter, sc.truth.source
     for name in ("baro", "mag", "airdata"):
         sec = getattr(sc, name)
@@ -120,8 +143,18 @@ def _check_aiding(sc, refuse):
                 refuse(f"{name}.{k}", f"only used with {name}.enabled: true")
             continue
         if src == "recorded":
-            refuse(f"{name}.enabled", "the aiding sensors are simulated from the truth, and a recorded log has none to "
-                   "simulate from (reading a log's own is not supported yet); allowed: false")
+            if sensor_log(sc, name) is None:
+                refuse(f"{name}.enabled", f"a recorded run reads its {name} from an autopilot log: give {name}.file "
+                       f"and {name}.format ({' | '.join(LOG_FORMATS)}), or an imu.format that is one (this is "
+                       f"{sc.imu.format}); allowed: false")
+            k = changed(sec, *SIMULATED_ONLY[name])
+            if k:
+                refuse(f"{name}.{k}", "an error term of the simulated sensor; a recorded log's has its own (the noise "
+                       "terms are what the filter is told of it)")
+            continue
+        k = changed(sec, *LOG_ONLY_KEYS)
+        if k:
+            refuse(f"{name}.{k}", "only used with a recorded log (truth.source recorded)")
         if not whole_ratio(sc.imu.rate_hz, sec.rate_hz):
             refuse(f"{name}.rate_hz", f"{sec.rate_hz:g} Hz must divide imu.rate_hz ({sc.imu.rate_hz:g} Hz): samples "
                    "fall on IMU epochs")
@@ -222,7 +255,7 @@ def check_consistency(sc, path):
             refuse("imu.rate_hz", f"{imu.rate_hz:g} Hz must divide truth.rate_hz ({tr.rate_hz:g} Hz); "
                    f"allowed: {divisors(tr.rate_hz)}")
     if sim:
-        k = changed(imu, "format", "columns", "units", "time_offset_s", "time_system")
+        k = changed(imu, "format", "instance", "columns", "units", "time_offset_s", "time_system")
         if k:
             refuse(f"imu.{k}", "only used with a recorded log (truth.source recorded)"
                    + ("; to simulate a GNSS delay use gnss.latency_s" if k == "time_offset_s" else ""))
@@ -235,6 +268,11 @@ def check_consistency(sc, path):
         k = changed(imu, "columns", "units")
         if k and imu.format != "csv":
             refuse(f"imu.{k}", f"only used with imu.format csv (this is {imu.format})")
+        if changed(imu, "instance") and imu.format not in LOG_FORMATS:
+            refuse("imu.instance", f"which IMU of an autopilot log ({' | '.join(LOG_FORMATS)}); imu.format "
+                   f"{imu.format} has one")
+        if imu.format in LOG_FORMATS and imu.time_system is not None:
+            refuse("imu.time_system", "an autopilot log's sensors share its own clock; allowed: null")
     if imu.format == "csv" and imu.file is not None and not imu.columns:
         refuse("imu.columns", "imu.format csv needs a column map (t, wx, wy, wz, fx, fy, fz: header names or 0-based "
                "indices)")
@@ -261,15 +299,18 @@ def check_consistency(sc, path):
         if sim and not whole_ratio(imu.rate_hz, gnss.rate_hz):
             refuse("gnss.rate_hz", f"{gnss.rate_hz:g} Hz must divide imu.rate_hz ({imu.rate_hz:g} Hz)")
         if not sim:
-            if gnss.file is None:
+            if gnss.file is None and sensor_log(sc, "gnss") is None:
                 refuse("gnss.file", "truth.source recorded with gnss.enabled needs a GNSS file (gnss.csv's format, "
-                       "RTKLIB .pos or KF-GINS); or set gnss.enabled: false")
+                       "RTKLIB .pos, KF-GINS or an autopilot log); or set gnss.enabled: false")
+            if changed(gnss, "instance") and sensor_log(sc, "gnss") is None:
+                refuse("gnss.instance", "which receiver of an autopilot log; this GNSS file has one")
             k = changed(gnss, "mode", "rate_hz", "pos_gm_sigma_m", "pos_gm_tau_s", "vel_gm_sigma_mps", "vel_gm_tau_s",
                        "latency_s", "pseudorange")
             if k:
                 refuse(f"gnss.{k}", "a simulated receiver's; a recorded GNSS file has its own")
         else:
-            k = changed(gnss, "quality_scale", "min_sigma_m", "min_vel_sigma_mps", "velocity_lag_s", "time_system")
+            k = changed(gnss, "quality_scale", "min_sigma_m", "min_vel_sigma_mps", "velocity_lag_s", "time_system",
+                        "format", "instance")
             if k:
                 refuse(f"gnss.{k}", "only used with a recorded GNSS file (truth.source recorded)")
             if gnss.mode == "pv" and changed(gnss, "pseudorange"):
@@ -365,7 +406,8 @@ def resolve_init(sc):
 
 def resolve(sc):
     """The scenario with the defaults that depend on the source filled in (as run)."""
-    fmt_sampling = "instant" if sc.imu.format == "rtklibexplorer" else "mean"
+    # an autopilot log's IMU says itself (flightlog.ImuStream.sampling): left None here
+    fmt_sampling = "instant" if sc.imu.format == "rtklibexplorer" else None if sc.imu.format in LOG_FORMATS else "mean"
     sampling = sc.imu.sampling or (fmt_sampling if sc.truth.source == "recorded" else "mean")
     init = resolve_init(sc)
     sig = sc.filter.initial_sigma

@@ -14,7 +14,7 @@ import yaml
 from pydantic import BaseModel, ValidationError
 
 from harness.checks import (changed, check_consistency, first_fix_outside, resolve, resolve_init,  # noqa: F401
-                            CLEARANCE_M, GROUND_KINDS)
+                            sensor_log, CLEARANCE_M, GROUND_KINDS)
 from harness.errors import ScenarioError, UserError
 from harness.schema import *  # noqa: F401,F403  (the schema's classes and constants)
 from harness.schema import (DEFAULT_SCENARIO, Altitude, Hold, RollDoublet, Scenario, STurns,  # noqa: F401

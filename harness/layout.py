@@ -195,6 +195,10 @@ TRUTH_COLS = ("t_s", "lat_deg", "lon_deg", "alt_m", "vn_mps", "ve_mps", "vd_mps"
 SIG_COLS = ("sig_pn_m", "sig_pe_m", "sig_pd_m", "sig_vn_mps", "sig_ve_mps", "sig_vd_mps",
             "sig_roll_deg", "sig_pitch_deg", "sig_yaw_deg")
 NAV_COLS = TRUTH_COLS + SIG_COLS
+# autopilot_nav.csv: an autopilot log's own estimate (nav.csv's columns), then ours minus it at its epochs
+AUTOPILOT_DIFF_COLS = ("d_n_m", "d_e_m", "d_d_m", "d_vn_mps", "d_ve_mps", "d_vd_mps", "d_roll_deg", "d_pitch_deg",
+                       "d_yaw_deg")
+AUTOPILOT_NAV_COLS = NAV_COLS + AUTOPILOT_DIFF_COLS
 ERR_COLS = ("t_s", "err_n_m", "err_e_m", "err_d_m", "err_vn_mps", "err_ve_mps", "err_vd_mps",
             "err_roll_deg", "err_pitch_deg", "err_yaw_deg")
 IMU_COLS = ("t_s", "wx_radps", "wy_radps", "wz_radps", "fx_mps2", "fy_mps2", "fz_mps2")

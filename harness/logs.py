@@ -23,8 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
-from harness import tables
+from harness import flightlog, tables
 from harness.errors import UserError
+from harness.flightlog import FORMATS as LOG_FORMATS
 from harness.ins import earth
 from harness.ins.earth import wrap_pi
 from harness.layout import FIX_R_POS, FIX_R_VEL, Fill, Fix, Nav9
@@ -42,8 +43,11 @@ LOG_T, LOG_W, LOG_F = 0, slice(1, 4), slice(4, 7)
 REF_T, REF_NAV = 0, slice(1, 10)
 
 
-def default_sampling(fmt):
-    """What a format's rows are when the scenario does not say: the device's own output."""
+def default_sampling(fmt, spec=None):
+    """What a format's rows are when the scenario does not say: the device's own output (an
+    autopilot log's stream says itself)."""
+    if fmt in LOG_FORMATS and spec is not None:
+        return flightlog.read(spec.file, fmt).stream("imu", spec.instance, "imu.instance").sampling
     return "instant" if fmt == "rtklibexplorer" else "mean"
 
 
@@ -57,7 +61,17 @@ def read_imu(spec: ImuLogSpec):
     """(t (s), w (rad/s), f (m/s^2)) in the log's axes, with the time offset, checked."""
     f = spec.file
     fmt = spec.format
-    if fmt == "rtklibexplorer":
+    if fmt in LOG_FORMATS:                  # an autopilot log (harness/flightlog): its rows are decoded already
+        s = flightlog.read(f, fmt).stream("imu", spec.instance, "imu.instance")
+        t, w, a = s.t, s.w, s.f
+        bad = ~(np.isfinite(w).all(1) & np.isfinite(a).all(1))
+        if bad.any():
+            t, w, a = t[~bad], w[~bad], a[~bad]
+        if t.size < MIN_IMU_ROWS:
+            raise UserError(f"{f}: {t.size} IMU samples in {s.source}; at least {MIN_IMU_ROWS} are needed")
+        nums = np.arange(1, t.size + 1)
+        names = (f"{s.source} time", f"{s.source} rate", f"{s.source} specific force")
+    elif fmt == "rtklibexplorer":
         t, w, a = _read_rtklibexplorer(f)
         nums = np.arange(1, len(t) + 1)
         names = ("ms", "gx", "gy", "gz", "ax", "ay", "az")
@@ -314,6 +328,8 @@ def read_gnss(spec: GnssLogSpec):
     """Fixes (n, Fix.N) on the log's time base, checked: finite values inside physical ranges,
     time stamps increasing."""
     f = spec.file
+    if spec.format in LOG_FORMATS:
+        return _log_fixes(spec)
     fmt = gnss_format(f)
     if fmt == "pos":
         d = read_pos(f)
@@ -357,6 +373,25 @@ def read_gnss(spec: GnssLogSpec):
     pos = np.column_stack([d[:, 2:4] * DEG_TO_RAD, d[:, 4]])
     n = len(d)
     return _fixes(d[:, 0], d[:, 1], pos, d[:, 5:8], np.tile(spec.pos_sigma, (n, 1)), np.tile(spec.vel_sigma, (n, 1)))
+
+
+def _log_fixes(spec):
+    """An autopilot log's fixes: its own accuracies (floored), or the scenario's sigmas where
+    the log has none; an invalid fix's position where it is not finite is the last valid one's
+    (it is not used)."""
+    g = flightlog.read(spec.file, spec.format).stream("gnss", spec.instance, "gnss.instance").copy()
+    r_pos = g[:, FIX_R_POS]
+    r_vel = g[:, FIX_R_VEL]
+    r_pos[:] = np.where(np.isfinite(r_pos), np.maximum(r_pos, spec.min_sigma ** 2), spec.pos_sigma ** 2)
+    r_vel[:] = np.where(np.isfinite(r_vel), np.maximum(r_vel, spec.min_vel_sigma ** 2), spec.vel_sigma ** 2)
+    finite = np.isfinite(g[:, Fix.LAT:Fix.VD + 1]).all(1)
+    g[~finite, Fix.VALID] = 0.0
+    g = g[finite | (g[:, Fix.VALID] > 0.5)] if finite.any() else g[:0]
+    ok = g[:, Fix.VALID] > 0.5
+    if ok.any():
+        _fix_ranges(spec.file, np.flatnonzero(ok) + 1, np.degrees(g[ok, Fix.LAT]), np.degrees(g[ok, Fix.LON]),
+                    g[ok, Fix.H], g[ok, Fix.VN:Fix.VD + 1])
+    return g
 
 
 LAG_SEARCH_S, LAG_STEP_S = 0.5, 0.005     # the velocity lag searched over +-0.5 s
@@ -479,9 +514,11 @@ NATIVE_IMU_TIME = {"kf_gins": "gps_sow", "rtklibexplorer": "gps_1980"}
 NATIVE_GNSS_TIME = {"kf_gins": "gps_sow", "pos": "gps_1980"}
 
 
-def reference_time_system(f):
+def reference_time_system(f, fmt=None):
     """The time system a reference file's format has: RTKLIB .pos GPST, KF-GINS .nav seconds of
-    week, else None (truth.csv's columns: the IMU log's)."""
+    week, else None (truth.csv's columns and an autopilot log: the IMU log's)."""
+    if fmt in LOG_FORMATS:
+        return None
     head = tables.head_lines(f, "a reference file")
     if _is_pos(head):
         return "gps_1980"
@@ -489,9 +526,15 @@ def reference_time_system(f):
     return "gps_sow" if data and tables.delimiter_of(data) is None else None
 
 
-def read_reference(f):
+def read_reference(f, fmt=None):
     """Reference (n, 10): t, then the Nav9 row; NaN where the file has no value (attitude);
-    times as the file has them."""
+    times as the file has them. An autopilot log (``fmt``): its valid GNSS fixes."""
+    if fmt in LOG_FORMATS:
+        g = flightlog.read(f, fmt).stream("gnss", 0, "truth.file")
+        g = g[g[:, Fix.VALID] > 0.5]
+        if len(g) < 2:
+            raise UserError(f"{f}: fewer than 2 valid GNSS fixes to grade against")
+        return np.column_stack([g[:, Fix.T], g[:, Fix.LAT:Fix.VD + 1], np.full((len(g), 3), np.nan)])
     head = tables.head_lines(f, "a reference file")
     if _is_pos(head):
         d = read_pos(f)
@@ -517,14 +560,18 @@ KF_GINS_NAV_NAMES = ("week", "sow", "lat", "lon", "h", "vn", "ve", "vd", "roll",
 
 class Reference:
     """A reference trajectory (``read_reference``'s rows), interpolated at any times: NaN
-    outside it and across its gaps longer than ``max_gap`` seconds; angles unwrapped once."""
+    outside it and across its gaps longer than ``max_gap`` seconds; angles unwrapped once.
+    ``snap``: only within that many seconds of one of its rows (NaN elsewhere): a reference of
+    GNSS fixes at 1 Hz is exact at its fixes, and its straight line between them is not the
+    path a manoeuvring aircraft flew."""
 
-    def __init__(self, ref, max_gap=1.0):
+    def __init__(self, ref, max_gap=1.0, snap=None):
         self.t = ref[:, REF_T]
         cols = ref[:, REF_NAV].copy()
         cols[:, Nav9.ROLL:] = np.unwrap(cols[:, Nav9.ROLL:], axis=0)
         self.cols = cols
         self.max_gap = max_gap
+        self.snap = snap
 
     def at(self, t):
         out = np.empty((t.size, Nav9.N))
@@ -532,5 +579,7 @@ class Reference:
             out[:, i] = np.interp(t, self.t, self.cols[:, i], left=np.nan, right=np.nan)
         j = np.clip(np.searchsorted(self.t, t), 1, len(self.t) - 1)
         out[(self.t[j] - self.t[j - 1]) > self.max_gap] = np.nan
+        if self.snap is not None:
+            out[np.minimum(np.abs(t - self.t[j]), np.abs(t - self.t[j - 1])) > self.snap] = np.nan
         out[:, Nav9.ROLL:] = wrap_pi(out[:, Nav9.ROLL:])
         return out

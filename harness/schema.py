@@ -359,6 +359,11 @@ GRADES = ("ideal", "navigation_ii", "navigation_i", "tactical", "commercial_mems
           "memsense_accelrate3d", "summit_65210a", "xsens_mti1")
 
 
+LOG_FORMATS = ("ulog", "dataflash", "tlog", "umn_mat")       # autopilot logs (harness/flightlog)
+IMU_FORMATS = ("imu_csv", "csv", "rtklibexplorer", "kf_gins", *LOG_FORMATS)
+Instance = Annotated[int, Field(ge=0, le=15)]
+
+
 class ImuUnits(Strict):
     time: Literal["s", "ms", "us"] = "s"
     rate: Literal["rad/s", "deg/s", "deg/h"] = "rad/s"
@@ -369,7 +374,8 @@ class Imu(Strict):
     grade: Literal[GRADES] = "tactical"  # type: ignore[valid-type]
     rate_hz: Annotated[float, Field(gt=0, le=2000)] = 100.0
     file: Optional[PathStr] = None                  # truth.source recorded: the IMU log
-    format: Literal["imu_csv", "csv", "rtklibexplorer", "kf_gins"] = "imu_csv"
+    format: Literal[IMU_FORMATS] = "imu_csv"  # type: ignore[valid-type]
+    instance: Annotated[int, Field(ge=0, le=15)] = 0   # an autopilot log's IMU (0: the one its estimator uses)
     columns: Optional[dict[Literal["t", "wx", "wy", "wz", "fx", "fy", "fz"], Union[str, int]]] = None  # csv
     units: ImuUnits = ImuUnits()
     # rows are interval means (imu.csv) or instantaneous samples; None: the format's own
@@ -454,6 +460,9 @@ class Gnss(Strict):
     pseudorange: Pseudorange = Pseudorange()
     outliers: Outliers = Outliers()
     file: Optional[PathStr] = None                 # truth.source recorded: gnss.csv's format or an RTKLIB .pos
+    # an autopilot log's receiver (None: the file's content; the IMU's log where gnss.file is not given)
+    format: Optional[Literal[LOG_FORMATS]] = None  # type: ignore[valid-type]
+    instance: Instance = 0
     quality_scale: dict[Literal["fixed", "float", "single"], Range(hi=1e3, gt=0)] = \
         {"fixed": 1.0, "float": 3.0, "single": 10.0}   # RTKLIB Q: sigma multipliers
     min_sigma_m: Range(0, 1e3) = 0.02          # floors on the file's sigmas
@@ -497,6 +506,10 @@ class Baro(Strict):
     Gauss-Markov drift (the weather), white noise, quantization and a first-order lag. Defaults:
     a MEMS barometer of the MS5611 class, a weather drift of 0.5 hPa over hours."""
     enabled: bool = False
+    # truth.source recorded: the log's own sensor (None: the IMU's log when imu.format is one)
+    file: Optional[PathStr] = None
+    format: Optional[Literal[LOG_FORMATS]] = None  # type: ignore[valid-type]
+    instance: Instance = 0
     rate_hz: Range(hi=1000.0, gt=0) = 25.0
     bias_pa: Sym(5000.0) = 0.0
     drift_sigma_pa: Range(0, 5000.0) = 50.0
@@ -511,8 +524,12 @@ class Mag(Strict):
     date, in the true attitude, with soft iron (I + soft_iron), misalignment, hard iron and
     white noise; body axes. Defaults: a calibrated MEMS part (what calibration leaves is zero)."""
     enabled: bool = False
+    # truth.source recorded: the log's own sensor (None: the IMU's log when imu.format is one)
+    file: Optional[PathStr] = None
+    format: Optional[Literal[LOG_FORMATS]] = None  # type: ignore[valid-type]
+    instance: Instance = 0
     rate_hz: Range(hi=1000.0, gt=0) = 10.0
-    date_year: Optional[Range(2025.0, 2030.0)] = None     # decimal year; None: the run's epoch (2026.0)
+    date_year: Optional[Range(2010.0, 2030.0)] = None     # decimal year; None: the run's epoch (2026.0), or a log's date
     hard_iron_ut: SymVec(1000.0) = (0.0, 0.0, 0.0)
     soft_iron: Mat(0.5) = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
     misalignment_deg: SymVec(10.0) = (0.0, 0.0, 0.0)
@@ -525,6 +542,10 @@ class Airdata(Strict):
     the true airspeed an air-data computer makes of the measured one. ``vanes: false``: a pitot
     alone (most small UAVs), no angles (the filter then has the airspeed's magnitude only)."""
     enabled: bool = False
+    # truth.source recorded: the log's own sensor (None: the IMU's log when imu.format is one)
+    file: Optional[PathStr] = None
+    format: Optional[Literal[LOG_FORMATS]] = None  # type: ignore[valid-type]
+    instance: Instance = 0
     vanes: bool = True
     rate_hz: Range(hi=1000.0, gt=0) = 10.0
     airspeed_noise_mps: Range(0, 20.0) = 0.3

@@ -206,6 +206,7 @@ class ImuLogSpec:
     rate_hz: Optional[float] = None    # the log's nominal rate (None: the median step)
     where: str = "imu.file"            # how errors name it
     time_system: Optional[str] = None  # timescales.TIME_SYSTEMS, or None: the format's own (or unknown)
+    instance: int = 0                  # an autopilot log's IMU
 
 
 @dataclass(frozen=True)
@@ -221,6 +222,17 @@ class GnssLogSpec:
     outlier_size: float = 0.0
     time_system: Optional[str] = None  # timescales.TIME_SYSTEMS, or None: the format's own (or unknown)
     velocity_lag: object = "auto"      # s, or "auto": measured (logs.velocity_lag)
+    format: Optional[str] = None       # an autopilot log's (flightlog.FORMATS); None: the file's content
+    instance: int = 0                  # ... and its receiver
+
+
+@dataclass(frozen=True)
+class AidLogSpec:
+    """A recorded aiding sensor: an autopilot log's baro, magnetometer or air data."""
+    file: Path
+    format: str                        # flightlog.FORMATS
+    instance: int = 0
+    rate_hz: Optional[float] = None    # thinned to this rate; None: every sample the log has
 
 
 # ---------------------------------------------------------------- navigation

@@ -49,7 +49,7 @@ LAYERS = [
     {"ins"},
     {"truth"},
     {"sensors"},
-    {"logs"},
+    {"logs", "flightlog"},
     {"feeds"},
     {"filter"},
     {"grading", "watchdog", "lockstep"},

@@ -14,6 +14,7 @@ from typing import Optional
 import numpy as np
 
 from harness.errors import ScenarioError
+from harness.layout import MAG_B, Aid, AirRow, BaroRow
 from harness.specs import divisors
 
 
@@ -53,6 +54,8 @@ class Initial:
     fix: Optional[np.ndarray] = None   # (Fix.N,) a fix at t = 0, when the navigator starts from one
     preroll_w: Optional[np.ndarray] = None   # (n, 3) IMU samples before epoch 0 (recorded logs),
     preroll_f: Optional[np.ndarray] = None   # IMU axes, for levelling
+    mag_b: Optional[np.ndarray] = None       # (3,) a recorded magnetometer's mean about epoch 0 (body axes): the
+                                             # heading of an alignment at rest (filter.init align)
 
 
 @dataclass
@@ -89,6 +92,27 @@ def place_fixes(fixes, fix_epochs, c):
     if len(fix_epochs):
         at[np.asarray(fix_epochs, np.int64)] = np.arange(len(fix_epochs))
     return at
+
+
+AID_FROM = (("baro", (Aid.BARO_ALT,), (BaroRow.ALT,)), ("mag", (Aid.MAG_X, Aid.MAG_Y, Aid.MAG_Z), MAG_B),
+            ("airdata", (Aid.TAS, Aid.ALPHA, Aid.BETA), (AirRow.TAS, AirRow.ALPHA, AirRow.BETA)))
+
+
+def aid_table(t, sensors, epochs):
+    """The filter's aid table of a chunk of epochs at ``t`` (layout.Aid, one row per epoch with
+    a sample, NaN in a sensor's columns where it has none) and ``aid_at``, from each sensor's
+    rows (``sensors``: name -> BaroRow / MagRow / AirRow rows) and their epochs in the chunk."""
+    at = np.full(t.size, -1, np.int64)
+    for e in epochs.values():
+        at[e] = 0
+    have = np.flatnonzero(at >= 0)
+    at[have] = np.arange(have.size)
+    aid = np.full((have.size, Aid.N), np.nan)
+    aid[:, Aid.T] = t[have]
+    for name, col, src in AID_FROM:
+        if name in sensors and len(epochs[name]):
+            aid[np.ix_(at[epochs[name]], list(col))] = sensors[name][:, src]
+    return aid, at
 
 
 PER_EPOCH = ("t", "dtheta", "dv", "truth", "pulses", "leg")      # a Chunk's rows by epoch (with fix_at, aid_at, fill)

@@ -15,52 +15,59 @@ from __future__ import annotations
 
 import numpy as np
 
-from harness import logs, timescales
+from harness import flightlog, logs, timescales
 from harness.errors import ScenarioError, UserError
 from harness.feeds import Chunk, Initial, place_fixes
 from harness.ins import earth
-from harness.layout import Fix, Nav9
+from harness.layout import Fix, MagRow, Nav9
 from harness.sensors.gnss import Outliers, in_outage
 
 PREROLL_EPOCHS = 3000            # IMU samples before the start kept for levelling
 TIME_TOL_S = 1e-6                # time stamps this close are the same instant
-START_DESCRIPTION = {"moving_fix": "align (levelled, GNSS heading)", "first_fix": "gnss", "reference": "truth"}
+START_DESCRIPTION = {"moving_fix": "align (levelled, GNSS heading)", "mag_fix": "align (levelled, magnetic heading)",
+                     "first_fix": "gnss", "reference": "truth"}
+MAG_MEAN_S = 1.0                 # the magnetometer's mean for a heading at rest: over this long before the start
 
 
 class RecordedFeed:
     def __init__(self, imu_log, gnss_log, reference_file, *, duration, start, align_speed, chunk_s, description,
-                 ref_offset=None):
+                 ref_offset=None, ref_format=None, aiding=None, autopilot=None):
         t_raw, w, a = logs.read_imu(imu_log)
-        grid, self.wm, self.am, dt, gap, self.fill = logs.to_uniform(t_raw, w, a, imu_log.sampling, imu_log.rate_hz)
-        self.notes = [gap] if gap else []
+        sampling = imu_log.sampling or logs.default_sampling(imu_log.format, imu_log)
+        grid, self.wm, self.am, dt, gap, self.fill = logs.to_uniform(t_raw, w, a, sampling, imu_log.rate_hz)
+        self.notes = _log_notes(imu_log, gnss_log, aiding, reference_file, ref_format)
+        self.notes += [gap] if gap else []
         self.dt = dt
         self.velocity_lag = self.ref_velocity_lag = None
         imu_sys = imu_log.time_system or logs.NATIVE_IMU_TIME.get(imu_log.format)
         span = (float(grid[0]), float(grid[-1]))
         ref = fixes = None
         if reference_file is not None:
-            ref = logs.read_reference(reference_file)
-            ref_sys = logs.reference_time_system(reference_file)
+            ref = logs.read_reference(reference_file, ref_format)
+            ref_sys = logs.reference_time_system(reference_file, ref_format)
             ref[:, logs.REF_T] = timescales.convert(ref[:, logs.REF_T], ref_sys, imu_sys, span[0])
             _overlap("truth.file", reference_file, ref[:, logs.REF_T], ref_sys, span, imu_log, imu_sys)
             # an RTKLIB .pos reference's velocities lag its positions as its fixes' do
-            self.ref_velocity_lag = logs.velocity_lag(logs.as_fixes(ref)) if logs.is_pos_file(reference_file) else 0.0
+            self.ref_velocity_lag = logs.velocity_lag(logs.as_fixes(ref)) \
+                if ref_format is None and logs.is_pos_file(reference_file) else 0.0
             if self.ref_velocity_lag:
                 ref = logs.retime_reference(ref, self.ref_velocity_lag)
             if ref_offset is not None:
                 ref = logs.move_reference(ref, -np.asarray(ref_offset, float))
         if gnss_log is not None:
             fixes = logs.read_gnss(gnss_log)
-            g_sys = gnss_log.time_system or logs.NATIVE_GNSS_TIME.get(logs.gnss_format(gnss_log.file))
+            g_fmt = gnss_log.format or logs.gnss_format(gnss_log.file)
+            g_sys = gnss_log.time_system or logs.NATIVE_GNSS_TIME.get(g_fmt)
             fixes[:, Fix.T] = timescales.convert(fixes[:, Fix.T], g_sys, imu_sys, span[0])
             _overlap("gnss.time_system", gnss_log.file, fixes[:, Fix.T], g_sys, span, imu_log, imu_sys)
             lag = gnss_log.velocity_lag
             if lag == "auto":                     # RTKLIB's convention; other files' velocities are taken at their times
-                lag = logs.velocity_lag(fixes) if logs.gnss_format(gnss_log.file) == "pos" else 0.0
+                lag = logs.velocity_lag(fixes) if g_fmt == "pos" else 0.0
             self.velocity_lag = float(lag)
             if self.velocity_lag:
                 fixes = logs.retime_velocity(fixes, self.velocity_lag)
         self.start_kind = start
+        self.mag_b = None
         if start == "reference":
             if ref is None:
                 raise ScenarioError("truth.file", "starting from truth needs a reference file")
@@ -69,13 +76,22 @@ class RecordedFeed:
         else:
             if fixes is None or not len(fixes):
                 raise ScenarioError("gnss.file", "the start needs GNSS fixes (filter.init gnss or align)")
+            self.mag_b = None
             if start == "moving_fix":
                 speed = np.hypot(fixes[:, Fix.VN], fixes[:, Fix.VE])
-                moving = np.flatnonzero((speed > align_speed) & (fixes[:, Fix.VALID] > 0.5))
-                if moving.size == 0:
+                valid = fixes[:, Fix.VALID] > 0.5
+                moving = np.flatnonzero((speed > align_speed) & valid)
+                if moving.size:
+                    self.f0 = fixes[moving[0]].copy()
+                elif "mag" in (aiding or {}) and valid.any():
+                    # standing (a drone on the ground, a short hop): the heading from the log's magnetometer
+                    self.f0 = fixes[np.flatnonzero(valid)[0]].copy()
+                    self.mag_b = _mean_field(aiding["mag"], self.f0[Fix.T])
+                    self.start_kind = "mag_fix"
+                else:
                     raise ScenarioError("filter.align_speed_mps", f"the GNSS speed never exceeds {align_speed:g} "
-                                        "m/s; nothing to take the heading from")
-                self.f0 = fixes[moving[0]].copy()
+                                        "m/s; nothing to take the heading from (with mag.enabled a recorded log's "
+                                        "magnetometer gives it)")
             else:
                 self.f0 = fixes[0].copy()
             t_start = self.f0[Fix.T]
@@ -85,7 +101,9 @@ class RecordedFeed:
             raise UserError(f"{imu_log.file}: fewer than 10 IMU epochs after the start of the run")
         self.k0, self.n_epochs = k0, K
         self.tg = grid[k0:k0 + K + 1]
-        self.reference = logs.Reference(ref) if ref is not None else None
+        # an autopilot log's fixes as the reference: graded at the fixes only (within half an IMU interval)
+        snap = 0.5 * dt + TIME_TOL_S if ref_format in flightlog.FORMATS else None
+        self.reference = logs.Reference(ref, max_gap=2.0 if snap else 1.0, snap=snap) if ref is not None else None
         self.fixes, self.fix_epochs = self._place(fixes, gnss_log) if fixes is not None else (np.empty((0, Fix.N)),
                                                                                           np.empty(0, np.int64))
         self.chunk = max(1, int(round(chunk_s / dt)))
@@ -95,11 +113,23 @@ class RecordedFeed:
         # the log's own GNSS rate (summary.json's gnss_rate_hz): the median interval of its fixes in the run
         self.gnss_rate_hz = float(1.0 / np.median(np.diff(inside))) if inside.size > 1 else 0.0
         self.description = description
+        self.aid = _Aiding(aiding or {}, self.tg, K)
+        self.autopilot, self.autopilot_name = None, None
+        if autopilot is not None:
+            log = flightlog.read(*autopilot)
+            if log.nav is not None:
+                nav = log.nav[(log.nav[:, logs.REF_T] >= self.tg[0]) & (log.nav[:, logs.REF_T] <= self.tg[-1])].copy()
+                nav[:, logs.REF_T] -= self.tg[0]
+                self.autopilot, self.autopilot_name = nav, log.nav_name
         from harness.feeds import plausible
         self.notes += plausible.check(t_raw, grid, self.wm, self.am, imu_log.rate_hz, fixes, self.reference)
 
     def _truth(self, tg):
         return self.reference.at(tg) if self.reference is not None else np.full((tg.size, Nav9.N), np.nan)
+
+    def reference_at(self, t):
+        """The reference at run times t (NaN where it has none)."""
+        return self._truth(self.tg[0] + np.asarray(t, float))
 
     def _place(self, fixes, spec):
         """Each fix on the first IMU epoch at or after it (to a microsecond: time stamps on the
@@ -133,7 +163,7 @@ class RecordedFeed:
             fix[Fix.T] = 0.0
         lo = max(0, k0 - PREROLL_EPOCHS)
         return Initial(truth=self._truth(self.tg[:1])[0], w=self.wm[k0].copy(), f=self.am[k0].copy(), fix=fix,
-                       preroll_w=self.wm[lo:k0 + 1], preroll_f=self.am[lo:k0 + 1])
+                       preroll_w=self.wm[lo:k0 + 1], preroll_f=self.am[lo:k0 + 1], mag_b=self.mag_b)
 
     def chunks(self):
         k0, dt = self.k0, self.dt
@@ -141,10 +171,13 @@ class RecordedFeed:
             c = min(self.chunk, self.n_epochs - k)
             sel = (self.fix_epochs >= k + 1) & (self.fix_epochs <= k + c)
             fixes = self.fixes[sel]
-            yield Chunk(k0=k, t=(k + 1 + np.arange(c)) * dt, dtheta=self.wm[k0 + k:k0 + k + c] * dt,
+            t = (k + 1 + np.arange(c)) * dt
+            aid, aid_at, sensors = self.aid.chunk(k, c, t)
+            yield Chunk(k0=k, t=t, dtheta=self.wm[k0 + k:k0 + k + c] * dt,
                         dv=self.am[k0 + k:k0 + k + c] * dt, truth=self._truth(self.tg[k + 1:k + 1 + c]),
                         fixes=fixes, fix_at=place_fixes(fixes, self.fix_epochs[sel] - (k + 1), c),
-                        fill=self.fill[k0 + k:k0 + k + c] if self.fill is not None else None)
+                        fill=self.fill[k0 + k:k0 + k + c] if self.fill is not None else None,
+                        aid=aid, aid_at=aid_at, sensors=sensors)
 
     def warnings(self):
         return list(self.notes)
@@ -155,7 +188,91 @@ class RecordedFeed:
                           **({"reference_velocity_lag_s": self.ref_velocity_lag} if self.reference is not None else {})}}
         if self.has_gnss:
             s["gnss"] = {"mode": "file", "fixes": int(len(self.fixes)), "velocity_lag_s": self.velocity_lag}
+        if self.aid.names:
+            s["recorded"]["aiding_samples"] = self.aid.counts()
         return s
+
+
+def _log_notes(imu_log, gnss_log, aiding, reference_file, ref_format):
+    """What the autopilot-log readers had to do with the logs and streams this run reads."""
+    used = {}
+    streams = [(imu_log.file, imu_log.format, ("imu", imu_log.instance))]
+    if gnss_log is not None:
+        streams.append((gnss_log.file, gnss_log.format, ("gnss", gnss_log.instance)))
+    streams.append((reference_file, ref_format, ("gnss", 0)))
+    streams += [(a.file, a.format, (_Aiding.KIND[n], a.instance)) for n, a in (aiding or {}).items()]
+    for f, fmt, s in streams:
+        if fmt in flightlog.FORMATS:
+            used.setdefault((f, fmt), []).append(s)
+    return [n for (f, fmt), s in used.items() for n in flightlog.read(f, fmt).notes_for(s)]
+
+
+class _Aiding:
+    """A log's own baro, magnetometer and air data on the IMU's epochs: each sample on the first
+    epoch at or after it (the newest where several fall in one interval), thinned to the
+    section's rate where the scenario gives one; then, per chunk, the filter's aid table as a
+    simulated feed makes it (feeds.aid_table)."""
+
+    KIND = {"baro": "baro", "mag": "mag", "airdata": "air"}
+
+    def __init__(self, specs, tg, K):
+        self.names = list(specs)
+        self.rows, self.epochs = {}, {}
+        for name, spec in specs.items():
+            rows = flightlog.read(spec.file, spec.format).stream(self.KIND[name], spec.instance,
+                                                                 f"{name}.instance").copy()
+            rows = rows[np.isfinite(rows[:, 1:]).any(1) & (rows[:, 0] > tg[0] + TIME_TOL_S) &
+                        (rows[:, 0] <= tg[-1] + TIME_TOL_S)]
+            e = np.searchsorted(tg, rows[:, 0] - TIME_TOL_S)
+            last = np.r_[e[1:] != e[:-1], True] if e.size else np.zeros(0, bool)     # the newest per epoch
+            rows, e = rows[last], e[last]
+            if spec.rate_hz is not None and e.size:
+                rows, e = _thin(rows, e, tg, spec.rate_hz)
+            rows[:, 0] = tg[e] - tg[0]
+            self.rows[name], self.epochs[name] = rows, e.astype(np.int64)
+
+    def chunk(self, k, c, t):
+        """(aid, aid_at, sensors) of epochs k+1 .. k+c, or Nones without aiding."""
+        if not self.names:
+            return None, None, None
+        from harness.feeds import aid_table
+        sensors, epochs = {}, {}
+        for name in self.names:
+            e = self.epochs[name]
+            lo, hi = np.searchsorted(e, [k + 1, k + c + 1])
+            sensors[name], epochs[name] = self.rows[name][lo:hi], e[lo:hi] - (k + 1)
+        aid, at = aid_table(t, sensors, epochs)
+        return aid, at, sensors
+
+    def counts(self):
+        return {name: int(len(self.rows[name])) for name in self.names}
+
+
+def _mean_field(spec, t):
+    """A log's mean magnetometer reading (body axes) over the MAG_MEAN_S before log time t (the
+    nearest sample where none falls there)."""
+    rows = flightlog.read(spec.file, spec.format).stream("mag", spec.instance, "mag.instance")
+    b = rows[:, MagRow.MX:MagRow.MZ + 1]
+    ok = np.isfinite(b).all(1)
+    rows, b = rows[ok], b[ok]
+    if not len(rows):
+        raise ScenarioError("mag.enabled", "the log's magnetometer has no finite sample to align on")
+    near = (rows[:, MagRow.T] <= t) & (rows[:, MagRow.T] > t - MAG_MEAN_S)
+    if not near.any():
+        near = np.abs(rows[:, MagRow.T] - t) == np.abs(rows[:, MagRow.T] - t).min()
+    return b[near].mean(axis=0)
+
+
+def _thin(rows, e, tg, rate_hz):
+    """At most one sample per 1 / rate_hz: each kept one the first at least that long (less half
+    an IMU interval) after the last kept."""
+    step = 1.0 / rate_hz - 0.5 * (tg[1] - tg[0])
+    keep = np.zeros(e.size, bool)
+    last = -np.inf
+    for i, ti in enumerate(tg[e]):
+        if ti - last >= step:
+            keep[i], last = True, ti
+    return rows[keep], e[keep]
 
 
 def _overlap(key, f, t, system, span, imu_log, imu_sys):

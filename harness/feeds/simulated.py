@@ -15,9 +15,9 @@ import numpy as np
 from numba import njit
 
 from harness.errors import RunError
-from harness.feeds import Chunk, Initial, concat, epochs, place_fixes
+from harness.feeds import Chunk, Initial, aid_table, concat, epochs, place_fixes
 from harness.ins.earth import wrap_pi
-from harness.layout import ATT, MAG_B, Aid, AirRow, BaroRow, Fix, Imu6, Nav9, TRUTH_NAV9, TRUTH_W, Truth
+from harness.layout import ATT, Fix, Imu6, Nav9, TRUTH_NAV9, TRUTH_W, Truth
 from harness.sensors.gnss import Outliers
 from harness.sensors.imu import _NO_MOUNT, Draw, IdealImu, _ideal_measured, _measured, measured
 from harness.truth import lever
@@ -263,19 +263,10 @@ class SimulatedFeed:
         rows there, with the air after them when the source has it), and the filter's table."""
         from harness.sensors.aiding import air_from_truth
         air = ends[:, Truth.N:] if ends.shape[1] > Truth.N else air_from_truth(ends, *self.day)
-        sensors, epochs, at = {}, {}, np.full(t.size, -1, np.int64)
+        sensors, epochs = {}, {}
         for name, sensor in self.aiding.items():
             sensors[name], epochs[name] = sensor.measure(k, t, ends, air)
-            at[epochs[name]] = 0
-        have = np.flatnonzero(at >= 0)
-        at[have] = np.arange(have.size)
-        aid = np.full((have.size, Aid.N), np.nan)
-        aid[:, Aid.T] = t[have]
-        for name, col, src in (("baro", [Aid.BARO_ALT], [BaroRow.ALT]), ("mag", [Aid.MAG_X, Aid.MAG_Y, Aid.MAG_Z], MAG_B),
-                               ("airdata", [Aid.TAS, Aid.ALPHA, Aid.BETA],
-                                                                [AirRow.TAS, AirRow.ALPHA, AirRow.BETA])):
-            if name in sensors:
-                aid[np.ix_(at[epochs[name]], col)] = sensors[name][:, src]
+        aid, at = aid_table(t, sensors, epochs)
         return aid, at, sensors
 
     def summary(self):

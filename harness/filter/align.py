@@ -8,7 +8,9 @@
   updates on any source.
 - ``Aligner``: collects body-axis IMU samples until a GNSS fix faster than the alignment speed
   arrives, then gives the attitude: levelled over the samples at rest (else the last second),
-  heading from the GNSS course.
+  heading from the GNSS course; or, given a recorded magnetometer's reading of a vehicle that
+  stands (``mag_b``), on the first valid fix with the heading of that field levelled, plus the
+  model's declination there (``magnetic_heading``).
 """
 from __future__ import annotations
 
@@ -37,7 +39,7 @@ def level(f_mean):
 def at_rest(w, a, dt, window_s=REST_WINDOW_S):
     """Samples at rest: over a sliding (centred) window the rate stays small and the specific
     force keeps its magnitude (1 g) and direction."""
-    n = max(2, int(round(window_s / dt)))
+    n = min(max(2, int(round(window_s / dt))), len(w))       # a stretch shorter than the window: one window
     k = np.ones(n) / n
     wn = np.convolve(np.linalg.norm(w, axis=1), k, "same")
     am = np.stack([np.convolve(a[:, i], k, "same") for i in range(3)], 1)
@@ -120,11 +122,23 @@ def moving(fix, speed):
     return fix[Fix.VALID] > 0.5 and np.hypot(fix[Fix.VN], fix[Fix.VE]) > speed
 
 
-class Aligner:
-    """Body-axis IMU samples until the fix to align on; ``ready`` with at least ``min_s`` of them."""
+def magnetic_heading(roll, pitch, mag_b, declination):
+    """True heading (rad) of a body-axis field reading in the attitude (roll, pitch): the field's
+    horizontal direction (Groves eq. 6.8), plus the declination."""
+    cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
+    bx, by, bz = mag_b
+    x = bx * cp + (by * sr + bz * cr) * sp
+    y = by * cr - bz * sr
+    return math.atan2(-y, x) + declination
 
-    def __init__(self, dt, speed, min_s=REST_WINDOW_S, preroll_w=None, preroll_f=None):
+
+class Aligner:
+    """Body-axis IMU samples until the fix to align on; ``ready`` with at least ``min_s`` of them.
+    ``mag_b`` and ``field`` (magfield.EarthField): the heading from the magnetometer instead."""
+
+    def __init__(self, dt, speed, min_s=REST_WINDOW_S, preroll_w=None, preroll_f=None, mag_b=None, field=None):
         self.dt, self.speed = dt, speed
+        self.mag_b, self.field = mag_b, field
         self.min_n = int(round(min_s / dt))
         self.w = np.empty((0, 3)) if preroll_w is None else np.asarray(preroll_w)[-PREROLL_MAX:]
         self.f = np.empty((0, 3)) if preroll_f is None else np.asarray(preroll_f)[-PREROLL_MAX:]
@@ -135,9 +149,14 @@ class Aligner:
         self.f = np.vstack([self.f, f])[-PREROLL_MAX:]
 
     def ready(self, fix):
-        return moving(fix, self.speed) and (self.given or len(self.f) >= self.min_n)
+        go = fix[Fix.VALID] > 0.5 if self.mag_b is not None else moving(fix, self.speed)
+        return go and (self.given or len(self.f) >= self.min_n)
 
     def attitude(self, fix):
-        """(roll, pitch, yaw) rad: levelled, heading from the fix's course."""
+        """(roll, pitch, yaw) rad: levelled, heading from the fix's course (or the magnetometer)."""
         roll, pitch = level_over(self.w, self.f, self.dt)
-        return roll, pitch, course(fix)
+        if self.mag_b is None:
+            return roll, pitch, course(fix)
+        n, e, _ = self.field.at(fix[Fix.LAT], fix[Fix.LON], fix[Fix.H])
+        yaw = magnetic_heading(roll, pitch, self.mag_b, math.atan2(e, n))
+        return roll, pitch, (yaw + math.pi) % (2 * math.pi) - math.pi

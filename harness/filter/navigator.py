@@ -126,7 +126,12 @@ class Navigator:
             if init.preroll_f is not None and len(init.preroll_f):
                 pw, pf = self.frontend.apply(init.preroll_w * self.dt, init.preroll_f * self.dt)
                 pw, pf = pw / self.dt, pf / self.dt
-            self.aligner = Aligner(self.dt, self.spec.align_speed, preroll_w=pw, preroll_f=pf)
+            field = None
+            if init.mag_b is not None:
+                from harness.sensors.magfield import EarthField
+                field = EarthField(self.spec.aiding.mag_year)
+            self.aligner = Aligner(self.dt, self.spec.align_speed, preroll_w=pw, preroll_f=pf, mag_b=init.mag_b,
+                                   field=field)
         if mode == "truth":
             if not np.isfinite(init.truth).all():
                 raise ScenarioError("filter.init", "'truth' needs a full reference state (with attitude) at the "
@@ -145,7 +150,8 @@ class Navigator:
         sa = fs.initial_sigma_att
         if self.aligner is not None:
             C_est = mechanization.dcm_from_euler(*self.aligner.attitude(fix))
-            self.init_desc = "align: levelled, heading from the GNSS course"
+            self.init_desc = "align: levelled, heading from the " + (
+                "GNSS course" if self.aligner.mag_b is None else "magnetometer")
         else:
             if not np.isfinite(truth9[ATT]).all():
                 raise ScenarioError("filter.init", f"'{fs.init}' takes the attitude from truth, which has none here; "

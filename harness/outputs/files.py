@@ -23,7 +23,7 @@ import numpy as np
 
 from harness.errors import UserError
 from harness.procs import remove_leftovers
-from harness.layout import (AIDING_COLS, AIRDATA_COLS, ATT, BARO_COLS, GNSS_COLS, GNSS_RAW_COLS, IMU_COLS, MAG_COLS,
+from harness.layout import (AIDING_COLS, AIRDATA_COLS, AUTOPILOT_NAV_COLS, ATT, BARO_COLS, GNSS_COLS, GNSS_RAW_COLS, IMU_COLS, MAG_COLS,
                             NAV_COLS, PATH_COLS, PULSE_COLS, TRUTH_COLS, ERR_COLS, FIX_VEL, AirRow, Fix, MagRow, Mask, Nav9, Raw)
 from harness.units import RAD_TO_DEG
 
@@ -129,6 +129,7 @@ FILES = {  # name: (columns, formats)
     "nav_smoothed.csv": (NAV_COLS, NAV_FMT + SIG_FMT),
     "baro.csv": (BARO_COLS, BARO_FMT), "mag.csv": (MAG_COLS, MAG_FMT), "airdata.csv": (AIRDATA_COLS, AIRDATA_FMT),
     "aiding.csv": (AIDING_COLS, AIDING_FMT), "path.csv": (PATH_COLS, PATH_FMT),
+    "autopilot_nav.csv": (AUTOPILOT_NAV_COLS, NAV_FMT + SIG_FMT + ("%.4f",) * 6 + ("%.5f",) * 3),
 }
 
 

@@ -1,5 +1,6 @@
-"""The Earth's main magnetic field from the World Magnetic Model (WMM2025, through pygeomag,
-which ships NOAA's coefficient file): the field in local north, east, down at a geodetic
+"""The Earth's main magnetic field from the World Magnetic Model (through pygeomag, which ships
+NOAA's coefficient files: WMM2010, 2015v2, 2020 and 2025, each for its five years, so that a
+recorded flight of 2012 has the field of 2012): the field in local north, east, down at a geodetic
 position and a date. Evaluating the model costs about 0.1 ms, so ``EarthField`` keeps one
 value per cell of ``CELL_S`` seconds of simulation time: over a second an aircraft moves well
 under 0.1 km, where the field changes by a few nT of its ~50 000."""
@@ -11,15 +12,18 @@ GAUSS_PER_NT = 1e-5
 EPOCH_YEAR = 2026.0          # a run's date for the model unless a scenario sets mag.date_year (t = 0 is 2026-01-01)
 
 
+MODELS = ((2025.0, "WMM_2025.COF"), (2020.0, "WMM_2020.COF"), (2015.0, "WMM_2015v2.COF"), (2010.0, "WMM_2010.COF"))
+
+
 class EarthField:
     CELL_S = 1.0
 
     def __init__(self, year):
         from pygeomag import GeoMag
-        self.model = GeoMag(coefficients_file="wmm/WMM_2025.COF")
-        lo, hi = self.model.life_span
-        if not lo <= year <= hi:
-            raise ValueError(f"the magnetic model covers {lo:.0f}-{hi:.0f}, not {year}")
+        name = next((f for lo, f in MODELS if year >= lo), None)
+        if name is None or year > MODELS[0][0] + 5:
+            raise ValueError(f"the magnetic models cover {MODELS[-1][0]:.0f}-{MODELS[0][0] + 5:.0f}, not {year}")
+        self.model = GeoMag(coefficients_file=f"wmm/{name}")
         self.year = year
         self.cell = None
         self.ned_gauss = (0.0, 0.0, 0.0)

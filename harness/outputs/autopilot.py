@@ -1,0 +1,137 @@
+"""The autopilot's own estimate beside ours: ``autopilot_nav.csv`` and summary.json ``autopilot``.
+
+An autopilot log (harness/flightlog) holds the estimate its own filter made in flight (PX4's
+EKF2, ArduPilot's EKF, the UMN flight computer's). Its rows, on the run's clock, are written
+with nav.csv's columns (no sigmas: the logs do not hold them), then ours minus theirs at their
+epochs (ours interpolated between its IMU epochs; NED metres, m/s, degrees). Where the run has a
+reference, both are graded against it at the same epochs, so the two figures compare like with
+like.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from harness.ins.earth import radii_vec
+from harness.layout import ATT, Nav9
+from harness.outputs import files
+from harness.outputs.sinks import Sink
+from harness.units import RAD_TO_DEG
+
+
+def difference(a, b):
+    """a - b of Nav9 rows: NED metres (at b's latitude), m/s, radians wrapped to +-pi."""
+    d = np.empty((a.shape[0], Nav9.N))
+    r_n, r_e = radii_vec(b[:, Nav9.LAT])
+    h = b[:, Nav9.H]
+    d[:, 0] = (a[:, Nav9.LAT] - b[:, Nav9.LAT]) * (r_n + h)
+    d[:, 1] = (a[:, Nav9.LON] - b[:, Nav9.LON]) * (r_e + h) * np.cos(b[:, Nav9.LAT])
+    d[:, 2] = -(a[:, Nav9.H] - b[:, Nav9.H])
+    d[:, 3:6] = a[:, Nav9.VN:Nav9.VD + 1] - b[:, Nav9.VN:Nav9.VD + 1]
+    d[:, 6:9] = (a[:, ATT] - b[:, ATT] + math.pi) % (2 * math.pi) - math.pi
+    return d
+
+
+def at_times(t, ts, rows):
+    """Nav9 rows at times ``ts`` interpolated onto t (angles across the wrap; NaN outside)."""
+    out = np.empty((t.size, Nav9.N))
+    for i in range(Nav9.N):
+        y = rows[:, i]
+        if i >= Nav9.ROLL:
+            ok = np.isfinite(y)
+            y = y.copy()
+            y[ok] = np.unwrap(y[ok])
+        out[:, i] = np.interp(t, ts, y, left=np.nan, right=np.nan)
+    out[:, ATT] = (out[:, ATT] + math.pi) % (2 * math.pi) - math.pi
+    return out
+
+
+class _Figures:
+    """Running sums of one estimate's differences (RMS per axis, the horizontal's 95 %)."""
+
+    def __init__(self):
+        self.chunks = []
+
+    def add(self, d):
+        self.chunks.append(d)
+
+    def block(self):
+        d = np.concatenate(self.chunks) if self.chunks else np.empty((0, Nav9.N))
+        out = {"epochs": 0}
+        pos = np.isfinite(d[:, 0:3]).all(1)
+        if pos.any():
+            hz = np.hypot(d[pos, 0], d[pos, 1])
+            out.update(epochs=int(pos.sum()), horiz_rms_m=_r(np.sqrt(np.mean(hz ** 2))),
+                       horiz_95_m=_r(np.percentile(hz, 95)), horiz_max_m=_r(hz.max()),
+                       vert_rms_m=_r(np.sqrt(np.mean(d[pos, 2] ** 2))))
+        vel = np.isfinite(d[:, 3:6]).all(1)
+        if vel.any():
+            out["vel_rms_mps"] = _r(np.sqrt(np.mean(np.sum(d[vel, 3:6] ** 2, 1))))
+        att = np.isfinite(d[:, 6:9]).all(1)
+        if att.any():
+            a = np.degrees(d[att, 6:9])
+            out["att_epochs"] = int(att.sum())
+            for i, name in enumerate(("roll", "pitch", "yaw")):
+                out[f"{name}_rms_deg"] = _r(np.sqrt(np.mean(a[:, i] ** 2)))
+            out["att_max_deg"] = _r(np.abs(a).max())
+        return out
+
+
+def _r(x):
+    return round(float(x), 4)
+
+
+class AutopilotSink(Sink):
+    """``rows``: (n, 1 + Nav9.N) the autopilot's estimate on the run's clock (t, then Nav9)."""
+
+    def __init__(self, rows, name, folder=None, reference=None):
+        self.rows, self.name = rows, name
+        self.reference = reference     # run time -> Nav9 rows of the reference (NaN where none), or None
+        self.csv = files.CsvWriter(folder / "autopilot_nav.csv", *files.FILES["autopilot_nav.csv"]) if folder is not None else None
+        self.i = 0
+        self.prev = None               # (t, nav, truth) of the last epoch reported
+        self.diff, self.theirs, self.ours = _Figures(), _Figures(), _Figures()
+        self.kept = []                 # (t, theirs, ours minus theirs) for the plot
+
+    def write(self, rep):
+        t, nav, truth = rep.t, rep.nav, rep.truth
+        if self.prev is not None:
+            t = np.concatenate([[self.prev[0]], t])
+            nav, truth = np.vstack([self.prev[1], nav]), np.vstack([self.prev[2], truth])
+        self.prev = (rep.t[-1], rep.nav[-1], rep.truth[-1])
+        j = int(np.searchsorted(self.rows[:, 0], rep.t[-1], "right"))
+        rows = self.rows[self.i:j]
+        self.i = j
+        if not len(rows):
+            return
+        ta, theirs = rows[:, 0], rows[:, 1:]
+        ours = at_times(ta, t, nav)
+        d = difference(ours, theirs)
+        if self.csv is not None:
+            sig = np.full((ta.size, Nav9.N), np.nan)
+            out = np.column_stack([files.nav_rows(ta, theirs, sig), d[:, :6], d[:, 6:9] * RAD_TO_DEG])
+            self.csv.write(out)
+        self.diff.add(d)
+        ref = self.reference(ta) if self.reference is not None else at_times(ta, t, truth)
+        graded = np.isfinite(ref[:, Nav9.LAT]) & np.isfinite(ours[:, Nav9.LAT]) & np.isfinite(theirs[:, Nav9.LAT])
+        if graded.any():
+            self.theirs.add(difference(theirs[graded], ref[graded]))
+            self.ours.add(difference(ours[graded], ref[graded]))
+        self.kept.append((ta, theirs, d))
+
+    def finish(self):
+        block = {"name": self.name, "epochs": int(len(self.rows)), "ours_minus_theirs": self.diff.block()}
+        if self.theirs.chunks:
+            block["vs_reference"] = {"theirs": self.theirs.block(), "ours": self.ours.block()}
+        return {"autopilot": block}
+
+    def close(self, summary):
+        if self.csv is not None:
+            self.csv.close()
+
+    def arrays(self):
+        """(t, their Nav9 rows, ours minus theirs) of the epochs compared so far."""
+        if not self.kept:
+            return np.empty(0), np.empty((0, Nav9.N)), np.empty((0, Nav9.N))
+        return tuple(np.concatenate([k[i] for k in self.kept]) for i in range(3))
