@@ -232,6 +232,14 @@ def aiding_belief(sc, path=None):
     drift_rw_pa = math.sqrt(2.0 * b.drift_sigma_pa ** 2 / b.drift_tau_s)
     iron_ut = math.hypot(math.hypot(*m.hard_iron_ut), float(np.linalg.norm(m.soft_iron)) * MAG_FIELD_MAX_UT)
     speed = sc.truth.initial.speed_kts * KTS_TO_MPS
+    air_log = config.sensor_log(sc, "airdata") if sc.truth.source == "recorded" and a.enabled and path else None
+    if air_log is not None:             # a recorded log's typical flying airspeed, for its scale factor's part
+        from harness.layout import AirRow
+        from harness.sensors.aiding import AIRSPEED_MIN_MPS
+        ias = flightlog.read(_file(path, "airdata.file", air_log[0]), air_log[1]).stream(
+            "air", sc.airdata.instance, "airdata.instance")[:, AirRow.IAS]
+        flying = ias[ias > AIRSPEED_MIN_MPS]
+        speed = float(np.median(flying)) if flying.size else speed
     tas = math.sqrt(a.airspeed_noise_mps ** 2 + a.airspeed_bias_mps ** 2 + (a.airspeed_scale * speed) ** 2)
     return AidingSpec(baro="baro" in on, mag="mag" in on, airspeed="airspeed" in on,
                       baro_noise_pa=math.sqrt(b.noise_pa ** 2 + b.quantization_pa ** 2 / 12.0),
@@ -401,7 +409,7 @@ def recorded_feed(sc, path, chunk_s):
         ref_offset = _v(sc.truth.lever_arm_m) - _v(sc.imu.lever_arm_m or (0.0, 0.0, 0.0))
     return RecordedFeed(log, glog, ref, duration=sc.duration_s, start=start, align_speed=sc.filter.align_speed_mps,
                         chunk_s=chunk_s, description=desc, ref_offset=ref_offset, ref_format=ref_format,
-                        aiding=aiding, autopilot=autopilot)
+                        aiding=aiding, autopilot=autopilot, mounting_auto=imu.mounting_rpy_deg == "auto")
 
 
 # ---------------------------------------------------------------- the parts
@@ -462,12 +470,13 @@ def _parts(sc, path, opts):
     from harness.ins.frontend import FrontEnd
     from harness.outputs import sinks as S
     imu_true, belief = imu_specs(sc)
-    m_imu = mounting(sc.imu.mounting_rpy_deg)
+    feed = recorded_feed(sc, path, chunk_s) if recorded else None
+    rpy = sc.imu.mounting_rpy_deg
+    m_imu = mounting([feed.mounting_rpy] if rpy == "auto" else rpy)       # auto: the recorded feed's estimate
     ins = InsSpec(gravity_model=earth.GRAVITY_MODELS[sc.ins.gravity_model], compensation=sc.ins.compensation,
                   mounting=m_imu)
     fspec = filter_spec(sc, path)
     if recorded:
-        feed = recorded_feed(sc, path, chunk_s)
         lever_imu = _v(sc.imu.lever_arm_m or (0.0, 0.0, 0.0))
         lever_ant = _v(sc.gnss.lever_arm_m or (0.0, 0.0, 0.0))
     else:

@@ -259,6 +259,9 @@ def check_consistency(sc, path):
         if k:
             refuse(f"imu.{k}", "only used with a recorded log (truth.source recorded)"
                    + ("; to simulate a GNSS delay use gnss.latency_s" if k == "time_offset_s" else ""))
+        if imu.mounting_rpy_deg == "auto":
+            refuse("imu.mounting_rpy_deg", "auto is estimated from a recorded log's data; a simulated IMU's mounting is "
+                   "given (a list of roll, pitch, yaw rotations)")
         if imu.sampling == "instant":
             refuse("imu.sampling", "the simulated IMU is rate-integrating: its rows are interval means; "
                    "allowed: mean")

@@ -25,6 +25,7 @@ from harness.layout import ATT, POS, VEL, Err9, Nav9
 
 _EPS = 1e-6
 ERR9_N = int(Err9.SIZE)          # numba allocates with plain ints
+REF_VAR_N = int(Err9.ROLL)       # a reference's own variances: position (NED) and velocity
 
 
 wrap = earth.wrap_pi
@@ -40,16 +41,20 @@ def errors(nav, truth):
     return err
 
 
-def grade(nav, truth, P9):
+def grade(nav, truth, P9, truth_var=None):
     """(err (c, 9), sig (c, 9), nees (c,), nees_dof (c,)) of a chunk; sig and nees NaN without a
-    covariance; nees_dof 9, 6 or 3 by what the truth of the row has (0: no NEES)."""
+    covariance; nees_dof 9, 6 or 3 by what the truth of the row has (0: no NEES). ``truth_var``
+    (c, 6): the reference's own variances of position (NED, m^2) and velocity, where it is a
+    measurement (GNSS fixes): the NEES is of the estimate minus the reference, whose covariance
+    is the estimate's plus the reference's."""
     c = nav.shape[0]
     err = errors(nav, truth)
     sig = np.full((c, Err9.SIZE), np.nan)
     nees = np.full(c, np.nan)
     dof = np.zeros(c, np.int8)
     if P9 is not None:
-        _sigmas_nees(nav, truth, P9, err, sig, nees, dof)
+        tv = np.ascontiguousarray(truth_var, float) if truth_var is not None else np.zeros((c, REF_VAR_N))
+        _sigmas_nees(nav, truth, P9, tv, err, sig, nees, dof)
     return err, sig, nees, dof
 
 
@@ -117,7 +122,7 @@ def _finite(row, lo, hi):
 
 
 @njit(cache=True)
-def _sigmas_nees(nav, truth, P9, err, sig, nees, dof):
+def _sigmas_nees(nav, truth, P9, truth_var, err, sig, nees, dof):
     """Per row with a finite estimate and covariance: the sigmas (Euler-angle ones by central
     differences of a small rotation of C_est in the navigation frame) and the NEES of what the
     truth has: (dr, dv, psi) with psi from C_true C_est^T where it is whole, (dr, dv) where it
@@ -129,6 +134,7 @@ def _sigmas_nees(nav, truth, P9, err, sig, nees, dof):
     J = np.empty((3, 3))
     e = np.empty(ERR9_N)
     L = np.empty((ERR9_N, ERR9_N))
+    Pk = np.empty((ERR9_N, ERR9_N))
     ang = np.empty((2, 3))
     a = np.empty(3)
     for k in range(nav.shape[0]):
@@ -165,6 +171,12 @@ def _sigmas_nees(nav, truth, P9, err, sig, nees, dof):
             sig[k, Err9.ROLL + r] = math.sqrt(max(s, 0.0))
         if not _finite(truth[k], Nav9.LAT, Nav9.H + 1):
             continue
+        for i in range(ERR9_N):              # the covariance of nav - truth: the reference's own variance added
+            for j in range(ERR9_N):
+                Pk[i, j] = P9[k, i, j]
+        for i in range(REF_VAR_N):
+            if math.isfinite(truth_var[k, i]):
+                Pk[i, i] += truth_var[k, i]
         n = Err9.VN
         if _finite(truth[k], Nav9.VN, Nav9.VD + 1):
             n = Err9.ROLL
@@ -173,7 +185,7 @@ def _sigmas_nees(nav, truth, P9, err, sig, nees, dof):
         if n < ERR9_N:                       # no attitude (or velocity) in the truth: the blocks it has
             for i in range(n):
                 e[i] = err[k, i]
-            nees[k] = _quad_inv(P9[k, :n, :n], e[:n], L[:n, :n])
+            nees[k] = _quad_inv(Pk[:n, :n], e[:n], L[:n, :n])
             dof[k] = n
             continue
         dcm_from_euler_into(truth[k, Nav9.ROLL], truth[k, Nav9.PITCH], truth[k, Nav9.YAW], Ct)
@@ -183,7 +195,7 @@ def _sigmas_nees(nav, truth, P9, err, sig, nees, dof):
         for i in range(Err9.ROLL):
             e[i] = err[k, i]
         e[Err9.ROLL], e[Err9.PITCH], e[Err9.YAW] = _rotvec(Rd)
-        nees[k] = _quad_inv(P9[k], e, L)
+        nees[k] = _quad_inv(Pk, e, L)
         dof[k] = ERR9_N
 
 
@@ -217,13 +229,13 @@ class Report:
 
 
 def report(k0, t, truth, imu, est, fixes, fix_at, pulses=None, raw=None, sensors=None, leg=None, legs=(),
-           flown_on_estimate=False):
+           flown_on_estimate=False, truth_var=None):
     """Grade a navigator's Estimate for the epochs at t; on a leg of the desired path (``leg``,
     of ``legs``), the path errors of the position the autopilot flew on too: the estimate's, or
     the truth's (then the navigation system error is nil)."""
     nav = est.nav
     nav[:, ATT] = wrap(nav[:, ATT])
-    err, sig, nees, dof = grade(nav, truth, est.P9)
+    err, sig, nees, dof = grade(nav, truth, est.P9, truth_var)
     return Report(k0=k0, t=t, truth=truth, imu=imu, nav=nav, sig=sig, err=err, nees=nees, nees_dof=dof, fixes=fixes,
                   fix_at=fix_at, innov=est.innov, pulses=pulses, raw=raw, has_cov=est.P9 is not None,
                   nodes=est.nodes, sensors=sensors, aid=est.aid, leg=leg,

@@ -115,7 +115,7 @@ def read_imu(spec: ImuLogSpec):
         t, w, a = d[:, LOG_T] * spec.time_scale, d[:, LOG_W] * spec.rate_scale, d[:, LOG_F] * spec.accel_scale
         if fmt == "imu_csv":
             t, w, a, nums = t[1:], w[1:], a[1:], nums[1:]      # row 0 is the initial truth, not a sample
-    t = t + spec.time_offset
+    t = t + (spec.time_offset if spec.time_offset != "auto" else 0.0)     # auto: the feed estimates it
     tables.within(f, t, nums, names[LOG_T], -T_MAX_S, T_MAX_S, "s")
     tables.increasing(f, t, nums, names[LOG_T])
     tables.within(f, w, nums, names[LOG_W], -W_MAX_RADPS, W_MAX_RADPS, "rad/s")
@@ -530,10 +530,7 @@ def read_reference(f, fmt=None):
     """Reference (n, 10): t, then the Nav9 row; NaN where the file has no value (attitude);
     times as the file has them. An autopilot log (``fmt``): its valid GNSS fixes."""
     if fmt in LOG_FORMATS:
-        g = flightlog.read(f, fmt).stream("gnss", 0, "truth.file")
-        g = g[g[:, Fix.VALID] > 0.5]
-        if len(g) < 2:
-            raise UserError(f"{f}: fewer than 2 valid GNSS fixes to grade against")
+        g = reference_fixes(f, fmt)
         return np.column_stack([g[:, Fix.T], g[:, Fix.LAT:Fix.VD + 1], np.full((len(g), 3), np.nan)])
     head = tables.head_lines(f, "a reference file")
     if _is_pos(head):
@@ -555,6 +552,15 @@ def read_reference(f, fmt=None):
     return read(f, "truth.file", rezero=False)
 
 
+def reference_fixes(f, fmt):
+    """An autopilot log's valid fixes, as a reference."""
+    g = flightlog.read(f, fmt).stream("gnss", 0, "truth.file")
+    g = g[g[:, Fix.VALID] > 0.5]
+    if len(g) < 2:
+        raise UserError(f"{f}: fewer than 2 valid GNSS fixes to grade against")
+    return g
+
+
 KF_GINS_NAV_NAMES = ("week", "sow", "lat", "lon", "h", "vn", "ve", "vd", "roll", "pitch", "yaw")
 
 
@@ -565,8 +571,9 @@ class Reference:
     GNSS fixes at 1 Hz is exact at its fixes, and its straight line between them is not the
     path a manoeuvring aircraft flew."""
 
-    def __init__(self, ref, max_gap=1.0, snap=None):
+    def __init__(self, ref, max_gap=1.0, snap=None, var=None):
         self.t = ref[:, REF_T]
+        self.var = var                  # (n, 6) the rows' own variances (position NED, velocity), or None
         cols = ref[:, REF_NAV].copy()
         cols[:, Nav9.ROLL:] = np.unwrap(cols[:, Nav9.ROLL:], axis=0)
         self.cols = cols
@@ -583,3 +590,11 @@ class Reference:
             out[np.minimum(np.abs(t - self.t[j]), np.abs(t - self.t[j - 1])) > self.snap] = np.nan
         out[:, Nav9.ROLL:] = wrap_pi(out[:, Nav9.ROLL:])
         return out
+
+    def var_at(self, t):
+        """The nearest row's variances at times t (with ``snap``: the row graded against), or None."""
+        if self.var is None:
+            return None
+        j = np.clip(np.searchsorted(self.t, t), 1, len(self.t) - 1)
+        near = np.where(np.abs(t - self.t[j - 1]) <= np.abs(t - self.t[j]), j - 1, j)
+        return self.var[near]

@@ -380,9 +380,12 @@ class Imu(Strict):
     units: ImuUnits = ImuUnits()
     # rows are interval means (imu.csv) or instantaneous samples; None: the format's own
     sampling: Optional[Literal["mean", "instant"]] = None
-    time_offset_s: Sym(1e10) = 0.0              # added to the log's time stamps
+    # added to the log's time stamps; auto: estimated from the IMU and the GNSS (harness/calibration.py)
+    time_offset_s: Union[Literal["auto"], Sym(1e10)] = 0.0
     time_system: Optional[Literal[TIME_SYSTEMS]] = None   # type: ignore[valid-type]  # None: the format's own
-    mounting_rpy_deg: list[SymVec(360.0)] = []  # IMU -> body: rotations applied in turn (roll, pitch, yaw each)
+    # IMU -> body: rotations applied in turn (roll, pitch, yaw each); auto: from a recorded log's first
+    # minute (levelled at rest, yawed onto the GNSS track: harness/calibration.py)
+    mounting_rpy_deg: Union[Literal["auto"], list[SymVec(360.0)]] = []
     lever_arm_m: Optional[Lever] = None         # IMU from the CG, body axes; None: the aircraft's
     calibration_residual_fraction: Annotated[float, Field(ge=0, le=1)] = 0.0
     gyro: GyroTerms = GyroTerms()

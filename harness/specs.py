@@ -202,7 +202,7 @@ class ImuLogSpec:
     time_scale: float = 1.0            # csv: file units -> s, rad/s, m/s^2
     rate_scale: float = 1.0
     accel_scale: float = 1.0
-    time_offset: float = 0.0           # s added to the time stamps
+    time_offset: object = 0.0          # s added to the time stamps, or "auto" (harness/calibration.py)
     rate_hz: Optional[float] = None    # the log's nominal rate (None: the median step)
     where: str = "imu.file"            # how errors name it
     time_system: Optional[str] = None  # timescales.TIME_SYSTEMS, or None: the format's own (or unknown)

@@ -59,9 +59,10 @@ def run(parts):
                 imu[:, IMU_W], imu[:, IMU_F] = chunk.dtheta / feed.dt, chunk.dv / feed.dt
                 rep = grading.report(chunk.k0, chunk.t, chunk.truth, imu, est, chunk.fixes,
                                      chunk.fix_at, chunk.pulses, chunk.raw, chunk.sensors, chunk.leg, parts.legs,
-                                     lock is not None)
+                                     lock is not None, chunk.truth_var)
                 started = _check(rep, started)
-                stats.add(rep.t, rep.err, rep.nees, rep.innov, rep.has_cov, rep.sig, rep.nees_dof)
+                stats.add(rep.t, rep.err, rep.nees, rep.innov, rep.has_cov, _with_reference(rep.sig, chunk.truth_var),
+                          rep.nees_dof)
                 watch.add(rep)
                 windows.mark(chunk.marks)
                 windows.add(rep.t, rep.err, rep.path)
@@ -158,6 +159,17 @@ def _check(rep, started):
     if bad.any():
         raise RunError(f"navigation solution became non-finite at t = {rep.t[base + int(np.argmax(bad))]:.3f} s")
     return True
+
+
+def _with_reference(sig, truth_var):
+    """The sigmas the errors are judged by (within 3 sigma): the estimate's, with a reference's
+    own position and velocity variances added where it has them (a log's GNSS fixes)."""
+    if truth_var is None:
+        return sig
+    out = sig.copy()
+    n = truth_var.shape[1]
+    out[:, :n] = np.sqrt(sig[:, :n] ** 2 + np.nan_to_num(truth_var, nan=0.0))
+    return out
 
 
 def _summary(parts, stats, watch, navigator, feed, sinks, t_end, loop_s):

@@ -49,7 +49,7 @@ LAYERS = [
     {"ins"},
     {"truth"},
     {"sensors"},
-    {"logs", "flightlog"},
+    {"logs", "flightlog", "calibration"},
     {"feeds"},
     {"filter"},
     {"grading", "watchdog", "lockstep"},

@@ -80,6 +80,8 @@ class Chunk:
     fill: Optional[np.ndarray] = None      # (c, layout.Fill): per interval filled across a gap in the IMU log, the
                                            # variances its angle and velocity increments may be wrong by
     leg: Optional[np.ndarray] = None       # (c,) int64: the leg of the desired path flown (truth/path.py), or -1
+    truth_var: Optional[np.ndarray] = None  # (c, 6) the reference's own variances (position NED m^2, velocity),
+                                            # where it is a measurement (a log's GNSS fixes); None: exact
 
     @property
     def size(self):
@@ -158,4 +160,5 @@ def concat(chunks, joined=None):
                  raw_first=np.concatenate(raw_first) if first.raw_first is not None else None,
                  raw_count=cat("raw_count"), aid=cat("aid"),
                  aid_at=aid_at, sensors=sensors,
-                 marks=tuple(m for c in chunks for m in c.marks), fill=cat("fill"), leg=cat("leg"))
+                 marks=tuple(m for c in chunks for m in c.marks), fill=cat("fill"), leg=cat("leg"),
+                 truth_var=cat("truth_var"))

@@ -31,16 +31,13 @@ MAG_MEAN_S = 1.0                 # the magnetometer's mean for a heading at rest
 
 class RecordedFeed:
     def __init__(self, imu_log, gnss_log, reference_file, *, duration, start, align_speed, chunk_s, description,
-                 ref_offset=None, ref_format=None, aiding=None, autopilot=None):
+                 ref_offset=None, ref_format=None, aiding=None, autopilot=None, mounting_auto=False):
         t_raw, w, a = logs.read_imu(imu_log)
-        sampling = imu_log.sampling or logs.default_sampling(imu_log.format, imu_log)
-        grid, self.wm, self.am, dt, gap, self.fill = logs.to_uniform(t_raw, w, a, sampling, imu_log.rate_hz)
         self.notes = _log_notes(imu_log, gnss_log, aiding, reference_file, ref_format)
-        self.notes += [gap] if gap else []
-        self.dt = dt
         self.velocity_lag = self.ref_velocity_lag = None
+        self.calibration = {}
         imu_sys = imu_log.time_system or logs.NATIVE_IMU_TIME.get(imu_log.format)
-        span = (float(grid[0]), float(grid[-1]))
+        span = (float(t_raw[0]), float(t_raw[-1]))
         ref = fixes = None
         if reference_file is not None:
             ref = logs.read_reference(reference_file, ref_format)
@@ -66,6 +63,22 @@ class RecordedFeed:
             self.velocity_lag = float(lag)
             if self.velocity_lag:
                 fixes = logs.retime_velocity(fixes, self.velocity_lag)
+        from harness import calibration
+        if imu_log.time_offset == "auto":
+            if fixes is None:
+                raise ScenarioError("imu.time_offset_s", "auto is estimated against the GNSS, and this run has none; "
+                                    "give it in seconds")
+            offset, self.calibration["time_offset"] = calibration.time_offset(t_raw, w, a, fixes)
+            t_raw = t_raw + offset
+        if mounting_auto:
+            if fixes is None:
+                raise ScenarioError("imu.mounting_rpy_deg", "auto turns the IMU onto the GNSS track, and this run has "
+                                    "none; give the mounting")
+            self.mounting_rpy, self.calibration["mounting"] = calibration.mounting(t_raw, w, a, fixes)
+        sampling = imu_log.sampling or logs.default_sampling(imu_log.format, imu_log)
+        grid, self.wm, self.am, dt, gap, self.fill = logs.to_uniform(t_raw, w, a, sampling, imu_log.rate_hz)
+        self.notes += [gap] if gap else []
+        self.dt = dt
         self.start_kind = start
         self.mag_b = None
         if start == "reference":
@@ -103,7 +116,9 @@ class RecordedFeed:
         self.tg = grid[k0:k0 + K + 1]
         # an autopilot log's fixes as the reference: graded at the fixes only (within half an IMU interval)
         snap = 0.5 * dt + TIME_TOL_S if ref_format in flightlog.FORMATS else None
-        self.reference = logs.Reference(ref, max_gap=2.0 if snap else 1.0, snap=snap) if ref is not None else None
+        var = _reference_variances(ref, fixes) if snap is not None and fixes is not None else None
+        self.reference = logs.Reference(ref, max_gap=2.0 if snap else 1.0, snap=snap, var=var) if ref is not None \
+            else None
         self.fixes, self.fix_epochs = self._place(fixes, gnss_log) if fixes is not None else (np.empty((0, Fix.N)),
                                                                                           np.empty(0, np.int64))
         self.chunk = max(1, int(round(chunk_s / dt)))
@@ -126,6 +141,9 @@ class RecordedFeed:
 
     def _truth(self, tg):
         return self.reference.at(tg) if self.reference is not None else np.full((tg.size, Nav9.N), np.nan)
+
+    def _truth_var(self, tg):
+        return self.reference.var_at(tg) if self.reference is not None else None
 
     def reference_at(self, t):
         """The reference at run times t (NaN where it has none)."""
@@ -177,7 +195,7 @@ class RecordedFeed:
                         dv=self.am[k0 + k:k0 + k + c] * dt, truth=self._truth(self.tg[k + 1:k + 1 + c]),
                         fixes=fixes, fix_at=place_fixes(fixes, self.fix_epochs[sel] - (k + 1), c),
                         fill=self.fill[k0 + k:k0 + k + c] if self.fill is not None else None,
-                        aid=aid, aid_at=aid_at, sensors=sensors)
+                        aid=aid, aid_at=aid_at, sensors=sensors, truth_var=self._truth_var(self.tg[k + 1:k + 1 + c]))
 
     def warnings(self):
         return list(self.notes)
@@ -190,6 +208,8 @@ class RecordedFeed:
             s["gnss"] = {"mode": "file", "fixes": int(len(self.fixes)), "velocity_lag_s": self.velocity_lag}
         if self.aid.names:
             s["recorded"]["aiding_samples"] = self.aid.counts()
+        if self.calibration:
+            s["recorded"]["estimated"] = self.calibration
         return s
 
 
@@ -246,6 +266,24 @@ class _Aiding:
 
     def counts(self):
         return {name: int(len(self.rows[name])) for name in self.names}
+
+
+def _reference_variances(ref, fixes):
+    """A reference of GNSS fixes: each row's own variances (position NED, velocity), those the
+    run's fixes carry at the same instant (the log's accuracies, or the scenario's sigmas where it
+    has none); NaN where no fix of the run is that row."""
+    from harness.layout import FIX_R
+    var = np.full((len(ref), FIX_R.stop - FIX_R.start), np.nan)
+    g = fixes[fixes[:, Fix.VALID] > 0.5]
+    if not len(g):
+        return var
+    j = np.clip(np.searchsorted(g[:, Fix.T], ref[:, logs.REF_T]), 1, len(g) - 1) if len(g) > 1 else \
+        np.zeros(len(ref), np.int64)
+    if len(g) > 1:
+        j = np.where(np.abs(ref[:, logs.REF_T] - g[j - 1, Fix.T]) <= np.abs(ref[:, logs.REF_T] - g[j, Fix.T]), j - 1, j)
+    same = np.abs(g[j, Fix.T] - ref[:, logs.REF_T]) <= TIME_TOL_S
+    var[same] = g[j[same], FIX_R]
+    return var
 
 
 def _mean_field(spec, t):
