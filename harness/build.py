@@ -551,7 +551,9 @@ def _parts(sc, path, opts):
     if getattr(feed, "autopilot", None) is not None:
         from harness.outputs.autopilot import AutopilotSink
         sinks.append(AutopilotSink(feed.autopilot, feed.autopilot_name,
-                                   Path(opts.folder) if opts.folder is not None else None, feed.reference_at))
+                                   Path(opts.folder) if opts.folder is not None else None, feed.reference_at,
+                                   plot=opts.plots, outages=windows,
+                                   title=f"{sc.name}: {feed.autopilot_name} beside the harness's {sc.filter.model}"))
     if opts.keep:
         collector = S.Collector()
         sinks.append(collector)

@@ -20,7 +20,8 @@ mounting (``imu.time_offset_s: auto``, ``imu.mounting_rpy_deg: auto``).
   quiet gyros: roll and pitch of the IMU
   against a vehicle taken as level there), then the yaw that turns the levelled horizontal
   specific force onto the GNSS's along- and cross-track accelerations (speed rate, and speed
-  times course rate) over the first ``MOUNT_S`` of motion (a two-dimensional Procrustes fit).
+  times course rate) over the first ``MOUNT_S`` of motion (a two-dimensional Procrustes fit;
+  on the car drive the first minute gives the yaw to 3.3 deg, ten minutes to 0.03 deg).
   Right for a car or a vessel standing level; an aircraft standing nose-up on its gear gets its
   ground attitude as mounting, which the documentation says.
 """
@@ -38,7 +39,7 @@ SEARCH_S, STEP_S = 1.0, 0.005
 MIN_SPEED_MPS = 3.0
 VERTICAL_WINDOW_S = 2.0
 MIN_INTERVALS = 20          # course-rate intervals needed for an offset
-REST_S, MOUNT_S = 5.0, 60.0
+REST_S, MOUNT_S = 5.0, 600.0
 MIN_TURN_RADPS = 0.02       # intervals turning at least this fast carry the offset's information
 
 

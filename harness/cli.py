@@ -125,6 +125,11 @@ def cmd_montecarlo(a):
     return montecarlo.main(a)
 
 
+def cmd_convert(a):
+    from harness import convert
+    return convert.main(a)
+
+
 def cmd_check(a):
     from harness import check
     return check.main(a)
@@ -165,6 +170,16 @@ def build_parser():
     c.add_argument("--duration", type=float, help="shorten every scenario to this many seconds")
     c.add_argument("--jobs", type=int, default=1, help="parallel processes")
     c.set_defaults(func=cmd_check)
+
+    cv = sub.add_parser("convert", help="an autopilot log's contents as the harness's CSVs",
+                        description="Write what a PX4 ULog, ArduPilot DataFlash log, MAVLink tlog or UMN .mat "
+                                    "holds (IMU, GNSS, baro, mag, air data, the autopilot's estimate) as the "
+                                    "harness's documented CSVs, on the log's own clock.")
+    cv.add_argument("log", help="the log (.ulg, .bin, .tlog, .mat)")
+    cv.add_argument("--out", required=True, help="the folder to write")
+    cv.add_argument("--format", choices=("ulog", "dataflash", "tlog", "umn_mat"),
+                    help="the log's format (default: by its suffix)")
+    cv.set_defaults(func=cmd_convert)
 
     rp = sub.add_parser("replay", help="stream a recorded tlog to a ground station")
     rp.add_argument("tlog")

@@ -60,7 +60,7 @@ LAYERS = [
     {"config"},
     {"build"},
     {"api"},
-    {"cli", "check", "montecarlo", "report", "compare", "allan", "readme", "__main__", "__init__"},
+    {"cli", "check", "montecarlo", "report", "compare", "allan", "readme", "convert", "__main__", "__init__"},
 ]
 LAYER = {name: i for i, names in enumerate(LAYERS) for name in names}
 

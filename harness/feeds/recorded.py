@@ -70,6 +70,9 @@ class RecordedFeed:
                                     "give it in seconds")
             offset, self.calibration["time_offset"] = calibration.time_offset(t_raw, w, a, fixes)
             t_raw = t_raw + offset
+        # an autopilot log's other sensors and its estimate are stamped on the IMU's clock: they move with it
+        shift = (offset if imu_log.time_offset == "auto" else imu_log.time_offset) \
+            if imu_log.format in flightlog.FORMATS else 0.0
         if mounting_auto:
             if fixes is None:
                 raise ScenarioError("imu.mounting_rpy_deg", "auto turns the IMU onto the GNSS track, and this run has "
@@ -128,12 +131,15 @@ class RecordedFeed:
         # the log's own GNSS rate (summary.json's gnss_rate_hz): the median interval of its fixes in the run
         self.gnss_rate_hz = float(1.0 / np.median(np.diff(inside))) if inside.size > 1 else 0.0
         self.description = description
-        self.aid = _Aiding(aiding or {}, self.tg, K)
+        self.aid = _Aiding(aiding or {}, self.tg, K, shift if imu_log.format in flightlog.FORMATS else 0.0,
+                           imu_log.file)
         self.autopilot, self.autopilot_name = None, None
         if autopilot is not None:
             log = flightlog.read(*autopilot)
             if log.nav is not None:
-                nav = log.nav[(log.nav[:, logs.REF_T] >= self.tg[0]) & (log.nav[:, logs.REF_T] <= self.tg[-1])].copy()
+                nav = log.nav.copy()
+                nav[:, logs.REF_T] += shift
+                nav = nav[(nav[:, logs.REF_T] >= self.tg[0]) & (nav[:, logs.REF_T] <= self.tg[-1])]
                 nav[:, logs.REF_T] -= self.tg[0]
                 self.autopilot, self.autopilot_name = nav, log.nav_name
         from harness.feeds import plausible
@@ -228,19 +234,22 @@ def _log_notes(imu_log, gnss_log, aiding, reference_file, ref_format):
 
 
 class _Aiding:
-    """A log's own baro, magnetometer and air data on the IMU's epochs: each sample on the first
-    epoch at or after it (the newest where several fall in one interval), thinned to the
+    """A log's own baro, magnetometer and air data on the IMU's epochs (those of the IMU's own log
+    moved by its time offset: one clock stamps them all), each sample on the first epoch at or
+    after it (the newest where several fall in one interval), thinned to the
     section's rate where the scenario gives one; then, per chunk, the filter's aid table as a
     simulated feed makes it (feeds.aid_table)."""
 
     KIND = {"baro": "baro", "mag": "mag", "airdata": "air"}
 
-    def __init__(self, specs, tg, K):
+    def __init__(self, specs, tg, K, shift=0.0, imu_file=None):
         self.names = list(specs)
         self.rows, self.epochs = {}, {}
         for name, spec in specs.items():
             rows = flightlog.read(spec.file, spec.format).stream(self.KIND[name], spec.instance,
                                                                  f"{name}.instance").copy()
+            if spec.file == imu_file:                # on the IMU's clock: moved by its offset
+                rows[:, 0] += shift
             rows = rows[np.isfinite(rows[:, 1:]).any(1) & (rows[:, 0] > tg[0] + TIME_TOL_S) &
                         (rows[:, 0] <= tg[-1] + TIME_TOL_S)]
             e = np.searchsorted(tg, rows[:, 0] - TIME_TOL_S)

@@ -85,14 +85,15 @@ def _r(x):
 class AutopilotSink(Sink):
     """``rows``: (n, 1 + Nav9.N) the autopilot's estimate on the run's clock (t, then Nav9)."""
 
-    def __init__(self, rows, name, folder=None, reference=None):
+    def __init__(self, rows, name, folder=None, reference=None, plot=False, title="", outages=()):
         self.rows, self.name = rows, name
+        self.folder, self.plot, self.title, self.outages = folder, plot and folder is not None, title, outages
         self.reference = reference     # run time -> Nav9 rows of the reference (NaN where none), or None
         self.csv = files.CsvWriter(folder / "autopilot_nav.csv", *files.FILES["autopilot_nav.csv"]) if folder is not None else None
         self.i = 0
         self.prev = None               # (t, nav, truth) of the last epoch reported
         self.diff, self.theirs, self.ours = _Figures(), _Figures(), _Figures()
-        self.kept = []                 # (t, theirs, ours minus theirs) for the plot
+        self.kept = []                 # (t, theirs, ours minus theirs): the plot's, and the figures' (the log's size)
 
     def write(self, rep):
         t, nav, truth = rep.t, rep.nav, rep.truth
@@ -129,6 +130,11 @@ class AutopilotSink(Sink):
     def close(self, summary):
         if self.csv is not None:
             self.csv.close()
+        if summary is not None and self.plot and self.kept:
+            from harness.outputs import plots
+            (self.folder / "plots").mkdir(exist_ok=True)
+            plots.autopilot_figure(self.folder / "plots" / "autopilot.png", *self.arrays(), self.name, self.outages,
+                                   self.title)
 
     def arrays(self):
         """(t, their Nav9 rows, ours minus theirs) of the epochs compared so far."""

@@ -198,13 +198,16 @@ RUN_MARKERS = ("summary.json", "scenario.resolved.yaml")
 RUN_CONTENTS = frozenset(FILES) | {"summary.json", "scenario.resolved.yaml", "run.tlog", "plots"}
 CAMPAIGN_MARKERS = ("campaign.json", "sweep.json")
 CAMPAIGN_FILES = {"campaign.json", "sweep.json", "montecarlo.json", "runs.csv", "comparison.md", "runs"}
-KINDS = {"run": "a harness run", "campaign": "a harness montecarlo campaign"}
+CONVERT_MARKER = "convert.json"      # harness convert's folder: its marker, and CSVs of the run files' names
+KINDS = {"run": "a harness run", "campaign": "a harness montecarlo campaign", "conversion": "a harness convert folder"}
 
 
 def _kind_of(folder):
     """'run', 'campaign' or None: what an existing folder holds, judged by its markers."""
     if any((folder / m).is_file() for m in RUN_MARKERS):
         return "run"
+    if (folder / CONVERT_MARKER).is_file():
+        return "conversion"
     if any((folder / m).is_file() for m in CAMPAIGN_MARKERS):
         return "campaign"
     if (folder / "comparison.md").is_file() and any((d / "campaign.json").is_file() for d in folder.iterdir()):
@@ -217,6 +220,9 @@ def _foreign(folder, kind):
     for e in sorted(folder.iterdir()):
         if kind == "run":
             if e.name not in RUN_CONTENTS:
+                return e.name
+        elif kind == "conversion":
+            if not (e.is_file() and (e.name == CONVERT_MARKER or re.fullmatch(r"[a-z_]+(_\d+)?\.csv", e.name))):
                 return e.name
         elif e.is_dir() and e.name != "runs":        # a sweep's point: a campaign of its own
             if _kind_of(e) != "campaign" or _foreign(e, "campaign"):

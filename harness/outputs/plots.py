@@ -361,3 +361,35 @@ def path_figure(path, legs, t, leg, rows, truth, nav, outages, title):
     fig.tight_layout()
     save(fig, path)
 
+
+
+def autopilot_figure(path, t, theirs, diff, name, outages, title):
+    """plots/autopilot.png: the autopilot's own track and ours (plan view, metres from its first
+    position), then ours minus theirs against time: horizontal and vertical position, and roll,
+    pitch, yaw."""
+    from harness.ins.earth import ned_error_m
+    ok = np.isfinite(theirs[:, 0])
+    fig = plt.figure(figsize=(12, 9))
+    ax = fig.add_subplot(2, 1, 1)
+    if ok.any():
+        o = theirs[ok][0]
+        d = ned_error_m(theirs[ok, 0], theirs[ok, 1], np.full(ok.sum(), o[2]), o[0], o[1], o[2])
+        ax.plot(d[:, 1], d[:, 0], "k-", lw=1.0, label=f"{name} (the log's own)")
+        ax.plot(d[:, 1] + diff[ok, 1], d[:, 0] + diff[ok, 0], "C1--", lw=1.0, label="ours")
+        ax.axis("equal")
+    else:
+        ax.text(0.5, 0.5, f"{name} logged no position", ha="center", transform=ax.transAxes)
+    ax.set_xlabel("east [m]"); ax.set_ylabel("north [m]"); ax.grid(True); ax.legend(fontsize=8)
+    ax.set_title(title, fontsize=9)
+    a = fig.add_subplot(2, 2, 3)
+    _shade(a, outages)
+    a.plot(t, np.hypot(diff[:, 0], diff[:, 1]), "C0.", ms=1.0, label="horizontal")
+    a.plot(t, -diff[:, 2], "C2.", ms=1.0, label="up")
+    a.set_xlabel("t [s]"); a.set_ylabel("ours minus theirs [m]"); a.grid(True); a.legend(fontsize=8, markerscale=8)
+    b = fig.add_subplot(2, 2, 4)
+    _shade(b, outages)
+    for i, lab in enumerate(("roll", "pitch", "yaw")):
+        b.plot(t, diff[:, 6 + i] * RAD_TO_DEG, f"C{i}.", ms=1.0, label=lab)
+    b.set_xlabel("t [s]"); b.set_ylabel("ours minus theirs [deg]"); b.grid(True); b.legend(fontsize=8, markerscale=8)
+    fig.tight_layout()
+    save(fig, path)
