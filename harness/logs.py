@@ -576,14 +576,21 @@ class Reference:
         self.var = var                  # (n, 6) the rows' own variances (position NED, velocity), or None
         cols = ref[:, REF_NAV].copy()
         cols[:, Nav9.ROLL:] = np.unwrap(cols[:, Nav9.ROLL:], axis=0)
-        self.cols = cols
+        self.cols = np.ascontiguousarray(cols.T)      # a column per row: interp takes it without a copy
         self.max_gap = max_gap
         self.snap = snap
 
     def at(self, t):
+        t = np.asarray(t, float)
         out = np.empty((t.size, Nav9.N))
+        if not t.size:
+            return out
+        # the rows about t alone (a chunk's second of a long reference: interp's cost is the rows it is given)
+        lo = max(0, int(np.searchsorted(self.t, t.min(), "right")) - 1)
+        hi = min(self.t.size, int(np.searchsorted(self.t, t.max(), "left")) + 1)
+        ts = self.t[lo:hi]
         for i in range(Nav9.N):
-            out[:, i] = np.interp(t, self.t, self.cols[:, i], left=np.nan, right=np.nan)
+            out[:, i] = np.interp(t, ts, self.cols[i, lo:hi], left=np.nan, right=np.nan)
         j = np.clip(np.searchsorted(self.t, t), 1, len(self.t) - 1)
         out[(self.t[j] - self.t[j - 1]) > self.max_gap] = np.nan
         if self.snap is not None:

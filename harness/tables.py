@@ -14,6 +14,7 @@ import numpy as np
 from harness.errors import UserError
 
 COMMENTS = ("#", "%")
+PLAIN_CHECK_MIN = 1000          # a table this long is first checked whole for comments and blank lines
 
 
 def _read(path, what, n_bytes=-1):
@@ -48,8 +49,14 @@ def head_lines(path, what, n_bytes=1 << 16):
     return lines[:-1] if len(raw) == n_bytes and len(lines) > 1 else lines
 
 
+_NOT_FIRST, _NOT_LAST = frozenset(" \t\r#%"), frozenset(" \t\r")     # indented, a comment; unstripped
+
+
 def data_lines(lines):
     """(1-based line numbers, lines) of the lines holding data: not blank, not a comment."""
+    if len(lines) > PLAIN_CHECK_MIN and all(ln and ln[0] not in _NOT_FIRST and ln[-1] not in _NOT_LAST
+                                            for ln in lines):
+        return list(range(1, len(lines) + 1)), lines          # every line is data, stripped already
     nums, out = [], []
     for i, ln in enumerate(lines):
         s = ln.strip()
