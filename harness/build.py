@@ -402,7 +402,8 @@ def recorded_feed(sc, path, chunk_s):
                                       rate_hz=sec.rate_hz if "rate_hz" in sec.model_fields_set else None)
     autopilot = (log.file, imu.format) if imu.format in LOG_FORMATS else None
     start = {"align": "moving_fix", "gnss": "first_fix", "truth": "reference"}[sc.filter.init]
-    desc = f"recorded {Path(imu.file).name}" + (f" against {Path(sc.truth.file).name}" if sc.truth.file else "")
+    against = ("its own GNSS" if sc.truth.file == imu.file else Path(sc.truth.file).name) if sc.truth.file else None
+    desc = f"recorded {Path(imu.file).name}" + (f" against {against}" if against else "")
     # the reference's point from the IMU (body axes), where it is not the IMU's
     ref_offset = None
     if sc.truth.lever_arm_m is not None:
