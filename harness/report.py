@@ -41,6 +41,9 @@ class Run:
             self.truth = _csv(self.dir / "truth.csv")
             smoothed = self.dir / "nav_smoothed.csv"          # filter.smoother: rts
             self.smoothed = _csv(smoothed) if smoothed.is_file() and self.summary.get("smoothed") else None
+            own = self.dir / "autopilot_nav.csv"              # an autopilot log's own estimate
+            self.autopilot = _csv(own) if own.is_file() and "ours_minus_theirs" in self.summary.get("autopilot", {}) \
+                else None
         except (ValueError, json.JSONDecodeError, yaml.YAMLError) as e:
             raise UserError(f"{folder}: a run file does not parse ({e})") from None
         self.name = self.summary.get("scenario", self.dir.name)
@@ -78,6 +81,27 @@ def table(runs):
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     lines += ["| " + " | ".join(r) + " |" for r in rows]
     return lines
+
+
+def autopilot_table(runs):
+    """Markdown rows of the runs on an autopilot log: its own estimate against ours (and both
+    against the reference where there is one); [] when no run has one."""
+    head = ["run", "the log's estimator", "epochs", "ours - theirs: horiz RMS m", "vert RMS m", "vel RMS m/s",
+            "roll/pitch/yaw RMS deg", "vs reference: theirs / ours horiz RMS m"]
+    rows = []
+    for r in runs:
+        a = r.summary.get("autopilot", {})
+        d = a.get("ours_minus_theirs")
+        if d is None:
+            continue
+        ref = a.get("vs_reference")
+        vs = f"{_num(ref['theirs'].get('horiz_rms_m'))} / {_num(ref['ours'].get('horiz_rms_m'))}" if ref else "-"
+        att = "/".join(_num(d.get(f"{k}_rms_deg")) for k in ("roll", "pitch", "yaw"))
+        rows.append([r.name, a["name"], str(a["epochs"]), _num(d.get("horiz_rms_m")), _num(d.get("vert_rms_m")),
+                     _num(d.get("vel_rms_mps"), ".3f"), att, vs])
+    if not rows:
+        return []
+    return ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)] + ["| " + " | ".join(x) + " |" for x in rows]
 
 
 def _row(name, sc, model, e, outages, step_us, propagate_us, nees, dof=None, conf=""):
@@ -133,6 +157,17 @@ def figures(runs, fig_dir):
     out.append(("Trajectories of the truth and of each run's solution", p))
 
     for r in runs:
+        if r.autopilot is not None:
+            a = r.autopilot
+            theirs = _nav9(a)
+            diff = a[:, 19:28].copy()
+            diff[:, 6:9] = np.radians(diff[:, 6:9])
+            outs = [(o["start_s"], o["end_s"]) for o in r.scenario["gnss"]["outages"]] if r.scenario["gnss"]["enabled"] \
+                else []
+            name = r.summary["autopilot"]["name"]
+            p = fig_dir / f"autopilot_{r.dir.name}.png"
+            plots.autopilot_figure(p, a[:, 0], theirs, diff, name, outs, f"{r.name}: {name} beside the harness's {r.model}")
+            out.append((f"{r.name}: the autopilot's own estimate ({name}) beside ours", p))
         t = r.err[:, 0]
         err = r.err[:, 1:10].copy()
         err[:, 6:9] = np.radians(err[:, 6:9])
@@ -202,11 +237,16 @@ def write(run_dirs, out_dir):
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     figs = figures(runs, out / "figures")
+    own = autopilot_table(runs)
     md = ["# Results", "", *table(runs), ""]
+    if own:
+        md += ["## The autopilot's own estimate beside ours", "", *own, ""]
     for caption, p in figs:
         md += [f"## {caption}", "", f"![{caption}](figures/{p.name})", ""]
     (out / "report.md").write_text("\n".join(md))
     body = ["<h1>Results</h1>", _html_table(table(runs))]
+    if own:
+        body += ["<h2>The autopilot's own estimate beside ours</h2>", _html_table(own)]
     for caption, p in figs:
         b64 = base64.b64encode(p.read_bytes()).decode()
         body += [f"<h2>{html.escape(caption)}</h2>", f'<img alt="{html.escape(caption)}" src="data:image/png;base64,{b64}">']
@@ -227,6 +267,6 @@ def _html_table(md_lines):
 
 def main(a):
     md, page, runs = write(a.runs, a.out or "report")
-    print("\n".join(table(runs)))
+    print("\n".join(table(runs) + ([""] + autopilot_table(runs) if autopilot_table(runs) else [])))
     print(f"report: {md} and {page}")
     return 0

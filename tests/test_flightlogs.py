@@ -354,3 +354,13 @@ def test_a_reference_with_its_own_variance_counts_it_in_the_nees():
     tv = np.full((1, 6), 3.0)
     _, _, nees_ref, _ = grade(nav, truth, P9, tv)
     assert dof[0] == 6 and nees[0] == pytest.approx(4.0, rel=1e-3) and nees_ref[0] == pytest.approx(1.0, rel=1e-3)
+
+
+def test_harness_report_shows_the_autopilots_estimate_beside_ours(tmp_path):
+    out = tmp_path / "sitl"
+    assert harness("run", "scenarios/data/px4-sitl.yaml", "--out", str(out), "--quiet", "--no-plots").returncode == 0
+    p = harness("report", str(out), "--out", str(tmp_path / "rep"))
+    assert p.returncode == 0, p.stderr
+    md = (tmp_path / "rep" / "report.md").read_text()
+    assert "## The autopilot's own estimate beside ours" in md and "| EKF2 |" in md
+    assert (tmp_path / "rep" / "figures" / "autopilot_sitl.png").is_file()
