@@ -26,6 +26,7 @@ from harness.layout import ATT, POS, VEL, Err9, Nav9
 _EPS = 1e-6
 ERR9_N = int(Err9.SIZE)          # numba allocates with plain ints
 REF_VAR_N = int(Err9.ROLL)       # a reference's own variances: position (NED) and velocity
+_NO_REF_VAR = np.zeros((0, REF_VAR_N))    # an exact reference (truth): nothing added, nothing allocated
 
 
 wrap = earth.wrap_pi
@@ -53,7 +54,7 @@ def grade(nav, truth, P9, truth_var=None):
     nees = np.full(c, np.nan)
     dof = np.zeros(c, np.int8)
     if P9 is not None:
-        tv = np.ascontiguousarray(truth_var, float) if truth_var is not None else np.zeros((c, REF_VAR_N))
+        tv = np.ascontiguousarray(truth_var, float) if truth_var is not None else _NO_REF_VAR
         _sigmas_nees(nav, truth, P9, tv, err, sig, nees, dof)
     return err, sig, nees, dof
 
@@ -171,12 +172,15 @@ def _sigmas_nees(nav, truth, P9, truth_var, err, sig, nees, dof):
             sig[k, Err9.ROLL + r] = math.sqrt(max(s, 0.0))
         if not _finite(truth[k], Nav9.LAT, Nav9.H + 1):
             continue
-        for i in range(ERR9_N):              # the covariance of nav - truth: the reference's own variance added
-            for j in range(ERR9_N):
-                Pk[i, j] = P9[k, i, j]
-        for i in range(REF_VAR_N):
-            if math.isfinite(truth_var[k, i]):
-                Pk[i, i] += truth_var[k, i]
+        M = P9[k]
+        if truth_var.shape[0]:               # the covariance of nav - truth: the reference's own variance added
+            for i in range(ERR9_N):
+                for j in range(ERR9_N):
+                    Pk[i, j] = P9[k, i, j]
+            for i in range(REF_VAR_N):
+                if math.isfinite(truth_var[k, i]):
+                    Pk[i, i] += truth_var[k, i]
+            M = Pk
         n = Err9.VN
         if _finite(truth[k], Nav9.VN, Nav9.VD + 1):
             n = Err9.ROLL
@@ -185,7 +189,7 @@ def _sigmas_nees(nav, truth, P9, truth_var, err, sig, nees, dof):
         if n < ERR9_N:                       # no attitude (or velocity) in the truth: the blocks it has
             for i in range(n):
                 e[i] = err[k, i]
-            nees[k] = _quad_inv(Pk[:n, :n], e[:n], L[:n, :n])
+            nees[k] = _quad_inv(M[:n, :n], e[:n], L[:n, :n])
             dof[k] = n
             continue
         dcm_from_euler_into(truth[k, Nav9.ROLL], truth[k, Nav9.PITCH], truth[k, Nav9.YAW], Ct)
@@ -195,7 +199,7 @@ def _sigmas_nees(nav, truth, P9, truth_var, err, sig, nees, dof):
         for i in range(Err9.ROLL):
             e[i] = err[k, i]
         e[Err9.ROLL], e[Err9.PITCH], e[Err9.YAW] = _rotvec(Rd)
-        nees[k] = _quad_inv(Pk, e, L)
+        nees[k] = _quad_inv(M, e, L)
         dof[k] = ERR9_N
 
 

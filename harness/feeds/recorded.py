@@ -92,7 +92,6 @@ class RecordedFeed:
         else:
             if fixes is None or not len(fixes):
                 raise ScenarioError("gnss.file", "the start needs GNSS fixes (filter.init gnss or align)")
-            self.mag_b = None
             if start == "moving_fix":
                 speed = np.hypot(fixes[:, Fix.VN], fixes[:, Fix.VE])
                 valid = fixes[:, Fix.VALID] > 0.5
@@ -131,8 +130,7 @@ class RecordedFeed:
         # the log's own GNSS rate (summary.json's gnss_rate_hz): the median interval of its fixes in the run
         self.gnss_rate_hz = float(1.0 / np.median(np.diff(inside))) if inside.size > 1 else 0.0
         self.description = description
-        self.aid = _Aiding(aiding or {}, self.tg, K, shift if imu_log.format in flightlog.FORMATS else 0.0,
-                           imu_log.file)
+        self.aid = _Aiding(aiding or {}, self.tg, K, shift, imu_log.file)
         self.autopilot, self.autopilot_name = None, None
         if autopilot is not None:
             log = flightlog.read(*autopilot)

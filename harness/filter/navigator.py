@@ -627,17 +627,18 @@ class EkfNavigator(Navigator):
                 f"{' and '.join(parts)}; the estimate was lost there: a gap or a fault in the IMU input, a GNSS "
                 "fault, or the noise the filter is told (imu.gyro/accel, gnss sigmas)"]
 
-    def propagate_us(self, n=2000):
+    def propagate_us(self, n=500):
         """CPU time (this thread's, as ``filter_step_cpu_us``) of one covariance propagation (F,
-        Phi, Q, P) of this model, by a timed loop in the same kernels (best of five): the paper's
-        processing-load figure. A property of the model and the machine, so measured once per
-        process (a campaign's runs share it)."""
+        Phi, Q, P) of this model, by a timed loop in the same kernels (best of three of ``n``: 13 ms
+        for psi21, where five of 2000 took 87 ms of every run): the paper's processing-load figure.
+        A property of the model and the machine, so measured once per process (a campaign's runs
+        share it)."""
         if self.model in _PROPAGATE_US:
             return _PROPAGATE_US[self.model]
         nav = self.nav if self.started else mechanization.new_nav(0.8, 0.0, 1000.0, np.zeros(3), np.eye(3))
         ekf.bench_propagation(nav, self.model, self.nx, self.tune.qc, 10)
         best = float("inf")
-        for _ in range(5):
+        for _ in range(3):
             c0 = time.thread_time()
             ekf.bench_propagation(nav, self.model, self.nx, self.tune.qc, n)
             best = min(best, time.thread_time() - c0)
