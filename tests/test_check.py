@@ -17,10 +17,16 @@ def test_shipped_scenarios_hold_and_a_perturbed_golden_fails(tmp_path):
     assert p.returncode == 0, p.stdout[-3000:] + p.stderr
     n = len([f for f in (ROOT / "scenarios").rglob("*.yaml") if not f.name.startswith(".")])
     assert f"all {n} scenarios hold" in p.stdout
-    # AND no shipped scenario warns (no golden holds a warning, so each would be a new figure; the
+    # AND no shipped scenario warns where its golden holds no warning (each would be a new figure; the
     # real drive did until its reference point and its RTK velocity lag were found)
     warned = {ln.split()[0] for ln in p.stdout.splitlines() if " warnings." in ln and "new figure" in ln}
     assert warned == set(), warned
+    # AND the goldens that hold warnings are the real logs', whose warnings are their data's: the Thor
+    # pitot's scale no state holds (over-confident), ArduPilot's filtered IMU and missing EKF origin, the
+    # CubeOrange log's dropped stretch
+    holding = {f.stem for f in (ROOT / "tests" / "golden").glob("*.json")
+               if any(k.startswith("warnings.") for k in json.loads(f.read_text())["figures"])}
+    assert holding == {"umn-thor", "ardupilot-copter", "px4-cubeorange"}, holding
     # AND one figure is moved beyond its tolerance
     g = json.loads((gold / "default.json").read_text())
     fig = g["figures"]["errors.pos_rms_m.horiz"]
