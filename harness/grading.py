@@ -20,10 +20,9 @@ import numpy as np
 from numba import njit
 
 from harness.ins import earth
-from harness.ins.mechanization import dcm_from_euler_into, euler_321, rodrigues
+from harness.ins.mechanization import dcm_from_euler_into
 from harness.layout import ATT, POS, VEL, Err9, Nav9
 
-_EPS = 1e-6
 ERR9_N = int(Err9.SIZE)          # numba allocates with plain ints
 REF_VAR_N = int(Err9.ROLL)       # a reference's own variances: position (NED) and velocity
 _NO_REF_VAR = np.zeros((0, REF_VAR_N))    # an exact reference (truth): nothing added, nothing allocated
@@ -83,11 +82,6 @@ def _rotvec(R):
 
 
 @njit(cache=True)
-def _wrap1(a):
-    return (a + math.pi) % (2 * math.pi) - math.pi
-
-
-@njit(cache=True)
 def _quad_inv(P, e, L):
     """e^T P^-1 e through the Cholesky factor L of P (both L and e overwritten); NaN when P is
     not positive definite (a state with no uncertainty at all: its NEES is not defined)."""
@@ -124,20 +118,17 @@ def _finite(row, lo, hi):
 
 @njit(cache=True)
 def _sigmas_nees(nav, truth, P9, truth_var, err, sig, nees, dof):
-    """Per row with a finite estimate and covariance: the sigmas (Euler-angle ones by central
-    differences of a small rotation of C_est in the navigation frame) and the NEES of what the
+    """Per row with a finite estimate and covariance: the sigmas (Euler-angle ones through the
+    Jacobian of the angles to a small rotation of C_est in the navigation frame) and the NEES of what the
     truth has: (dr, dv, psi) with psi from C_true C_est^T where it is whole, (dr, dv) where it
     has no attitude, dr where it has position alone."""
     C = np.empty((3, 3))
     Ct = np.empty((3, 3))
     Rd = np.empty((3, 3))
-    Cp = np.empty((3, 3))
     J = np.empty((3, 3))
     e = np.empty(ERR9_N)
     L = np.empty((ERR9_N, ERR9_N))
     Pk = np.empty((ERR9_N, ERR9_N))
-    ang = np.empty((2, 3))
-    a = np.empty(3)
     for k in range(nav.shape[0]):
         ok = True
         for i in range(Nav9.N):
@@ -151,19 +142,14 @@ def _sigmas_nees(nav, truth, P9, truth_var, err, sig, nees, dof):
             continue
         for i in range(Err9.SIZE):
             sig[k, i] = math.sqrt(max(P9[k, i, i], 0.0))
+        # the Euler angles' Jacobian to the small rotation -psi in the navigation frame (C' = exp([d x]) C,
+        # d = -psi): d(roll, pitch, yaw) = -A d, A from the Euler rates' kinematics (Groves eq. 2.58)
+        cy, sy = math.cos(nav[k, Nav9.YAW]), math.sin(nav[k, Nav9.YAW])
+        cp, tp = math.cos(nav[k, Nav9.PITCH]), math.tan(nav[k, Nav9.PITCH])
+        J[0, 0], J[0, 1], J[0, 2] = -cy / cp, -sy / cp, 0.0
+        J[1, 0], J[1, 1], J[1, 2] = sy, -cy, 0.0
+        J[2, 0], J[2, 1], J[2, 2] = -tp * cy, -tp * sy, -1.0
         dcm_from_euler_into(nav[k, Nav9.ROLL], nav[k, Nav9.PITCH], nav[k, Nav9.YAW], C)
-        for i in range(3):
-            for side in range(2):
-                d = -_EPS if side == 0 else _EPS        # C' = exp([d x]) C, the perturbation -psi
-                a[:] = 0.0
-                a[i] = d
-                rodrigues(a[0], a[1], a[2], Rd)
-                for r in range(3):
-                    for q in range(3):
-                        Cp[r, q] = Rd[r, 0] * C[0, q] + Rd[r, 1] * C[1, q] + Rd[r, 2] * C[2, q]
-                ang[side, 0], ang[side, 1], ang[side, 2] = euler_321(Cp)
-            for r in range(3):
-                J[r, i] = _wrap1(ang[0, r] - ang[1, r]) / (2 * _EPS)
         for r in range(3):
             s = 0.0
             for a_ in range(3):

@@ -329,6 +329,37 @@ def test_steady_flight_is_not_taken_for_rest_by_the_zero_velocity_updates():
     assert on["errors"]["pos_rms_m"] == off["errors"]["pos_rms_m"]
 
 
+def test_the_euler_sigmas_are_the_attitude_covariance_through_the_angles_own_jacobian():
+    # GIVEN random attitudes and covariances, and the Euler angles' Jacobian to a small rotation of the
+    # estimate in the navigation frame found by central differences (C' = exp([d x]) C)
+    from harness.grading import grade
+    rng = np.random.default_rng(7)
+    n = 20
+    nav = np.zeros((n, 9))
+    nav[:, 6] = rng.uniform(-3, 3, n)
+    nav[:, 7] = rng.uniform(-1.4, 1.4, n)
+    nav[:, 8] = rng.uniform(-3, 3, n)
+    A = rng.normal(size=(n, 9, 9)) * 1e-2
+    P9 = A @ A.transpose(0, 2, 1) + np.eye(9) * 1e-6
+    _, sig, _, _ = grade(nav, np.full((n, 9), np.nan), P9)
+    for k in range(n):
+        C = mechanization.dcm_from_euler(*nav[k, 6:9])
+        J = np.empty((3, 3))
+        for i in range(3):
+            ang = []
+            for d in (-1e-6, 1e-6):
+                a = np.zeros(3)
+                a[i] = d
+                R = np.empty((3, 3))
+                mechanization.rodrigues(a[0], a[1], a[2], R)
+                ang.append(np.array(mechanization.euler_321(R @ C)))
+            J[:, i] = ((ang[0] - ang[1] + math.pi) % (2 * math.pi) - math.pi) / 2e-6
+        want = np.sqrt(np.diag(J @ P9[k, 6:9, 6:9] @ J.T))
+        # THEN the sigmas written are those of J P J^T (to the differences' own error)
+        np.testing.assert_allclose(sig[k, 6:9], want, rtol=1e-6)
+        np.testing.assert_allclose(sig[k, :6], np.sqrt(np.diag(P9[k])[:6]), rtol=1e-12)
+
+
 def test_nees_of_a_covariance_that_is_not_positive_definite_is_undefined_not_an_error():
     from harness.grading import _quad_inv
     e = np.arange(1.0, 10.0)
