@@ -12,10 +12,12 @@ from __future__ import annotations
 import errno
 import json
 import os
+import queue
 import re
 import shutil
 import sys
 import tempfile
+import threading
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -40,6 +42,7 @@ AIRDATA_FMT = ("%.4f", "%.4f", "%.4f", "%.5f", "%.5f", "%.4f", "%.4f", "%.5f", "
 AIDING_FMT = ("%.4f",) + ("%.5f",) * 6
 PATH_FMT = ("%.4f", "%d") + ("%.4f",) * 6 + ("%.10f", "%.10f", "%.4f", "%.3f")
 FLUSH_ROWS = 4096
+PENDING_BLOCKS = 16             # blocks of FLUSH_ROWS rows waiting for the CSV thread at most
 
 
 # ---------------------------------------------------------------- SI rows -> file rows
@@ -133,10 +136,37 @@ FILES = {  # name: (columns, formats)
 }
 
 
+class _Background:
+    """One thread that formats and writes the blocks of every CsvWriter, in the order they came
+    (csvtext's formatter releases the GIL, and so do the writes: the loop goes on meanwhile). At
+    most PENDING_BLOCKS wait: a loop faster than its files waits for them, and memory stays
+    flat in flight length."""
+
+    def __init__(self):
+        self.q = queue.Queue(maxsize=PENDING_BLOCKS)
+        self.thread = None
+        self.lock = threading.Lock()
+
+    def submit(self, job):
+        with self.lock:
+            if self.thread is None or not self.thread.is_alive():
+                self.thread = threading.Thread(target=self._run, name="harness-csv", daemon=True)
+                self.thread.start()
+        self.q.put(job)
+
+    def _run(self):
+        while True:
+            self.q.get()()
+
+
+_BACKGROUND = _Background()
+
+
 class CsvWriter:
     """A CSV file written in blocks: ``write(rows)`` buffers, every FLUSH_ROWS rows are
     formatted at once by the compiled formatter (csvtext.py: the bytes of ``fmt % row``, about
-    ten times faster); NaN becomes an empty field."""
+    ten times faster), in the background thread (``close`` waits for it and raises what it met);
+    NaN becomes an empty field."""
 
     def __init__(self, path, columns, fmt):
         self.fh = open(path, "wb")
@@ -147,6 +177,7 @@ class CsvWriter:
         self.kinds, self.digits = csvtext.specs(fmt)
         self.text = np.empty(0, np.uint8)
         self.buf, self.n = [], 0
+        self.error = None
 
     def write(self, rows):
         if len(rows):
@@ -156,10 +187,23 @@ class CsvWriter:
                 self.flush()
 
     def flush(self):
+        if self.error is not None:
+            raise self.error
         if not self.buf:
             return
-        data = np.vstack(self.buf) if len(self.buf) > 1 else np.ascontiguousarray(self.buf[0])
+        # a block of its own (the rows given may be a caller's buffer, used again before the thread formats them)
+        data = np.vstack(self.buf) if len(self.buf) > 1 else np.array(self.buf[0], float)
         self.buf, self.n = [], 0
+        _BACKGROUND.submit(lambda: self._guarded(data))
+
+    def _guarded(self, data):
+        if self.error is None:
+            try:
+                self._format(data)
+            except BaseException as e:          # kept for the main thread: flush and close raise it there
+                self.error = e
+
+    def _format(self, data):
         csvtext = self.csv
         need = data.size * csvtext.FIELD_BYTES + data.shape[0]
         if self.text.size < need:
@@ -177,8 +221,15 @@ class CsvWriter:
         self.fh.write(text[pos:size])
 
     def close(self):
-        self.flush()
-        self.fh.close()
+        try:
+            self.flush()
+        finally:
+            done = threading.Event()
+            _BACKGROUND.submit(done.set)             # the thread has written every block submitted before
+            done.wait()
+            self.fh.close()
+        if self.error is not None:
+            raise self.error
 
 
 def write_csv(path, columns, data, fmt):
