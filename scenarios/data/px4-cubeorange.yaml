@@ -4,7 +4,7 @@
 # position); the estimate's attitude is compared with EKF2's.
 name: px4-cubeorange
 description: "a real CubeOrange ULog, a 6 s hop: ULog sensors, heading from the magnetometer, beside EKF2 (needs ../shared/data)"
-duration_s: 60
+duration_s: 6.3
 truth: {source: recorded}
 imu:
   file: ../../../shared/data/px4_ulog/sample_log_small.ulg

@@ -4,7 +4,7 @@
 # compared with EKF2's (vehicle_global_position, vehicle_attitude) in autopilot_nav.csv.
 name: px4-sitl
 description: "PX4 SITL ULog, a vehicle standing: ULog sensors, heading from the magnetometer, beside EKF2 (needs ../shared/data)"
-duration_s: 60
+duration_s: 21.9
 truth: {source: recorded}
 imu:
   file: ../../../shared/data/px4_ulog/sample_px4_events.ulg
