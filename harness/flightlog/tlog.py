@@ -97,12 +97,10 @@ class _Clock:
         t = np.array([m.time_usec for m in msgs], float)
         unix = t > UNIX_US_MIN
         if unix.any():
-            off = self.unix_minus_boot if self.unix_minus_boot is not None else None
-            if off is None:
+            if self.unix_minus_boot is None:
                 raise UserError("a tlog whose time_usec is Unix time and that has no SYSTEM_TIME: its messages "
                                 "cannot be put on one clock")
-            t = np.where(unix, t * 1e-6 - off, t * 1e-6)
-            return t
+            return np.where(unix, t * 1e-6 - self.unix_minus_boot, t * 1e-6)
         return t * 1e-6
 
     @staticmethod

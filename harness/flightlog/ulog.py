@@ -144,7 +144,7 @@ def _baro(tp, log):
         log.baro[k + base] = baro_rows(*increasing(_t(d), p))
 
 
-def _gnss_one(d, name):
+def _gnss_one(d):
     if "latitude_deg" in d:
         lat, lon = d["latitude_deg"].astype(float), d["longitude_deg"].astype(float)
         msl, ell = d["altitude_msl_m"].astype(float), d["altitude_ellipsoid_m"].astype(float)
@@ -166,9 +166,9 @@ def _gnss_one(d, name):
 def _gnss(tp, log):
     g = tp.get("vehicle_gps_position", {}).get(0)
     if g is not None:
-        log.gnss[0] = _gnss_one(g, "vehicle_gps_position")
+        log.gnss[0] = _gnss_one(g)
     for k, d in tp.get("sensor_gps", {}).items():
-        log.gnss[k + 1 if g is not None else k] = _gnss_one(d, f"sensor_gps {k}")
+        log.gnss[k + 1 if g is not None else k] = _gnss_one(d)
 
 
 def _nav(tp, log):
