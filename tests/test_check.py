@@ -21,12 +21,12 @@ def test_shipped_scenarios_hold_and_a_perturbed_golden_fails(tmp_path):
     # real drive did until its reference point and its RTK velocity lag were found)
     warned = {ln.split()[0] for ln in p.stdout.splitlines() if " warnings." in ln and "new figure" in ln}
     assert warned == set(), warned
-    # AND the goldens that hold warnings are the real logs', whose warnings are their data's: the Thor
-    # pitot's scale no state holds (over-confident), ArduPilot's filtered IMU and missing EKF origin, the
-    # CubeOrange log's dropped stretch
+    # AND the goldens that hold warnings are these, each warning its case's: the real logs' (the Thor
+    # pitot's scale no state holds, ArduPilot's filtered IMU and missing EKF origin, the CubeOrange log's
+    # dropped stretch) and the partial blockage's over-confident updates as the sky closes (docs/sky.md)
     holding = {f.stem for f in (ROOT / "tests" / "golden").glob("*.json")
                if any(k.startswith("warnings.") for k in json.loads(f.read_text())["figures"])}
-    assert holding == {"umn-thor", "ardupilot-copter", "px4-cubeorange"}, holding
+    assert holding == {"umn-thor", "ardupilot-copter", "px4-cubeorange", "sky-partial-blockage"}, holding
     # AND one figure is moved beyond its tolerance
     g = json.loads((gold / "default.json").read_text())
     fig = g["figures"]["errors.pos_rms_m.horiz"]
