@@ -44,6 +44,9 @@ def convert(path, out, fmt=None):
                         f"{', '.join(f'{k} {v}' for k, v in flightlog.SUFFIX.items())}); give --format "
                         f"({' | '.join(flightlog.FORMATS)})")
     log = flightlog.read(path, fmt)
+    if not any((log.imu, log.gnss, log.baro, log.mag, log.air)) and log.nav is None:
+        raise UserError(f"{path}: holds nothing harness convert writes (no IMU, GNSS, baro, mag, air data or "
+                        "estimate)")
     files.check_out(out, keep=(path,), kind="conversion")
     made = {}
     with files.atomic_dir(out) as tmp:

@@ -364,3 +364,24 @@ def test_harness_report_shows_the_autopilots_estimate_beside_ours(tmp_path):
     md = (tmp_path / "rep" / "report.md").read_text()
     assert "## The autopilot's own estimate beside ours" in md and "| EKF2 |" in md
     assert (tmp_path / "rep" / "figures" / "autopilot_sitl.png").is_file()
+
+
+@pytest.mark.parametrize("suffix, fmt", [(".ulg", "ulog"), (".bin", "dataflash"), (".mat", "umn_mat"), (".tlog", "tlog")])
+def test_a_log_of_junk_is_one_line_and_a_cut_one_still_reads(tmp_path, suffix, fmt):
+    # GIVEN random bytes under a log's name
+    junk = tmp_path / f"junk{suffix}"
+    junk.write_bytes(np.random.default_rng(5).integers(0, 256, 4000, dtype=np.uint8).tobytes())
+    for args in (["run", "--set", "truth.source=recorded", "--set", f"imu.file={junk}", "--set", f"imu.format={fmt}",
+                  "--set", "filter.init=align", "--out", str(tmp_path / "out"), "--quiet", "--no-plots"],
+                 ["convert", str(junk), "--out", str(tmp_path / "conv")]):
+        p = harness(*args)
+        # THEN one line naming the file, exit 2 (DFReader's own per-byte complaints are not let through)
+        lines = p.stderr.strip().splitlines() + p.stdout.strip().splitlines()
+        assert p.returncode == 2 and len(lines) == 1 and junk.name in lines[0] and "Traceback" not in p.stderr, lines[:3]
+    # AND a log cut short reads what it holds
+    src = {"ulog": ULOG_SITL, "dataflash": DATAFLASH, "umn_mat": None, "tlog": None}[fmt]
+    if src is not None:
+        cut = tmp_path / f"cut{suffix}"
+        cut.write_bytes(src.read_bytes()[:300000])
+        log = flightlog.read(cut, fmt)
+        assert log.imu[0].t.size > 100

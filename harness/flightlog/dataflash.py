@@ -24,7 +24,12 @@ milliseconds of the week.
 """
 from __future__ import annotations
 
+import contextlib
+import io
 import math
+import os
+import sys
+import tempfile
 
 import numpy as np
 
@@ -37,6 +42,30 @@ FIX_3D = 3
 ORIGIN_FIXES = 20
 WANTED = ["IMU", "IMU2", "IMU3", "IMT", "IMT2", "IMT3", "GPS", "GPS2", "GPA", "GPA2", "BARO", "BAR2", "BAR3",
           "MAG", "MAG2", "MAG3", "ARSP", "XKF1", "NKF1", "EKF1", "ORGN"]
+
+
+@contextlib.contextmanager
+def _silenced(into):
+    """The process's stdout and stderr file descriptors sent to a temporary file for the block
+    (DFReader's C indexer prints a line per damaged byte straight to them), its text kept in
+    ``into``."""
+    for stream in (sys.stdout, sys.stderr):
+        stream.flush()
+    saved = [os.dup(1), os.dup(2)]
+    with tempfile.TemporaryFile() as tmp:
+        os.dup2(tmp.fileno(), 1)
+        os.dup2(tmp.fileno(), 2)
+        try:
+            yield
+        finally:
+            for stream in (sys.stdout, sys.stderr):
+                stream.flush()
+            os.dup2(saved[0], 1)
+            os.dup2(saved[1], 2)
+            for fd in saved:
+                os.close(fd)
+            tmp.seek(0)
+            into.write(tmp.read().decode(errors="replace"))
 
 
 class _Table:
@@ -83,22 +112,27 @@ SAME_KEY = {"IMU": "IMU", "IMT": "IMT", "GPS": "GPS", "GPA": "GPA", "BAR": "BARO
 
 def read(path):
     from pymavlink import DFReader
-    try:
-        r = DFReader.DFReader_binary(str(path), zero_time_base=False)
-    except Exception as e:                          # DFReader raises what it meets in a bad file
-        raise UserError(f"{path}: not a readable DataFlash log ({type(e).__name__}: {e})") from None
     per = {}
     wanted = set(WANTED)
-    while True:
+    said = io.StringIO()                      # DFReader prints what it skips ("bad header"): said once, below
+    with _silenced(said), contextlib.redirect_stdout(said), contextlib.redirect_stderr(said):
         try:
-            m = r.recv_msg()
-        except Exception as e:
-            raise UserError(f"{path}: a damaged DataFlash message ({type(e).__name__}: {e})") from None
-        if m is None:
-            break
-        name = m.fmt.name
-        if name in wanted:
-            per.setdefault(name, (m.fmt, []))[1].append(m._elements)
+            r = DFReader.DFReader_binary(str(path), zero_time_base=False)
+        except Exception as e:                          # DFReader raises what it meets in a bad file
+            raise UserError(f"{path}: not a readable DataFlash log ({type(e).__name__}: {e})") from None
+        while True:
+            try:
+                m = r.recv_msg()
+            except Exception as e:
+                raise UserError(f"{path}: a damaged DataFlash message ({type(e).__name__}: {e})") from None
+            if m is None:
+                break
+            name = m.fmt.name
+            if name in wanted:
+                per.setdefault(name, (m.fmt, []))[1].append(m._elements)
+    if not per:
+        raise UserError(f"{path}: not a DataFlash log the harness reads: none of its messages is "
+                        f"{', '.join(WANTED[:7])} ...")
     rows = {}
     for name, (fmt, els) in per.items():
         tab = _Table(fmt, els)
@@ -109,6 +143,9 @@ def read(path):
         for k, t in _split(tab, int(name[len(stem):] or 1) - 1).items():
             rows.setdefault(key, {})[k] = t
     log = FlightLog(file=path, format="dataflash", imu={}, gnss={}, baro={}, mag={}, air={}, notes=[])
+    skipped = said.getvalue().count("bad header")
+    if skipped:
+        log.notes.append(f"{path.name}: DFReader skipped {skipped} damaged stretch(es) of the log ('bad header')")
     _imu(rows, log)
     _gnss(rows, log)
     for k, tb in rows.get("BARO", {}).items():
