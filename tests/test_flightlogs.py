@@ -385,3 +385,19 @@ def test_a_log_of_junk_is_one_line_and_a_cut_one_still_reads(tmp_path, suffix, f
         cut.write_bytes(src.read_bytes()[:300000])
         log = flightlog.read(cut, fmt)
         assert log.imu[0].t.size > 100
+
+
+def test_a_logs_other_instances_are_flown_by_their_keys(tmp_path):
+    # GIVEN the ArduCopter log's third IMU and second barometer chosen by their instance keys
+    out = tmp_path / "i2"
+    p = harness("run", "scenarios/data/ardupilot-copter.yaml", "--out", str(out), "--quiet", "--no-plots",
+                "--duration", "60", "--set", "imu.instance=2", "--set", "baro.instance=1")
+    assert p.returncode == 0, p.stderr
+    s = json.loads((out / "summary.json").read_text())
+    baro = np.genfromtxt(out / "baro.csv", delimiter=",", skip_header=1)
+    log = flightlog.read(DATAFLASH, "dataflash")
+    # THEN the barometer read is BAR2's (its pressures, not BARO's), and the run navigates on IMU3
+    b2 = log.baro[1][:, BaroRow.PRESSURE]
+    assert np.isin(np.round(baro[:, 1], 3), np.round(b2, 3)).mean() > 0.99
+    assert not np.allclose(log.baro[0][:, BaroRow.PRESSURE], b2)
+    assert s["autopilot"]["ours_minus_theirs"]["horiz_rms_m"] < 5.0
