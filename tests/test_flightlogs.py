@@ -257,6 +257,7 @@ def test_the_mounting_is_found_from_rest_and_the_track():
     assert abs(d[0]) < 2.0 and abs(d[1]) < 2.0 and abs(d[2]) < 0.5, d
 
 
+@pytest.mark.slow
 def test_the_drive_with_auto_offset_and_mounting_navigates_as_with_the_published_ones(tmp_path):
     a = harness("run", str(DRIVE), "--out", str(tmp_path / "pub"), "--no-plots", "--quiet")
     b = harness("run", str(DRIVE), "--out", str(tmp_path / "auto"), "--no-plots", "--quiet",
@@ -295,6 +296,7 @@ def test_each_shipped_log_runs_with_the_autopilots_estimate_beside_ours(name, tm
         assert set(s["aiding"]) >= {"baro", "airspeed"} and s["aiding"]["baro"]["updates"] > 1000
 
 
+@pytest.mark.slow
 def test_harness_convert_writes_the_documented_csvs_that_the_csv_readers_read_back(tmp_path):
     out = tmp_path / "conv"
     p = harness("convert", str(DATAFLASH), "--out", str(out))
