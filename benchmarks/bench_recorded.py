@@ -20,7 +20,6 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 HARNESS = [sys.executable, "-m", "harness"]
-SOW = 345600.0
 KF_CONFIG = """imupath: "{d}/imu.txt"
 gnsspath: "{d}/gnss.txt"
 outputpath: "{d}/kfout"
@@ -56,24 +55,19 @@ def files(d):
     subprocess.run(HARNESS + ["run", "--duration", "600", "--set", "imu.rate_hz=200", "--set", "imu.grade=tactical",
                               "--set", "gnss.outages=[]", "--out", str(sim), "--no-plots", "--quiet"], check=True,
                    cwd=ROOT)
-    imu = np.loadtxt(sim / "imu.csv", delimiter=",", skiprows=1)
+    sys.path.insert(0, str(ROOT / "tests"))
+    from test_data import KF_GINS_SOW, _kf_gins_files           # the suite's writer of KF-GINS's formats
+    scenario = _kf_gins_files(sim, d, "name: kf-bench\nduration_s: 600\ntruth: {source: recorded, file: truth.nav}\n"
+                              "imu: {file: imu.txt, format: kf_gins, grade: tactical}\n"
+                              "gnss: {file: gnss.txt, outages: []}\n"
+                              "filter: {model: psi21, init: truth, measurements: pos}\n")
     tr = np.loadtxt(sim / "truth.csv", delimiter=",", skiprows=1)
-    gn = np.genfromtxt(sim / "gnss.csv", delimiter=",", skip_header=1)
-    gn = gn[gn[:, 1] > 0.5]
-    dt = imu[1, 0] - imu[0, 0]
-    np.savetxt(d / "imu.txt", np.column_stack([SOW + imu[1:, 0], imu[1:, 1:] * dt]), fmt="%.12f")
-    np.savetxt(d / "truth.nav", np.column_stack([np.full(len(tr), 2400), SOW + tr[:, 0], tr[:, 1:]]), fmt="%.10f")
-    np.savetxt(d / "gnss.txt", np.column_stack([SOW + gn[:, 0], gn[:, 2:5], np.tile([1.5, 1.5, 3.0], (len(gn), 1))]),
-               fmt="%.10f")
-    (d / "kf.yaml").write_text("name: kf-bench\nduration_s: 600\ntruth: {source: recorded, file: truth.nav}\n"
-                               "imu: {file: imu.txt, format: kf_gins, grade: tactical}\n"
-                               "gnss: {file: gnss.txt, outages: []}\n"
-                               "filter: {model: psi21, init: truth, measurements: pos}\n")
+    dt = tr[1, 0] - tr[0, 0]
     (d / "kfout").mkdir()
     t0 = tr[0]
-    (d / "kfgins.yaml").write_text(KF_CONFIG.format(d=d, t0=SOW + dt, lat=t0[1], lon=t0[2], h=t0[3], vn=t0[4],
+    (d / "kfgins.yaml").write_text(KF_CONFIG.format(d=d, t0=KF_GINS_SOW + dt, lat=t0[1], lon=t0[2], h=t0[3], vn=t0[4],
                                                     ve=t0[5], vd=t0[6], r=t0[7], p=t0[8], y=t0[9]))
-    return d / "kf.yaml", d / "kfgins.yaml"
+    return scenario, d / "kfgins.yaml"
 
 
 def timed(cmd, cwd=None):

@@ -126,10 +126,10 @@ def test_the_dataflash_reader_gives_dfreaders_fields_with_ardupilots_units_and_s
     np.testing.assert_allclose(np.degrees(log.nav[:, 1 + Nav9.PITCH]), [m["Pitch"] for m in ekf], atol=1e-9)
     assert log.nav_name == "ArduPilot EKF" and any("ORGN" in n for n in log.notes)
     # the EKF's positions sit on the GPS track (its origin taken from it): within a few metres
-    from harness.outputs.autopilot import at_times, difference
+    from harness.outputs.autopilot import at_times, errors
     gv = g[(g[:, Fix.VALID] > 0.5) & (g[:, Fix.T] > log.nav[0, 0]) & (g[:, Fix.T] < 230.0)]
     theirs = at_times(gv[:, Fix.T], log.nav[:, 0], log.nav[:, 1:])
-    d = difference(theirs, np.column_stack([gv[:, Fix.LAT:Fix.VD + 1], np.zeros((len(gv), 3))]))
+    d = errors(theirs, np.column_stack([gv[:, Fix.LAT:Fix.VD + 1], np.zeros((len(gv), 3))]))
     ok = np.isfinite(d[:, 0])
     assert np.percentile(np.hypot(d[ok, 0], d[ok, 1]), 95) < 5.0
 

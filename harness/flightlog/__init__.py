@@ -184,21 +184,12 @@ def euler_of_quaternion(q):
 
 
 def interp_angle(t, ts, a):
-    """Angles a at times ts interpolated onto t across the +-pi wrap."""
-    return (np.interp(t, ts, np.unwrap(a)) + math.pi) % (2 * math.pi) - math.pi
-
-
-def ned_to_geodetic(lat0, lon0, h0, n, e, d):
-    """Positions (rad, m) of local NED offsets from an origin (rad, m; scalars or per row): the
-    tangent plane's first order (an autopilot's local frame spans a few km: under a millimetre
-    off)."""
-    from harness.ins.earth import radii_vec
-    lat0, lon0, h0 = (np.broadcast_to(np.asarray(x, float), np.shape(n)) for x in (lat0, lon0, h0))
-    r_n, r_e = radii_vec(lat0)
-    h = h0 - np.asarray(d, float)
-    lat = lat0 + np.asarray(n, float) / (r_n + h0)
-    lon = lon0 + np.asarray(e, float) / ((r_e + h0) * np.cos(lat0))
-    return lat, lon, h
+    """Angles a at times ts interpolated onto t across the +-pi wrap (unwrapped over the finite
+    ones; NaN outside ts)."""
+    a = np.array(a, float)
+    ok = np.isfinite(a)
+    a[ok] = np.unwrap(a[ok])
+    return (np.interp(t, ts, a, left=np.nan, right=np.nan) + math.pi) % (2 * math.pi) - math.pi
 
 
 def ellipsoidal(lat_deg, lon_deg, msl_m):

@@ -34,8 +34,9 @@ import tempfile
 import numpy as np
 
 from harness.errors import UserError
+from harness.ins.earth import ned_error_m, offset_geodetic
 from harness.flightlog import (FlightLog, ImuStream, air_rows, baro_rows, ellipsoidal, fixes, increasing, mag_rows,
-                               nav_rows, ned_to_geodetic, tas_from_ias, year_of_gps)
+                               nav_rows, tas_from_ias, year_of_gps)
 from harness.layout import BaroRow, Fix
 
 FIX_3D = 3
@@ -235,7 +236,7 @@ def _nav(rows, log):
     if origin is None:
         lat = lon = h = np.full(t.size, np.nan)
     else:
-        lat, lon, h = ned_to_geodetic(*origin, pn, pe, pd)
+        lat, lon, h = offset_geodetic(*origin, (pn, pe, pd))
     wrap = lambda a: (np.radians(a) + math.pi) % (2 * math.pi) - math.pi          # noqa: E731
     log.nav = nav_rows(t, lat, lon, h, np.stack([vn, ve, vd], 1), wrap(roll), np.radians(pitch), wrap(yaw))
 
@@ -248,15 +249,11 @@ def _origin_from_gnss(log, t, pn, pe, pd):
     v = g[(g[:, Fix.VALID] > 0.5) & (g[:, Fix.T] >= t[has[0]]) & (g[:, Fix.T] <= t[-1])][:ORIGIN_FIXES]
     if not len(v):
         return None
-    from harness.ins.earth import radii_vec
-    lat0, lon0, h0 = float(np.median(v[:, Fix.LAT])), float(np.median(v[:, Fix.LON])), float(np.median(v[:, Fix.H]))
-    r_n, r_e = radii_vec(np.array([lat0]))
-    n = np.interp(v[:, Fix.T], t, pn)
-    e = np.interp(v[:, Fix.T], t, pe)
-    d = np.interp(v[:, Fix.T], t, pd)
-    lat = lat0 + np.median((v[:, Fix.LAT] - lat0) * (r_n[0] + h0) - n) / (r_n[0] + h0)
-    lon = lon0 + np.median((v[:, Fix.LON] - lon0) * (r_e[0] + h0) * math.cos(lat0) - e) / ((r_e[0] + h0) * math.cos(lat0))
-    h = h0 + float(np.median(v[:, Fix.H] - h0 + d))
+    lat0, lon0, h0 = (float(np.median(v[:, c])) for c in (Fix.LAT, Fix.LON, Fix.H))
+    # each fix is the origin plus the EKF's NED position then: the origin, from a first guess at the fixes' median
+    gps = ned_error_m(v[:, Fix.LAT], v[:, Fix.LON], v[:, Fix.H], lat0, lon0, h0)
+    ekf = np.stack([np.interp(v[:, Fix.T], t, p) for p in (pn, pe, pd)], 1)
+    lat, lon, h = offset_geodetic(lat0, lon0, h0, np.median(gps - ekf, axis=0))
     log.notes.append(f"{log.file.name}: the log holds no EKF origin (ORGN): taken from the first {len(v)} GPS fixes "
                      "after the EKF has a position, so the autopilot's mean position error over them is zero")
     return lat, lon, h

@@ -32,8 +32,9 @@ from __future__ import annotations
 import numpy as np
 
 from harness.errors import UserError
+from harness.ins.earth import offset_geodetic
 from harness.flightlog import (FlightLog, ImuStream, air_rows, baro_rows, ellipsoidal, euler_of_quaternion, fixes,
-                               increasing, interp_angle, mag_rows, nav_rows, ned_to_geodetic, year_of_unix)
+                               increasing, interp_angle, mag_rows, nav_rows, year_of_unix)
 
 TOPICS = ["sensor_combined", "vehicle_imu", "vehicle_gps_position", "sensor_gps", "vehicle_air_data", "sensor_baro",
           "vehicle_magnetometer", "airspeed", "airspeed_validated", "vehicle_global_position",
@@ -188,7 +189,7 @@ def _nav(tp, log):
     elif lp is not None:
         t, x, yy, z, glob, rlat, rlon, ralt = increasing(_t(lp), *(lp[k].astype(float) for k in (
             "x", "y", "z", "xy_global", "ref_lat", "ref_lon", "ref_alt")))
-        lat, lon, h = ned_to_geodetic(np.radians(rlat), np.radians(rlon), ellipsoidal(rlat, rlon, ralt), x, yy, z)
+        lat, lon, h = offset_geodetic(np.radians(rlat), np.radians(rlon), ellipsoidal(rlat, rlon, ralt), (x, yy, z))
         lat, lon, h = (np.where(glob > 0, v, np.nan) for v in (lat, lon, h))
     else:
         t, lat, lon, h = ta, *(np.full(ta.size, np.nan) for _ in range(3))

@@ -83,6 +83,13 @@ def ned_error_m(lat, lon, h, lat_ref, lon_ref, h_ref):
     return np.stack([dn, de, dd], axis=-1)
 
 
+def offset_geodetic(lat, lon, h, d_ned):
+    """(lat, lon, h) moved by d_ned (north, east, down metres; scalars or arrays): the tangent
+    plane's first order about (lat, h), the inverse of ``ned_error_m``."""
+    r_n, r_e = radii_vec(lat)
+    return lat + d_ned[0] / (r_n + h), lon + d_ned[1] / ((r_e + h) * np.cos(lat)), h - d_ned[2]
+
+
 def radii_vec(lat):
     """Meridian and transverse radii (m) for arrays of latitude (rad): the numpy twin of ``radii``."""
     s = np.sin(lat)

@@ -9,27 +9,23 @@ like.
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from harness.ins.earth import radii_vec
-from harness.layout import ATT, Nav9
+from harness.ins.earth import ned_error_m, wrap_pi
+from harness.flightlog import interp_angle
+from harness.layout import ATT, POS, VEL, Nav9
 from harness.outputs import files
 from harness.outputs.sinks import Sink
 from harness.units import RAD_TO_DEG
 
 
-def difference(a, b):
-    """a - b of Nav9 rows: NED metres (at b's latitude), m/s, radians wrapped to +-pi."""
+def errors(a, b):
+    """a - b of Nav9 rows as grading.errors gives nav - truth (outputs do not import the grading):
+    NED metres at b, m/s, radians wrapped."""
     d = np.empty((a.shape[0], Nav9.N))
-    r_n, r_e = radii_vec(b[:, Nav9.LAT])
-    h = b[:, Nav9.H]
-    d[:, 0] = (a[:, Nav9.LAT] - b[:, Nav9.LAT]) * (r_n + h)
-    d[:, 1] = (a[:, Nav9.LON] - b[:, Nav9.LON]) * (r_e + h) * np.cos(b[:, Nav9.LAT])
-    d[:, 2] = -(a[:, Nav9.H] - b[:, Nav9.H])
-    d[:, 3:6] = a[:, Nav9.VN:Nav9.VD + 1] - b[:, Nav9.VN:Nav9.VD + 1]
-    d[:, 6:9] = (a[:, ATT] - b[:, ATT] + math.pi) % (2 * math.pi) - math.pi
+    d[:, POS] = ned_error_m(a[:, Nav9.LAT], a[:, Nav9.LON], a[:, Nav9.H], b[:, Nav9.LAT], b[:, Nav9.LON], b[:, Nav9.H])
+    d[:, VEL] = a[:, VEL] - b[:, VEL]
+    d[:, ATT] = wrap_pi(a[:, ATT] - b[:, ATT])
     return d
 
 
@@ -37,13 +33,8 @@ def at_times(t, ts, rows):
     """Nav9 rows at times ``ts`` interpolated onto t (angles across the wrap; NaN outside)."""
     out = np.empty((t.size, Nav9.N))
     for i in range(Nav9.N):
-        y = rows[:, i]
-        if i >= Nav9.ROLL:
-            ok = np.isfinite(y)
-            y = y.copy()
-            y[ok] = np.unwrap(y[ok])
-        out[:, i] = np.interp(t, ts, y, left=np.nan, right=np.nan)
-    out[:, ATT] = (out[:, ATT] + math.pi) % (2 * math.pi) - math.pi
+        out[:, i] = interp_angle(t, ts, rows[:, i]) if i >= Nav9.ROLL else \
+            np.interp(t, ts, rows[:, i], left=np.nan, right=np.nan)
     return out
 
 
@@ -59,18 +50,18 @@ class _Figures:
     def block(self):
         d = np.concatenate(self.chunks) if self.chunks else np.empty((0, Nav9.N))
         out = {"epochs": 0}
-        pos = np.isfinite(d[:, 0:3]).all(1)
+        pos = np.isfinite(d[:, POS]).all(1)
         if pos.any():
             hz = np.hypot(d[pos, 0], d[pos, 1])
             out.update(epochs=int(pos.sum()), horiz_rms_m=_r(np.sqrt(np.mean(hz ** 2))),
                        horiz_95_m=_r(np.percentile(hz, 95)), horiz_max_m=_r(hz.max()),
                        vert_rms_m=_r(np.sqrt(np.mean(d[pos, 2] ** 2))))
-        vel = np.isfinite(d[:, 3:6]).all(1)
+        vel = np.isfinite(d[:, VEL]).all(1)
         if vel.any():
-            out["vel_rms_mps"] = _r(np.sqrt(np.mean(np.sum(d[vel, 3:6] ** 2, 1))))
-        att = np.isfinite(d[:, 6:9]).all(1)
+            out["vel_rms_mps"] = _r(np.sqrt(np.mean(np.sum(d[vel, VEL] ** 2, 1))))
+        att = np.isfinite(d[:, ATT]).all(1)
         if att.any():
-            a = np.degrees(d[att, 6:9])
+            a = np.degrees(d[att, ATT])
             out["att_epochs"] = int(att.sum())
             for i, name in enumerate(("roll", "pitch", "yaw")):
                 out[f"{name}_rms_deg"] = _r(np.sqrt(np.mean(a[:, i] ** 2)))
@@ -108,17 +99,17 @@ class AutopilotSink(Sink):
             return
         ta, theirs = rows[:, 0], rows[:, 1:]
         ours = at_times(ta, t, nav)
-        d = difference(ours, theirs)
+        d = errors(ours, theirs)
         if self.csv is not None:
             sig = np.full((ta.size, Nav9.N), np.nan)
-            out = np.column_stack([files.nav_rows(ta, theirs, sig), d[:, :6], d[:, 6:9] * RAD_TO_DEG])
+            out = np.column_stack([files.nav_rows(ta, theirs, sig), d[:, POS.start:VEL.stop], d[:, ATT] * RAD_TO_DEG])
             self.csv.write(out)
         self.diff.add(d)
         ref = self.reference(ta) if self.reference is not None else at_times(ta, t, truth)
         graded = np.isfinite(ref[:, Nav9.LAT]) & np.isfinite(ours[:, Nav9.LAT]) & np.isfinite(theirs[:, Nav9.LAT])
         if graded.any():
-            self.theirs.add(difference(theirs[graded], ref[graded]))
-            self.ours.add(difference(ours[graded], ref[graded]))
+            self.theirs.add(errors(theirs[graded], ref[graded]))
+            self.ours.add(errors(ours[graded], ref[graded]))
         self.kept.append((ta, theirs, d))
 
     def finish(self):

@@ -34,12 +34,6 @@ def in_outage(outages, t):
     return any(start <= t <= end for start, end in outages)
 
 
-def offset_geodetic(lat, lon, h, d_ned):
-    """(lat, lon, h) moved by d_ned (north, east, down metres)."""
-    r_n, r_e = earth.radii_vec(lat)
-    return lat + d_ned[0] / (r_n + h), lon + d_ned[1] / ((r_e + h) * np.cos(lat)), h - d_ned[2]
-
-
 def invalid_fix(t):
     row = np.full(Fix.N, np.nan)
     row[Fix.T], row[Fix.VALID] = t, 0.0
@@ -87,7 +81,7 @@ class GnssPv(_Receiver):
         row = np.full(Fix.N, np.nan)
         row[Fix.T] = t
         row[Fix.VALID] = 0.0 if in_outage(self.spec.outages, t) else 1.0
-        row[FIX_POS] = offset_geodetic(truth9[Nav9.LAT], truth9[Nav9.LON], truth9[Nav9.H], e[PV_POS])
+        row[FIX_POS] = earth.offset_geodetic(truth9[Nav9.LAT], truth9[Nav9.LON], truth9[Nav9.H], e[PV_POS])
         row[FIX_VEL] = truth9[Nav9.VN:Nav9.VD + 1] + e[PV_VEL]
         row[FIX_R] = self.R
         return self._geometry(row, t, truth9)
