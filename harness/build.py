@@ -170,7 +170,25 @@ def gnss_spec(sc, geometry, source=None):
                                                 sky_masks=tuple((m.from_deg * DEG_TO_RAD, m.to_deg * DEG_TO_RAD,
                                                                  m.below_deg * DEG_TO_RAD, m.start_s, m.end_s)
                                                                 for m in p.sky_mask)),
-                    outlier_every=g.outliers.every_s, outlier_size=g.outliers.size_m, geometry=geometry)
+                    outlier_every=g.outliers.every_s, outlier_size=g.outliers.size_m, geometry=geometry,
+                    faults=tuple(g.faults), integrity=integrity_spec(sc) if g.mode == "pseudorange" else None)
+
+
+def imu_faults(sc, dt):
+    """imu.faults on the simulated increments (their faults.csv indices after gnss.faults'), or None."""
+    if not sc.imu.faults:
+        return None
+    from harness.sensors.faults import ImuFaults, Record
+    return ImuFaults(sc.imu.faults, dt, Record(), first_index=len(sc.gnss.faults) if sc.gnss.enabled else 0)
+
+
+def integrity_spec(sc):
+    """The integrity requirement; a loose filter monitoring integrity refuses the fixes its
+    receiver's RAIM could not clear."""
+    from harness.integrity import IntegritySpec
+    i = sc.integrity
+    return IntegritySpec(p_fa=i.p_fa, p_md=i.p_md, alert_h=i.alert_limit_h_m, alert_v=i.alert_limit_v_m,
+                         refuse_alarmed=sc.filter.integrity != "none" and sc.filter.coupling == "loose", fde=i.fde)
 
 
 def aiding_specs(sc):
@@ -277,7 +295,8 @@ def filter_spec(sc, path):
                       plugin_dir=Path(path).parent, smoother=f.smoother, aiding=aiding_belief(sc, path), coupling=f.coupling,
                       multipath_tau=(sc.gnss.pseudorange.multipath_tau_s if multipath_states(sc) else None),
                       clock_noise=(sc.gnss.pseudorange.clock_bias_noise_m_rths,
-                                   sc.gnss.pseudorange.clock_drift_noise_mps_rths))
+                                   sc.gnss.pseudorange.clock_drift_noise_mps_rths),
+                      integrity=f.integrity, p_fa=sc.integrity.p_fa, p_md=sc.integrity.p_md)
 
 
 def manoeuvres(items):
@@ -493,7 +512,8 @@ def _parts(sc, path, opts):
         feed = SimulatedFeed(source, errors, receiver, gspec, n_per=n_per, duration=sc.duration_s, r_imu=lever_imu,
                              r_ant=lever_ant, mounting=m_imu, chunk_epochs=chunk_epochs,
                              want_fix0=sc.filter.init in ("gnss", "align") and sc.gnss.enabled,
-                             aiding=aiding_sensors(sc, dt), day=(day.delta_t_k, day.sea_level_pressure_pa))
+                             aiding=aiding_sensors(sc, dt), day=(day.delta_t_k, day.sea_level_pressure_pa),
+                             imu_faults=imu_faults(sc, dt))
     dt = feed.dt
     frontend = FrontEnd(imu_true, sc.ins.compensation, m_imu, dt)
     rng = np.random.default_rng([sc.seed, RNG_FILTER])
@@ -555,6 +575,17 @@ def _parts(sc, path, opts):
                                    Path(opts.folder) if opts.folder is not None else None, feed.reference_at,
                                    plot=opts.plots, outages=windows,
                                    title=f"{sc.name}: {feed.autopilot_name} beside the harness's {sc.filter.model}"))
+    monitored = not recorded and sc.gnss.enabled and sc.gnss.mode == "pseudorange"
+    if monitored or (not recorded and (sc.imu.faults or (sc.gnss.enabled and sc.gnss.faults))):
+        from harness.outputs.integrity import IntegritySink
+        from harness.sensors.faults import describe
+        tight_monitor = sc.filter.coupling == "tight" and sc.filter.integrity == "innovation"
+        gnss_faults = sc.gnss.faults if sc.gnss.enabled else []
+        sinks.append(IntegritySink(integrity_spec(sc) if monitored else None, "filter" if tight_monitor else "receiver",
+                                   sc.filter.integrity, gnss_faults, describe(gnss_faults, sc.imu.faults),
+                                   Path(opts.folder) if opts.folder is not None else None, plot=opts.plots,
+                                   title=f"{sc.name}: integrity ({'the filter' if tight_monitor else 'the receiver'}"
+                                         f"'s monitor), seed {sc.seed}"))
     if opts.keep:
         collector = S.Collector()
         sinks.append(collector)

@@ -185,6 +185,37 @@ def _check_aiding(sc, refuse):
             refuse("filter.aid.mag_heading_sigma_deg", "only used with 'mag' in filter.aiding")
 
 
+def _check_integrity(sc, refuse):
+    """Faults and integrity monitoring: they act on simulated pseudoranges and a built-in filter."""
+    gnss, fl = sc.gnss, sc.filter
+    sim = sc.truth.source != "recorded"
+    pr = sim and gnss.enabled and gnss.mode == "pseudorange"
+    if gnss.faults and not pr:
+        refuse("gnss.faults", "faults are injected into simulated pseudoranges: they need gnss.mode pseudorange"
+               + ("" if sim else " and a simulated truth (a recorded log's GNSS is as it was)")
+               + ("" if gnss.enabled else " with gnss.enabled"))
+    if sc.imu.faults and not sim:
+        refuse("imu.faults", "faults are injected into the simulated IMU; a recorded log's is as it was")
+    for name, faults in (("gnss.faults", gnss.faults), ("imu.faults", sc.imu.faults)):
+        for i, f in enumerate(faults):
+            if f.start_s >= sc.duration_s:
+                refuse(f"{name}[{i}].start_s", f"{f.start_s:g} s is after the run's end (duration_s {sc.duration_s:g})")
+    if fl.integrity != "none":
+        if not pr:
+            refuse("filter.integrity", f"'{fl.integrity}' monitors pseudoranges: it needs gnss.mode pseudorange with "
+                   "a simulated truth")
+        if fl.integrity == "solution_separation":
+            refuse("filter.integrity", "'solution_separation' (sub-filters leaving out one satellite each) is not "
+                   "built yet; allowed: none, innovation")
+        if fl.model in ("none", "plugin") and fl.coupling == "tight":
+            refuse("filter.integrity", f"'{fl.integrity}' tests the built-in EKF's innovations; filter.model "
+                   f"{fl.model} has none")
+    k = changed(sc.integrity, "p_fa", "p_md", "alert_limit_h_m", "alert_limit_v_m", "fde")
+    if k and not pr:
+        refuse(f"integrity.{k}", "the integrity requirement applies to a pseudorange receiver's RAIM and "
+               "filter.integrity: it needs gnss.mode pseudorange with a simulated truth")
+
+
 def check_consistency(sc, path):
     """Cross-key checks pydantic cannot express field by field, and which keys apply to which
     source: a key set where it cannot act is refused, naming why."""
@@ -324,6 +355,7 @@ def check_consistency(sc, path):
                        "receiver's errors are per satellite: gnss.pseudorange.sigma_m, multipath, sat_clock, "
                        "ephemeris")
     _check_aiding(sc, refuse)
+    _check_integrity(sc, refuse)
     if fl.coupling == "tight":
         if not gnss.enabled or gnss.mode != "pseudorange" or not sim:
             refuse("filter.coupling", "'tight' updates with each satellite's pseudorange: it needs gnss.enabled and "

@@ -212,6 +212,9 @@ class Report:
     aid: Optional[np.ndarray] = None     # (c, layout.AidOut) the filter's aiding states, if any
     leg: Optional[np.ndarray] = None     # (c,) int64: the leg of the desired path flown (truth/path.py), or -1
     path: Optional[np.ndarray] = None    # (c, truth/path.COLUMNS) the path errors (truth/path.errors), or None
+    integrity: Optional[np.ndarray] = None       # (e, layout.Integ) the receiver's RAIM (feeds.Chunk.integrity)
+    nav_integrity: Optional[np.ndarray] = None   # (e, layout.Integ) the navigator's own monitor, if any
+    faults: Optional[np.ndarray] = None          # faults.csv's rows (feeds.Chunk.faults)
 
     @property
     def size(self):
@@ -219,7 +222,7 @@ class Report:
 
 
 def report(k0, t, truth, imu, est, fixes, fix_at, pulses=None, raw=None, sensors=None, leg=None, legs=(),
-           flown_on_estimate=False, truth_var=None):
+           flown_on_estimate=False, truth_var=None, integrity=None, faults=None):
     """Grade a navigator's Estimate for the epochs at t; on a leg of the desired path (``leg``,
     of ``legs``), the path errors of the position the autopilot flew on too: the estimate's, or
     the truth's (then the navigation system error is nil)."""
@@ -229,7 +232,8 @@ def report(k0, t, truth, imu, est, fixes, fix_at, pulses=None, raw=None, sensors
     return Report(k0=k0, t=t, truth=truth, imu=imu, nav=nav, sig=sig, err=err, nees=nees, nees_dof=dof, fixes=fixes,
                   fix_at=fix_at, innov=est.innov, pulses=pulses, raw=raw, has_cov=est.P9 is not None,
                   nodes=est.nodes, sensors=sensors, aid=est.aid, leg=leg,
-                  path=_path(leg, legs, truth, nav if flown_on_estimate else truth) if leg is not None and legs else None)
+                  path=_path(leg, legs, truth, nav if flown_on_estimate else truth) if leg is not None and legs else None,
+                  integrity=integrity, nav_integrity=getattr(est, "integrity", None), faults=faults)
 
 
 def _path(leg, legs, truth, nav):

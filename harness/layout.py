@@ -174,6 +174,22 @@ class Innov(IntEnum):
     N = 5
 
 
+class Integ(IntEnum):
+    """One epoch of integrity monitoring (integrity.csv; harness/integrity.py): the protection
+    levels, the errors they are to bound, and the test."""
+    T = 0
+    HPL = 1            # m; NaN: unavailable (too few satellites to check)
+    VPL = 2
+    HPE = 3            # the position's horizontal and vertical error against the truth, m
+    VPE = 4
+    ALARM = 5          # 1: a fault detected and not excluded
+    EXCLUDED = 6       # the PRNs left out, bit p-1 for PRN p (integrity.prn_mask)
+    SATS = 7           # satellites used
+    TEST = 8           # the test statistic and its threshold
+    THRESHOLD = 9
+    N = 10
+
+
 class Fill(IntEnum):
     """What the filter is told of an interval filled across a gap in an IMU log (``Chunk.fill``):
     the variances of its angle and velocity increments, body axes (rad^2, (m/s)^2)."""
@@ -204,6 +220,8 @@ ERR_COLS = ("t_s", "err_n_m", "err_e_m", "err_d_m", "err_vn_mps", "err_ve_mps", 
 IMU_COLS = ("t_s", "wx_radps", "wy_radps", "wz_radps", "fx_mps2", "fy_mps2", "fz_mps2")
 PULSE_COLS = ("t_s", "gx_pulses", "gy_pulses", "gz_pulses", "ax_pulses", "ay_pulses", "az_pulses")
 GNSS_COLS = ("t_s", "valid", "lat_deg", "lon_deg", "alt_m", "vn_mps", "ve_mps", "vd_mps")
+INTEGRITY_COLS = ("t_s", "hpl_m", "vpl_m", "hpe_m", "vpe_m", "alarm", "excluded", "sats", "test", "threshold")
+FAULT_COLS = ("t_s", "fault", "error")     # faults.csv: the fault's index in summary.json's faults, its error (SI)
 GNSS_RAW_COLS = ("t_s", "prn", "pseudorange_m", "pseudorange_rate_mps", "elevation_deg", "azimuth_deg",
                  "range_m", "clock_bias_m", "mask", "iono_m", "tropo_m", "correction_m")
 

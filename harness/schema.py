@@ -370,6 +370,37 @@ class ImuUnits(Strict):
     accel: Literal["m/s^2", "g", "mg", "ft/s^2"] = "m/s^2"
 
 
+class _Window(Strict):
+    start_s: Range(0, DURATION_MAX_S)
+    end_s: Range(0, DURATION_MAX_S) = DURATION_MAX_S       # (the end of the run)
+
+    @model_validator(mode="after")
+    def _ordered(self):
+        if self.end_s <= self.start_s:
+            raise ValueError(f"end_s ({self.end_s}) must be after start_s ({self.start_s})")
+        return self
+
+
+class ImuFault(_Window):
+    """A fault on one axis of the simulated IMU from start_s to end_s (sensors/faults.py):
+    step (a bias of ``size``: rad/s or m/s^2), stuck (the output held at its last value before
+    start_s), spikes (``size`` added to one sample every ``period_s``), scale (the output times
+    1 + ``size``)."""
+    sensor: Literal["gyro", "accel"]
+    axis: Literal["x", "y", "z"]
+    kind: Literal["step", "stuck", "spikes", "scale"]
+    size: Sym(1e4) = 0.0
+    period_s: Range(hi=3600.0, gt=0) = 1.0
+
+    @model_validator(mode="after")
+    def _sized(self):
+        if self.kind != "stuck" and self.size == 0.0:
+            raise ValueError(f"a {self.kind} fault needs a size other than 0")
+        if self.kind == "stuck" and self.size != 0.0:
+            raise ValueError("a stuck output has no size (it holds its last value)")
+        return self
+
+
 class Imu(Strict):
     grade: Literal[GRADES] = "tactical"  # type: ignore[valid-type]
     rate_hz: Annotated[float, Field(gt=0, le=2000)] = 100.0
@@ -390,6 +421,7 @@ class Imu(Strict):
     calibration_residual_fraction: Annotated[float, Field(ge=0, le=1)] = 0.0
     gyro: GyroTerms = GyroTerms()
     accel: AccelTerms = AccelTerms()
+    faults: list[ImuFault] = []                 # injected into the simulated IMU (faults.csv says what)
 
 
 # ---------------------------------------------------------------- GNSS
@@ -447,6 +479,30 @@ class Outliers(Strict):
     size_m: Sym(1e7) = 500.0
 
 
+class GnssFault(_Window):
+    """A fault in the simulated pseudoranges from start_s to end_s (sensors/faults.py): on one
+    satellite (``prn``) a step of ``size_m`` or a ramp of ``rate_mps`` from start_s; or a jump
+    of ``size_m`` in the receiver's clock (every pseudorange, no prn)."""
+    prn: Optional[Annotated[int, Field(ge=1, le=32)]] = None
+    kind: Literal["step", "ramp", "clock_jump"]
+    size_m: Sym(1e7) = 0.0
+    rate_mps: Sym(1e4) = 0.0
+
+    @model_validator(mode="after")
+    def _sized(self):
+        if self.kind == "clock_jump":
+            if self.prn is not None:
+                raise ValueError("a clock_jump is the receiver's: every satellite, no prn")
+        elif self.prn is None:
+            raise ValueError(f"a {self.kind} fault needs the prn of its satellite")
+        if self.kind == "ramp":
+            if self.rate_mps == 0.0 or self.size_m != 0.0:
+                raise ValueError("a ramp needs rate_mps other than 0 and no size_m")
+        elif self.size_m == 0.0 or self.rate_mps != 0.0:
+            raise ValueError(f"a {self.kind} needs size_m other than 0 and no rate_mps")
+        return self
+
+
 class Gnss(Strict):
     enabled: bool = True
     mode: Literal["pv", "pseudorange"] = "pv"
@@ -462,6 +518,7 @@ class Gnss(Strict):
     latency_s: Annotated[float, Field(ge=0, le=1)] = 0.0
     pseudorange: Pseudorange = Pseudorange()
     outliers: Outliers = Outliers()
+    faults: list[GnssFault] = []                   # pseudorange mode: injected per satellite (faults.csv)
     file: Optional[PathStr] = None                 # truth.source recorded: gnss.csv's format or an RTKLIB .pos
     # an autopilot log's receiver (None: the file's content; the IMU's log where gnss.file is not given)
     format: Optional[Literal[LOG_FORMATS]] = None  # type: ignore[valid-type]
@@ -605,6 +662,9 @@ class Filter(Strict):
     # satellite channel, loose or tight ("states"), or believed as white noise ("white")
     gnss_correlated: Literal["states", "white"] = "states"
     aid: AidBelief = AidBelief()
+    # integrity monitoring in the filter (harness/integrity.py): innovation tests per satellite
+    # (tight) or the receiver's RAIM refusing a fix (loose); solution separation (tight)
+    integrity: Literal["none", "innovation", "solution_separation"] = "none"
 
 
 NO_BIAS_STATE_MODELS = ("none", "simplified9", "psi9")   # filter.bias_tau_s cannot act on them
@@ -651,6 +711,16 @@ class Grading(Strict):
     windows: list[Window] = []
 
 
+class Integrity(Strict):
+    """The integrity requirement (harness/integrity.py): the false-alarm and missed-detection
+    probabilities per epoch, and the alert limits (the defaults: APV-I's 40 m and 50 m)."""
+    p_fa: Range(1e-12, 0.5) = 1e-5
+    p_md: Range(1e-12, 0.5) = 1e-3
+    alert_limit_h_m: Range(hi=1e5, gt=0) = 40.0
+    alert_limit_v_m: Range(hi=1e5, gt=0) = 50.0
+    fde: bool = True                  # the receiver excludes the satellite it finds faulty (false: detection only)
+
+
 class Scenario(Strict):
     name: str = "default"
     description: Annotated[str, Field(max_length=200)] = ""     # one line, for `harness scenarios`
@@ -667,6 +737,7 @@ class Scenario(Strict):
     mavlink: Mavlink = Mavlink()
     grading: Grading = Grading()
     autopilot: Autopilot = Autopilot()
+    integrity: Integrity = Integrity()
     _origin: object = PrivateAttr(default=None)     # where its keys came from (config.Origin), for messages
 
     @field_validator("name")

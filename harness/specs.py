@@ -101,6 +101,8 @@ class GnssSpec:
     outlier_every: float = 0.0         # s; 0: no injected faults
     outlier_size: float = 0.0          # m north
     geometry: bool = False             # report satellite count and DOPs with each fix (MAVLink)
+    faults: tuple = ()                 # gnss.faults (schema.GnssFault), pseudorange mode
+    integrity: Optional[object] = None   # integrity.IntegritySpec: snapshot RAIM/FDE (pseudorange mode)
 
 
 # ---------------------------------------------------------------- truth sources
@@ -334,6 +336,9 @@ class FilterSpec:
     coupling: str = "loose"            # loose | tight
     clock_noise: tuple = (0.1, 0.01)   # the receiver clock's random walks the filter believes: m/sqrt(s), m/s/sqrt(s)
     multipath_tau: Optional[float] = None   # s: multipath states per channel (gnss_correlated: states); None: none
+    integrity: str = "none"            # none | innovation | solution_separation (harness/integrity.py)
+    p_fa: float = 1e-5                 # the integrity requirement's false-alarm probability per epoch ...
+    p_md: float = 1e-3                 # ... and missed detection
 
 
 @dataclass(frozen=True)

@@ -31,7 +31,9 @@ def run(parts):
     loop0 = time.perf_counter()
     feed, navigator, sinks = parts.feed, parts.navigator, parts.sinks
     stats = Statistics(parts.outages)
-    watch = Watchdog(recorded=parts.scenario.truth.source == "recorded")
+    sc = parts.scenario
+    watch = Watchdog(recorded=sc.truth.source == "recorded",
+                     faulted=bool(sc.imu.faults or (sc.gnss.enabled and sc.gnss.faults)))
     windows = _windows(parts)
     summary = None
     try:
@@ -59,7 +61,7 @@ def run(parts):
                 imu[:, IMU_W], imu[:, IMU_F] = chunk.dtheta / feed.dt, chunk.dv / feed.dt
                 rep = grading.report(chunk.k0, chunk.t, chunk.truth, imu, est, chunk.fixes,
                                      chunk.fix_at, chunk.pulses, chunk.raw, chunk.sensors, chunk.leg, parts.legs,
-                                     lock is not None, chunk.truth_var)
+                                     lock is not None, chunk.truth_var, chunk.integrity, chunk.faults)
                 started = _check(rep, started)
                 stats.add(rep.t, rep.err, rep.nees, rep.innov, rep.has_cov, _with_reference(rep.sig, chunk.truth_var),
                           rep.nees_dof)

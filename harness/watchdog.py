@@ -70,8 +70,9 @@ class Watchdog:
     """Fed every report of a run (``add``); ``finish`` gives its warnings and summary block.
     ``recorded``: the run reads a log (the likely causes named differ from a simulation's)."""
 
-    def __init__(self, recorded):
+    def __init__(self, recorded, faulted=False):
         self.recorded = recorded
+        self.faulted = faulted          # faults were injected (gnss.faults, imu.faults): they come first
         self.nis = deque(maxlen=NIS_UPDATES)       # (t, nis, dof, rejected)
         self.ep = {k: _Episodes(k) for k in ("nis", "rejections", "nees")}
         self.bins = deque()                         # (bin index, NEES sum, count, dof)
@@ -135,6 +136,8 @@ class Watchdog:
                   if self.recorded else
                   "likely: the filter's belief (filter.imu, filter.q_scale) or errors it does not model "
                   "(correlated GNSS errors: multipath, satellite clock and ephemeris, gnss.*_gm_*)")
+        if self.faulted:
+            causes = "likely: the faults injected (gnss.faults, imu.faults; faults.csv), else " + causes[len("likely: "):]
         what = {"nis": lambda v, b: f"GNSS updates over-confident (mean NIS per update {v:.3g} over {NIS_UPDATES} "
                                     f"updates, {100 * P_BOUND:g} % bound {b:.3g})",
                 "rejections": lambda v, b: f"GNSS updates rejected by the gate ({v * NIS_UPDATES:.0f} of "

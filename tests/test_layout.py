@@ -48,7 +48,7 @@ LAYERS = [
     {"units", "errors", "layout", "specs", "urls", "tables", "timescales", "procs", "shipped", "geoid"},
     {"ins"},
     {"truth"},
-    {"sensors"},
+    {"sensors", "integrity"},
     {"logs", "flightlog", "calibration"},
     {"feeds"},
     {"filter"},

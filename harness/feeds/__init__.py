@@ -82,6 +82,8 @@ class Chunk:
     leg: Optional[np.ndarray] = None       # (c,) int64: the leg of the desired path flown (truth/path.py), or -1
     truth_var: Optional[np.ndarray] = None  # (c, 6) the reference's own variances (position NED m^2, velocity),
                                             # where it is a measurement (a log's GNSS fixes); None: exact
+    integrity: Optional[np.ndarray] = None  # (e, layout.Integ) the receiver's RAIM, one row per epoch it solved
+    faults: Optional[np.ndarray] = None     # (f, 3) faults.csv's rows: t, the fault's index, its error (SI)
 
     @property
     def size(self):
@@ -155,10 +157,14 @@ def concat(chunks, joined=None):
     sensors = None
     if first.sensors is not None:
         sensors = {k: np.concatenate([c.sensors[k] for c in chunks]) for k in first.sensors}
+    def rows(name):
+        parts = [getattr(c, name) for c in chunks if getattr(c, name) is not None]
+        return np.concatenate(parts) if parts else None
+
     return Chunk(k0=first.k0, t=cat("t"), dtheta=cat("dtheta"), dv=cat("dv"), truth=cat("truth"), fixes=cat("fixes"),
                  fix_at=fix_at, pulses=cat("pulses"), raw=cat("raw"),
                  raw_first=np.concatenate(raw_first) if first.raw_first is not None else None,
                  raw_count=cat("raw_count"), aid=cat("aid"),
                  aid_at=aid_at, sensors=sensors,
                  marks=tuple(m for c in chunks for m in c.marks), fill=cat("fill"), leg=cat("leg"),
-                 truth_var=cat("truth_var"))
+                 truth_var=cat("truth_var"), integrity=rows("integrity"), faults=rows("faults"))

@@ -43,10 +43,11 @@ class SimulatedFeed:
     want_fix0 : measure a fix at t = 0 for the navigator to start from.
     aiding : the aiding sensors (sensors/aiding.py) by name: "baro", "mag", "airdata"; they
         measure at the CG. ``day`` (delta_t K, p_sl Pa) gives the air of a source without its own.
+    imu_faults : sensors.faults.ImuFaults (imu.faults), applied to the measured increments.
     """
 
     def __init__(self, source, errors, receiver, gnss, *, n_per, duration, r_imu, r_ant, mounting, chunk_epochs,
-                 want_fix0, aiding=None, day=(0.0, 101325.0)):
+                 want_fix0, aiding=None, day=(0.0, 101325.0), imu_faults=None):
         self.source = source
         self.errors = errors
         self.receiver = receiver
@@ -73,6 +74,8 @@ class SimulatedFeed:
         self._raw0 = None
         self.day = day
         self._marks_given = 0
+        self.imu_faults = imu_faults        # sensors/faults.ImuFaults (imu.faults), or None
+        self.has_faults = bool(imu_faults is not None or (receiver is not None and gnss.faults))
 
     def close(self):
         """Release the source (a child process flying ahead); safe to call more than once."""
@@ -111,17 +114,20 @@ class SimulatedFeed:
             # checked on the measured stream, so a NaN from the sensor model is caught too
             if not finite:
                 self._non_finite(k, dth, dv)
+            t = np.arange(k + 1, k + 1 + c_eff) * self.dt
+            if self.imu_faults is not None:
+                self.imu_faults.apply(t, dth, dv)
             ends = allrows[n_per:c_eff * n_per + 1:n_per]
             truth_cg, w_ib = ends[:, TRUTH_NAV9], ends[:, TRUTH_W]
             truth = lever.at_point(truth_cg, w_ib, self.r_imu, wrap=True)
-            t = np.arange(k + 1, k + 1 + c_eff) * self.dt
             fixes, fix_epochs, raw, (first, count) = self._fixes(k, c_eff, t, truth_cg, w_ib)
             aid, aid_at, sensors = self._aid(k, t, ends) if self.aiding else (None, None, None)
             legs = getattr(self.source, "leg_rows", None)
             leg = legs[n_per - 1:c_eff * n_per:n_per].astype(np.int64) if legs is not None and legs.size else None
             yield Chunk(k0=k, t=t, dtheta=dth, dv=dv, truth=truth, fixes=fixes,
                         fix_at=place_fixes(fixes, fix_epochs, c_eff), pulses=pulses, raw=raw, aid=aid, aid_at=aid_at,
-                        sensors=sensors, raw_first=first, raw_count=count, marks=self._marks(t[-1]), leg=leg)
+                        sensors=sensors, raw_first=first, raw_count=count, marks=self._marks(t[-1]), leg=leg,
+                        integrity=self._integrity(), faults=self._fault_rows())
             last = allrows[c_eff * n_per]
             k += c_eff
             if ended:
@@ -166,6 +172,8 @@ class SimulatedFeed:
             dth, dv, t, fix_at = ob[0, j:j + ce], ob[1, j:j + ce], tb[j:j + ce], fb[j:j + ce]
             if not finite:
                 self._non_finite(k, dth, dv)
+            if self.imu_faults is not None:
+                self.imu_faults.apply(t, dth, dv)
             ends = rows[n_per:ce * n_per + 1:n_per]
             fixes, fix_epochs, gnss_raw, (first, count) = self._fixes(k, ce, t, ends[:, TRUTH_NAV9], ends[:, TRUTH_W])
             if len(fix_epochs):
@@ -174,7 +182,8 @@ class SimulatedFeed:
             self._at = j + ce
             yield Chunk(k0=k, t=t, dtheta=dth, dv=dv, truth=trb[j:j + ce], fixes=fixes, fix_at=fix_at,
                         pulses=pb[j:j + ce] if errors.quantized else None, raw=gnss_raw, aid=aid, aid_at=aid_at,
-                        sensors=sensors, raw_first=first, raw_count=count, marks=self._marks(t[-1]), leg=lb[j:j + ce])
+                        sensors=sensors, raw_first=first, raw_count=count, marks=self._marks(t[-1]), leg=lb[j:j + ce],
+                        integrity=self._integrity(), faults=self._fault_rows())
             last = rows[ce * n_per]
             k += ce
             if ended:
@@ -203,6 +212,21 @@ class SimulatedFeed:
         """A non-finite measured increment after epoch k: the run stops naming the first."""
         bad = k + 1 + int(np.argmax(~(np.isfinite(dth).all(1) & np.isfinite(dv).all(1))))
         raise RunError(f"non-finite IMU sample at epoch {bad} (t = {bad * self.dt:.3f} s)")
+
+    def _integrity(self):
+        return self.receiver.integrity_rows() if self.receiver is not None else None
+
+    def _fault_rows(self):
+        """faults.csv's rows of the chunk (the receiver's, then the IMU's, in time order), or
+        None without faults."""
+        if not self.has_faults:
+            return None
+        parts = [r for r in (self.receiver.fault_rows() if self.receiver is not None else None,
+                             self.imu_faults.record.take() if self.imu_faults is not None else None) if r is not None]
+        if not parts:
+            return np.empty((0, 3))
+        rows = np.vstack(parts)
+        return rows[np.lexsort((rows[:, 1], rows[:, 0]))]
 
     def _marks(self, t_end):
         """The manoeuvres that began by t_end and were not given yet (the truth source's marks)."""

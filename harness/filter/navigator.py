@@ -28,15 +28,15 @@ from harness.filter.align import Aligner, RestDetector
 from harness.filter.states import (MAX_EVENTS, MODELS, MP_CHANNELS, Acc, AidCfg, AidState, Aiding, Est, Event, Idx, Lp,
                                    Stat)
 from harness.filter.tuning import tuning
+from harness.integrity import GATE_PROB, chi2_gate, chi2_sf  # noqa: F401  (the gates)
 from harness.ins import earth, mechanization
-from harness.layout import (ATT, FIX_R_POS, FIX_R_VEL, FIX_VEL, POS, VEL, Aid, AidOut, Err9, Fill, Fix, Innov, Nav9,
-                            Raw, Recovery)
+from harness.layout import (ATT, FIX_R_POS, FIX_R_VEL, FIX_VEL, POS, VEL, Aid, AidOut, Err9, Fill, Fix, Innov, Integ,
+                            Nav9, Raw, Recovery)
 from harness.units import DPH_TO_RADPS, UG_TO_MPS2
 
 # initial 1-sigma position and velocity errors when the filter starts from truth plus an error
 TRUTH_INIT_SIGMA_POS = np.array([2.0, 2.0, 3.0])
 TRUTH_INIT_SIGMA_VEL = np.array([0.1, 0.1, 0.1])
-GATE_PROB = 0.9999
 ZUPT_SIGMA_MPS = 0.02          # zero-velocity update: 1-sigma of "at rest"
 ZUPT_HZ = 10.0
 CLOCK_SIGMA_M, CLOCK_DRIFT_SIGMA_MPS = 30.0, 1.0     # the clock states' initial 1-sigma around the receiver's
@@ -58,43 +58,7 @@ class Estimate:
     innov: Optional[np.ndarray] = None   # (m, layout.Innov) one row per fix of the chunk
     nodes: Optional[np.ndarray] = None   # smoother.node_dtype records of the chunk (filter.smoother: rts)
     aid: Optional[np.ndarray] = None     # (c, layout.AidOut) the aiding states, with filter.aiding
-
-
-def chi2_sf(x, dof):
-    """P(chi-square with an integer ``dof`` > x), in closed form (Abramowitz & Stegun 26.4.4-5):
-    even dof, exp(-x/2) sum_{i<dof/2} (x/2)^i / i!; odd dof, erfc(sqrt(x/2)) plus
-    exp(-x/2) sum_{i=1}^{(dof-1)/2} (x/2)^(i-1/2) / Gamma(i+1/2)."""
-    h = 0.5 * x
-    if dof % 2 == 0:
-        term, total = 1.0, 1.0
-        for i in range(1, dof // 2):
-            term *= h / i
-            total += term
-        return math.exp(-h) * total
-    total = 0.0
-    term = math.sqrt(h) / math.gamma(1.5)
-    for i in range(1, (dof - 1) // 2 + 1):
-        total += term
-        term *= h / (i + 0.5)
-    return math.erfc(math.sqrt(h)) + math.exp(-h) * total
-
-
-def chi2_gate(dof, prob=GATE_PROB):
-    """The chi-square quantile at ``prob`` for an integer ``dof``: chi2_sf solved by bisection
-    to the last bit. The number scipy.special.chdtri gives (to 1e-13, test_filter), without
-    importing scipy at every run's start (0.2 s of it)."""
-    q = 1.0 - prob
-    lo, hi = 0.0, 1.0
-    while chi2_sf(hi, dof) > q:
-        lo, hi = hi, 2.0 * hi
-    while True:
-        mid = 0.5 * (lo + hi)
-        if mid in (lo, hi):
-            return hi
-        if chi2_sf(mid, dof) > q:
-            lo = mid
-        else:
-            hi = mid
+    integrity: Optional[np.ndarray] = None   # (e, layout.Integ) the filter's integrity monitor, per fix epoch
 
 
 class Navigator:
@@ -348,6 +312,10 @@ class EkfNavigator(Navigator):
             self.aid_cfg[AidCfg.Q_CLOCK_BIAS] = max(spec.clock_noise[0], 1e-3) ** 2
             self.aid_cfg[AidCfg.Q_CLOCK_DRIFT] = max(spec.clock_noise[1], 1e-4) ** 2
             self.aid_cfg[AidCfg.GATE_SAT] = chi2_gate(2)
+        # filter.integrity innovation: each satellite's pseudorange and rate tested at the requirement's p_fa
+        self.monitor = self.tight and spec.integrity == "innovation"
+        if self.monitor:
+            self.aid_cfg[AidCfg.GATE_SAT] = chi2_gate(2, 1.0 - spec.p_fa)
         self.mp_var = np.zeros(MP_CHANNELS)        # each multipath channel's variance (AidState.MULTIPATH)
         self.channels = None
         if spec.multipath_tau is not None:         # the receiver's multipath as Gauss-Markov states per channel
@@ -462,7 +430,42 @@ class EkfNavigator(Navigator):
         self.k_first = chunk.k0 + 1
         est = self._with_nodes(super().step(chunk, out))
         est.aid = self._aid_out
+        if self.monitor:
+            est.integrity = self._integrity_rows(chunk, est)
         return est
+
+    def _integrity_rows(self, chunk, est):
+        """The innovation monitor's rows (layout.Integ) at the chunk's fix epochs: the
+        satellites whose pseudorange and rate failed the test at p_fa were left out (excluded);
+        an alarm where the epoch's updates had to be forced, or fewer than 4 satellites passed
+        while some failed. The protection levels are the covariance's fault-free ones (K_H_FF
+        times the horizontal error ellipse's semi-major axis, K_V_FF times the vertical sigma);
+        the errors are the grading's (the sink fills them)."""
+        from harness import integrity
+        rows = []
+        if chunk.raw_first is None:
+            return np.empty((0, Integ.N))
+        gate = float(self.aid_cfg[AidCfg.GATE_SAT])
+        for j in np.flatnonzero(chunk.fix_at >= 0):
+            P = est.P9[j]
+            if not np.isfinite(P[0, 0]):
+                continue
+            m = chunk.fix_at[j]
+            q0, n = int(chunk.raw_first[m]), int(chunk.raw_count[m])
+            inn = est.innov[q0:q0 + n]
+            tested = np.isfinite(inn[:, Innov.NIS])
+            if not tested.any():
+                continue
+            used = inn[:, Innov.USED] > 0.5
+            failed = tested & ~used
+            forced = bool((inn[:, Innov.FORCED] > 0.5).any())
+            alarm = forced or (failed.any() and used.sum() < 4)
+            major = math.sqrt(max(np.linalg.eigvalsh(P[:2, :2])[-1], 0.0))
+            rows.append(integrity.row(chunk.t[j], integrity.K_H_FF * major,
+                                      integrity.K_V_FF * math.sqrt(max(P[2, 2], 0.0)), math.nan, math.nan,
+                                      float(alarm), integrity.prn_mask(chunk.raw[q0:q0 + n][failed, Raw.PRN]),
+                                      int(used.sum()), float(np.nanmax(inn[:, Innov.NIS])), gate))
+        return np.array(rows) if rows else np.empty((0, Integ.N))
 
     def _with_nodes(self, est):
         """The chunk's node records into its Estimate (filter.smoother: rts)."""

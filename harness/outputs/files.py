@@ -246,7 +246,8 @@ def write_json(path, obj):
 # what a run folder holds (a previous run, which a run may replace) and what a campaign folder
 # holds (a previous campaign, which a campaign resumes in place): names, and folders by name
 RUN_MARKERS = ("summary.json", "scenario.resolved.yaml")
-RUN_CONTENTS = frozenset(FILES) | {"summary.json", "scenario.resolved.yaml", "run.tlog", "plots"}
+RUN_CONTENTS = frozenset(FILES) | {"summary.json", "scenario.resolved.yaml", "run.tlog", "plots", "integrity.csv",
+                                   "faults.csv"}
 CAMPAIGN_MARKERS = ("campaign.json", "sweep.json")
 CAMPAIGN_FILES = {"campaign.json", "sweep.json", "montecarlo.json", "runs.csv", "comparison.md", "runs"}
 CONVERT_MARKER = "convert.json"      # harness convert's folder: its marker, and CSVs of the run files' names

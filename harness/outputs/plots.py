@@ -393,3 +393,42 @@ def autopilot_figure(path, t, theirs, diff, name, outages, title):
     b.set_xlabel("t [s]"); b.set_ylabel("ours minus theirs [deg]"); b.grid(True); b.legend(fontsize=8, markerscale=8)
     fig.tight_layout()
     save(fig, path)
+
+
+def stanford(path, rows, alert_limit, title, vertical=False):
+    """The Stanford diagram: per epoch the position error against the protection level (2-D
+    histogram, counts on a log scale), the diagonal (above it the level bounds the error), the
+    alert limit; the regions' epoch counts in the corners (normal, misleading, hazardously
+    misleading, unavailable). ``rows``: layout.Integ rows (one run, or a campaign's)."""
+    from matplotlib.colors import LogNorm
+    from harness.layout import Integ
+    e = rows[:, Integ.VPE if vertical else Integ.HPE]
+    pl = rows[:, Integ.VPL if vertical else Integ.HPL]
+    alarm = rows[:, Integ.ALARM] > 0.5
+    ok = np.isfinite(e) & np.isfinite(pl) & ~alarm
+    e, pl = e[ok], pl[ok]
+    top = max(alert_limit * 1.5, float(np.percentile(np.concatenate([e, pl]), 99.5)) * 1.1 if e.size else 1.0)
+    fig, ax = plt.subplots(figsize=(7, 6))
+    if e.size:
+        h = ax.hist2d(np.minimum(e, top), np.minimum(pl, top), bins=120, range=[[0, top], [0, top]], norm=LogNorm(),
+                      cmap="viridis")
+        fig.colorbar(h[3], ax=ax, label="epochs")
+    ax.plot([0, top], [0, top], "k-", lw=1)
+    ax.axvline(alert_limit, color="C3", lw=1)
+    ax.axhline(alert_limit, color="C3", lw=1)
+    normal = int(((e <= pl) & (pl <= alert_limit)).sum())
+    mi = int(((e > pl) & (e <= alert_limit)).sum())
+    hmi = int(((e > pl) & (e > alert_limit) & (pl <= alert_limit)).sum())
+    unavailable = int((pl > alert_limit).sum())
+    box = dict(boxstyle="round", fc="white", alpha=0.8)
+    ax.text(0.03 * top, 0.93 * top, f"normal: {normal}", bbox=box)
+    ax.text(0.55 * top, 0.05 * top, f"misleading: {mi}\nhazardously misleading: {hmi}", bbox=box)
+    ax.text(0.03 * top, min(alert_limit * 1.05, 0.85 * top), f"unavailable: {unavailable}", bbox=box)
+    ax.text(0.7 * top, 0.93 * top, f"alarms: {int(alarm.sum())}", bbox=box)
+    name = "vertical" if vertical else "horizontal"
+    ax.set_xlabel(f"{name} position error [m]")
+    ax.set_ylabel(f"{name} protection level [m]")
+    ax.set_xlim(0, top); ax.set_ylim(0, top)
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    save(fig, path)

@@ -16,9 +16,11 @@ import pymap3d
 
 from harness.ins import earth
 from harness.ins.mechanization import dcm_from_euler
-from harness.layout import FIX_POS, FIX_R, FIX_R_POS, FIX_R_VEL, FIX_VEL, RAW_SAT, RAW_SAT_V, Fix, Mask, Nav9, Raw
+from harness.layout import FIX_POS, FIX_R, FIX_R_POS, FIX_R_VEL, FIX_VEL, RAW_SAT, RAW_SAT_V, Fix, Integ, Mask, Nav9, Raw
+from harness import integrity
 from harness.sensors import sky
 from harness.sensors.constellation import Constellation, geometry
+from harness.sensors.faults import PseudorangeFaults, Record
 from harness.specs import GnssSpec
 
 
@@ -57,6 +59,12 @@ class _Receiver:
 
     def raw_rows(self):
         return None, []
+
+    def integrity_rows(self):
+        return None
+
+    def fault_rows(self):
+        return None
 
     def summary(self):
         return {"mode": self.spec.mode}
@@ -109,6 +117,10 @@ class GnssPseudorange(_Receiver):
                                                                           self.p.multipath), rng)
         self.started = False
         self.outliers = Outliers(spec.outlier_every, spec.outlier_size)    # in the pseudoranges (the feed's pv)
+        self.fault_record = Record()
+        self.faults = PseudorangeFaults(spec.faults, self.fault_record) if spec.faults else None
+        self.integ = spec.integrity            # snapshot RAIM/FDE (harness/integrity.py), or None
+        self.integ_rows = []
 
     def _advance_clock(self):
         if self.started:
@@ -155,6 +167,8 @@ class GnssPseudorange(_Receiver):
                      + p.rate_sigma * scale[meas] * z[1])
         if outlier and k >= 4:                 # gnss.outliers: the fix of a position size_m further north
             pr[meas] += self.outliers.ranges(u[meas], lat, lon)
+        if self.faults is not None:            # gnss.faults: per satellite, or the receiver's clock
+            self.faults.add(t, self.const.prn[sat], pr)
         raw = np.empty((el.size, Raw.N))
         raw[:, Raw.T], raw[:, Raw.PRN] = t, self.const.prn[sat]
         raw[:, Raw.PSEUDORANGE], raw[:, Raw.PSEUDORANGE_RATE] = pr, prr
@@ -172,11 +186,12 @@ class GnssPseudorange(_Receiver):
         raw[:, Raw.VAR_MP] = (p.multipath[0] * scale) ** 2
         self.rows.append(raw)
         self.counts.append(el.size)
-        if k < 4:
-            return invalid_fix(t)
         m = raw[meas]
         sol = self.solve(t_gps, m[:, Raw.PSEUDORANGE] - m[:, Raw.CORRECTION], m[:, Raw.PSEUDORANGE_RATE],
-                         sat[meas], m[:, Raw.VAR_PR], m[:, Raw.VAR_PRR])
+                         sat[meas], m[:, Raw.VAR_PR], m[:, Raw.VAR_PRR]) if k >= 4 else None
+        alarm = False
+        if self.integ is not None:
+            sol, alarm = self._raim(t, t_gps, m, sat[meas], sol, truth9)
         if sol is None:
             return invalid_fix(t)
         r_est, b_est, v_est, d_est, Pp, Pv, pdop = sol
@@ -192,7 +207,59 @@ class GnssPseudorange(_Receiver):
         row[FIX_R_POS] = np.diag(Cn @ Pp @ Cn.T)
         row[FIX_R_VEL] = np.diag(Cn @ Pv @ Cn.T)
         row[Fix.CLOCK_BIAS], row[Fix.CLOCK_DRIFT] = b_est, d_est
+        if alarm and self.integ.refuse_alarmed:      # a fault it detected and could not exclude: not to be used
+            row[Fix.VALID] = 0.0
         return self._geometry(row, t, truth9)
+
+    def _raim(self, t, t_gps, m, sel, sol, truth9):
+        """Snapshot RAIM/FDE on the epoch's solution (harness/integrity.py): the test, an
+        exclusion on an alarm (the solution then the subset's), the protection levels and the
+        solution's error against the truth at the antenna; one integrity row. Returns (the
+        solution, whether it is in alarm)."""
+        spec = self.integ
+        if sol is None:
+            self.integ_rows.append(integrity.row(t, math.nan, math.nan, math.nan, math.nan, 0.0, 0.0, len(sel),
+                                                 math.nan, math.nan))
+            return None, False
+        pr = m[:, Raw.PSEUDORANGE] - m[:, Raw.CORRECTION]
+        G, w, r = self._linearized(t_gps, pr, sel, m[:, Raw.VAR_PR])
+        wsse, T, hpl, vpl = integrity.snapshot(G, w, r, spec.p_fa, spec.p_md)
+        alarm, excluded, n = bool(wsse > T), 0.0, len(sel)
+        if alarm and spec.fde:
+            i = integrity.exclusion(G, w, r, spec.p_fa, spec.p_md)
+            if i is not None:
+                keep = np.arange(n) != i
+                sub = self.solve(t_gps, pr[keep], m[keep, Raw.PSEUDORANGE_RATE], sel[keep], m[keep, Raw.VAR_PR],
+                                 m[keep, Raw.VAR_PRR])
+                if sub is not None:
+                    excluded = integrity.prn_mask([self.const.prn[sel[i]]])
+                    sol, alarm, n = sub, False, n - 1
+                    G, w, r = self._linearized(t_gps, pr[keep], sel[keep], m[keep, Raw.VAR_PR])
+                    wsse, T, hpl, vpl = integrity.snapshot(G, w, r, spec.p_fa, spec.p_md)
+        la, lo, hh = pymap3d.ecef2geodetic(*sol[0], deg=False)
+        e = earth.ned_error_m(la, lo, hh, truth9[Nav9.LAT], truth9[Nav9.LON], truth9[Nav9.H])
+        self.integ_rows.append(integrity.row(t, hpl, vpl, math.hypot(e[0], e[1]), abs(e[2]), float(alarm), excluded,
+                                             n, wsse, T))
+        return sol, alarm
+
+    def _linearized(self, t_gps, pr, sel, var_pr):
+        """The solution's geometry in NED (-u, 1), weights and range residuals (measured minus
+        predicted) at the last solution (x_est)."""
+        x = self.x_est
+        ps, _, rng = self.const.at_reception(t_gps, x[LS_POS])
+        ps, rng = ps[sel], rng[sel]
+        u = (ps - x[LS_POS]) / rng[:, None]
+        la, lo, _ = pymap3d.ecef2geodetic(*x[LS_POS], deg=False)
+        G = np.column_stack([-(u @ earth.c_e_n(la, lo).T), np.ones(len(sel))])
+        return G, 1.0 / var_pr, pr - (rng + x[LS_CLOCK])
+
+    def integrity_rows(self):
+        """The integrity rows (layout.Integ) since the last call, then forgotten; None without RAIM."""
+        if self.integ is None:
+            return None
+        out = np.vstack(self.integ_rows) if self.integ_rows else np.empty((0, Integ.N))
+        self.integ_rows = []
+        return out
 
     def solve(self, t_gps, pr, prr, sel, var_pr, var_prr):
         """Weighted Gauss-Newton on position and clock bias, then weighted linear least squares on
@@ -232,6 +299,9 @@ class GnssPseudorange(_Receiver):
         counts = self.counts
         self.rows, self.counts = [], []
         return out, counts
+
+    def fault_rows(self):
+        return self.fault_record.take()
 
     def summary(self):
         s = {"mode": "pseudorange"}
