@@ -199,7 +199,7 @@ def _check_integrity(sc, refuse):
     for name, faults in (("gnss.faults", gnss.faults), ("imu.faults", sc.imu.faults)):
         for i, f in enumerate(faults):
             if f.start_s >= sc.duration_s:
-                refuse(f"{name}[{i}].start_s", f"{f.start_s:g} s is after the run's end (duration_s {sc.duration_s:g})")
+                refuse(name, f"fault {i} starts at {f.start_s:g} s, after the run's end (duration_s {sc.duration_s:g})")
     if fl.integrity != "none":
         if not pr:
             refuse("filter.integrity", f"'{fl.integrity}' monitors pseudoranges: it needs gnss.mode pseudorange with "

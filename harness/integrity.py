@@ -11,9 +11,10 @@ missed with probability p_md has lambda_md, P(chi2_{n-4, lambda_md} < T) = p_md.
 horizontal and vertical slopes of satellite i are sqrt(K_Ni^2 + K_Ei^2) / sqrt(M_ii) and
 |K_Di| / sqrt(M_ii), and the protection levels the largest slope times sqrt(lambda_md):
 HPL = max_i Hslope_i sqrt(lambda_md), VPL likewise. Fault detection and exclusion: on an alarm
-with n >= 6, each satellite is left out in turn; the subset whose statistic is lowest and passes
+with n >= 6, each satellite is left out in turn; the subset that passes
 its own threshold (n - 5 dof) is taken, its solution and protection levels replacing the
-full set's. Availability: a protection level within its alert limit (n >= 5).
+full set's, when it is the only subset that passes (else the alarm stands: which satellite is
+faulty is not known). Availability: a protection level within its alert limit (n >= 5).
 
 No scipy (0.2 s at every run's start): the chi-square tail in closed form and its quantiles by
 bisection (chi2_sf, chi2_gate: the filter's gates too), the non-central distribution from its
@@ -85,6 +86,8 @@ def chi2_gate(dof, prob=GATE_PROB):
 def ncx2_cdf(x, dof, lam):
     """P(non-central chi-square (dof, lam) <= x): sum_j Poisson(j; lam / 2) P(chi2_{dof+2j} <= x)."""
     h = 0.5 * lam
+    if h <= 0.0:
+        return 1.0 - chi2_sf(x, dof)
     j_max = int(h + 12.0 * math.sqrt(h + 1.0) + 30)
     total, logw = 0.0, -h
     for j in range(j_max + 1):
@@ -135,20 +138,23 @@ def snapshot(G, w, r, p_fa, p_md):
 
 
 def exclusion(G, w, r, p_fa, p_md):
-    """Fault exclusion after an alarm: the satellite (its index) whose leaving out gives the
-    lowest statistic that passes its own threshold, or None (fewer than 6, or no subset passes)."""
+    """Fault exclusion after an alarm: the satellite (its index) whose leaving out is the only
+    subset to pass its own threshold, or None: fewer than 6 satellites, no subset passes, or
+    more than one does (then which one is faulty is not known, and a wrong exclusion would
+    keep the fault: with 6 satellites each subset has a single redundancy, and a bias on one
+    can look like one on another)."""
     n = G.shape[0]
     if n < 6:
         return None
-    best, best_i = math.inf, None
+    passing = []
     keep = np.ones(n, bool)
     for i in range(n):
         keep[:] = True
         keep[i] = False
         wsse, T, _, _ = snapshot(G[keep], w[keep], r[keep], p_fa, p_md)
-        if wsse <= T and wsse < best:
-            best, best_i = wsse, i
-    return best_i
+        if wsse <= T:
+            passing.append(i)
+    return passing[0] if len(passing) == 1 else None
 
 
 def prn_mask(prns):

@@ -97,17 +97,18 @@ class ImuFaults:
                 continue
             x = c[on, a]
             if f.kind == "step":
-                e = np.full(x.size, f.size * self.dt)
+                y = x + f.size * self.dt
             elif f.kind == "scale":
-                e = x * f.size
+                y = x * (1.0 + f.size)
             elif f.kind == "spikes":
                 k = np.rint((t[on] - f.start_s) / f.period_s)
-                e = np.where(np.abs(t[on] - f.start_s - k * f.period_s) < 0.5 * self.dt, f.size * self.dt, 0.0)
+                y = x + np.where(np.abs(t[on] - f.start_s - k * f.period_s) < 0.5 * self.dt, f.size * self.dt, 0.0)
             else:                                    # stuck
                 if self.held[i] is None:
                     j = int(np.argmax(on))
                     self.held[i] = c[j - 1, a] if j > 0 else self.prev[0 if f.sensor == "gyro" else 1, a]
-                e = self.held[i] - x
-            c[on, a] = x + e
+                y = np.full(x.size, self.held[i])
+            e = y - x
+            c[on, a] = y
             self.record.add(t[on], self.first + i, e / self.dt)
         self.prev[0], self.prev[1] = dth[-1], dv[-1]
