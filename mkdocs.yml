@@ -38,6 +38,7 @@ nav:
       - Writing a scenario: scenarios.md
       - Sensor models: sensors.md
       - A realistic sky and tight coupling: sky.md
+      - "Integrity: faults, RAIM, protection levels": integrity.md
       - Aiding sensors: aiding.md
       - Bring your own data: data.md
       - Monte Carlo campaigns: montecarlo.md

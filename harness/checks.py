@@ -196,10 +196,6 @@ def _check_integrity(sc, refuse):
                + ("" if gnss.enabled else " with gnss.enabled"))
     if sc.imu.faults and not sim:
         refuse("imu.faults", "faults are injected into the simulated IMU; a recorded log's is as it was")
-    for name, faults in (("gnss.faults", gnss.faults), ("imu.faults", sc.imu.faults)):
-        for i, f in enumerate(faults):
-            if f.start_s >= sc.duration_s:
-                refuse(name, f"fault {i} starts at {f.start_s:g} s, after the run's end (duration_s {sc.duration_s:g})")
     if fl.integrity != "none":
         if not pr:
             refuse("filter.integrity", f"'{fl.integrity}' monitors pseudoranges: it needs gnss.mode pseudorange with "

@@ -23,10 +23,11 @@ def test_shipped_scenarios_hold_and_a_perturbed_golden_fails(tmp_path):
     assert warned == set(), warned
     # AND the goldens that hold warnings are these, each warning its case's: the real logs' (the Thor
     # pitot's scale no state holds, ArduPilot's filtered IMU and missing EKF origin, the CubeOrange log's
-    # dropped stretch) and the partial blockage's over-confident updates as the sky closes (docs/sky.md)
+    # dropped stretch), the partial blockage's over-confident updates as the sky closes (docs/sky.md) and
+    # the ramp fault's updates, which its injected fault makes inconsistent (docs/integrity.md)
     holding = {f.stem for f in (ROOT / "tests" / "golden").glob("*.json")
                if any(k.startswith("warnings.") for k in json.loads(f.read_text())["figures"])}
-    assert holding == {"umn-thor", "ardupilot-copter", "px4-cubeorange", "sky-partial-blockage"}, holding
+    assert holding == {"umn-thor", "ardupilot-copter", "px4-cubeorange", "sky-partial-blockage", "sky-ramp-fault"}, holding
     # AND one figure is moved beyond its tolerance
     g = json.loads((gold / "default.json").read_text())
     fig = g["figures"]["errors.pos_rms_m.horiz"]

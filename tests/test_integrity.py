@@ -208,6 +208,8 @@ def test_a_fault_on_a_satellite_never_measured_is_warned(tmp_path):
     p = harness("run", "--out", str(out), "--quiet", "--no-plots", "--set", PR[0], "--set", "duration_s=30", "--set",
                 "gnss.faults=[{prn: 5, kind: step, start_s: 10, size_m: 50}]")
     assert p.returncode == 0 and "gnss.faults[0]: PRN 5 was not measured" in p.stderr, p.stderr
+    p = harness("run", str(RAMP), "--out", str(tmp_path / "short"), "--quiet", "--no-plots", "--duration", "20")
+    assert p.returncode == 0 and "gnss.faults[0]: starts at 440 s, after the run's end (20 s)" in p.stderr, p.stderr
 
 
 def test_imu_fault_kinds_change_the_increments_as_specified():
@@ -276,7 +278,6 @@ def test_each_imu_fault_moves_the_estimate_and_the_innovation_monitor_flags_it(t
     ([*PR, "gnss.faults=[{prn: 3, kind: ramp, start_s: 1, size_m: 5}]"], "gnss.faults", "rate_mps"),
     ([*PR, "gnss.faults=[{kind: step, start_s: 1, size_m: 5}]"], "gnss.faults", "prn"),
     ([*PR, "gnss.faults=[{prn: 3, kind: clock_jump, start_s: 1, size_m: 5}]"], "gnss.faults", "no prn"),
-    ([*PR, "gnss.faults=[{prn: 3, kind: step, start_s: 700, size_m: 5}]"], "gnss.faults", "after the run's end"),
     (["imu.faults=[{sensor: gyro, axis: x, kind: stuck, start_s: 1, size: 2}]"], "imu.faults", "no size"),
     (["imu.faults=[{sensor: gyro, axis: x, kind: step, start_s: 5, end_s: 2, size: 2}]"], "imu.faults", "after"),
 ])

@@ -28,7 +28,11 @@ class IntegritySink(Sink):
                        if folder is not None and self.fault_list else None)
         self.applied = np.zeros(len(self.fault_list), np.int64)     # faults.csv's rows per fault
 
+    t_end = 0.0
+
     def write(self, rep):
+        if rep.size:
+            self.t_end = float(rep.t[-1])
         if rep.integrity is not None and len(rep.integrity):
             self.receiver.append(rep.integrity)
         if self.source == "filter" and rep.nav_integrity is not None and len(rep.nav_integrity):
@@ -52,12 +56,19 @@ class IntegritySink(Sink):
         out = {"warnings": []}
         if self.fault_list:
             out["faults"] = [dict(f, applied_samples=int(n)) for f, n in zip(self.fault_list, self.applied)]
-            gnss = [f for f in self.fault_list if f["sensor"] == "gnss"]
-            for i, f in enumerate(gnss):
-                if not self.applied[i]:
-                    who = f"PRN {f['prn']} was not measured" if "prn" in f else "no satellite was measured"
-                    out["warnings"].append(f"gnss.faults[{i}]: {who} from {f['start_s']:g} to {f['end_s']:g} s: "
-                                           "nothing was injected (gnss_raw.csv lists the satellites measured)")
+            n_gnss = sum(f["sensor"] == "gnss" for f in self.fault_list)
+            for i, f in enumerate(self.fault_list):
+                if self.applied[i]:
+                    continue
+                key = f"gnss.faults[{i}]" if i < n_gnss else f"imu.faults[{i - n_gnss}]"
+                if f["start_s"] >= self.t_end:
+                    why = f"starts at {f['start_s']:g} s, after the run's end ({self.t_end:g} s)"
+                elif i < n_gnss:
+                    why = (f"PRN {f['prn']} was not measured" if "prn" in f else "no satellite was measured") + \
+                        f" from {f['start_s']:g} to {f['end_s']:g} s (gnss_raw.csv lists the satellites measured)"
+                else:
+                    why = f"no sample from {f['start_s']:g} to {f['end_s']:g} s"
+                out["warnings"].append(f"{key}: {why}: nothing was injected")
         if self.spec is None:                      # (faults without a monitor: a pv receiver's run)
             return out
         rows = self.rows()
