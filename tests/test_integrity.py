@@ -173,6 +173,7 @@ def test_a_ramp_is_detected_before_its_error_exceeds_the_protection_level(tmp_pa
     assert s["integrity"]["misleading_epochs"] == 0
 
 
+@pytest.mark.slow
 def test_the_shipped_ramp_fault_scenario_detects_on_the_approach(tmp_path):
     out = tmp_path / "ramp"
     p = harness("run", str(RAMP), "--out", str(out), "--quiet")
@@ -246,6 +247,7 @@ def test_imu_fault_kinds_change_the_increments_as_specified():
         assert rec.take().shape[0] == on.sum()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("fault", [
     "{sensor: gyro, axis: z, kind: step, start_s: 100, end_s: 130, size: 0.01}",
     "{sensor: accel, axis: x, kind: spikes, start_s: 100, end_s: 130, size: 200, period_s: 5}",
