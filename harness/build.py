@@ -579,7 +579,7 @@ def _parts(sc, path, opts):
     if monitored or (not recorded and (sc.imu.faults or (sc.gnss.enabled and sc.gnss.faults))):
         from harness.outputs.integrity import IntegritySink
         from harness.sensors.faults import describe
-        tight_monitor = sc.filter.coupling == "tight" and sc.filter.integrity == "innovation"
+        tight_monitor = sc.filter.coupling == "tight" and sc.filter.integrity != "none"
         gnss_faults = sc.gnss.faults if sc.gnss.enabled else []
         sinks.append(IntegritySink(integrity_spec(sc) if monitored else None, "filter" if tight_monitor else "receiver",
                                    sc.filter.integrity, gnss_faults, describe(gnss_faults, sc.imu.faults),

@@ -131,7 +131,8 @@ def test_raim_over_100_seeds_of_the_default_flight_bounds_every_error_and_alarms
 # ---------------------------------------------------------------- faults, detected and excluded
 STEP = "gnss.faults=[{prn: 10, kind: step, start_s: 100, end_s: 150, size_m: 50}]"
 RAMP14 = "gnss.faults=[{prn: 14, kind: ramp, start_s: 100, end_s: 180, rate_mps: 0.5}]"
-MONITORS = {"receiver": ("filter.coupling=loose",), "filter": ("filter.coupling=tight", "filter.integrity=innovation")}
+MONITORS = {"receiver": ("filter.coupling=loose",), "filter": ("filter.coupling=tight", "filter.integrity=innovation"),
+            "separation": ("filter.coupling=tight", "filter.integrity=solution_separation")}
 
 
 @pytest.mark.parametrize("monitor", MONITORS)
@@ -141,7 +142,7 @@ def test_a_50_m_step_is_excluded_within_two_epochs(tmp_path, monitor):
     has one redundancy) and the alarm stands instead: never a wrong exclusion."""
     out, s = _run(tmp_path, monitor, *PR, STEP, "duration_s=170", *MONITORS[monitor])
     block = s["integrity"]
-    assert block["source"] == monitor
+    assert block["source"] == ("filter" if monitor == "separation" else monitor)
     f = block["faults"][0]
     assert f["time_to_detect_s"] is not None and f["time_to_detect_s"] <= 1.0, f
     assert block["excluded_prns"] == [10]
@@ -149,7 +150,9 @@ def test_a_50_m_step_is_excluded_within_two_epochs(tmp_path, monitor):
     during = (r["t_s"] >= 100) & (r["t_s"] <= 150)
     excluded, alarm = r["excluded"] == "10", r["alarm"] == 1
     assert (excluded | alarm)[during].all() and excluded[during].mean() > 0.6
-    assert not (excluded | alarm)[~during].any()
+    assert not (excluded | alarm)[r["t_s"] < 100].any()
+    if monitor != "separation":          # (its exclusion holds EXCLUDE_S, past the fault's end)
+        assert not (excluded | alarm)[r["t_s"] > 150].any()
     if monitor == "receiver":
         assert (r["sats"][alarm] == 6).all()
     assert r["hpe_m"][during & excluded].max() < 3.0      # excluded: the 50 m never reaches the position
@@ -168,9 +171,26 @@ def test_without_exclusion_the_step_alarms_and_a_monitoring_loose_filter_refuses
 def test_a_ramp_is_detected_before_its_error_exceeds_the_protection_level(tmp_path, monitor):
     out, s = _run(tmp_path, monitor, *PR, RAMP14, "duration_s=190", *MONITORS[monitor])
     f = s["integrity"]["faults"][0]
+    assert s["integrity"]["excluded_prns"] == [14], s["integrity"]
     assert f["time_to_detect_s"] is not None and f["time_to_detect_s"] < 20.0, f     # README: 8-13 s
     assert f["error_exceeded_hpl_before"] is False
     assert s["integrity"]["misleading_epochs"] == 0
+
+
+@pytest.mark.slow
+def test_solution_separation_without_faults_bounds_the_error_and_its_exclusion_moves_to_the_sub_filter(tmp_path):
+    """Fault-free over the default flight (its 60 s outage: the levels grow, the sub-filters
+    coast with the main one): no misleading epoch and no detection; with the ramp, the
+    estimate after the exclusion is the sub-filter's, nearer the truth than before it."""
+    out, s = _run(tmp_path, "clean", *PR, *MONITORS["separation"])
+    b = s["integrity"]
+    assert b["misleading_epochs"] == 0 and b["alarms"] == 0 and b["exclusion_epochs"] == 0, b
+    r = _rows(out)
+    assert (r["hpl_m"] > r["hpe_m"]).all() and np.nanmax(r["test"]) < 1.0
+    out, s = _run(tmp_path, "ramp", *PR, RAMP14, "duration_s=190", *MONITORS["separation"])
+    r = _rows(out)
+    k = int(np.argmax(r["excluded"] == "14"))
+    assert r["hpe_m"][k] < r["hpe_m"][k - 1], (r["hpe_m"][k - 3:k + 3], r["t_s"][k])
 
 
 @pytest.mark.slow
@@ -275,7 +295,13 @@ def test_each_imu_fault_moves_the_estimate_and_the_innovation_monitor_flags_it(t
 @pytest.mark.parametrize("sets, key, allowed", [
     (["gnss.faults=[{prn: 3, kind: step, start_s: 1, size_m: 5}]"], "gnss.faults", "gnss.mode pseudorange"),
     (["filter.integrity=innovation"], "filter.integrity", "gnss.mode pseudorange"),
-    ([*PR, "filter.integrity=solution_separation"], "filter.integrity", "allowed: none, innovation"),
+    ([*PR, "filter.integrity=solution_separation"], "filter.integrity", "give filter.coupling tight"),
+    ([*PR, "filter.coupling=tight", "filter.integrity=solution_separation", "filter.zupt=true"], "filter.integrity",
+     "allowed with it: filter.zupt false"),
+    ([*PR, "filter.coupling=tight", "filter.integrity=solution_separation", "filter.smoother=rts"], "filter.integrity",
+     "filter.smoother none"),
+    ([*PR, "filter.coupling=tight", "filter.integrity=solution_separation", "gnss.pseudorange.multipath_sigma_m=1"],
+     "filter.integrity", "filter.gnss_correlated white"),
     (["integrity.p_fa=0.01"], "integrity.p_fa", "gnss.mode pseudorange"),
     ([*PR, "gnss.faults=[{prn: 3, kind: ramp, start_s: 1, size_m: 5}]"], "gnss.faults", "rate_mps"),
     ([*PR, "gnss.faults=[{kind: step, start_s: 1, size_m: 5}]"], "gnss.faults", "prn"),

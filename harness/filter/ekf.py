@@ -490,7 +490,7 @@ def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau
               fix_at, fixes, use_vel, lever, gate, stats, zupt, zupt_var, zupt_gate, zstats, acc, f_lp, out_nav, out_P9,
               innov, smooth, node_at, phi_acc, node_dx, node_p_prior, node_p_post, node_phi, aid_at, aid, aid_idx,
               aid_cfg, astats, out_aid, tight, raw_first, raw_count, raw, fill_at, fill, events, raw_ch, raw_fresh,
-              mp_var):
+              mp_var, prior, want_prior):
     """Navigate the intervals of one chunk with the filter; row k of out_nav / out_P9 gets the
     state after interval k, row m of ``innov`` (layout.Innov) the m-th fix's update.
 
@@ -526,6 +526,11 @@ def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau
     satellite (-1: none), raw_fresh[q] whether it is new there, mp_var each channel's variance
     (kept across chunks): the tight update gives each satellite its channel's state, the loose
     one maps them into the fix (measurements.fix_multipath).
+
+    With ``want_prior`` each measured satellite's rows as the epoch's prior gives them, before
+    any of its updates, go to prior[q] (q its raw row; two rows, pseudorange then rate: H in
+    columns 0 .. nx-1, the innovation z in nx, R in nx+1; NaN where not measured): what the
+    solution separation's sub-filters update with (filter/separation.py).
     """
     work = np.zeros((WORK_N, 3, 3))
     F = np.zeros((nx, nx))
@@ -616,6 +621,19 @@ def run_chunk(nav, xb, P, dth, dv, dt, gravity_model, model, nx, prop_every, tau
             if i_mp >= 0:
                 channels_at(P, xb, raw, raw_first[m], raw_count[m], raw_ch, raw_fresh, mp_var, i_mp, q_aid,
                             aid_cfg[AidCfg.MP_TAU])
+            if want_prior:
+                for q in range(raw_first[m], raw_first[m] + raw_count[m]):
+                    row = raw[q]
+                    prior[q, :, :] = np.nan
+                    if row[Raw.MASK] != MASK_MEASURED or math.isnan(row[Raw.PSEUDORANGE]):
+                        continue
+                    c = raw_ch[q] if i_mp >= 0 else -1
+                    satellite_range(nav, xb, row, lc, lv, VAR_PR_FLOOR, i_clk, i_mp + c if c >= 0 else -1,
+                                    xb[Est.MP + c] if c >= 0 else 0.0, z, H, R, 0)
+                    for r in range(2):
+                        prior[q, r, :nx] = H[r, :nx]
+                        prior[q, r, nx] = z[r]
+                        prior[q, r, nx + 1] = R[r]
             for q in range(raw_first[m], raw_first[m] + raw_count[m]):
                 row = raw[q]
                 innov[q, Innov.T] = row[Raw.T]

@@ -44,6 +44,7 @@ BARO_SIGMA_MIN_M, BARO_RW_MIN, HEADING_SIGMA_MIN_RAD = 0.01, 1e-3, 1e-4   # floo
 EVENTS_LISTED = 20             # recoveries listed in summary.json (all are counted)
 NEVER = 1e30                   # a run of rejections that never forces an update (aids, zero velocity)
 _PROPAGATE_US = {}             # model -> microseconds per propagation, measured once per process
+EXCLUDED_MASK = 9.0            # a satellite solution separation left out: not measured, to the kernel's copy of raw
 
 
 Scratch = namedtuple("Scratch", "no_rows aid_out innov zupt")      # EkfNavigator._scratch
@@ -324,6 +325,10 @@ class EkfNavigator(Navigator):
             self.nx += MP_CHANNELS
             self.aid_cfg[AidCfg.MP_TAU] = spec.multipath_tau
             self.channels = Channels(MP_CHANNELS)
+        self.ss, self._ss_rows = None, []   # filter.integrity solution_separation: the sub-filters (filter/separation.py)
+        if self.tight and spec.integrity == "solution_separation":
+            from harness.filter.separation import SolutionSeparation
+            self.ss = SolutionSeparation(self.nx, spec.p_fa, spec.p_md)
         self.tune = tuning(belief, ins.compensation, self.model, dt, spec.q_scale, spec.bias_tau)
         prop_hz = spec.propagation_hz or 1.0 / dt
         self.prop_every = max(1, int(round(1.0 / (dt * prop_hz))))
@@ -412,6 +417,8 @@ class EkfNavigator(Navigator):
         self.f_lp = np.zeros(Lp.N)
         self.f_lp[Lp.F_BODY_SLOW:Lp.F_BODY_SLOW + 3] = self.f0
         self.f_lp[Lp.F_NAV_FAST:Lp.F_NAV_FAST + 3] = mechanization.attitude(self.nav) @ self.f0
+        if self.ss is not None:
+            self.ss.start(self.P)
 
     def _write_start(self, nav, P9, j):
         mechanization.write_nav_row(self.nav, nav, j)
@@ -432,6 +439,9 @@ class EkfNavigator(Navigator):
         est.aid = self._aid_out
         if self.monitor:
             est.integrity = self._integrity_rows(chunk, est)
+        elif self.ss is not None:
+            est.integrity = np.array(self._ss_rows) if self._ss_rows else np.empty((0, Integ.N))
+            self._ss_rows = []
         return est
 
     def _integrity_rows(self, chunk, est):
@@ -473,11 +483,11 @@ class EkfNavigator(Navigator):
             est.nodes, self.nodes = self.nodes, None
         return est
 
-    def _aid_table(self, chunk, lo, no_rows):
-        """The chunk's aid rows from ``lo`` with only this filter's columns, where it has rows,
-        and the reference field at the estimate's position (magfield.py, held per second);
-        ``no_rows``: -1 at every epoch."""
-        at = chunk.aid_at[lo:] if chunk.aid_at is not None and self.aid.any else None
+    def _aid_table(self, chunk, lo, no_rows, hi=None):
+        """The chunk's aid rows from ``lo`` (to ``hi``) with only this filter's columns, where it
+        has rows, and the reference field at the estimate's position (magfield.py, held per
+        second); ``no_rows``: -1 at every epoch."""
+        at = chunk.aid_at[lo:hi] if chunk.aid_at is not None and self.aid.any else None
         if at is None or not (at >= 0).any():
             return no_rows, self._no_aid
         table = np.full(chunk.aid.shape, np.nan)
@@ -551,13 +561,56 @@ class EkfNavigator(Navigator):
     _settings_of = None
 
     def _navigate(self, chunk, dth, dv, lo, nav, P9, innov):
-        c = chunk.size - lo
+        if self.ss is None:
+            return self._span(chunk, dth, dv, lo, chunk.size, nav, P9, innov)
+        # solution separation: the kernel stops after each GNSS epoch, where the sub-filters are
+        # updated and tested, and an exclusion acts before the next epoch's updates
+        raw = chunk.raw.copy() if chunk.raw is not None and len(chunk.raw) else None
+        prior = np.full((len(raw) if raw is not None else 1, 2, self.nx + 2), np.nan)
+        ends = [int(j) for j in np.flatnonzero(chunk.fix_at >= 0) if j >= lo]
+        if not ends or ends[-1] != chunk.size - 1:
+            ends.append(chunk.size - 1)
+        a = lo
+        for j in ends:
+            m = int(chunk.fix_at[j])
+            at_fix = m >= 0 and raw is not None and chunk.raw_first is not None
+            if at_fix:
+                q0, n = int(chunk.raw_first[m]), int(chunk.raw_count[m])
+                out = self.ss.excluded(float(chunk.t[j]))
+                if out:
+                    banned = np.isin(raw[q0:q0 + n, Raw.PRN], list(out))
+                    raw[q0:q0 + n][banned, Raw.MASK] = EXCLUDED_MASK
+            self._span(chunk, dth[a - lo:j + 1 - lo], dv[a - lo:j + 1 - lo], a, j + 1, nav, P9, innov, raw=raw,
+                       prior=prior if at_fix else None)
+            if at_fix:
+                rec = self._ss_node
+                row, prn, sub = self.ss.epoch(float(chunk.t[j]), rec["phi"], rec["p_prior"], rec["p_post"], rec["dx"],
+                                              prior[q0:q0 + n], raw[q0:q0 + n, Raw.PRN])
+                if prn is not None:             # the main filter takes the sub-filter without that satellite
+                    d, P = sub
+                    ekf.feedback_all(self.nav, self.xb, d, self.model, self.aid_idx)
+                    self.P[:, :] = P
+                    mechanization.write_nav_row(self.nav, nav, j)
+                    P9[j] = self.P[Idx.NAV, Idx.NAV]
+                self._ss_rows.append(row)
+            a = j + 1
+
+    def _span(self, chunk, dth, dv, lo, hi, nav, P9, innov, raw=None, prior=None):
+        """The kernel over epochs lo .. hi - 1 of the chunk (``raw``: its satellites' rows, where
+        some are left out; ``prior``: the epoch's prior rows wanted, solution separation's, the
+        last epoch then a node of its own: ``_ss_node``)."""
+        c = hi - lo
         no_rows, scratch_aid, no_innov, _ = self._scratch(c)
-        zupt, fix_at = self._zupt, chunk.fix_at
-        if lo:
-            zupt, fix_at, nav, P9 = zupt[lo:], fix_at[lo:], nav[lo:], P9[lo:]
-        if self.smooth:
-            node_at = smoother.node_epochs(chunk.k0 + 1 + np.arange(lo, chunk.size), fix_at, zupt, self.node_every)
+        zupt, fix_at = self._zupt[lo:hi], chunk.fix_at[lo:hi]
+        nav, P9 = nav[lo:hi], P9[lo:hi]
+        if prior is not None:
+            n = 1
+            node_at = np.full(c, -1, np.int64)
+            node_at[-1] = 0
+            dx = np.zeros((1, self.nx))
+            p_prior, p_post, phi = (np.zeros((1, self.nx, self.nx)) for _ in range(3))
+        elif self.smooth:
+            node_at = smoother.node_epochs(chunk.k0 + 1 + np.arange(lo, hi), fix_at, zupt, self.node_every)
             n = int(node_at.max()) + 1 if node_at.size else 0
             rec = np.zeros(n, smoother.node_dtype(self.nx))
             dx = np.zeros((max(n, 1), self.nx))
@@ -565,41 +618,50 @@ class EkfNavigator(Navigator):
         else:
             n, node_at, dx, p_prior = 0, *self._no_nodes
             p_post = phi = p_prior
-        aid_at, aid = self._aid_table(chunk, lo, no_rows)
-        aid_out = self._aid_out[lo:] if self._aid_out is not None else scratch_aid
+            if self.ss is not None:           # (the kernel then reads node_at at every epoch: none is a node)
+                node_at = no_rows
+        aid_at, aid = self._aid_table(chunk, lo, no_rows, hi)
+        aid_out = self._aid_out[lo:hi] if self._aid_out is not None else scratch_aid
         tight = self.tight and chunk.raw_first is not None
+        raw_in = raw
         raw_first, raw_count, raw = self._no_raw
         raw_ch, raw_fresh = self._no_channels
         if (tight or self.channels is not None) and chunk.raw_first is not None:
             # every fix has its rows (none in an outage: a count of 0)
             raw_first, raw_count = chunk.raw_first, chunk.raw_count
-            raw = chunk.raw if len(chunk.raw) else raw
+            raw = chunk.raw if raw_in is None and len(chunk.raw) else (raw_in if raw_in is not None else raw)
             if self.channels is not None:
                 raw_ch, raw_fresh = self.channels.assign(raw, raw_first, raw_count)
-        fill_at, fill = self._fill(chunk, lo, no_rows)
+        fill_at, fill = self._fill(chunk, lo, no_rows, hi)
         state, model, meas, zupt_set, aid_set, events, mp = self._settings()
         ekf.run_chunk(*state, dth, dv, *model, fix_at, chunk.fixes if len(chunk.fixes) else self._no_fix,
-                      *meas, zupt, *zupt_set, nav, P9, innov if len(innov) else no_innov, self.smooth,
+                      *meas, zupt, *zupt_set, nav, P9, innov if len(innov) else no_innov, self.smooth or self.ss is not None,
                       node_at, self.phi_acc, dx, p_prior, p_post, phi, aid_at, aid, *aid_set, aid_out, tight, raw_first,
-                      raw_count, raw, fill_at, fill, *events, raw_ch, raw_fresh, *mp)
+                      raw_count, raw, fill_at, fill, *events, raw_ch, raw_fresh, *mp,
+                      prior if prior is not None else self._no_prior, prior is not None)
+        if prior is not None:
+            self._ss_node = {"phi": phi[0], "p_prior": p_prior[0], "p_post": p_post[0], "dx": dx[0]}
+            return
         if n:
             rec["k"] = chunk.k0 + 1 + lo + np.flatnonzero(node_at >= 0)
             rec["dx"], rec["p_prior"], rec["p_post"], rec["phi"] = dx[:n], p_prior[:n], p_post[:n], phi[:n]
             self.nodes = rec if self.nodes is None else np.concatenate([self.nodes, rec])
 
     _no_fill = np.zeros((1, Fill.N))
+    _no_prior = np.zeros((1, 2, 1))
 
     @staticmethod
-    def _fill(chunk, lo, no_rows):
+    def _fill(chunk, lo, no_rows, hi=None):
         """(fill_at, fill) for the kernel: the chunk's intervals filled across a gap in the IMU
-        log from ``lo`` (Chunk.fill), and their variances (``no_rows``: -1 at every epoch)."""
+        log from ``lo`` to ``hi`` (Chunk.fill), and their variances (``no_rows``: -1 at every epoch)."""
         if chunk.fill is None:
             return no_rows, EkfNavigator._no_fill
-        var = chunk.fill[lo:]
+        hi = chunk.size if hi is None else hi
+        var = chunk.fill[lo:hi]
         rows = np.flatnonzero(var.any(axis=1))
         if not rows.size:
             return no_rows, EkfNavigator._no_fill
-        at = np.full(chunk.size - lo, -1, np.int64)
+        at = np.full(hi - lo, -1, np.int64)
         at[rows] = np.arange(rows.size)
         return at, np.ascontiguousarray(var[rows])
 

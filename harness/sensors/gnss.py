@@ -222,7 +222,8 @@ class GnssPseudorange(_Receiver):
                                                  math.nan, math.nan))
             return None, False
         pr = m[:, Raw.PSEUDORANGE] - m[:, Raw.CORRECTION]
-        G, w, r = self._linearized(t_gps, pr, sel, m[:, Raw.VAR_PR])
+        la, lo, hh = pymap3d.ecef2geodetic(*sol[0], deg=False)
+        G, w, r = self._linearized(pr, earth.c_e_n(la, lo), m[:, Raw.VAR_PR])
         wsse, T, hpl, vpl = integrity.snapshot(G, w, r, spec.p_fa, spec.p_md)
         alarm, excluded, n = bool(wsse > T), 0.0, len(sel)
         if alarm and spec.fde:
@@ -234,23 +235,20 @@ class GnssPseudorange(_Receiver):
                 if sub is not None:
                     excluded = integrity.prn_mask([self.const.prn[sel[i]]])
                     sol, alarm, n = sub, False, n - 1
-                    G, w, r = self._linearized(t_gps, pr[keep], sel[keep], m[keep, Raw.VAR_PR])
+                    la, lo, hh = pymap3d.ecef2geodetic(*sol[0], deg=False)
+                    G, w, r = self._linearized(pr[keep], earth.c_e_n(la, lo), m[keep, Raw.VAR_PR])
                     wsse, T, hpl, vpl = integrity.snapshot(G, w, r, spec.p_fa, spec.p_md)
-        la, lo, hh = pymap3d.ecef2geodetic(*sol[0], deg=False)
         e = earth.ned_error_m(la, lo, hh, truth9[Nav9.LAT], truth9[Nav9.LON], truth9[Nav9.H])
         self.integ_rows.append(integrity.row(t, hpl, vpl, math.hypot(e[0], e[1]), abs(e[2]), float(alarm), excluded,
                                              n, wsse, T))
         return sol, alarm
 
-    def _linearized(self, t_gps, pr, sel, var_pr):
-        """The solution's geometry in NED (-u, 1), weights and range residuals (measured minus
-        predicted) at the last solution (x_est)."""
-        x = self.x_est
-        ps, _, rng = self.const.at_reception(t_gps, x[LS_POS])
-        ps, rng = ps[sel], rng[sel]
-        u = (ps - x[LS_POS]) / rng[:, None]
-        la, lo, _ = pymap3d.ecef2geodetic(*x[LS_POS], deg=False)
-        G = np.column_stack([-(u @ earth.c_e_n(la, lo).T), np.ones(len(sel))])
+    def _linearized(self, pr, Cen, var_pr):
+        """The last solution's geometry in NED (-u, 1; Cen: ECEF to NED there), weights and
+        range residuals (measured minus predicted), from the lines of sight of its last
+        iteration (``solve`` keeps them)."""
+        u, rng, x = self._lin
+        G = np.column_stack([-(u @ Cen.T), np.ones(len(pr))])
         return G, 1.0 / var_pr, pr - (rng + x[LS_CLOCK])
 
     def integrity_rows(self):
@@ -282,6 +280,7 @@ class GnssPseudorange(_Receiver):
         ps, vs, rng = self.const.at_reception(t_gps, x[LS_POS])
         ps, vs, rng = ps[sel], vs[sel], rng[sel]
         u = (ps - x[LS_POS]) / rng[:, None]
+        self._lin = u, rng, x.copy()          # the solution's geometry (RAIM's: _linearized)
         H = np.column_stack([-u, np.ones(len(sel))])
         Pp = np.linalg.inv((H * (wp * wp)[:, None]).T @ H)
         Pv = np.linalg.inv((H * (wv * wv)[:, None]).T @ H)

@@ -2,8 +2,9 @@
 # GNSS, and from 440 s (on the 3 deg glide path) PRN 14's pseudorange drifts at 0.5 m/s until
 # the touchdown. The receiver's snapshot RAIM/FDE watches every epoch (integrity.csv); tightly
 # coupled, the filter tests each satellite's innovations too (filter.integrity innovation).
-# Compare: --set filter.integrity=none (the receiver's RAIM alone), innovation; and
-# --set filter.coupling=loose (the filter refuses the fixes its receiver could not clear).
+# Compare: --set filter.integrity=none (the receiver's RAIM alone), innovation,
+# solution_separation (with --set filter.zupt=false); and --set filter.coupling=loose (the
+# filter refuses the fixes its receiver could not clear).
 name: sky-ramp-fault
 description: "0.5 m/s ramp on PRN 14 on the approach: snapshot RAIM and the tight filter's innovation monitor"
 seed: 1
