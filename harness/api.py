@@ -198,6 +198,11 @@ def run_scenario(sc, path, *, out=None, plots=True, quiet=True, mavlink=None, tl
                                                                                            "err", "imu", "nees"))
         res.gnss, res.innov, res.pulses, res.gnss_raw = a["fixes"], a["innov"], a["pulses"], a["raw"]
     res.series = parts.series.arrays() if parts.series is not None else None
+    if res.series is not None:                 # a campaign's Stanford diagram takes every run's integrity rows
+        from harness.outputs.integrity import IntegritySink
+        for s in parts.sinks:
+            if isinstance(s, IntegritySink) and s.spec is not None:
+                res.series["integrity"] = s.rows()
     res.smoothed = parts.smoothed.series if parts.smoothed is not None else None
     if summary.get("ended"):                 # flown on the estimate, the flight ended early: kept, then failed
         kept = f"; the flight up to t = {summary['ended']['t_s']:g} s is in {out}" if out is not None else ""

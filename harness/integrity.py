@@ -65,6 +65,7 @@ def chi2_sf(x, dof):
     return math.erfc(math.sqrt(h)) + math.exp(-h) * total
 
 
+@lru_cache(maxsize=None)
 def chi2_gate(dof, prob=GATE_PROB):
     """The chi-square quantile at ``prob`` for an integer ``dof``: chi2_sf solved by bisection
     to the last bit. The number scipy.special.chdtri gives (to 1e-13, test_filter), without
@@ -175,8 +176,9 @@ def prns_of(mask):
     return out
 
 
-def row(t, hpl, vpl, hpe, vpe, alarm, excluded, sats, test, threshold):
+def row(t, hpl, vpl, hpe, vpe, alarm, excluded, sats, test, threshold, detected=0.0):
     out = np.empty(Integ.N)
+    out[Integ.DETECTED] = detected
     out[Integ.T], out[Integ.HPL], out[Integ.VPL] = t, hpl, vpl
     out[Integ.HPE], out[Integ.VPE], out[Integ.ALARM] = hpe, vpe, alarm
     out[Integ.EXCLUDED], out[Integ.SATS] = excluded, sats
@@ -202,7 +204,10 @@ def figures(rows, spec, faults=()):
     with np.errstate(invalid="ignore"):
         mi_h, mi_v = have & ~alarm & (hpe > hpl), have & ~alarm & (vpe > vpl)
         hmi = avail & ((hpe > spec.alert_h) | (vpe > spec.alert_v))
+    tested = np.isfinite(rows[:, Integ.THRESHOLD])
+    detections = int((rows[:, Integ.DETECTED] > 0.5).sum())
     out = {"epochs": int(t.size), "alarms": int(alarm.sum()), "exclusion_epochs": int(excl.sum()),
+           "detections": detections, "tested_epochs": int(tested.sum()),
            "excluded_prns": sorted({p for m in rows[excl, Integ.EXCLUDED] for p in prns_of(m)}),
            "available_fraction": round(float(avail.mean()), 6),
            "misleading_epochs": int((mi_h | mi_v).sum()), "misleading_h_epochs": int(mi_h.sum()),
@@ -214,7 +219,7 @@ def figures(rows, spec, faults=()):
            "p_fa": spec.p_fa, "p_md": spec.p_md, "alert_limit_h_m": spec.alert_h, "alert_limit_v_m": spec.alert_v}
     detect = []
     for f in faults:
-        if f.prn is None:
+        if getattr(f, "prn", None) is None:
             continue
         at = (t >= f.start_s - 1e-9) & (t <= f.end_s + 1e-9)
         bit = 1 << (f.prn - 1)
@@ -230,6 +235,60 @@ def figures(rows, spec, faults=()):
     if detect:
         out["faults"] = detect
     return out
+
+
+def campaign(blocks, faulted):
+    """montecarlo.json's ``integrity``: the runs' figures pooled (sums of epochs, detections,
+    alarms, exclusions, misleading and hazardous epochs; availability over all epochs), the
+    runs with any misleading epoch, and without injected faults the detection rate with its
+    Clopper-Pearson 95 % interval against p_fa (each epoch's test is a Bernoulli trial; epochs
+    of one run are not independent where the errors are correlated, so the interval is a guide,
+    not a proof); with faults, per fault the runs that detected it and the time to detect."""
+    from scipy.special import betaincinv
+    keys = ("epochs", "tested_epochs", "detections", "alarms", "exclusion_epochs", "misleading_epochs",
+            "hazardous_epochs")
+    out = {"runs": len(blocks), **{k: int(sum(b.get(k, 0) for b in blocks)) for k in keys}}
+    out["available_fraction"] = round(sum(b["available_fraction"] * b["epochs"] for b in blocks)
+                                      / max(out["epochs"], 1), 6)
+    out["runs_misleading"] = sum(1 for b in blocks if b.get("misleading_epochs"))
+    out["p_fa"], out["p_md"], out["source"] = blocks[0]["p_fa"], blocks[0]["p_md"], blocks[0].get("source")
+    n, k = out["tested_epochs"], out["detections"]
+    if not faulted and n:
+        lo = float(betaincinv(k, n - k + 1, 0.025)) if k > 0 else 0.0
+        hi = float(betaincinv(k + 1, n - k, 0.975)) if k < n else 1.0
+        out.update(detection_rate=k / n, detection_interval_95=[lo, hi], p_fa_inside=bool(lo <= out["p_fa"] <= hi))
+    per = {}
+    for b in blocks:
+        for i, f in enumerate(b.get("faults", [])):
+            per.setdefault(i, []).append(f)
+    if per:
+        out["faults"] = []
+        for i, fs in sorted(per.items()):
+            ttd = [f["time_to_detect_s"] for f in fs if f["time_to_detect_s"] is not None]
+            out["faults"].append({"prn": fs[0]["prn"], "kind": fs[0]["kind"], "runs": len(fs), "detected": len(ttd),
+                                  "time_to_detect_mean_s": _round(np.mean(ttd)) if ttd else None,
+                                  "time_to_detect_max_s": _round(max(ttd)) if ttd else None,
+                                  "error_exceeded_hpl_before": sum(1 for f in fs if f.get("error_exceeded_hpl_before"))})
+    return out
+
+
+def campaign_warnings(block, faulted):
+    """A campaign whose protection levels did not bound the error without faults, or whose
+    detections are off p_fa, says so."""
+    w = []
+    if not faulted and block["misleading_epochs"]:
+        w.append(f"integrity: {block['misleading_epochs']} epochs in {block['runs_misleading']} of {block['runs']} runs "
+                 "with the error beyond its protection level and no alarm, without injected faults: the error model "
+                 "the levels are built on is optimistic here")
+    lo, hi = block.get("detection_interval_95", (0.0, 1.0))
+    # more detections than p_fa: too many false alarms; fewer: the receiver's snapshot test is
+    # off its chi-square (a filter's test at p_fa / N per sub-filter is fewer by design)
+    if not faulted and "detection_rate" in block and (lo > block["p_fa"] or (hi < block["p_fa"] and
+                                                                             block.get("source") == "receiver")):
+        w.append(f"integrity: detections at {block['detection_rate']:.3g} of {block['tested_epochs']} tested epochs "
+                 f"(95 % {lo:.3g}-{hi:.3g}) against p_fa {block['p_fa']:g}: the test's variances are not the errors' "
+                 "(correlated errors, or what the receiver reports)")
+    return w
 
 
 def _round(x):

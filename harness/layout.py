@@ -187,7 +187,8 @@ class Integ(IntEnum):
     SATS = 7           # satellites used
     TEST = 8           # the test statistic and its threshold
     THRESHOLD = 9
-    N = 10
+    DETECTED = 10      # 1: the epoch's test found a fault (before any exclusion)
+    N = 11
 
 
 class Fill(IntEnum):
@@ -220,7 +221,8 @@ ERR_COLS = ("t_s", "err_n_m", "err_e_m", "err_d_m", "err_vn_mps", "err_ve_mps", 
 IMU_COLS = ("t_s", "wx_radps", "wy_radps", "wz_radps", "fx_mps2", "fy_mps2", "fz_mps2")
 PULSE_COLS = ("t_s", "gx_pulses", "gy_pulses", "gz_pulses", "ax_pulses", "ay_pulses", "az_pulses")
 GNSS_COLS = ("t_s", "valid", "lat_deg", "lon_deg", "alt_m", "vn_mps", "ve_mps", "vd_mps")
-INTEGRITY_COLS = ("t_s", "hpl_m", "vpl_m", "hpe_m", "vpe_m", "alarm", "excluded", "sats", "test", "threshold")
+INTEGRITY_COLS = ("t_s", "hpl_m", "vpl_m", "hpe_m", "vpe_m", "alarm", "excluded", "sats", "test", "threshold",
+                  "detected")
 FAULT_COLS = ("t_s", "fault", "error")     # faults.csv: the fault's index in summary.json's faults, its error (SI)
 GNSS_RAW_COLS = ("t_s", "prn", "pseudorange_m", "pseudorange_rate_mps", "elevation_deg", "azimuth_deg",
                  "range_m", "clock_bias_m", "mask", "iono_m", "tropo_m", "correction_m")

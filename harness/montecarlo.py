@@ -274,7 +274,14 @@ def aggregate(out, seeds, failed, sc, wall_s, figures=True):
                            "nees_bounds_95": _bounds_95(max(len(sn), 1) * 9, max(len(sn), 1)),
                            **epochs_in_band(series, (("nees", "smoothed_t", "smoothed_nees", 9),)),
                            **_accuracy(smoothed, [x["outages"] for x in smoothed])}
+    blocks = [s["integrity"] for s in summaries if s.get("integrity", {}).get("epochs")]
+    faulted = bool(sc.imu.faults or (sc.gnss.enabled and sc.gnss.faults))
+    if blocks:
+        from harness import integrity
+        res["integrity"] = integrity.campaign(blocks, faulted)
     res["warnings"] = consistency_warnings(res, series)
+    if blocks:
+        res["warnings"] += integrity.campaign_warnings(res["integrity"], faulted)
     out = Path(out)
     write_json(out / "montecarlo.json", res)
     _runs_csv(out / "runs.csv", summaries)
@@ -285,6 +292,10 @@ def aggregate(out, seeds, failed, sc, wall_s, figures=True):
     title = f"{sc.name} ({configuration_label(res['configuration'])})" if res.get("configuration") else sc.name
     plots.envelopes(out / "envelopes.png", series, outages(sc.gnss), title, n)
     plots.consistency(out / "consistency.png", series, n, nis_dof, res, title)
+    rows = [x["integrity"] for x in series if "integrity" in x and len(x["integrity"])]
+    if rows:
+        plots.stanford(out / "stanford.png", np.vstack(rows), sc.integrity.alert_limit_h_m,
+                       f"{title}: {n} runs, {sum(len(r) for r in rows)} epochs")
     for i, o in enumerate(res["outages"]):
         drifts = [s["outages"][i]["horiz_drift_max_m"] for s in summaries]
         if o["horiz_drift_max_m"]["mean"] is not None:       # an outage beyond the run has nothing to draw
@@ -713,6 +724,12 @@ def _print(name, folder, r):
           + f"  -> {folder}/")
     if "smoothed" in r:
         print(f"{name} smoothed: {_figures(r['smoothed'])}")
+    i = r.get("integrity")
+    if i:
+        rate = (f", detections {i['detections']} of {i['tested_epochs']} tested epochs (p_fa {i['p_fa']:g})"
+                if "detection_rate" in i else "")
+        print(f"{name} integrity: {i['epochs']} epochs, misleading {i['misleading_epochs']}, hazardous "
+              f"{i['hazardous_epochs']}, available {i['available_fraction']:.3f}{rate}")
     for w in r.get("warnings", []):
         print(f"harness: warning: {name}: {w}", file=sys.stderr)
 

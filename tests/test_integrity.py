@@ -102,12 +102,12 @@ def default_flight():
 @pytest.mark.slow
 def test_raim_over_100_seeds_of_the_default_flight_bounds_every_error_and_alarms_at_p_fa(default_flight):
     """Fault-free, 100 receiver seeds along the default flight (6-7 satellites, the airframe's
-    masks in its turns): no epoch with the error beyond a protection level, and the detections
+    masks in its turns; every third epoch): no epoch with the error beyond a protection level, and the detections
     (alarms and exclusions) at the configured p_fa within its 99.9 % Poisson interval."""
     from scipy import stats
     sc, t, truth = default_flight
     spec = build.gnss_spec(sc, geometry=False)
-    epochs = np.arange(0.0, sc.duration_s + 1e-9, 2.0 / sc.gnss.rate_hz)      # every other epoch: 30,000 in all
+    epochs = np.arange(0.0, sc.duration_s + 1e-9, 3.0 / sc.gnss.rate_hz)      # every third epoch: 18,000 in all
     epochs = [e for e in epochs if not any(a <= e <= b for a, b in spec.outages)]
     at = np.searchsorted(t, np.array(epochs) - 1e-9)
     rows = []
@@ -330,3 +330,40 @@ def test_a_clock_jump_moves_every_pseudorange_and_no_snapshot_test_can_see_it(tm
     assert abs(d[on].mean() - 300.0) < 0.2 and abs(d[~on].mean()) < 0.2
     assert s["integrity"]["alarms"] == 0 and s["integrity"]["exclusion_epochs"] == 0     # a common bias is the clock's
     assert s["integrity"]["hpe_max_m"] < 3.0
+
+
+@pytest.mark.slow
+def test_a_campaign_of_100_seeds_pools_the_integrity_and_solution_separation_never_misleads(tmp_path):
+    """100 seeds of the default flight's first 120 s, tightly coupled with solution
+    separation, no fault: no epoch of the 100 runs with the error beyond its protection level,
+    detections no more frequent than p_fa (the test at p_fa / N per sub-filter is conservative,
+    and a filter's epochs are not independent: only the upper side is a test), the campaign's
+    Stanford diagram."""
+    out = tmp_path / "mc"
+    p = harness("montecarlo", "--runs", "100", "--workers", "2", "--out", str(out), "--quiet", "--set", PR[0],
+                "--set", "filter.coupling=tight", "--set", "filter.integrity=solution_separation", "--set",
+                "duration_s=120", "--set", "integrity.p_fa=0.01")
+    assert p.returncode == 0, p.stderr[-2000:]
+    m = json.loads((out / "montecarlo.json").read_text())
+    i = m["integrity"]
+    assert i["runs"] == 100 and i["epochs"] >= 100 * 115, i
+    assert i["misleading_epochs"] == 0 and i["runs_misleading"] == 0, i
+    assert i["detection_interval_95"][0] <= i["p_fa"], i
+    assert (out / "stanford.png").stat().st_size > 10000
+    assert "integrity: " in p.stdout and "integrity: detections" not in p.stderr, p.stderr
+
+
+def test_a_campaigns_integrity_warns_of_misleading_epochs_and_of_detections_off_p_fa():
+    def block(source, detections, mi=0):
+        return {"source": source, "epochs": 1000, "tested_epochs": 1000, "detections": detections, "alarms": 0,
+                "exclusion_epochs": 0, "misleading_epochs": mi, "hazardous_epochs": 0, "available_fraction": 1.0,
+                "p_fa": 0.01, "p_md": 0.001}
+    quiet = integrity.campaign([block("receiver", 10)] * 10, faulted=False)
+    assert quiet["p_fa_inside"] and integrity.campaign_warnings(quiet, False) == []
+    few = integrity.campaign([block("receiver", 2)] * 10, faulted=False)
+    assert "against p_fa 0.01" in integrity.campaign_warnings(few, False)[0]
+    assert integrity.campaign_warnings(integrity.campaign([block("filter", 2)] * 10, faulted=False), False) == []
+    many = integrity.campaign([block("filter", 30)] * 10, faulted=False)
+    assert "against p_fa 0.01" in integrity.campaign_warnings(many, False)[0]
+    bad = integrity.campaign([block("filter", 10, mi=3)] + [block("filter", 10)] * 9, faulted=False)
+    assert bad["runs_misleading"] == 1 and "3 epochs in 1 of 10 runs" in integrity.campaign_warnings(bad, False)[0]

@@ -474,7 +474,8 @@ class EkfNavigator(Navigator):
             rows.append(integrity.row(chunk.t[j], integrity.K_H_FF * major,
                                       integrity.K_V_FF * math.sqrt(max(P[2, 2], 0.0)), math.nan, math.nan,
                                       float(alarm), integrity.prn_mask(chunk.raw[q0:q0 + n][failed, Raw.PRN]),
-                                      int(used.sum()), float(np.nanmax(inn[:, Innov.NIS])), gate))
+                                      int(used.sum()), float(np.nanmax(inn[:, Innov.NIS])), gate,
+                                      float(failed.any())))
         return np.array(rows) if rows else np.empty((0, Integ.N))
 
     def _with_nodes(self, est):

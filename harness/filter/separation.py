@@ -80,8 +80,9 @@ class SolutionSeparation:
             sub[1] = phi @ sub[1] @ phi.T + Qd
         have = np.isfinite(rows[:, 0, nx])
         prns, rows = [int(p) for p in np.asarray(prns)[have]], rows[have]
-        for gone in [p for p in self.subs if p not in prns]:       # set, masked or excluded: no sub-filter
-            del self.subs[gone]
+        if prns:                   # (an outage keeps them: they coast with the main filter)
+            for gone in [p for p in self.subs if p not in prns]:       # set, masked or excluded: no sub-filter
+                del self.subs[gone]
         for p in prns:
             if p not in self.subs:
                 self.subs[p] = [np.zeros(nx), p_prior.copy(), 0]
@@ -130,11 +131,11 @@ class SolutionSeparation:
         if test <= 1.0:
             return integrity.row(t, hpl, vpl, math.nan, math.nan, 0.0, out, n, test, 1.0), None, None
         if best > 1.0 or n - 1 < 5:               # no sub-filter agrees with its satellites, or too few left
-            return integrity.row(t, hpl, vpl, math.nan, math.nan, 1.0, out, n, test, 1.0), None, None
+            return integrity.row(t, hpl, vpl, math.nan, math.nan, 1.0, out, n, test, 1.0, 1.0), None, None
         d, P, _ = self.subs.pop(best_prn)
         self.banned[best_prn] = t + EXCLUDE_S
         for sub in self.subs.values():            # the others start again from the new main filter
             sub[0], sub[1], sub[2] = np.zeros(nx), P.copy(), 0
         self.p_post = P.copy()
-        return (integrity.row(t, hpl, vpl, math.nan, math.nan, 0.0, integrity.prn_mask(self.banned), n - 1, test, 1.0),
-                best_prn, (d, P))
+        return (integrity.row(t, hpl, vpl, math.nan, math.nan, 0.0, integrity.prn_mask(self.banned), n - 1, test, 1.0,
+                              1.0), best_prn, (d, P))

@@ -110,7 +110,7 @@ def csv_text(rows):
         excl = ";".join(str(p) for p in integrity.prns_of(r[Integ.EXCLUDED]))
         f = [_num(r[Integ.T], 4), _num(r[Integ.HPL], 3), _num(r[Integ.VPL], 3), _num(r[Integ.HPE], 3),
              _num(r[Integ.VPE], 3), "%d" % r[Integ.ALARM], excl, "%d" % r[Integ.SATS], _num(r[Integ.TEST], 4),
-             _num(r[Integ.THRESHOLD], 4)]
+             _num(r[Integ.THRESHOLD], 4), "%d" % r[Integ.DETECTED]]
         lines.append(",".join(f))
     return "\n".join(lines) + "\n"
 

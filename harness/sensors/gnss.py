@@ -226,6 +226,7 @@ class GnssPseudorange(_Receiver):
         G, w, r = self._linearized(pr, earth.c_e_n(la, lo), m[:, Raw.VAR_PR])
         wsse, T, hpl, vpl = integrity.snapshot(G, w, r, spec.p_fa, spec.p_md)
         alarm, excluded, n = bool(wsse > T), 0.0, len(sel)
+        detected = float(alarm)
         if alarm and spec.fde:
             i = integrity.exclusion(G, w, r, spec.p_fa, spec.p_md)
             if i is not None:
@@ -240,7 +241,7 @@ class GnssPseudorange(_Receiver):
                     wsse, T, hpl, vpl = integrity.snapshot(G, w, r, spec.p_fa, spec.p_md)
         e = earth.ned_error_m(la, lo, hh, truth9[Nav9.LAT], truth9[Nav9.LON], truth9[Nav9.H])
         self.integ_rows.append(integrity.row(t, hpl, vpl, math.hypot(e[0], e[1]), abs(e[2]), float(alarm), excluded,
-                                             n, wsse, T))
+                                             n, wsse, T, detected))
         return sol, alarm
 
     def _linearized(self, pr, Cen, var_pr):
