@@ -603,9 +603,14 @@ def _signals_held():
     if threading.current_thread() is not threading.main_thread():
         yield
         return
+    # both blocked across the fork: a Ctrl-C that comes as the sentinel starts stays pending in it
+    # until it has the default actions (it then dies of it), and is discarded here as SIGINT is
+    # ignored (before, one that came between the fork and the sentinel's own setup made the
+    # sentinel exit 0 and was lost: the campaign ran on and exited 0, seen under load)
+    old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
     sentinel = _sentinel()
     old_int = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGTERM})
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
     try:
         yield
     finally:
@@ -629,7 +634,7 @@ def _sentinel():
         try:
             for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
                 signal.signal(sig, signal.SIG_DFL)
-            signal.pthread_sigmask(signal.SIG_SETMASK, set())
+            signal.pthread_sigmask(signal.SIG_SETMASK, set())      # (a signal pending since the fork: delivered)
             while True:
                 signal.pause()
         finally:

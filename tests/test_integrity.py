@@ -94,14 +94,16 @@ def test_an_exclusion_finds_the_faulty_satellite_and_fewer_than_six_cannot():
 
 @pytest.fixture(scope="module")
 def default_flight():
-    """The default flight (its truth at the IMU, every epoch) and its resolved scenario."""
-    res = api.run(overrides={"gnss.mode": "pseudorange", "integrity.p_fa": 0.002}, plots=False)
+    """The default flight (its truth at the IMU, every epoch) and its resolved scenario, its GPS
+    time of week 9000 s: 8 satellites above the mask, 7 where a bank hides one."""
+    res = api.run(overrides={"gnss.mode": "pseudorange", "integrity.p_fa": 0.002,
+                             "gnss.pseudorange.gps_time_s": 9000.0}, plots=False)
     return res.scenario, res.t, res.truth
 
 
 @pytest.mark.slow
 def test_raim_over_100_seeds_of_the_default_flight_bounds_every_error_and_alarms_at_p_fa(default_flight):
-    """Fault-free, 100 receiver seeds along the default flight (6-7 satellites, the airframe's
+    """Fault-free, 100 receiver seeds along the default flight (7-8 satellites, the airframe's
     masks in its turns; every third epoch): no epoch with the error beyond a protection level, and the detections
     (alarms and exclusions) at the configured p_fa within its 99.9 % Poisson interval."""
     from scipy import stats
@@ -118,7 +120,7 @@ def test_raim_over_100_seeds_of_the_default_flight_bounds_every_error_and_alarms
         rows.append(rx.integrity_rows())
     rows = np.vstack(rows)
     have = np.isfinite(rows[:, Integ.HPL])
-    assert have.mean() > 0.95
+    assert have.mean() > 0.95 and 7 <= np.median(rows[:, Integ.SATS]) <= 8
     detected = (rows[:, Integ.ALARM] > 0.5) | (rows[:, Integ.EXCLUDED] > 0.5)
     n, hits = int(have.sum()), int(detected[have].sum())
     lo, hi = stats.poisson.ppf([0.0005, 0.9995], n * sc.integrity.p_fa)
