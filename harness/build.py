@@ -576,7 +576,8 @@ def _parts(sc, path, opts):
                                    plot=opts.plots, outages=windows,
                                    title=f"{sc.name}: {feed.autopilot_name} beside the harness's {sc.filter.model}"))
     monitored = not recorded and sc.gnss.enabled and sc.gnss.mode == "pseudorange"
-    if monitored or (not recorded and (sc.imu.faults or (sc.gnss.enabled and sc.gnss.faults))):
+    from harness.sensors.faults import injected
+    if monitored or (not recorded and injected(sc)):
         from harness.outputs.integrity import IntegritySink
         from harness.sensors.faults import describe
         tight_monitor = sc.filter.coupling == "tight" and sc.filter.integrity != "none"

@@ -201,17 +201,18 @@ def _check_integrity(sc, refuse):
             refuse("filter.integrity", f"'{fl.integrity}' monitors pseudoranges: it needs gnss.mode pseudorange with "
                    "a simulated truth")
         if fl.integrity == "solution_separation":
-            why = ("a tight filter's sub-filters leave out one satellite each; give filter.coupling tight"
-                   if fl.coupling != "tight" else
-                   "its sub-filters take the GNSS epochs only; allowed with it: filter.aiding [] (--set "
-                   "'filter.aiding=[]')" if fl.aiding else
-                   "its sub-filters take the GNSS epochs only; allowed with it: filter.zupt false" if fl.zupt else
-                   "its sub-filters do not smooth; allowed with it: filter.smoother none" if fl.smoother != "none" else
-                   "its sub-filters hold no multipath states; allowed with it: filter.gnss_correlated white or "
-                   "gnss.pseudorange.multipath_sigma_m 0"
-                   if fl.gnss_correlated == "states" and sc.gnss.pseudorange.multipath_sigma_m > 0 else None)
-            if why:
-                refuse("filter.integrity", f"'solution_separation': {why}")
+            for cannot, why in (
+                    (fl.coupling != "tight", "a tight filter's sub-filters leave out one satellite each; give "
+                     "filter.coupling tight"),
+                    (fl.aiding, "its sub-filters take the GNSS epochs only; allowed with it: filter.aiding [] "
+                     "(--set 'filter.aiding=[]')"),
+                    (fl.zupt, "its sub-filters take the GNSS epochs only; allowed with it: filter.zupt false"),
+                    (fl.smoother != "none", "its sub-filters do not smooth; allowed with it: filter.smoother none"),
+                    (fl.gnss_correlated == "states" and sc.gnss.pseudorange.multipath_sigma_m > 0,
+                     "its sub-filters hold no multipath states; allowed with it: filter.gnss_correlated white or "
+                     "gnss.pseudorange.multipath_sigma_m 0")):
+                if cannot:
+                    refuse("filter.integrity", f"'solution_separation': {why}")
         if fl.model in ("none", "plugin") and fl.coupling == "tight":
             refuse("filter.integrity", f"'{fl.integrity}' tests the built-in EKF's innovations; filter.model "
                    f"{fl.model} has none")

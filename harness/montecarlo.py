@@ -275,7 +275,8 @@ def aggregate(out, seeds, failed, sc, wall_s, figures=True):
                            **epochs_in_band(series, (("nees", "smoothed_t", "smoothed_nees", 9),)),
                            **_accuracy(smoothed, [x["outages"] for x in smoothed])}
     blocks = [s["integrity"] for s in summaries if s.get("integrity", {}).get("epochs")]
-    faulted = bool(sc.imu.faults or (sc.gnss.enabled and sc.gnss.faults))
+    from harness.sensors.faults import injected
+    faulted = injected(sc)
     if blocks:
         from harness import integrity
         res["integrity"] = integrity.campaign(blocks, faulted)

@@ -425,15 +425,8 @@ class Imu(Strict):
 
 
 # ---------------------------------------------------------------- GNSS
-class Outage(Strict):
-    start_s: Range(0, DURATION_MAX_S)
-    end_s: Range(0, DURATION_MAX_S)
-
-    @model_validator(mode="after")
-    def _ordered(self):
-        if self.end_s <= self.start_s:
-            raise ValueError(f"end_s ({self.end_s}) must be after start_s ({self.start_s})")
-        return self
+class Outage(_Window):
+    end_s: Range(0, DURATION_MAX_S)                        # (no default: an outage says where it ends)
 
 
 class SkyMask(Strict):

@@ -19,6 +19,7 @@ from harness import grading
 from harness.errors import FlightEnded, RunError
 from harness.layout import ATT, IMU_F, IMU_W, Fix, Imu6
 from harness.outputs.summary import Statistics, Windows, stamp_wall
+from harness.sensors.faults import injected
 from harness.watchdog import Watchdog
 
 
@@ -32,8 +33,7 @@ def run(parts):
     feed, navigator, sinks = parts.feed, parts.navigator, parts.sinks
     stats = Statistics(parts.outages)
     sc = parts.scenario
-    watch = Watchdog(recorded=sc.truth.source == "recorded",
-                     faulted=bool(sc.imu.faults or (sc.gnss.enabled and sc.gnss.faults)))
+    watch = Watchdog(recorded=sc.truth.source == "recorded", faulted=injected(sc))
     windows = _windows(parts)
     summary = None
     try:

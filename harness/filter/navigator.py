@@ -28,7 +28,7 @@ from harness.filter.align import Aligner, RestDetector
 from harness.filter.states import (MAX_EVENTS, MODELS, MP_CHANNELS, Acc, AidCfg, AidState, Aiding, Est, Event, Idx, Lp,
                                    Stat)
 from harness.filter.tuning import tuning
-from harness.integrity import GATE_PROB, chi2_gate, chi2_sf  # noqa: F401  (the gates)
+from harness.integrity import chi2_gate  # (plugin.py and build.py take the gate from here too)
 from harness.ins import earth, mechanization
 from harness.layout import (ATT, FIX_R_POS, FIX_R_VEL, FIX_VEL, POS, VEL, Aid, AidOut, Err9, Fill, Fix, Innov, Integ,
                             Nav9, Raw, Recovery)

@@ -19,6 +19,11 @@ import numpy as np
 AXES = {"x": 0, "y": 1, "z": 2}
 
 
+def injected(sc):
+    """Whether a scenario injects any fault (gnss.faults with GNSS on, imu.faults)."""
+    return bool(sc.imu.faults or (sc.gnss.enabled and sc.gnss.faults))
+
+
 def describe(gnss_faults, imu_faults):
     """summary.json's ``faults`` list: each fault as configured, in faults.csv's index order
     (the GNSS ones first)."""

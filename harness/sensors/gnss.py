@@ -29,6 +29,7 @@ PV_POS, PV_VEL = slice(0, 3), slice(3, 6)
 PV_WHITE, PV_GM = slice(0, 6), slice(6, 12)
 # the least-squares state: ECEF position then the clock bias as a range
 LS_POS, LS_CLOCK = slice(0, 3), 3
+SOL_GEO = 7                               # solve's result: the position's (lat, lon, h)
 VAR_PR_MIN, VAR_PRR_MIN = 1e-6, 1e-8      # an ideal receiver is believed to a millimetre, not exactly
 
 
@@ -194,11 +195,10 @@ class GnssPseudorange(_Receiver):
             sol, alarm = self._raim(t, t_gps, m, sat[meas], sol, truth9)
         if sol is None:
             return invalid_fix(t)
-        r_est, b_est, v_est, d_est, Pp, Pv, pdop = sol
+        r_est, b_est, v_est, d_est, Pp, Pv, pdop, (la, lo, hh) = sol
         self.n_fixes += 1
         self.sum_sats += k
         self.sum_pdop += pdop
-        la, lo, hh = pymap3d.ecef2geodetic(*r_est, deg=False)
         Cn = earth.c_e_n(la, lo)
         row = np.full(Fix.N, np.nan)
         row[Fix.T], row[Fix.VALID] = t, 1.0
@@ -222,8 +222,7 @@ class GnssPseudorange(_Receiver):
                                                  math.nan, math.nan))
             return None, False
         pr = m[:, Raw.PSEUDORANGE] - m[:, Raw.CORRECTION]
-        la, lo, hh = pymap3d.ecef2geodetic(*sol[0], deg=False)
-        G, w, r = self._linearized(pr, earth.c_e_n(la, lo), m[:, Raw.VAR_PR])
+        G, w, r = self._linearized(pr, earth.c_e_n(*sol[SOL_GEO][:2]), m[:, Raw.VAR_PR])
         wsse, T, hpl, vpl = integrity.snapshot(G, w, r, spec.p_fa, spec.p_md)
         alarm, excluded, n = bool(wsse > T), 0.0, len(sel)
         detected = float(alarm)
@@ -236,10 +235,9 @@ class GnssPseudorange(_Receiver):
                 if sub is not None:
                     excluded = integrity.prn_mask([self.const.prn[sel[i]]])
                     sol, alarm, n = sub, False, n - 1
-                    la, lo, hh = pymap3d.ecef2geodetic(*sol[0], deg=False)
-                    G, w, r = self._linearized(pr[keep], earth.c_e_n(la, lo), m[keep, Raw.VAR_PR])
+                    G, w, r = self._linearized(pr[keep], earth.c_e_n(*sol[SOL_GEO][:2]), m[keep, Raw.VAR_PR])
                     wsse, T, hpl, vpl = integrity.snapshot(G, w, r, spec.p_fa, spec.p_md)
-        e = earth.ned_error_m(la, lo, hh, truth9[Nav9.LAT], truth9[Nav9.LON], truth9[Nav9.H])
+        e = earth.ned_error_m(*sol[SOL_GEO], truth9[Nav9.LAT], truth9[Nav9.LON], truth9[Nav9.H])
         self.integ_rows.append(integrity.row(t, hpl, vpl, math.hypot(e[0], e[1]), abs(e[2]), float(alarm), excluded,
                                              n, wsse, T, detected))
         return sol, alarm
@@ -263,7 +261,7 @@ class GnssPseudorange(_Receiver):
     def solve(self, t_gps, pr, prr, sel, var_pr, var_prr):
         """Weighted Gauss-Newton on position and clock bias, then weighted linear least squares on
         velocity and drift (weights: the reported variances). Returns (r, b, v, d, P_pos_ecef,
-        P_vel_ecef, PDOP) or None if it does not converge."""
+        P_vel_ecef, PDOP, (lat, lon, h) of r) or None if it does not converge."""
         x = self.x_est.copy()
         wp, wv = 1.0 / np.sqrt(var_pr), 1.0 / np.sqrt(var_prr)
         for _ in range(12):
@@ -290,7 +288,7 @@ class GnssPseudorange(_Receiver):
         self.x_est = x
         G = np.linalg.inv(H.T @ H)
         return (x[LS_POS], x[LS_CLOCK], xv[LS_POS], xv[LS_CLOCK], Pp[LS_POS, LS_POS], Pv[LS_POS, LS_POS],
-                float(np.sqrt(np.trace(G[LS_POS, LS_POS]))))
+                float(np.sqrt(np.trace(G[LS_POS, LS_POS]))), pymap3d.ecef2geodetic(*x[LS_POS], deg=False))
 
     def raw_rows(self):
         """The gnss_raw.csv rows measured since the last call (layout.Raw) and how many rows each
