@@ -43,6 +43,7 @@ nav:
       - Bring your own data: data.md
       - Monte Carlo campaigns: montecarlo.md
       - Navigation in the loop, routes and RNP: loop.md
+      - ArduPilot in the loop: ardupilot.md
       - Watching a run (MAVLink): mavlink.md
       - Reproducing Li & Landry: paper.md
       - Bad input and faults: bad-input.md

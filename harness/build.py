@@ -351,7 +351,8 @@ def truth_source(sc, path):
                                   alt_given=config.changed(ini, "alt_m") is not None, on_ground=ini.on_ground,
                                   runway_heading=(ini.runway_heading_deg if ini.runway_heading_deg is not None
                                                   else ini.heading_deg) * DEG_TO_RAD,
-                                  autopilot_hz=tr.autopilot_hz, flies_on=sc.autopilot.flies_on, search_dir=Path(path).parent,
+                                  autopilot_hz=tr.autopilot_hz, flies_on=sc.autopilot.flies_on, flown_by=sc.autopilot.type,
+                                  search_dir=Path(path).parent,
                                   environment=environment(tr.environment, sc.seed),
                                   air=any(getattr(sc, n).enabled for n in ("baro", "mag", "airdata"))))
 
@@ -482,7 +483,7 @@ def _parts(sc, path, opts):
                                     "steps): the estimate exists at IMU epochs; give truth.autopilot_hz "
                                     f"{sc.imu.rate_hz / max(1, round(sc.imu.rate_hz / sc.truth.autopilot_hz)):g}")
             batch_epochs, chunk_epochs = chunk_epochs, source.ap_every // n_per
-        elif opts.ahead and sc.truth.source == "jsbsim" and opts.truth is None:
+        elif opts.ahead and sc.truth.source == "jsbsim" and opts.truth is None and sc.autopilot.type == "internal":
             source = _flown_ahead(source, truth_blocks(epochs(sc.duration_s, dt), chunk_epochs, n_per))
     # the rest of the run's parts (and numba, their kernels) while the flight may be flying ahead
     from harness.filter.navigator import EkfNavigator, FreeInertial
@@ -509,11 +510,15 @@ def _parts(sc, path, opts):
         receiver = make_receiver(gspec, np.random.default_rng([sc.seed, RNG_GNSS])) if sc.gnss.enabled else None
         errors = ImuErrorModel(imu_true, dt, np.random.default_rng([sc.seed, RNG_IMU]))
         day = sc.truth.environment.atmosphere
-        feed = SimulatedFeed(source, errors, receiver, gspec, n_per=n_per, duration=sc.duration_s, r_imu=lever_imu,
-                             r_ant=lever_ant, mounting=m_imu, chunk_epochs=chunk_epochs,
-                             want_fix0=sc.filter.init in ("gnss", "align") and sc.gnss.enabled,
-                             aiding=aiding_sensors(sc, dt), day=(day.delta_t_k, day.sea_level_pressure_pa),
-                             imu_faults=imu_faults(sc, dt))
+        kind, more = SimulatedFeed, {}
+        if sc.autopilot.type == "ardupilot":          # ArduPilot's physics frames (harness/ardupilot)
+            from harness.ardupilot.feed import ArduPilotFeed, components
+            kind, more = ArduPilotFeed, components(sc, path, source)
+        feed = kind(source, errors, receiver, gspec, n_per=n_per, duration=sc.duration_s, r_imu=lever_imu,
+                    r_ant=lever_ant, mounting=m_imu, chunk_epochs=chunk_epochs,
+                    want_fix0=sc.filter.init in ("gnss", "align") and sc.gnss.enabled,
+                    aiding=aiding_sensors(sc, dt), day=(day.delta_t_k, day.sea_level_pressure_pa),
+                    imu_faults=imu_faults(sc, dt), **more)
     dt = feed.dt
     frontend = FrontEnd(imu_true, sc.ins.compensation, m_imu, dt)
     rng = np.random.default_rng([sc.seed, RNG_FILTER])
@@ -571,7 +576,8 @@ def _parts(sc, path, opts):
         sinks.append(path_sink)
     if getattr(feed, "autopilot", None) is not None:
         from harness.outputs.autopilot import AutopilotSink
-        sinks.append(AutopilotSink(feed.autopilot, feed.autopilot_name,
+        rows = feed.estimate_rows if hasattr(feed, "estimate_rows") else feed.autopilot
+        sinks.append(AutopilotSink(rows, feed.autopilot_name,
                                    Path(opts.folder) if opts.folder is not None else None, feed.reference_at,
                                    plot=opts.plots, outages=windows,
                                    title=f"{sc.name}: {feed.autopilot_name} beside the harness's {sc.filter.model}"))

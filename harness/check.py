@@ -8,7 +8,9 @@ path, e.g. ``errors.pos_rms_m.horiz``), the value and its tolerances::
 
 A figure holds when |now - golden| <= abs_tol + rel_tol * |golden|. Wall time, speed and
 whether JSBSim flew ahead (truth_ahead) are never compared. Exit 0 when all hold, 1 on any regression, new scenario without a golden file
-(unless --update) or failed run, 2 on bad input.
+(unless --update) or failed run, 2 on bad input. A scenario flown by ArduPilot (autopilot.type
+ardupilot) is skipped, named with the reason, where no ArduPilot binary is set; with one, it is
+checked as any other (its golden file holds the flight of the build it was made with).
 """
 from __future__ import annotations
 
@@ -20,7 +22,8 @@ from pathlib import Path
 
 from harness.errors import UserError
 
-NOT_COMPARED = {"wall_s", "loop_s", "truth_ahead", "speed_x_realtime", "filter_step_cpu_us", "filter_propagate_cpu_us", "mavlink"}
+NOT_COMPARED = {"wall_s", "loop_s", "truth_ahead", "speed_x_realtime", "filter_step_cpu_us", "filter_propagate_cpu_us", "mavlink",
+                "statustext"}        # (ArduPilot's messages: its words, not figures)
 DEFAULT_ABS_TOL = 1e-3
 DEFAULT_REL_TOL = 0.05
 
@@ -47,10 +50,17 @@ def _run_one(path, duration):
         sc, p = config.load(path, duration_s=duration)
     except UserError as e:
         return Path(path).stem, None, str(e)
+    if sc.autopilot.type == "ardupilot":
+        from harness.ardupilot.sitl import BINARY_ENV, binary
+        if sc.autopilot.ardupilot.binary is None and binary(None) is None:
+            return sc.name, None, f"{SKIPPED}ArduPilot in the loop needs its SITL binary ({BINARY_ENV})"
     try:
         return sc.name, api.run_scenario(sc, p, keep_series=False).summary, None
     except Exception as e:  # reported by name, the other scenarios still run
         return sc.name, None, f"{type(e).__name__}: {e}"
+
+
+SKIPPED = "skipped: "      # a scenario this machine cannot fly (its error text starts so)
 
 
 def default_golden(folder):
@@ -198,9 +208,13 @@ def main(a):
     else:
         with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as ex:
             results = list(ex.map(_run_one, *zip(*args)))
-    table, failed, changed, entries = [], [], [], []
+    table, failed, changed, entries, skipped = [], [], [], [], []
     for f, (name, summ, err) in zip(files, results):
         gpath = golden_dir / f"{name}.json"
+        if err is not None and err.startswith(SKIPPED):
+            table.append((name, "(run)", None, None, "-", err))
+            skipped.append(name)
+            continue
         if err is not None:
             table.append((name, "(run)", None, None, "-", f"FAILED: {err}"))
             failed.append(name)
@@ -242,8 +256,10 @@ def main(a):
             write_changelog(golden_dir, a.reason.strip(), entries)
         print(f"golden files updated: {', '.join(changed) if changed else 'none'}"
               + (f" (why: {golden_dir / CHANGELOG})" if entries else ""))
+    n = len(files) - len(skipped)
+    skip = f" ({len(skipped)} skipped: {', '.join(skipped)})" if skipped else ""
     if failed:
-        print(f"check: {len(failed)} of {len(files)} scenarios failed: {', '.join(dict.fromkeys(failed))}")
+        print(f"check: {len(failed)} of {n} scenarios failed: {', '.join(dict.fromkeys(failed))}{skip}")
         return 1
-    print(f"check: all {len(files)} scenarios hold")
+    print(f"check: all {n} scenarios hold{skip}")
     return 0

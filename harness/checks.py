@@ -222,6 +222,45 @@ def _check_integrity(sc, refuse):
                "filter.integrity: it needs gnss.mode pseudorange with a simulated truth")
 
 
+def _check_autopilot(sc, kind, refuse):
+    """autopilot.type ardupilot: ArduPlane flies a JSBSim aircraft's mission from the runway on
+    the harness's GNSS; the internal autopilot's own keys do not apply (harness/ardupilot)."""
+    ap, tr = sc.autopilot, sc.truth
+    if ap.type == "internal":
+        k = changed(ap.ardupilot, "binary", "params", "speedup")
+        if k:
+            refuse(f"autopilot.ardupilot.{k}", "only used with autopilot.type ardupilot")
+        return
+    from harness.ardupilot.mission import FLOWN
+    if kind != "jsbsim":
+        refuse("autopilot.type", "'ardupilot' flies a JSBSim aircraft (truth.source jsbsim without a script)")
+    if not tr.initial.on_ground:
+        refuse("autopilot.type", "'ardupilot': ArduPlane's mission starts with a takeoff from the runway: give "
+               "truth.initial.on_ground: true")
+    kinds = [m.type for m in tr.manoeuvres]
+    if not kinds or kinds[0] != "takeoff":
+        refuse("truth.manoeuvres", "autopilot.type ardupilot: ArduPlane's mission starts with a takeoff; give "
+               "{type: takeoff} first")
+    for i, k in enumerate(kinds):
+        if k not in FLOWN:
+            refuse(f"truth.manoeuvres.{i}", f"{k}: ArduPlane's mission (autopilot.type ardupilot) flies "
+                   f"{', '.join(FLOWN)}")
+    if ap.flies_on == "estimate":
+        refuse("autopilot.flies_on", "'estimate' is the internal autopilot's; ArduPilot flies on its own EKF3 "
+               "(autopilot.type ardupilot)")
+    if changed(tr, "autopilot_hz"):
+        refuse("truth.autopilot_hz", "the internal autopilot's rate; ArduPilot runs at its own loop rate")
+    if not sc.gnss.enabled:
+        refuse("gnss.enabled", "autopilot.type ardupilot: ArduPlane's AUTO flies on GPS: the harness's receiver "
+               "feeds it (GPS_INPUT); give gnss.enabled: true")
+    if sc.imu.rate_hz < ARDUPILOT_MIN_HZ:
+        refuse("imu.rate_hz", f"autopilot.type ardupilot: each IMU epoch is one of ArduPilot's physics frames, "
+               f"which must come faster than ArduPlane's 50 Hz loop; allowed: {ARDUPILOT_MIN_HZ:g} Hz and up")
+
+
+ARDUPILOT_MIN_HZ = 100.0
+
+
 def check_consistency(sc, path):
     """Cross-key checks pydantic cannot express field by field, and which keys apply to which
     source: a key set where it cannot act is refused, naming why."""
@@ -362,6 +401,7 @@ def check_consistency(sc, path):
                        "ephemeris")
     _check_aiding(sc, refuse)
     _check_integrity(sc, refuse)
+    _check_autopilot(sc, kind, refuse)
     if fl.coupling == "tight":
         if not gnss.enabled or gnss.mode != "pseudorange" or not sim:
             refuse("filter.coupling", "'tight' updates with each satellite's pseudorange: it needs gnss.enabled and "

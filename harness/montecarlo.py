@@ -538,6 +538,10 @@ def main(a):
     scs = []
     for p in points:
         sc, path = config.load(a.scenario, ov + [(k, v) for k, v, _ in p], duration_s=a.duration)
+        if sc.autopilot.type == "ardupilot":
+            raise UserError(f"{path}: autopilot.type: 'ardupilot' flies each run's own closed-loop flight on its "
+                            "sensors, which a campaign cannot share between seeds; run its seeds with harness run "
+                            "--seed")
         scs.append((sc, path, p))
     out = Path(a.out) if a.out else Path("runs") / f"{scs[0][0].name}-montecarlo"
     folders = [out / _safe(",".join(f"{k}={t}" for k, _, t in p)) if p else out for _, _, p in scs]

@@ -47,7 +47,10 @@ def _run(args):
 
 
 def runs(jobs=2):
-    shipped = sorted(p for p in (ROOT / "scenarios").rglob("*.yaml") if not p.name.startswith("."))
+    from harness import config
+    # (a scenario ArduPilot flies is left out: its figures are the user's ArduPilot build's; docs/ardupilot.md)
+    shipped = sorted(p for p in (ROOT / "scenarios").rglob("*.yaml") if not p.name.startswith(".")
+                     and config.load(p)[0].autopilot.type == "internal")
     todo = [(p, None) for p in shipped] + [(ROOT / "scenarios/paper" / f"{n}.yaml", m) for n, _, m in PAPER if m]
     with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as ex:
         out = list(ex.map(_run, todo))

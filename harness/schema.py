@@ -681,11 +681,22 @@ class Mavlink(Strict):
     peers: Literal["all", "first"] = "all"   # udpin: stream to every address heard from, or to the first only
 
 
+class ArduPilot(Strict):
+    """ArduPilot in the loop (harness/ardupilot): the ArduPlane SITL binary (else the
+    HARNESS_ARDUPILOT environment variable), a parameter file applied before the harness's own
+    (a path beside the scenario), and SITL's SIM_SPEEDUP (its limit against the wall clock)."""
+    binary: Optional[str] = None
+    params: Optional[str] = None
+    speedup: Annotated[float, Field(gt=0, le=10000)] = 1000.0
+
+
 class Autopilot(Strict):
-    """What the internal autopilot flies on: the truth (JSBSim's state), or the navigator's
-    estimate at the autopilot's rate, in lockstep (the truth still drives the sensors and the
-    grading)."""
+    """Who flies truth.manoeuvres: the harness's own autopilot (``internal``) on the truth or
+    on the navigator's estimate (``flies_on``), or ArduPilot's ArduPlane through its JSON
+    simulator interface (``ardupilot``) on the harness's sensors."""
+    type: Literal["internal", "ardupilot"] = "internal"
     flies_on: Literal["truth", "estimate"] = "truth"
+    ardupilot: ArduPilot = ArduPilot()
 
 
 class Window(Strict):

@@ -172,6 +172,7 @@ class FlightSpec:
     runway_heading: Optional[float] = None
     autopilot_hz: float = 50.0
     flies_on: str = "truth"            # truth | estimate: what the autopilot reads (autopilot.flies_on)
+    flown_by: str = "internal"         # internal | ardupilot (autopilot.type): ArduPilot's servos fly it
     search_dir: Optional[Path] = None  # where aircraft/ folders are looked for first
     environment: EnvironmentSpec = EnvironmentSpec()
     air: bool = False                  # also read the air (layout.Air) for the aiding sensors

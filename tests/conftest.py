@@ -11,7 +11,7 @@ SHARED = ROOT.parent / "shared"
 
 # the only skips a run may have, each with its reason (anything else fails the session: a test that
 # cannot run where its dependencies are installed is a failure, not a skip)
-EXPECTED_SKIPS = ("only root can mount", "cannot mount a tmpfs here")
+EXPECTED_SKIPS = ("only root can mount", "cannot mount a tmpfs here", "ArduPlane SITL binary not set")
 _skipped = []
 
 
@@ -77,6 +77,23 @@ def sigint_default():
 @pytest.fixture
 def run_cli():
     return harness
+
+
+def real_arduplane():
+    """HARNESS_ARDUPILOT's ArduPlane SITL binary where it is set and executable, else None."""
+    exe = os.environ.get("HARNESS_ARDUPILOT")
+    return exe if exe and os.path.isfile(exe) and os.access(exe, os.X_OK) else None
+
+
+def use_fake_arduplane(tmp_path, monkeypatch):
+    """HARNESS_ARDUPILOT set to the stand-in SITL (tests/fake_sitl.py); returns a function setting
+    its misbehaviour (FAKE_SITL)."""
+    exe = tmp_path / "fake-arduplane"
+    exe.write_text(f"#!/bin/sh\nexec {sys.executable} {ROOT / 'tests' / 'fake_sitl.py'} \"$@\"\n")
+    exe.chmod(0o755)
+    monkeypatch.setenv("HARNESS_ARDUPILOT", str(exe))
+    monkeypatch.setenv("FAKE_SITL_PIDS", str(tmp_path / "pids"))
+    return lambda how="": monkeypatch.setenv("FAKE_SITL", how)
 
 
 def free_udp_port():

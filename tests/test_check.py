@@ -4,7 +4,7 @@ import shutil
 
 import pytest
 
-from conftest import ROOT, harness
+from conftest import ROOT, harness, real_arduplane
 
 
 @pytest.mark.slow
@@ -16,7 +16,9 @@ def test_shipped_scenarios_hold_and_a_perturbed_golden_fails(tmp_path):
     p = harness("check", "scenarios", "--golden", str(gold), "--jobs", "2")
     assert p.returncode == 0, p.stdout[-3000:] + p.stderr
     n = len([f for f in (ROOT / "scenarios").rglob("*.yaml") if not f.name.startswith(".")])
-    assert f"all {n} scenarios hold" in p.stdout
+    # (a scenario ArduPilot flies is skipped, named, where its binary is not set)
+    skipped = "" if real_arduplane() else " (1 skipped: ardupilot-circuit)"
+    assert f"all {n - bool(skipped)} scenarios hold{skipped}" in p.stdout, p.stdout[-500:]
     # AND no shipped scenario warns where its golden holds no warning (each would be a new figure; the
     # real drive did until its reference point and its RTK velocity lag were found)
     warned = {ln.split()[0] for ln in p.stdout.splitlines() if " warnings." in ln and "new figure" in ln}

@@ -8,7 +8,7 @@ import pytest
 import harness
 from harness import config
 from harness.layout import ERR_COLS, Err9, Innov
-from conftest import ROOT, assert_consistent, assert_one_line_error, harness as cli
+from conftest import ROOT, assert_consistent, assert_one_line_error, harness as cli, real_arduplane, use_fake_arduplane
 
 SHIPPED = sorted(p.relative_to(ROOT) for p in (ROOT / "scenarios").rglob("*.yaml") if not p.name.startswith("."))
 PLUGIN = "examples/loosely_coupled.py:LooselyCoupled"
@@ -31,9 +31,12 @@ REPORTED = set({_kind(s): s for s in reversed(SHIPPED)}.values())     # the firs
 
 
 @pytest.mark.parametrize("scenario", SHIPPED, ids=[str(s) for s in SHIPPED])
-def test_the_command_runs_every_shipped_scenario_and_reports_it(tmp_path, scenario):
+def test_the_command_runs_every_shipped_scenario_and_reports_it(tmp_path, scenario, monkeypatch):
     # GIVEN a shipped scenario, WHEN a user runs it as typed (summary printed, no --quiet), over its
-    # first minute (test_check's `harness check scenarios` flies every one of them whole)
+    # first minute (test_check's `harness check scenarios` flies every one of them whole); one
+    # flown by ArduPilot with the stand-in SITL where its binary is not set (test_ardupilot.py)
+    if config.load(ROOT / scenario)[0].autopilot.type == "ardupilot" and real_arduplane() is None:
+        use_fake_arduplane(tmp_path, monkeypatch)
     out = tmp_path / "run"
     duration = min(60.0, config.load(ROOT / scenario)[0].duration_s)
     p = cli("run", str(scenario), "--out", str(out), "--no-plots", "--duration", f"{duration:g}")

@@ -64,6 +64,9 @@ def test_the_built_wheel_flies_a_shipped_scenario_by_name_outside_the_repository
         assert f"harness/aircraft/{p.relative_to(ROOT / 'aircraft').as_posix()}" in names
     for p in (ROOT / "scenarios").rglob("*.yaml"):
         assert f"harness/scenarios/{p.relative_to(ROOT / 'scenarios').as_posix()}" in names
+    for p in [*(ROOT / "aircraft").rglob("*.parm"), *(ROOT / "scenarios").rglob("*.parm")]:     # ArduPilot's files
+        assert f"harness/{p.relative_to(ROOT).as_posix()}" in names, p
+    assert "harness/ardupilot/sitl.py" in names
 
     env = tmp_path / "env"
     subprocess.run([sys.executable, "-m", "venv", str(env)], check=True)
@@ -100,6 +103,11 @@ def test_the_built_wheel_flies_a_shipped_scenario_by_name_outside_the_repository
     assert (away / "out/truth.csv").read_bytes() == (tmp_path / "checkout/truth.csv").read_bytes()
     s = json.loads((away / "out/summary.json").read_text())
     assert s["scenario"] == "circuit" and not s["warnings"]
+    # AND ArduPilot's scenario, without the binary, says what to set (and with the stand-in's, would fly:
+    # test_ardupilot.py)
+    r = subprocess.run([str(env / "bin/harness"), "validate", "ardupilot-circuit"], cwd=away, capture_output=True,
+                       text=True, env={k: v for k, v in plain.items() if k != "HARNESS_ARDUPILOT"}, timeout=300)
+    assert r.returncode == 2 and "HARNESS_ARDUPILOT" in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
     # and aircraft/c172x is not the defaults (its circuit speed and flare height are its own)
     from harness.truth import aircraft
     info = aircraft.find("c172x", _jsbsim_root())

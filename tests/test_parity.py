@@ -106,6 +106,9 @@ KEYS = [
                                                         ("script", "static", "trajectory", "recorded")}),
     ("filter.align_speed_mps=5", {s: ("filter.align_speed_mps", "filter.init align") for s in SOURCES}),
     ("filter.smoother=rts", {}),
+    ("autopilot.type=ardupilot", {s: ("autopilot.type", "JSBSim aircraft") for s in ("script", "static", "trajectory",
+                                                                                      "recorded")}
+     | {"jsbsim": ("autopilot.type", "on_ground: true")}),      # (it works from a runway: test_ardupilot.py)
 ]
 
 

@@ -30,3 +30,22 @@ ground:
   rotate_pitch_deg: 8
   climb_rate_mps: 3.0
   flare_height_m: 6
+# ArduPilot in the loop (autopilot.type: ardupilot; harness/ardupilot): ArduPlane's outputs as
+# JSBSim's controls, per output channel the linear map from its PWM range (us) to the properties'
+# range; the brakes are set while the aircraft stands on its wheels with the throttle at idle.
+# ardupilot.parm: ArduPlane's tuning for this aircraft, applied before a scenario's own file.
+ardupilot:
+  params: [ardupilot.parm]
+  servos:
+    - {channel: 1, properties: [fcs/aileron-cmd-norm], pwm: [1000, 2000], to: [-1, 1]}
+    - {channel: 2, properties: [fcs/elevator-cmd-norm], pwm: [1000, 2000], to: [-1, 1]}
+    - {channel: 3, properties: [fcs/throttle-cmd-norm], pwm: [1000, 2000], to: [0, 1]}
+    - {channel: 4, properties: [fcs/rudder-cmd-norm], pwm: [1000, 2000], to: [-1, 1]}
+    # the nose wheel turns the other way from the rudder's sign (JSBSim: positive steers right)
+    - {channel: 4, properties: [fcs/steer-cmd-norm], pwm: [1000, 2000], to: [1, -1]}
+  brakes: [fcs/left-brake-cmd-norm, fcs/right-brake-cmd-norm]
+  # JSBSim's c172x ignores its nose wheel command: the rudder channel brakes the wheel on its side
+  # instead (above 1500 us: left, as the reversed SERVO4 means)
+  brake_steering: {channel: 4, gain: 0.6}
+  throttle_channel: 3
+  idle_pwm: 1050

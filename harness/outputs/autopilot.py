@@ -74,16 +74,19 @@ def _r(x):
 
 
 class AutopilotSink(Sink):
-    """``rows``: (n, 1 + Nav9.N) the autopilot's estimate on the run's clock (t, then Nav9)."""
+    """``rows``: (n, 1 + Nav9.N) the autopilot's estimate on the run's clock (t, then Nav9), or
+    a callable giving it as it grows (an autopilot in the loop: harness/ardupilot); each chunk
+    takes the rows up to its last epoch."""
 
     def __init__(self, rows, name, folder=None, reference=None, plot=False, title="", outages=()):
-        self.rows, self.name = rows, name
+        self._rows, self.name = (rows if callable(rows) else (lambda: rows)), name
         self.folder, self.plot, self.title, self.outages = folder, plot and folder is not None, title, outages
         self.reference = reference     # run time -> Nav9 rows of the reference (NaN where none), or None
         self.csv = files.CsvWriter(folder / "autopilot_nav.csv", *files.FILES["autopilot_nav.csv"]) if folder is not None else None
         self.i = 0
         self.prev = None               # (t, nav, truth) of the last epoch reported
         self.diff, self.theirs, self.ours = _Figures(), _Figures(), _Figures()
+        self.graded_t = []             # the times of the rows graded against the reference
         self.kept = []                 # (t, theirs, ours minus theirs): the plot's, and the figures' (the log's size)
 
     def write(self, rep):
@@ -92,8 +95,9 @@ class AutopilotSink(Sink):
             t = np.concatenate([[self.prev[0]], t])
             nav, truth = np.vstack([self.prev[1], nav]), np.vstack([self.prev[2], truth])
         self.prev = (rep.t[-1], rep.nav[-1], rep.truth[-1])
-        j = int(np.searchsorted(self.rows[:, 0], rep.t[-1], "right"))
-        rows = self.rows[self.i:j]
+        every = self._rows()
+        j = int(np.searchsorted(every[:, 0], rep.t[-1], "right"))
+        rows = every[self.i:j]
         self.i = j
         if not len(rows):
             return
@@ -110,13 +114,32 @@ class AutopilotSink(Sink):
         if graded.any():
             self.theirs.add(errors(theirs[graded], ref[graded]))
             self.ours.add(errors(ours[graded], ref[graded]))
+            self.graded_t.append(ta[graded])
         self.kept.append((ta, theirs, d))
 
     def finish(self):
-        block = {"name": self.name, "epochs": int(len(self.rows)), "ours_minus_theirs": self.diff.block()}
+        block = {"name": self.name, "epochs": int(self.i), "ours_minus_theirs": self.diff.block()}
         if self.theirs.chunks:
             block["vs_reference"] = {"theirs": self.theirs.block(), "ours": self.ours.block()}
+            if self.outages:
+                block["vs_reference"]["outages"] = self._outages()
         return {"autopilot": block}
+
+    def _outages(self):
+        """Per GNSS outage, both estimates' horizontal error against the reference: its largest
+        in the outage and at its end (the last row graded in it), m."""
+        t = np.concatenate(self.graded_t)
+        out = []
+        for a, b in self.outages:
+            inside = (t >= a) & (t <= b)
+            row = {"start_s": a, "end_s": b, "rows": int(inside.sum())}
+            if inside.any():
+                for who, figs in (("theirs", self.theirs), ("ours", self.ours)):
+                    d = np.concatenate(figs.chunks)[inside]
+                    hz = np.hypot(d[:, 0], d[:, 1])
+                    row[f"{who}_horiz_max_m"], row[f"{who}_horiz_end_m"] = _r(np.nanmax(hz)), _r(hz[-1])
+            out.append(row)
+        return out
 
     def close(self, summary):
         if self.csv is not None:

@@ -86,6 +86,8 @@ class AircraftInfo:
     ground: GroundParams = field(default_factory=GroundParams)
     trim_kts: float | None = None                   # level-flight trim point used when a scenario gives none
     trim_alt_m: float | None = None
+    ardupilot: dict | None = None                   # ArduPilot's servo map and parameter files (harness/ardupilot)
+    meta_dir: Path | None = None                    # the folder of the harness.yaml read
 
 
 def search_dirs(scenario_dir=None):
@@ -112,11 +114,12 @@ def bundled_aircraft(jsbsim_root):
 
 def find(name, jsbsim_root, scenario_dir=None):
     """AircraftInfo for ``name``, or None if neither the project nor JSBSim has it."""
-    meta, model_dir = {}, None
+    meta, model_dir, meta_dir = {}, None, None
     for d in search_dirs(scenario_dir):
         folder = d / name
         if (folder / "harness.yaml").is_file() and not meta:
             meta = yaml.safe_load((folder / "harness.yaml").read_text()) or {}
+            meta_dir = folder
         if (folder / f"{name}.xml").is_file() and model_dir is None:
             model_dir = d
     if model_dir is None and name not in bundled_aircraft(jsbsim_root):
@@ -128,4 +131,5 @@ def find(name, jsbsim_root, scenario_dir=None):
                         gnss_mask_margin_deg=float(meta.get("gnss_mask_margin_deg", 5.0)),
                         gains=gains, stall_speed_kts=meta.get("stall_speed_kts"),
                         ground=GroundParams(**meta.get("ground", {})),
-                        trim_kts=meta.get("trim", {}).get("speed_kts"), trim_alt_m=meta.get("trim", {}).get("alt_m"))
+                        trim_kts=meta.get("trim", {}).get("speed_kts"), trim_alt_m=meta.get("trim", {}).get("alt_m"),
+                        ardupilot=meta.get("ardupilot"), meta_dir=meta_dir)

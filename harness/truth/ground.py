@@ -46,6 +46,14 @@ class Runway:
         c, s = math.cos(self.heading), math.sin(self.heading)
         return n * c + e * s, -n * s + e * c
 
+    def point(self, x, y):
+        """(lat, lon) rad of the point x along the runway and y to its right (``frame``'s inverse)."""
+        from harness.ins.earth import radii
+        r_n, r_e = radii(self.lat)
+        c, s = math.cos(self.heading), math.sin(self.heading)
+        n, e = x * c - y * s, x * s + y * c
+        return self.lat + n / (r_n + self.height), self.lon + e / ((r_e + self.height) * math.cos(self.lat))
+
 
 def course_to_line(line, st, lookahead=LOOKAHEAD_M):
     """The track (rad) that brings the aircraft onto ``line`` and along it."""

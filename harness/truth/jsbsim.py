@@ -271,35 +271,15 @@ class JsbsimTruth:
             params = info.ground.resolved(info.stall_speed_kts, cg_height)
             self.cg_height = params.cg_height if params.cg_height is not None else 2.0
             kinds = sorted({m.kind for m in spec.manoeuvres if m.kind in Phases.KINDS})
-            if kinds and None in (params.rotate_speed, params.climb_speed, params.approach_speed):
+            if spec.flown_by == "ardupilot":       # ArduPilot flies it (harness/ardupilot): no internal autopilot
+                self.description = f"JSBSim {spec.aircraft}, on the ground, flown by ArduPilot"
+            elif kinds and None in (params.rotate_speed, params.climb_speed, params.approach_speed):
                 raise ScenarioError("truth.manoeuvres", f"{kinds[0]}: the {spec.aircraft}'s rotation, climb and "
                                     "approach "
                                     f"speeds are unknown: give ground: rotate_kts, climb_kts, approach_kts (or "
                                     f"stall_speed_kts) in aircraft/{spec.aircraft}/harness.yaml")
-            self.ap_every = max(1, int(round(spec.rate_hz / spec.autopilot_hz)))
-            dt_ap = self.ap_every / spec.rate_hz
-            runway = (Runway(spec.lat, spec.lon, spec.alt, spec.runway_heading) if spec.on_ground else None)
-            self.guidance = Guidance(spec.manoeuvres, g, f["attitude/psi-rad"], f["position/geod-alt-ft"] * FT_TO_M,
-                                     Phases(params, runway), dt_ap, on_ground=spec.on_ground)
-            # the airspeed held where a manoeuvre names none: the trim's, or after a takeoff the circuit's
-            if not spec.on_ground:
-                cruise = f["velocities/vc-kts"] * KTS_TO_MPS
-            elif info.ground.circuit_kts is not None:
-                cruise = info.ground.circuit_kts * KTS_TO_MPS
             else:
-                cruise = params.climb_speed
-            self.autopilot = Autopilot(g, dt_ap, f["attitude/theta-rad"], f["fcs/elevator-cmd-norm"],
-                                       f["fcs/throttle-cmd-norm"], cruise)
-            # a route's fly-by turns: at the cruise speed and a fraction of the bank, for wind
-            self.legs = path.legs(spec.manoeuvres, (spec.lat, spec.lon, spec.alt, spec.runway_heading)
-                                  if spec.on_ground else None,
-                                  lambda m: cruise ** 2 / (G0_MPS2 * math.tan(TURN_BANK_FRACTION * min(m.bank,
-                                                                                g.max_bank_deg * DEG_TO_RAD))))
-            self.guidance.legs, self.guidance.first_leg = self.legs
-            start = ("on the ground" if spec.on_ground else
-                     f"trimmed at {self.trim_speed / KTS_TO_MPS:.0f} kts, {self.trim_alt:.0f} m")
-            self.description = f"JSBSim {spec.aircraft}, {start}, {len(spec.manoeuvres)} manoeuvres"
-            self.monitor = FlightMonitor(spec.aircraft, info.stall_speed_kts, cruise)
+                self._internal_autopilot(spec, info, f, g, params)
         # IMU and GNSS antenna positions from the CG (body axes, m): the aircraft's harness.yaml
         self.lever_arms = ((self.info.imu_lever_arm_m, self.info.gnss_lever_arm_m) if self.info is not None
                            else ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
@@ -331,6 +311,34 @@ class JsbsimTruth:
         self._conventions = None   # multistep's Effective and Continuity, made on the run side (numba)
         if self.script is not None:
             self._settle()
+
+    def _internal_autopilot(self, spec, info, f, g, params):
+        """The harness's own guidance and autopilot for truth.manoeuvres (``f``: the trimmed
+        instance; ``g``: the gains; ``params``: the ground phases' resolved speeds)."""
+        self.ap_every = max(1, int(round(spec.rate_hz / spec.autopilot_hz)))
+        dt_ap = self.ap_every / spec.rate_hz
+        runway = (Runway(spec.lat, spec.lon, spec.alt, spec.runway_heading) if spec.on_ground else None)
+        self.guidance = Guidance(spec.manoeuvres, g, f["attitude/psi-rad"], f["position/geod-alt-ft"] * FT_TO_M,
+                                 Phases(params, runway), dt_ap, on_ground=spec.on_ground)
+        # the airspeed held where a manoeuvre names none: the trim's, or after a takeoff the circuit's
+        if not spec.on_ground:
+            cruise = f["velocities/vc-kts"] * KTS_TO_MPS
+        elif info.ground.circuit_kts is not None:
+            cruise = info.ground.circuit_kts * KTS_TO_MPS
+        else:
+            cruise = params.climb_speed
+        self.autopilot = Autopilot(g, dt_ap, f["attitude/theta-rad"], f["fcs/elevator-cmd-norm"],
+                                   f["fcs/throttle-cmd-norm"], cruise)
+        # a route's fly-by turns: at the cruise speed and a fraction of the bank, for wind
+        self.legs = path.legs(spec.manoeuvres, (spec.lat, spec.lon, spec.alt, spec.runway_heading)
+                              if spec.on_ground else None,
+                              lambda m: cruise ** 2 / (G0_MPS2 * math.tan(TURN_BANK_FRACTION * min(m.bank,
+                                                                            g.max_bank_deg * DEG_TO_RAD))))
+        self.guidance.legs, self.guidance.first_leg = self.legs
+        start = ("on the ground" if spec.on_ground else
+                 f"trimmed at {self.trim_speed / KTS_TO_MPS:.0f} kts, {self.trim_alt:.0f} m")
+        self.description = f"JSBSim {spec.aircraft}, {start}, {len(spec.manoeuvres)} manoeuvres"
+        self.monitor = FlightMonitor(spec.aircraft, info.stall_speed_kts, cruise)
 
     def _load(self, spec, info):
         """A new JSBSim instance with the aircraft loaded, at the truth rate."""
@@ -654,8 +662,8 @@ class JsbsimTruth:
     def _checked_rows(self, raw, ended):
         """``to_truth``'s raw rows, checked (their manoeuvres marked, their legs kept), and
         whether the truth ended."""
-        if self.steered:                   # flown on the estimate: in the autopilot's short steps
-            jumped = self._checked_later(raw, ended)
+        if self.steered or self.spec.flown_by == "ardupilot":    # in the autopilot's short steps (ArduPilot:
+            jumped = self._checked_later(raw, ended)               # one IMU epoch each)
         else:
             raw, jumped = self._checked(raw)
         self._mark(raw)
