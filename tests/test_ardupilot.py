@@ -10,6 +10,7 @@ import socket
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -208,8 +209,10 @@ def test_the_loop_runs_the_protocol_and_grades_the_autopilots_estimate(tmp_path,
     assert p.returncode == 0, p.stderr[-2000:]
     s = json.loads((out / "summary.json").read_text())
     a = s["ardupilot"]
-    # THEN one frame per IMU epoch, the mission taken, armed and in AUTO; GPS_INPUT at the receiver's rate
-    assert a["frames"] == 30 * 200 + 2 and a["resends"] == 0 and a["frame_rate_hz"] == 200
+    # THEN one frame per IMU epoch (a resend, which the stand-in makes as SITL does when an answer takes
+    # over a second, as on a busy machine, is answered and not stepped), the mission taken, armed and in
+    # AUTO; GPS_INPUT at the receiver's rate
+    assert a["frames"] == 30 * 200 + 2 and a["frame_rate_hz"] == 200
     assert list(a["stages_t_s"]) == ["mission", "ready", "arm", "auto", "flying"]
     assert a["gps_input_sent"] == 30 * 5
     # AND its clock's offset is measured, so its estimate (the truth it was sent, to GLOBAL_POSITION_INT's
@@ -224,7 +227,7 @@ def test_the_loop_runs_the_protocol_and_grades_the_autopilots_estimate(tmp_path,
     fake("resend:100")
     p, out = _run(tmp_path, "resend", 5)
     assert p.returncode == 0, p.stderr[-2000:]
-    assert json.loads((out / "summary.json").read_text())["ardupilot"]["resends"] == 1
+    assert json.loads((out / "summary.json").read_text())["ardupilot"]["resends"] >= 1
 
 
 @pytest.mark.parametrize("how, said", [("die:1000", "ArduPilot exited 3"), ("restart:1000", "ArduPilot restarted"),
@@ -256,6 +259,13 @@ def test_a_killed_harness_takes_its_autopilot_with_it(tmp_path, fake):
     proc.wait()
     # THEN the kernel ends the autopilot too (PR_SET_PDEATHSIG)
     _no_fake_left(tmp_path)
+    # AND the next run removes the folder the killed one left (named with its process, which is gone)
+    import tempfile
+    left = [p for p in Path(tempfile.gettempdir()).glob(f"harness-ardupilot-{proc.pid}-*")]
+    assert left
+    p, _ = _run(tmp_path, "next", 1)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert not any(x.exists() for x in left)
 
 
 # ---------------------------------------------------------------- ArduPlane itself
@@ -269,7 +279,7 @@ def test_arduplane_flies_the_circuit_on_the_harness_sensors_and_its_ekf3_is_grad
     a, texts = s["ardupilot"], [x[2] for x in s["ardupilot"]["statustext"]]
     print(json.dumps({k: a[k] for k in ("stages_t_s", "frames", "resends", "clock_offset_s")}), texts[-6:])
     # THEN it takes the mission, takes off, flies every waypoint and lands (its own messages)
-    assert a["resends"] == 0 and a["skipped_frames"] == 0 and abs(a["clock_offset_s"]) < 0.05
+    assert a["frames"] == 640 * 200 + 2 and a["skipped_frames"] == 0 and abs(a["clock_offset_s"]) < 0.05
     assert any(t.startswith("Takeoff complete") for t in texts) and "Mission: 9 Land" in texts
     assert "Auto disarmed" in texts
     # AND the truth says so: up to the circuit's height, down on the runway near the touchdown point, stopped

@@ -50,7 +50,7 @@ LAYERS = [
     {"truth"},
     {"sensors", "integrity"},
     {"logs", "flightlog", "calibration"},
-    {"feeds"},
+    {"feeds", "ardupilot"},
     {"filter"},
     {"grading", "watchdog", "lockstep"},
     {"outputs", "pacing"},

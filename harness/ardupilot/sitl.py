@@ -40,6 +40,7 @@ from __future__ import annotations
 import ctypes
 import math
 import os
+import re
 import select
 import shutil
 import signal
@@ -51,6 +52,7 @@ from collections import deque
 from pathlib import Path
 
 from harness.errors import FlightEnded, ScenarioError
+from harness.procs import remove_leftovers
 
 BINARY_ENV = "HARNESS_ARDUPILOT"
 HUNG_ENV = "HARNESS_ARDUPILOT_HUNG_S"   # wall seconds without a frame before ArduPilot counts as hung
@@ -61,6 +63,7 @@ START_S = 60.0          # wall seconds for a starting SITL's first frame
 HUNG_S = 10.0           # wall seconds without a frame: ArduPilot hung (a waiting SITL resends every 1 s)
 STOP_S = 5.0            # wall seconds for SIGTERM before SIGKILL
 SERIALS = 8             # SERIAL1 .. SERIAL8 set to none
+DIR_RE = re.compile(r"harness-ardupilot-(?P<pid>\d+)-.*")     # a run's SITL folder, named with its process
 PR_SET_PDEATHSIG = 1
 
 # What the harness needs, applied after the scenario's file (the documented list: docs/ardupilot.md)
@@ -129,6 +132,8 @@ class Sitl:
         self.out = None
 
     def start(self, physics_port, mavlink_port):
+        if not os.environ.get(KEEP_ENV):           # (the folders of runs killed outright: their process is gone)
+            remove_leftovers(tempfile.gettempdir(), DIR_RE)
         self.dir = Path(tempfile.mkdtemp(prefix=f"harness-ardupilot-{os.getpid()}-"))
         own = self.dir / "harness.parm"
         params_file(own, {**HARNESS_PARAMS, **self.extra})
