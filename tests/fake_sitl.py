@@ -6,7 +6,8 @@ the estimate: GLOBAL_POSITION_INT and ATTITUDE of the JSON state it was sent, at
 
 Its servos hold the aircraft at rest (throttle at idle, surfaces centred) until it is armed, then
 give 70 % throttle: the aircraft rolls down the runway. FAKE_SITL sets how it
-misbehaves: ``die:N`` exits 3 at frame N, ``hang:N`` stops answering at frame N, ``restart:N``
+misbehaves: ``die:N`` exits 3 at frame N, ``hang:N`` stops answering at frame N, ``crash:N``
+prints SITL's segmentation-fault line there and stops, ``restart:N``
 starts its frame count again at N, ``resend:N`` sends frame N twice, ``clock:S`` runs its clock S
 seconds ahead of the physics' timestamps.
 """
@@ -31,6 +32,10 @@ def main():
     mav_port = int(arg("--serial0").rsplit(":", 1)[1])
     lat0, lon0, alt0, _ = (float(x) for x in arg("--home").split(","))
     mode, _, at = os.environ.get("FAKE_SITL", "").partition(":")
+    for f in arg("--defaults", "").split(","):          # SITL crashes on a defaults file it cannot read
+        if not os.path.isfile(f):
+            print(f"fake SITL: no defaults file {f}\nERROR: segmentation fault - aborting", flush=True)
+            time.sleep(3600)
     at = float(at) if at else -1
     clock = at if mode == "clock" else 0.0
     print("fake SITL: JSON on", port, "MAVLink to", mav_port, flush=True)
@@ -49,6 +54,9 @@ def main():
             sys.exit(3)
         if mode == "hang" and count == at:
             print("fake SITL: hanging", flush=True)
+            time.sleep(3600)
+        if mode == "crash" and count == at:            # (as SITL does, then it runs its stack-dump scripts)
+            print("ERROR: segmentation fault - aborting", flush=True)
             time.sleep(3600)
         if mode == "restart" and count == at:
             count, mode = 0, ""

@@ -231,7 +231,7 @@ def test_the_loop_runs_the_protocol_and_grades_the_autopilots_estimate(tmp_path,
 
 
 @pytest.mark.parametrize("how, said", [("die:1000", "ArduPilot exited 3"), ("restart:1000", "ArduPilot restarted"),
-                                       ("hang:1000", "ArduPilot hung")])
+                                       ("hang:1000", "ArduPilot hung"), ("crash:1000", "ArduPilot crashed")])
 def test_a_dead_hung_or_restarted_autopilot_ends_the_run_in_one_line(tmp_path, fake, monkeypatch, how, said):
     fake(how)
     monkeypatch.setenv(S.HUNG_ENV, "2")
@@ -254,15 +254,16 @@ def test_a_killed_harness_takes_its_autopilot_with_it(tmp_path, fake):
         if pids.exists() and pids.read_text().strip():
             break
         time.sleep(0.01)
+    import tempfile
+    left = [p for p in Path(tempfile.gettempdir()).glob(f"harness-ardupilot-{proc.pid}-*")]
+    assert left
     # WHEN the harness is killed outright
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     # THEN the kernel ends the autopilot too (PR_SET_PDEATHSIG)
     _no_fake_left(tmp_path)
-    # AND the next run removes the folder the killed one left (named with its process, which is gone)
-    import tempfile
-    left = [p for p in Path(tempfile.gettempdir()).glob(f"harness-ardupilot-{proc.pid}-*")]
-    assert left
+    # AND the next run removes the folder the killed one left (named with its process, which is gone;
+    # another test's run may have removed it first)
     p, _ = _run(tmp_path, "next", 1)
     assert p.returncode == 0, p.stderr[-2000:]
     assert not any(x.exists() for x in left)

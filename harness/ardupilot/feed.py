@@ -18,6 +18,8 @@ filtered output.
 from __future__ import annotations
 
 import math
+import os
+from pathlib import Path
 
 import numpy as np
 
@@ -45,26 +47,24 @@ def components(sc, path, source):
     """ArduPilotFeed's own arguments for a scenario (``path``: its file) and its JSBSim source:
     the binary and the parameter files resolved (refused naming the key where missing), the servo
     map of the aircraft, the mission of its plan."""
-    import os
-    from pathlib import Path
-
     from harness.ardupilot import mission as M
     from harness.errors import ScenarioError
     ap = sc.autopilot.ardupilot
-    here = Path(path).parent
+    here = Path(path).resolve().parent         # (SITL runs in a folder of its own: every path absolute)
     exe = S.binary(ap.binary)
     key = "autopilot.ardupilot.binary" if ap.binary is not None else S.BINARY_ENV
     if exe is None:
         raise ScenarioError("autopilot.type", MISSING)
     if ap.binary is not None and not exe.is_absolute():
         exe = here / exe
+    exe = exe.resolve()
     if not exe.is_file() or not os.access(exe, os.X_OK) or not exe.stat().st_mode & 0o111:
         raise ScenarioError(key, f"{exe}: {'no such file' if not exe.exists() else 'not an executable file'}; "
                             + MISSING.split(": ", 1)[1])
     info = source.info
     servos = M.servo_map(source.aircraft, info.ardupilot if info is not None else None,
                          info.meta_dir if info is not None else None)
-    files = [Path(p) for p in servos.params]
+    files = [Path(p).resolve() for p in servos.params]
     for f in files:
         if not f.is_file():
             raise ScenarioError("autopilot.type", f"'ardupilot': aircraft/{source.aircraft}/harness.yaml names "
@@ -75,7 +75,7 @@ def components(sc, path, source):
         if not f.is_file():
             raise ScenarioError("autopilot.ardupilot.params", f"file not found: {ap.params!r} (looked beside the "
                                 "scenario)")
-        files.append(f)
+        files.append(f.resolve())
     spec = source.spec
     plan = M.build(spec.manoeuvres, (spec.lat, spec.lon, spec.alt, spec.runway_heading))
     # the receiver's latency as EKF3's GPS delay (0 would make it assume its 200 ms default)
@@ -246,6 +246,8 @@ class ArduPilotFeed(SimulatedFeed):
                                                                     for t, vd in self.touchdowns],
                               "frames": self.physics.frames, "resends": self.physics.resends,
                               "skipped_frames": self.physics.skipped, "frame_rate_hz": self.physics.rate_hz}
+            if os.environ.get(S.KEEP_ENV) and self.sitl.dir is not None:
+                s["ardupilot"]["folder"] = str(self.sitl.dir)        # (kept: its console output and DataFlash log)
         return s
 
     def close(self):

@@ -13,8 +13,8 @@ The process. ``Sitl`` starts the user's binary (``autopilot.ardupilot.binary`` o
   the harness needs, applied last, so no user file can undo it).
 
 Every port is on loopback. The one socket SITL does not bind itself is its JSON sender, whose
-ephemeral port the kernel binds on every address (ArduPilot's SIM_JSON.cpp has no bind): it only
-reads datagrams answering its own. The process is a new session with the parent-death signal set
+ephemeral port the kernel binds on every address (ArduPilot's SIM_JSON.cpp has no bind): what
+reaches that port from elsewhere it reads as a state (docs/ardupilot.md). The process is a new session with the parent-death signal set
 (``PR_SET_PDEATHSIG``): ``stop`` ends its group, and if the harness itself is killed the kernel
 ends ArduPilot with it.
 
@@ -65,6 +65,7 @@ STOP_S = 5.0            # wall seconds for SIGTERM before SIGKILL
 SERIALS = 8             # SERIAL1 .. SERIAL8 set to none
 DIR_RE = re.compile(r"harness-ardupilot-(?P<pid>\d+)-.*")     # a run's SITL folder, named with its process
 PR_SET_PDEATHSIG = 1
+CRASHED = "segmentation fault"      # what SITL prints as it crashes (then it runs its stack-dump scripts)
 
 # What the harness needs, applied after the scenario's file (the documented list: docs/ardupilot.md)
 HARNESS_PARAMS = {
@@ -173,9 +174,12 @@ class Sitl:
         return " | ".join(lines[-n:])
 
     def ended(self):
-        """Why the process is gone ('' while it runs)."""
-        if self.alive() or self.proc is None:
+        """Why the process is gone, or crashed and is writing its stack ('' while it runs)."""
+        if self.proc is None:
             return ""
+        if self.alive():
+            tail = self.tail(6)
+            return f"ArduPilot crashed (its last output: {tail})" if CRASHED in tail else ""
         rc = self.proc.returncode
         how = f"killed by signal {-rc}" if rc < 0 else f"exited {rc}"
         tail = self.tail()
