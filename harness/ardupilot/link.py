@@ -18,9 +18,10 @@ height as ArduPilot's altitude, its velocity, its reported sigmas as the accurac
 and satellites; an invalid fix (an outage) is not sent, so ArduPilot's GPS times out as a real
 one does.
 
-ArduPilot's estimate: GLOBAL_POSITION_INT (position, velocity) with the ATTITUDE of the same
-time_boot_ms (or the latest before it), one row per position message, on the run's clock (SITL's
-clock is the JSON timestamps: time_boot_ms / 1000 is run time). EKF_STATUS_REPORT's flags and
+ArduPilot's estimate: GLOBAL_POSITION_INT (position, velocity) with the latest ATTITUDE, one
+row per position message (none before EKF3 has a position), on the run's clock: SITL's clock
+moves only with the JSON timestamps, so time_boot_ms / 1000 is run time plus a constant, measured
+from the messages against the frame SITL had just taken (``clock_offset_s``). EKF_STATUS_REPORT's flags and
 test ratios (innovations against their gates: not state variances, so no NEES) are kept for
 summary.json.
 """
@@ -43,7 +44,7 @@ ARM_S = 30.0
 RETRY_S = 2.0                   # a command or the mission count sent again after this much run time
 EKF_POS_HORIZ_ABS, EKF_VELOCITY_HORIZ, EKF_CONST_POS_MODE = 16, 2, 128
 GPS_WEEK = 2400                 # GPS_INPUT's week (2026): ArduPilot's clock only
-GPS_ROWS = 4096                 # estimate rows per buffer growth
+ROWS_GROW = 4096                # estimate rows per buffer growth
 CLOCK_SAMPLES = 200             # messages that measure SITL's clock against the run's
 TEXTS = 200                     # ArduPilot's last STATUSTEXT messages kept for summary.json
 
@@ -68,7 +69,7 @@ class Link:
         self.mode = None
         self.texts = []               # (t, severity, text): ArduPilot's STATUSTEXT
         self.att = None               # the last ATTITUDE: (time_boot_ms, roll, pitch, yaw)
-        self.rows = np.empty((GPS_ROWS, 1 + Nav9.N))
+        self.rows = np.empty((ROWS_GROW, 1 + Nav9.N))
         self.n = 0
         self.ekf = []                 # (t, flags, vel, pos_h, pos_v, compass) of EKF_STATUS_REPORT
         self.mission_seq = []         # (t, seq): MISSION_CURRENT's changes
@@ -138,7 +139,7 @@ class Link:
         if m.lat == 0 and m.lon == 0:         # no position yet (EKF3 without an origin)
             return
         if self.n == self.rows.shape[0]:
-            self.rows = np.concatenate([self.rows, np.empty((GPS_ROWS, self.rows.shape[1]))])
+            self.rows = np.concatenate([self.rows, np.empty((ROWS_GROW, self.rows.shape[1]))])
         r = self.rows[self.n]
         r[0] = m.time_boot_ms / 1000.0
         r[1 + Nav9.LAT], r[1 + Nav9.LON] = m.lat * 1e-7 * DEG_TO_RAD, m.lon * 1e-7 * DEG_TO_RAD
@@ -236,7 +237,7 @@ class Link:
     def summary(self):
         ekf = np.array([e[2:] for e in self.ekf]) if self.ekf else np.empty((0, 4))
         out = {"stages_t_s": dict(self.times), "gps_input_sent": self.gps_sent, "estimate_rows": int(self.n),
-               "clock_offset_s": round(self.offset, 4),
+               "mission_refusals": self.refusals, "clock_offset_s": round(self.offset, 4),
                "clock_offset_spread_s": round(float(np.ptp(self.offsets)), 4) if self.offsets else None,
                "statustext": [list(x) for x in self.texts[-TEXTS:]]}
         if len(ekf):
