@@ -576,8 +576,7 @@ def _parts(sc, path, opts):
         sinks.append(path_sink)
     if getattr(feed, "autopilot", None) is not None:
         from harness.outputs.autopilot import AutopilotSink
-        rows = feed.estimate_rows if hasattr(feed, "estimate_rows") else feed.autopilot
-        sinks.append(AutopilotSink(rows, feed.autopilot_name,
+        sinks.append(AutopilotSink(feed.autopilot, feed.autopilot_name,
                                    Path(opts.folder) if opts.folder is not None else None, feed.reference_at,
                                    plot=opts.plots, outages=windows,
                                    title=f"{sc.name}: {feed.autopilot_name} beside the harness's {sc.filter.model}"))

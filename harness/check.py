@@ -52,7 +52,7 @@ def _run_one(path, duration):
         return Path(path).stem, None, str(e)
     if sc.autopilot.type == "ardupilot":
         from harness.ardupilot.sitl import BINARY_ENV, binary
-        if sc.autopilot.ardupilot.binary is None and binary(None) is None:
+        if binary(sc.autopilot.ardupilot.binary) is None:
             return sc.name, None, f"{SKIPPED}ArduPilot in the loop needs its SITL binary ({BINARY_ENV})"
     try:
         return sc.name, api.run_scenario(sc, p, keep_series=False).summary, None

@@ -115,11 +115,11 @@ class ArduPilotFeed(SimulatedFeed):
         self.touchdowns = []           # (t, sink rate m/s) of each landing
         self.autopilot_name = "ArduPilot EKF3"
         self.reference_at = None       # graded against the truth (the sink's own)
-        self.autopilot = True          # an autopilot's estimate beside ours (build: outputs/autopilot.py) ...
+        self.autopilot = self.estimate_rows    # the autopilot's estimate beside ours, as it grows (outputs/autopilot.py)
 
-    def estimate_rows(self):
-        """... as it grows: ArduPilot's rows so far (link.Link.estimate; before the start, none)."""
-        return self.link.estimate() if self.link is not None else np.empty((0, 1 + Nav9.N))
+    def estimate_rows(self, start=0):
+        """ArduPilot's rows from row ``start`` on (link.Link.estimate; before the start, none)."""
+        return self.link.estimate(start) if self.link is not None else np.empty((0, 1 + Nav9.N))
 
     def _start(self):
         row = self._last                      # the truth's first row (layout.Truth): ArduPilot's home

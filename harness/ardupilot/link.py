@@ -228,9 +228,10 @@ class Link:
         self.gps_sent += 1
 
     # ------------------------------------------------------------------ results
-    def estimate(self):
-        """(n, 1 + Nav9.N): ArduPilot's estimate so far, run time then Nav9 (SI), in time order."""
-        rows = self.rows[:self.n].copy()
+    def estimate(self, start=0):
+        """ArduPilot's estimate from its row ``start`` on: (n - start, 1 + Nav9.N), run time then
+        Nav9 (SI), in time order (a copy: the clock offset taken off)."""
+        rows = self.rows[start:self.n].copy()
         rows[:, 0] -= self.offset
         return rows
 

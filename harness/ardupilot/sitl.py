@@ -48,7 +48,6 @@ import socket
 import struct
 import subprocess
 import tempfile
-from collections import deque
 from pathlib import Path
 
 from harness.errors import FlightEnded, ScenarioError
@@ -59,6 +58,7 @@ HUNG_ENV = "HARNESS_ARDUPILOT_HUNG_S"   # wall seconds without a frame before Ar
 KEEP_ENV = "HARNESS_ARDUPILOT_KEEP"     # set: SITL's folder (its output, EEPROM, logs) is kept and named
 SERVO16, SERVO32 = struct.Struct("<HHI16H"), struct.Struct("<HHI32H")
 MAGIC16, MAGIC32 = 18458, 29569
+_MAGIC16, _MAGIC32 = MAGIC16.to_bytes(2, "little"), MAGIC32.to_bytes(2, "little")     # (a frame's first bytes)
 START_S = 60.0          # wall seconds for a starting SITL's first frame
 HUNG_S = 10.0           # wall seconds without a frame: ArduPilot hung (a waiting SITL resends every 1 s)
 STOP_S = 5.0            # wall seconds for SIGTERM before SIGKILL
@@ -186,7 +186,8 @@ class Sitl:
         return f"ArduPilot {how}" + (f" (its last output: {tail})" if tail else "")
 
     def stop(self):
-        """End the process group (SIGTERM, then SIGKILL) and remove its folder; safe to call twice."""
+        """End the process group and remove its folder (SIGKILL; with KEEP_ENV, SIGTERM and STOP_S
+        for SITL to close its log, then SIGKILL, and the folder kept); safe to call twice."""
         p, self.proc = self.proc, None
         if p is not None and p.poll() is None:
             # SITL waiting for a frame takes seconds over SIGTERM; its log matters only when kept
@@ -220,7 +221,7 @@ class Physics:
         self.line = None           # the line that answered it (a resend gets it again)
         self.rate_hz = 0           # the frame rate SITL last asked for
         self.frames = self.resends = self.skipped = 0
-        self.recent = deque(maxlen=3)
+        self.hung_s = float(os.environ.get(HUNG_ENV) or HUNG_S)
 
     def close(self):
         self.sock.close()
@@ -228,8 +229,7 @@ class Physics:
     def frame(self, t, sitl, wait_s=None):
         """The PWM (a tuple, microseconds, channel 1 first) of ArduPilot's next new frame, at run
         time t (for messages); ``wait_s`` wall seconds at most (HUNG_S, or HUNG_ENV's)."""
-        hung = float(os.environ.get(HUNG_ENV) or HUNG_S)
-        wait_s = hung if wait_s is None else wait_s
+        wait_s = self.hung_s if wait_s is None else wait_s
         while True:
             ready, _, _ = select.select([self.sock], [], [], min(wait_s, 1.0))
             if not ready:
@@ -239,13 +239,13 @@ class Physics:
                 wait_s -= 1.0
                 if wait_s <= 0:
                     tail = sitl.tail()
-                    raise FlightEnded(t, f"ArduPilot hung at t = {t:.2f} s: no servo frame for {hung:g} s of wall "
+                    raise FlightEnded(t, f"ArduPilot hung at t = {t:.2f} s: no servo frame for {self.hung_s:g} s of wall "
                                       "time" + (f" (its last output: {tail})" if tail else ""))
                 continue
             data, peer = self.sock.recvfrom(256)
-            if len(data) == SERVO16.size and data[:2] == MAGIC16.to_bytes(2, "little"):
+            if len(data) == SERVO16.size and data[:2] == _MAGIC16:
                 _, rate, count, *pwm = SERVO16.unpack(data)
-            elif len(data) == SERVO32.size and data[:2] == MAGIC32.to_bytes(2, "little"):
+            elif len(data) == SERVO32.size and data[:2] == _MAGIC32:
                 _, rate, count, *pwm = SERVO32.unpack(data)
             else:
                 continue                   # not ArduPilot's

@@ -75,11 +75,11 @@ def _r(x):
 
 class AutopilotSink(Sink):
     """``rows``: (n, 1 + Nav9.N) the autopilot's estimate on the run's clock (t, then Nav9), or
-    a callable giving it as it grows (an autopilot in the loop: harness/ardupilot); each chunk
-    takes the rows up to its last epoch."""
+    a callable giving its rows from a row on as they come (``rows(start)``: an autopilot in the
+    loop, harness/ardupilot); each chunk takes the rows up to its last epoch."""
 
     def __init__(self, rows, name, folder=None, reference=None, plot=False, title="", outages=()):
-        self._rows, self.name = (rows if callable(rows) else (lambda: rows)), name
+        self._rows, self.name = (rows if callable(rows) else (lambda start: rows[start:])), name
         self.folder, self.plot, self.title, self.outages = folder, plot and folder is not None, title, outages
         self.reference = reference     # run time -> Nav9 rows of the reference (NaN where none), or None
         self.csv = files.CsvWriter(folder / "autopilot_nav.csv", *files.FILES["autopilot_nav.csv"]) if folder is not None else None
@@ -95,10 +95,9 @@ class AutopilotSink(Sink):
             t = np.concatenate([[self.prev[0]], t])
             nav, truth = np.vstack([self.prev[1], nav]), np.vstack([self.prev[2], truth])
         self.prev = (rep.t[-1], rep.nav[-1], rep.truth[-1])
-        every = self._rows()
-        j = int(np.searchsorted(every[:, 0], rep.t[-1], "right"))
-        rows = every[self.i:j]
-        self.i = j
+        new = self._rows(self.i)
+        rows = new[:int(np.searchsorted(new[:, 0], rep.t[-1], "right"))]
+        self.i += len(rows)
         if not len(rows):
             return
         ta, theirs = rows[:, 0], rows[:, 1:]

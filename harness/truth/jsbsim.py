@@ -289,6 +289,8 @@ class JsbsimTruth:
         self._leg_node = pm.get_node(LEG_NODE, True)
         self._leg_node.set_double_value(-1.0)
         self.steered = spec.flies_on == "estimate" and self.guidance is not None
+        # the rows come in the autopilot's short steps (on the estimate: its period; ArduPilot: an IMU epoch)
+        self.short_steps = self.steered or spec.flown_by == "ardupilot"
         self.estimate = None        # flown on the estimate: (Nav9 row, body rate rad/s), the loop's (``steer``)
         self.on_truth_until = 0.0   # ... and the time until which it flew on the truth (no estimate yet)
         self.leg_rows = np.empty(0)  # the legs of the rows last turned into truth (``to_truth``)
@@ -662,8 +664,8 @@ class JsbsimTruth:
     def _checked_rows(self, raw, ended):
         """``to_truth``'s raw rows, checked (their manoeuvres marked, their legs kept), and
         whether the truth ended."""
-        if self.steered or self.spec.flown_by == "ardupilot":    # in the autopilot's short steps (ArduPilot:
-            jumped = self._checked_later(raw, ended)               # one IMU epoch each)
+        if self.short_steps:
+            jumped = self._checked_later(raw, ended)
         else:
             raw, jumped = self._checked(raw)
         self._mark(raw)
@@ -681,7 +683,8 @@ class JsbsimTruth:
                           *effective.hist)
 
     def _checked_later(self, raw, ended):
-        """Flown on the estimate, the rows come an autopilot period at a time: the equations of
+        """In short steps (``short_steps``: flown on the estimate, an autopilot period at a time;
+        by ArduPilot, an IMU epoch at a time) the equations of
         motion are checked over CHECK_ROWS of them at once (and at the end). A flight the
         autopilot flies has no script to reset it, so a step they do not explain means the
         truth is broken: the flight ends there (errors.FlightEnded), the rows before it kept."""
