@@ -8,7 +8,8 @@ Its servos hold the aircraft at rest (throttle at idle, surfaces centred) until 
 give 70 % throttle: the aircraft rolls down the runway. FAKE_SITL sets how it
 misbehaves: ``die:N`` exits 3 at frame N, ``hang:N`` stops answering at frame N, ``crash:N``
 prints SITL's segmentation-fault line there and stops, ``restart:N``
-starts its frame count again at N, ``resend:N`` sends frame N twice, ``clock:S`` runs its clock S
+starts its frame count again at N, ``resend:N`` sends frame N twice (and exits 4 if the second
+is answered too: SITL would take that answer as the next frame's), ``clock:S`` runs its clock S
 seconds ahead of the physics' timestamps.
 """
 import json
@@ -46,7 +47,7 @@ def main():
     sock.settimeout(1.0)
     mav = mavutil.mavlink_connection(f"udpout:127.0.0.1:{mav_port}", source_system=1, source_component=1)
     count, armed, custom, gps, items, want = 0, False, 0, 0, None, 0
-    last_hb = last_est = -1.0
+    last_hb = last_est = last_t = -1.0
     buf = b""
     while True:
         if mode == "die" and count == at:
@@ -62,9 +63,8 @@ def main():
             count, mode = 0, ""
         pkt = struct.pack("<HHI16H", 18458, 200, count, 1500, 1500, 1700 if armed else 1000, 1500, *([0] * 12))
         sock.sendto(pkt, ("127.0.0.1", port))
-        if mode == "resend" and count == at:
+        if mode == "resend" and count == at:        # (as SITL does after a second without an answer)
             sock.sendto(pkt, ("127.0.0.1", port))
-            mode = "drain"
         try:
             data = sock.recv(4096)
         except socket.timeout:
@@ -72,16 +72,11 @@ def main():
         buf += data
         lines = [ln for ln in buf.split(b"\n") if ln.strip()]
         buf = b""
-        if mode == "drain":                     # the resend's answer: the same line again
-            sock.settimeout(1.0)
-            try:
-                again = sock.recv(4096)
-                assert [ln for ln in again.split(b"\n") if ln.strip()] == lines[-1:], "resend answered differently"
-            except socket.timeout:
-                print("fake SITL: no answer to the resend", flush=True)
-                sys.exit(4)
-            mode = ""
         state = json.loads(lines[-1])
+        if state["timestamp"] <= last_t:            # a second answer to one frame, taken as the next one's
+            print(f"fake SITL: a stale state for frame {count} (timestamp {state['timestamp']})", flush=True)
+            sys.exit(4)
+        last_t = state["timestamp"]
         count += 1
         t = state["timestamp"] + clock
         ms = int(round(t * 1000))

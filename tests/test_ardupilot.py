@@ -49,7 +49,7 @@ def _servo(sock, port, count, pwm=1500):
     sock.sendto(S.SERVO16.pack(S.MAGIC16, 200, count, *([pwm] * 16)), ("127.0.0.1", port))
 
 
-def test_a_resent_frame_gets_the_same_line_and_a_count_going_back_is_a_restart():
+def test_a_resent_frame_is_not_answered_again_and_a_count_going_back_is_a_restart():
     # GIVEN the physics end and a sender standing in for SITL
     phys, sitl = S.Physics(), _Sitl()
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -65,10 +65,14 @@ def test_a_resent_frame_gets_the_same_line_and_a_count_going_back_is_a_restart()
         assert sock.recv(4096) == line
         _servo(sock, phys.port, 7)
         _servo(sock, phys.port, 9, 1700)
-        # THEN the resend is answered with the same line and not returned; the next frame is, and the
-        # count it skipped is counted
+        # THEN the resend is counted, neither answered (the answer sent is on its way: a second one
+        # would be taken for the next frame's) nor returned; the next frame is, and the count it
+        # skipped is counted
         assert phys.frame(0.005, sitl, 5.0)[0] == 1700
-        assert sock.recv(4096) == line
+        sock.setblocking(False)                  # (a loopback datagram is queued before sendto returns)
+        with pytest.raises(BlockingIOError):
+            sock.recv(4096)
+        sock.settimeout(2.0)
         assert (phys.frames, phys.resends, phys.skipped) == (2, 1, 1)
         # AND a count lower than the last is SITL restarted: the flight ends naming it
         _servo(sock, phys.port, 3)
@@ -223,7 +227,7 @@ def test_the_loop_runs_the_protocol_and_grades_the_autopilots_estimate(tmp_path,
     rows = np.genfromtxt(out / "autopilot_nav.csv", delimiter=",", names=True)
     assert rows.size == ap["epochs"] and np.all(np.diff(rows["t_s"]) > 0)
     _no_fake_left(tmp_path)
-    # AND a resend is answered with the same line (the stand-in checks) and counted
+    # AND a resend is counted and not answered twice (the stand-in checks that no stale state follows)
     fake("resend:100")
     p, out = _run(tmp_path, "resend", 5)
     assert p.returncode == 0, p.stderr[-2000:]

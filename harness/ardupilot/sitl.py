@@ -23,8 +23,12 @@ one servo frame per physics step (uint16 magic 18458, uint16 frame rate, uint32 
 uint16 pwm[16]; magic 29569 with 32 channels) to the physics port and waits for one JSON line;
 ``Physics.frame`` returns the next new frame's PWM:
 
-- a frame with the count already answered is a resend (SITL resends after a second without an
-  answer): it gets the same state line again, and the physics does not step;
+- a frame with the count already answered is a resend (SITL resends after a second of wall time
+  without an answer: the harness was slow, compiling or paused): it is counted and not
+  answered, as ArduPilot's own example backends do. The answer already sent reaches SITL
+  (loopback loses nothing); a second one would wait in its socket and be taken as the next
+  frame's, putting the two sides one frame out of step for the rest of the flight (a run paused
+  for 3 s flew another flight before this rule). An answer truly lost is a hung autopilot below;
 - a count lower than the last is SITL restarted (the protocol's reset): within a run that is a
   new autopilot in mid-flight, so the run ends naming it (errors.FlightEnded);
 - a count that skips is counted (``skipped``; SITL counts frames it received an answer to, so on
@@ -218,7 +222,6 @@ class Physics:
         self.port = self.sock.getsockname()[1]
         self.count = None          # the frame count last answered
         self.peer = None
-        self.line = None           # the line that answered it (a resend gets it again)
         self.rate_hz = 0           # the frame rate SITL last asked for
         self.frames = self.resends = self.skipped = 0
         self.hung_s = float(os.environ.get(HUNG_ENV) or HUNG_S)
@@ -251,9 +254,8 @@ class Physics:
                 continue                   # not ArduPilot's
             self.peer, self.rate_hz = peer, rate
             if self.count is not None:
-                if count == self.count:    # a resend: our answer was late or lost
+                if count == self.count:    # a resend: our answer was late, and is on its way
                     self.resends += 1
-                    self.sock.sendto(self.line, peer)
                     continue
                 if count < self.count:
                     raise FlightEnded(t, f"ArduPilot restarted at t = {t:.2f} s (its frame count went from "
@@ -264,7 +266,6 @@ class Physics:
             return pwm
 
     def send(self, line):
-        self.line = line
         self.sock.sendto(line, self.peer)
 
 
