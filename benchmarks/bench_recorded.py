@@ -1,6 +1,8 @@
 """Recorded data: ``harness run`` on KF-GINS's file formats (600 s of 200 Hz IMU increments,
 1 Hz GNSS, a .nav reference; psi21 with position updates, KF-GINS's own setting) against
-KF-GINS itself on the same files, in alternating triples of separate processes.
+KF-GINS itself on the same files, in alternating triples of separate processes: the harness
+reading its files ahead in a child process (the default on two CPUs, feeds/readahead.py), the
+harness reading them in process (HARNESS_READ_AHEAD=0), KF-GINS.
 
 The files are written from a simulated flight (tactical IMU): KF-GINS's own dataset is not in
 its public snapshot here. KF-GINS is not built by this script; give its binary:
@@ -10,6 +12,7 @@ its public snapshot here. KF-GINS is not built by this script; give its binary:
 Target (issue: autopilot logs in): the harness at most 0.7x KF-GINS's wall time.
 """
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -70,9 +73,9 @@ def files(d):
     return scenario, d / "kfgins.yaml"
 
 
-def timed(cmd, cwd=None):
+def timed(cmd, cwd=None, env=None):
     t = time.perf_counter()
-    subprocess.run(cmd, check=True, cwd=cwd, stdout=subprocess.DEVNULL)
+    subprocess.run(cmd, check=True, cwd=cwd, stdout=subprocess.DEVNULL, env=env)
     return time.perf_counter() - t
 
 
@@ -85,16 +88,18 @@ def main():
         run = HARNESS + ["run", str(scenario), "--out", str(d / "run"), "--quiet", "--no-plots"]
         timed(run)                                          # numba's caches in place
         rows = []
+        in_process = {**os.environ, "HARNESS_READ_AHEAD": "0"}
         for i in range(n):
             h = timed(run)
             s = json.loads((d / "run" / "summary.json").read_text())
+            p = timed(run, env=in_process)
             k = timed([str(kf), str(config)], cwd=kf.parent.parent) if kf else None
-            rows.append((h, s["wall_s"], s["loop_s"], k))
-            print(f"{i + 1}: harness {h:.2f} s (wall_s {s['wall_s']:.2f}, loop_s {s['loop_s']:.2f})"
-                  + (f", KF-GINS {k:.2f} s, ratio {h / k:.2f}" if k else ""))
+            rows.append((h, p, k))
+            print(f"{i + 1}: harness {h:.2f} s (wall_s {s['wall_s']:.2f}, loop_s {s['loop_s']:.2f}), reading in "
+                  f"process {p:.2f} s" + (f", KF-GINS {k:.2f} s, ratios {h / k:.2f} and {p / k:.2f}" if k else ""))
         if kf:
-            print(f"median ratio {np.median([r[0] / r[3] for r in rows]):.2f} (target: at most 0.7)")
-
+            print(f"median ratio {np.median([r[0] / r[2] for r in rows]):.2f}, reading in process "
+                  f"{np.median([r[1] / r[2] for r in rows]):.2f} (target: at most 0.7)")
 
 if __name__ == "__main__":
     main()

@@ -383,15 +383,19 @@ def environment(env, seed):
         p_sl=env.atmosphere.sea_level_pressure_pa if config.changed(env.atmosphere, "sea_level_pressure_pa") else None)
 
 
-def recorded_feed(sc, path, chunk_s):
-    from harness.feeds.recorded import RecordedFeed
+def recorded_feed(sc, path, chunk_s, ahead=False):
+    """What makes the recorded feed: (a function of no arguments building it, whether its files
+    are read ahead). The sections are checked here; with ``ahead`` a child process starts
+    reading the files now (feeds/readahead.py), and the feed takes them when it is made."""
+    from harness.feeds.readahead import Reads
+    from harness.feeds.recorded import RecordedFeed, reads
     imu, g = sc.imu, sc.gnss
     u = imu.units
     log = ImuLogSpec(file=_file(path, "imu.file", imu.file), format=imu.format, sampling=imu.sampling,
                      columns=imu.columns, time_scale=TIME[u.time], rate_scale=RATE[u.rate], accel_scale=ACCEL[u.accel],
                      time_offset=imu.time_offset_s, rate_hz=imu.rate_hz if "rate_hz" in imu.model_fields_set else None,
                      time_system=imu.time_system, instance=imu.instance)
-    glog = None
+    glog = sigmas_given = None
     if g.enabled:
         from harness.logs import gnss_format
         glog_of = config.sensor_log(sc, "gnss")
@@ -401,9 +405,8 @@ def recorded_feed(sc, path, chunk_s):
         if k and fmt not in ("csv", *LOG_FORMATS):
             how = "RTKLIB .pos: scale them with gnss.quality_scale" if fmt == "pos" else "KF-GINS"
             raise UserError(f"{path}: gnss.{k}: the file gives its own sigmas ({how}); only used with gnss.csv's format")
-        if k and fmt in LOG_FORMATS and flightlog.read(gfile, fmt).gnss_sigmas:
-            raise UserError(f"{path}: gnss.{k}: the log gives its receiver's own accuracies; only used with a log "
-                            "that has none (its fixes then take these)")
+        if k and fmt in LOG_FORMATS:
+            sigmas_given = (gfile, fmt, k)            # checked against the log once it is read (make)
         if config.changed(g, "quality_scale") and fmt != "pos":
             raise UserError(f"{path}: gnss.quality_scale: only used with an RTKLIB .pos file")
         glog = GnssLogSpec(file=gfile, quality_scale=dict(g.quality_scale), min_sigma=g.min_sigma_m,
@@ -428,9 +431,28 @@ def recorded_feed(sc, path, chunk_s):
     ref_offset = None
     if sc.truth.lever_arm_m is not None:
         ref_offset = _v(sc.truth.lever_arm_m) - _v(sc.imu.lever_arm_m or (0.0, 0.0, 0.0))
-    return RecordedFeed(log, glog, ref, duration=sc.duration_s, start=start, align_speed=sc.filter.align_speed_mps,
-                        chunk_s=chunk_s, description=desc, ref_offset=ref_offset, ref_format=ref_format,
-                        aiding=aiding, autopilot=autopilot, mounting_auto=imu.mounting_rpy_deg == "auto")
+    read = Reads(reads(log, glog, ref, ref_format, aiding, autopilot), ahead=ahead)
+
+    def make():
+        try:
+            read.logs()
+            if sigmas_given is not None and flightlog.read(*sigmas_given[:2]).gnss_sigmas:
+                raise ScenarioError(f"gnss.{sigmas_given[2]}", "the log gives its receiver's own accuracies; only "
+                                    "used with a log that has none (its fixes then take these)")
+            return RecordedFeed(log, glog, ref, duration=sc.duration_s, start=start,
+                                align_speed=sc.filter.align_speed_mps, chunk_s=chunk_s, description=desc,
+                                ref_offset=ref_offset, ref_format=ref_format, aiding=aiding, autopilot=autopilot,
+                                mounting_auto=imu.mounting_rpy_deg == "auto", read=read)
+        finally:
+            read.close()
+    return make, read.ahead
+
+
+def load_numba():
+    """numba's first call in a process loads its compiler's registries (0.3-0.5 s, once): made
+    early where a child is reading the recorded files meanwhile."""
+    from harness.ins import earth
+    earth.radii(0.0)
 
 
 # ---------------------------------------------------------------- the parts
@@ -485,13 +507,20 @@ def _parts(sc, path, opts):
             batch_epochs, chunk_epochs = chunk_epochs, source.ap_every // n_per
         elif opts.ahead and sc.truth.source == "jsbsim" and opts.truth is None and sc.autopilot.type == "internal":
             source = _flown_ahead(source, truth_blocks(epochs(sc.duration_s, dt), chunk_epochs, n_per))
+    else:
+        make_feed, read_ahead = recorded_feed(sc, path, chunk_s, ahead=opts.ahead)
     # the rest of the run's parts (and numba, their kernels) while the flight may be flying ahead
+    # or the recorded files be read
     from harness.filter.navigator import EkfNavigator, FreeInertial
     from harness.ins import earth
     from harness.ins.frontend import FrontEnd
     from harness.outputs import sinks as S
     imu_true, belief = imu_specs(sc)
-    feed = recorded_feed(sc, path, chunk_s) if recorded else None
+    feed = None
+    if recorded:
+        if read_ahead:
+            load_numba()
+        feed = make_feed()
     rpy = sc.imu.mounting_rpy_deg
     m_imu = mounting([feed.mounting_rpy] if rpy == "auto" else rpy)       # auto: the recorded feed's estimate
     ins = InsSpec(gravity_model=earth.GRAVITY_MODELS[sc.ins.gravity_model], compensation=sc.ins.compensation,

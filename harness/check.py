@@ -7,7 +7,7 @@ path, e.g. ``errors.pos_rms_m.horiz``), the value and its tolerances::
      "figures": {"errors.pos_rms_m.horiz": {"value": 1.23, "abs_tol": 0.01, "rel_tol": 0.05}, ...}}
 
 A figure holds when |now - golden| <= abs_tol + rel_tol * |golden|. Wall time, speed and
-whether JSBSim flew ahead (truth_ahead) are never compared. Exit 0 when all hold, 1 on any regression, new scenario without a golden file
+whether JSBSim flew or the files were read ahead (truth_ahead, read_ahead) are never compared. Exit 0 when all hold, 1 on any regression, new scenario without a golden file
 (unless --update) or failed run, 2 on bad input. A scenario flown by ArduPilot (autopilot.type
 ardupilot) is skipped, named with the reason, where no ArduPilot binary is set; with one, it is
 checked as any other (its golden file holds the flight of the build it was made with).
@@ -22,7 +22,7 @@ from pathlib import Path
 
 from harness.errors import UserError
 
-NOT_COMPARED = {"wall_s", "loop_s", "truth_ahead", "speed_x_realtime", "filter_step_cpu_us", "filter_propagate_cpu_us", "mavlink",
+NOT_COMPARED = {"wall_s", "loop_s", "truth_ahead", "read_ahead", "speed_x_realtime", "filter_step_cpu_us", "filter_propagate_cpu_us", "mavlink",
                 "statustext"}        # (ArduPilot's messages: its words, not figures)
 DEFAULT_ABS_TOL = 1e-3
 DEFAULT_REL_TOL = 0.05

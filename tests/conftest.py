@@ -59,9 +59,9 @@ def pytest_terminal_summary(terminalreporter):
                                     f"{n}: {r}")
 
 
-def harness(*args, cwd=None, timeout=600):
-    """Run the real CLI in a subprocess; returns CompletedProcess with text output."""
-    env = dict(os.environ, PYTHONWARNINGS="ignore")
+def harness(*args, cwd=None, timeout=600, env=None):
+    """Run the real CLI in a subprocess (``env``: variables to add); returns CompletedProcess with text output."""
+    env = dict(os.environ, PYTHONWARNINGS="ignore", **(env or {}))
     return subprocess.run([sys.executable, "-m", "harness", *args], capture_output=True, text=True,
                           cwd=cwd or ROOT, timeout=timeout, env=env)
 

@@ -339,6 +339,15 @@ def test_log_keys_refused_where_they_cannot_act(sets, key, allowed):
     assert_one_line_error(p, "--set", key, allowed)
 
 
+def test_sigmas_for_a_log_whose_fixes_carry_their_own_are_refused(tmp_path):
+    """Checked once the log is read (in the child reading ahead, or in process): named by the --set."""
+    for env in ({}, {"HARNESS_READ_AHEAD": "0"}):
+        p = harness("run", "scenarios/data/px4-sitl.yaml", "--set", "gnss.pos_sigma_m=[1, 1, 2]", "--out",
+                    str(tmp_path / "x"), env=env)
+        assert_one_line_error(p, "--set", "gnss.pos_sigma_m", "own accuracies")
+        assert not (tmp_path / "x").exists()
+
+
 def test_recorded_simulated_only_terms_are_refused(tmp_path):
     p = harness("run", "scenarios/data/px4-sitl.yaml", "--set", "baro.lag_s=0.2", "--out", str(tmp_path / "x"))
     assert_one_line_error(p, "px4-sitl.yaml", "baro.lag_s", "recorded")

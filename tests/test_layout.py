@@ -45,7 +45,7 @@ def test_the_check_sees_a_bare_offset(tmp_path):
 
 # the layers, bottom first: a module may import from its own layer and those below it
 LAYERS = [
-    {"units", "errors", "layout", "specs", "urls", "tables", "timescales", "procs", "shipped", "geoid"},
+    {"units", "errors", "layout", "specs", "urls", "tables", "timescales", "procs", "shipped", "geoid", "forked"},
     {"ins"},
     {"truth"},
     {"sensors", "integrity"},

@@ -381,3 +381,144 @@ def test_sigterm_to_the_group_ends_a_run_flying_ahead_as_terminated(tmp_path):
     assert p.returncode == 143, err
     assert _group_gone(p.pid)
     assert not out.exists() and not list(tmp_path.glob(".run.*"))
+
+
+# ---------------------------------------------------------------- recorded files read ahead (feeds/readahead.py)
+READ_IN_PROCESS = {**os.environ, "HARNESS_READ_AHEAD": "0"}
+
+
+def _recorded_run(tmp_path, name, scenario, env, *extra):
+    out = tmp_path / name
+    p = subprocess.run([sys.executable, "-m", "harness", "run", scenario, "--quiet", "--no-plots", "--out", str(out),
+                        *extra], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    return p, out
+
+
+@pytest.mark.skipif(not TWO_CPUS, reason="the files are read ahead only with two CPUs or more")
+@pytest.mark.parametrize("scenario", ["scenarios/data/ardupilot-copter.yaml", "scenarios/data/drive-0708.yaml"])
+def test_files_read_ahead_give_the_bytes_of_a_run_reading_them_in_process(tmp_path, scenario):
+    """A DataFlash log (IMU, GNSS, baro and the autopilot's estimate from one file, read once)
+    and text files (an IMU log, an RTKLIB .pos): every file byte for byte as read in process,
+    and summary.json's recorded.read_ahead says which way each went."""
+    runs = {}
+    for name, env in (("ahead", None), ("in_process", READ_IN_PROCESS)):
+        p, out = _recorded_run(tmp_path, name, scenario, env)
+        assert p.returncode == 0, p.stderr
+        runs[name] = (_run_files(out), json.loads((out / "summary.json").read_text()))
+    assert runs["ahead"][1]["recorded"]["read_ahead"] is True
+    assert runs["in_process"][1]["recorded"]["read_ahead"] is False
+    assert runs["ahead"][0] == runs["in_process"][0]
+    a, b = (dict(r[1]) for r in runs.values())
+    for k in ("wall_s", "loop_s", "speed_x_realtime", "filter_step_cpu_us", "filter_propagate_cpu_us", "recorded"):
+        a.pop(k, None), b.pop(k, None)
+    assert a == b
+
+
+@pytest.mark.skipif(not TWO_CPUS, reason="the files are read ahead only with two CPUs or more")
+def test_a_log_read_ahead_is_read_once_in_the_child_and_before_numba_loads(tmp_path):
+    """The DataFlash log, named by the IMU, GNSS, baro and autopilot sections and checked for the
+    GNSS sigmas: read once, in the child, which starts before the run loads numba's compiler."""
+    code = ("import os, sys\n"
+            "import harness.flightlog.dataflash as D, harness.build as B, harness.forked as F\n"
+            "main, read, load, spawn = os.getpid(), D.read, B.load_numba, F.spawn\n"
+            "def spy(*a):\n"
+            "    print('read in', 'the run' if os.getpid() == main else 'the child', flush=True)\n"
+            "    return read(*a)\n"
+            "def loading():\n"
+            "    print('numba loads', flush=True)\n"
+            "    load()\n"
+            "def forking(work):\n"
+            "    print('fork', flush=True)\n"
+            "    return spawn(work)\n"
+            "D.read, B.load_numba, F.spawn = spy, loading, forking\n"
+            "from harness import cli\n"
+            "sys.exit(cli.main(['run', 'scenarios/data/ardupilot-copter.yaml', '--quiet', '--no-plots', '--out', "
+            "sys.argv[1]]))\n")
+    p = subprocess.run([sys.executable, "-c", code, str(tmp_path / "o")], capture_output=True, text=True, cwd=ROOT,
+                       env={k: v for k, v in os.environ.items() if k != "HARNESS_READ_AHEAD"}, timeout=300)
+    assert p.returncode == 0, p.stderr
+    said = p.stdout.splitlines()
+    assert said.count("fork") == 1 and said.count("read in the child") == 1 and "read in the run" not in said, said
+    parent = [ln for ln in said if not ln.startswith("read in")]
+    assert parent[:2] == ["fork", "numba loads"], said
+
+
+@pytest.fixture(scope="module")
+def recorded_files(tmp_path_factory):
+    """A 30 s simulated flight's imu.csv, gnss.csv and truth.csv, and a scenario reading them."""
+    d = tmp_path_factory.mktemp("recorded")
+    assert subprocess.run([sys.executable, "-m", "harness", "run", "--duration", "30", "--no-plots", "--quiet",
+                           "--out", str(d / "sim")], cwd=ROOT, timeout=600).returncode == 0
+    (d / "rec.yaml").write_text(f"name: rec\ntruth: {{source: recorded, file: {d / 'sim' / 'truth.csv'}}}\n"
+                                f"imu: {{file: {d / 'sim' / 'imu.csv'}, format: imu_csv}}\n"
+                                f"gnss: {{file: {d / 'sim' / 'gnss.csv'}}}\nfilter: {{init: truth}}\n")
+    return d
+
+
+@pytest.mark.skipif(not TWO_CPUS, reason="the files are read ahead only with two CPUs or more")
+@pytest.mark.parametrize("file, line", [("imu.csv", 1500), ("truth.csv", 2000), ("gnss.csv", 9)])
+def test_a_bad_file_read_ahead_is_refused_with_the_line_of_a_run_in_process(recorded_files, tmp_path, file, line):
+    """A field that is not a number in the IMU log, the reference or the GNSS file: the same one
+    line and exit 2 as in process, nothing written, no process left."""
+    d = tmp_path / "files"
+    d.mkdir()
+    for f in ("imu.csv", "gnss.csv", "truth.csv"):
+        lines = (recorded_files / "sim" / f).read_text().splitlines()
+        if f == file:
+            fields = lines[line - 1].split(",")
+            fields[2] = "x1.5"
+            lines[line - 1] = ",".join(fields)
+        (d / f).write_text("\n".join(lines) + "\n")
+    scenario = tmp_path / "rec.yaml"
+    scenario.write_text((recorded_files / "rec.yaml").read_text().replace(str(recorded_files / "sim"), str(d)))
+    errs = {}
+    for name, env in (("ahead", None), ("in_process", READ_IN_PROCESS)):
+        p = subprocess.Popen([sys.executable, "-m", "harness", "run", str(scenario), "--quiet", "--no-plots", "--out",
+                              str(tmp_path / name)], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True, start_new_session=True)
+        _, err = p.communicate(timeout=300)
+        assert p.returncode == 2, err
+        assert _group_gone(p.pid) and not (tmp_path / name).exists()
+        errs[name] = err.strip()
+    assert len(errs["ahead"].splitlines()) == 1 and f"{file}: line {line}" in errs["ahead"], errs
+    assert errs["ahead"] == errs["in_process"]
+
+
+def test_reads_ahead_raise_where_asked_and_read_in_process_what_a_dead_child_did_not_send(monkeypatch):
+    """The child's results in the order asked; a reader's error raised where its result is
+    asked for; what cannot travel (an error pickle cannot rebuild, a result it cannot pickle)
+    and what a child that died mid-way did not send: read in process."""
+    from harness import forked
+    from harness.errors import UserError
+    from harness.feeds.readahead import Reads
+    monkeypatch.setattr(forked, "available", lambda env_var: True)      # (pytest's workers have threads)
+    main = os.getpid()
+
+    class Odd(Exception):                      # an error pickle cannot rebuild (a local class)
+        pass
+
+    def bad():
+        raise UserError("imu.txt: line 7, column wx: 'x' is not a number")
+
+    def odd():
+        raise Odd("no way back")
+
+    def where():
+        return lambda: "read here" if os.getpid() == main else "read in the child"   # (a lambda: no pickle)
+
+    def dies():
+        if os.getpid() != main:
+            os.kill(os.getpid(), signal.SIGKILL)
+        return "read here"
+
+    r = Reads({"a": (np.arange, (5,)), "bad": (bad, ()), "odd": (odd, ()), "where": (where, ()),
+               "dies": (dies, ()), "after": (str.upper, ("after",))}, ahead=True)
+    assert r.ahead
+    assert np.array_equal(r("a"), np.arange(5))
+    with pytest.raises(UserError, match="line 7, column wx"):
+        r("bad")
+    with pytest.raises(Odd, match="no way back"):
+        r("odd")
+    assert r("where")() == "read here"
+    assert r("dies") == "read here" and r("after") == "AFTER"
+    assert r("a") is r("a")                    # each job once

@@ -29,10 +29,34 @@ START_DESCRIPTION = {"moving_fix": "align (levelled, GNSS heading)", "mag_fix": 
 MAG_MEAN_S = 1.0                 # the magnetometer's mean for a heading at rest: over this long before the start
 
 
+def reads(imu_log, gnss_log, reference_file, ref_format=None, aiding=None, autopilot=None):
+    """The feed's reads of its files, in the order it takes them (feeds/readahead.py's jobs):
+    the autopilot logs first (each once, for every section naming it), then the IMU, the
+    reference and the GNSS."""
+    from harness.feeds.readahead import read_log
+    named = [(imu_log.file, imu_log.format), (gnss_log.file, gnss_log.format) if gnss_log is not None else None,
+             (reference_file, ref_format), *((a.file, a.format) for a in (aiding or {}).values()), autopilot]
+    jobs = {}
+    for f, fmt in filter(None, named):
+        if fmt in flightlog.FORMATS:
+            jobs.setdefault(f"log {f} {fmt}", (read_log, (f, fmt)))
+    jobs["imu"] = (logs.read_imu, (imu_log,))
+    if reference_file is not None:
+        jobs["reference"] = (logs.read_reference, (reference_file, ref_format))
+    if gnss_log is not None:
+        jobs["gnss"] = (logs.read_gnss, (gnss_log,))
+    return jobs
+
+
 class RecordedFeed:
     def __init__(self, imu_log, gnss_log, reference_file, *, duration, start, align_speed, chunk_s, description,
-                 ref_offset=None, ref_format=None, aiding=None, autopilot=None, mounting_auto=False):
-        t_raw, w, a = logs.read_imu(imu_log)
+                 ref_offset=None, ref_format=None, aiding=None, autopilot=None, mounting_auto=False, read=None):
+        if read is None:                 # read in process, as asked for (build passes those read ahead)
+            from harness.feeds.readahead import Reads
+            read = Reads(reads(imu_log, gnss_log, reference_file, ref_format, aiding, autopilot))
+        self.read_ahead = read.ahead
+        read.logs()
+        t_raw, w, a = read("imu")
         self.notes = _log_notes(imu_log, gnss_log, aiding, reference_file, ref_format)
         self.velocity_lag = self.ref_velocity_lag = None
         self.calibration = {}
@@ -40,7 +64,7 @@ class RecordedFeed:
         span = (float(t_raw[0]), float(t_raw[-1]))
         ref = fixes = None
         if reference_file is not None:
-            ref = logs.read_reference(reference_file, ref_format)
+            ref = read("reference")
             ref_sys = logs.reference_time_system(reference_file, ref_format)
             ref[:, logs.REF_T] = timescales.convert(ref[:, logs.REF_T], ref_sys, imu_sys, span[0])
             _overlap("truth.file", reference_file, ref[:, logs.REF_T], ref_sys, span, imu_log, imu_sys)
@@ -52,7 +76,7 @@ class RecordedFeed:
             if ref_offset is not None:
                 ref = logs.move_reference(ref, -np.asarray(ref_offset, float))
         if gnss_log is not None:
-            fixes = logs.read_gnss(gnss_log)
+            fixes = read("gnss")
             g_fmt = gnss_log.format or logs.gnss_format(gnss_log.file)
             g_sys = gnss_log.time_system or logs.NATIVE_GNSS_TIME.get(g_fmt)
             fixes[:, Fix.T] = timescales.convert(fixes[:, Fix.T], g_sys, imu_sys, span[0])
@@ -206,7 +230,7 @@ class RecordedFeed:
 
     def summary(self):
         s = {"recorded": {"imu_rate_hz": round(1.0 / self.dt, 6), "start_gps_s": float(self.tg[0]),
-                          "init": START_DESCRIPTION[self.start_kind],
+                          "init": START_DESCRIPTION[self.start_kind], "read_ahead": self.read_ahead,
                           **({"reference_velocity_lag_s": self.ref_velocity_lag} if self.reference is not None else {})}}
         if self.has_gnss:
             s["gnss"] = {"mode": "file", "fixes": int(len(self.fixes)), "velocity_lag_s": self.velocity_lag}

@@ -16,8 +16,8 @@ columns NaN: a log has none), the estimate as a reference (t, then ``Nav9``).
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass, field
-from functools import lru_cache
 from pathlib import Path
 from typing import Optional
 
@@ -82,8 +82,12 @@ def format_of(path, fmt=None):
     return fmt or SUFFIX.get(Path(path).suffix.lower())
 
 
-@lru_cache(maxsize=4)
-def _read(path, fmt, stamp):
+KEEP = 4                               # logs kept, the last read (a run reads one log for several sections)
+_kept = {}                             # key -> FlightLog, oldest first
+_kept_lock = threading.Lock()          # (a campaign's runs read in threads)
+
+
+def _read(path, fmt):
     from importlib import import_module
     mod = import_module(f"harness.flightlog.{'umn' if fmt == 'umn_mat' else fmt}")
     p = Path(path)
@@ -92,14 +96,34 @@ def _read(path, fmt, stamp):
     return mod.read(p)
 
 
-def read(path, fmt) -> FlightLog:
-    """The log at ``path`` (cached by its size and modification time)."""
+def key(path, fmt):
+    """What a kept log is known by: the file (resolved), the format, its size and modification time."""
     p = Path(path)
     try:
         st = p.stat()
     except OSError:
         raise UserError(f"{p}: no such log") from None
-    return _read(str(p.resolve()), fmt, (st.st_size, st.st_mtime_ns))
+    return str(p.resolve()), fmt, (st.st_size, st.st_mtime_ns)
+
+
+def keep(k, log):
+    """Keep ``log`` under ``key`` ``k`` (also one read in another process: feeds/readahead.py)."""
+    with _kept_lock:
+        _kept.pop(k, None)
+        _kept[k] = log
+        while len(_kept) > KEEP:
+            del _kept[next(iter(_kept))]
+
+
+def read(path, fmt) -> FlightLog:
+    """The log at ``path`` (kept by its size and modification time)."""
+    k = key(path, fmt)
+    with _kept_lock:
+        log = _kept.get(k)
+    if log is None:
+        log = _read(k[0], fmt)
+    keep(k, log)
+    return log
 
 
 # ---------------------------------------------------------------- helpers for the readers

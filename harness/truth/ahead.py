@@ -4,13 +4,11 @@ files) use two cores instead of one. The rows are those the source gives in proc
 bit: the child steps the same source object (``fly``) in the feed's own blocks, and the run
 turns the raw rows into truth (``to_truth``, with its checks) in flight order, as in process.
 
-The pipe is the only link. The child writes what it takes and queues the rest (up to
-QUEUE_BYTES), so that a run busy elsewhere, loading its kernels at the start, does not hold the
-flight up.
-The child ignores Ctrl-C (the terminal sends it to both; the run answers it) and dies with the
-run: when the run stops reading, for any reason, its next write fails and it exits; an error in
-the flight (the aircraft hit the ground, JSBSim left the envelope) travels to the run and is
-raised at the block where the flight failed, as it would be in process.
+The pipe and the child's life are harness/forked.py's. The child queues what the pipe cannot
+take yet (up to forked.QUEUE_BYTES), so that a run busy elsewhere, loading its kernels at the
+start, does not hold the flight up; an error in the flight (the aircraft hit the ground, JSBSim
+left the envelope) travels to the run and is raised at the block where the flight failed, as it
+would be in process.
 
 Used only where it is safe and helps (``available``): Linux, two CPUs or more, a process with
 one thread (no fork beside other threads: a Dask worker, a caller's threads), and
@@ -18,123 +16,52 @@ HARNESS_TRUTH_AHEAD not set to 0.
 """
 from __future__ import annotations
 
-import collections
-import fcntl
 import os
 import pickle
-import select
 import signal
 import struct
-import sys
-import threading
 import weakref
 
 import numpy as np
 
+from harness import forked
 from harness.errors import RunError, Terminated
 
 HEADER = struct.Struct("<qqqq")           # kind, rows, ended, payload bytes
 ROWS, WARNINGS, FAILED = 1, 2, 3
-PIPE_BYTES = 1 << 20                      # Linux's largest pipe without privileges
-QUEUE_BYTES = 64 << 20                    # the child's own queue beyond the pipe's (20 min of the default flight)
-F_SETPIPE_SZ = getattr(fcntl, "F_SETPIPE_SZ", 1031)
 
 
 def available():
-    if os.environ.get("HARNESS_TRUTH_AHEAD", "1") == "0" or not sys.platform.startswith("linux"):
-        return False
-    try:
-        cpus = len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        cpus = os.cpu_count() or 1
-    return cpus >= 2 and threading.active_count() == 1
+    return forked.available("HARNESS_TRUTH_AHEAD")
 
 
-class _Outbox:
-    """The child's messages on their way to the run. The pipe takes a few blocks; while the run
-    is busy elsewhere (loading its kernels at the start, writing a plot) the child keeps flying
-    and queues what the pipe cannot take yet, up to QUEUE_BYTES, past which it waits for the run."""
-
-    def __init__(self, fd):
-        self.fd = fd
-        self.queue = collections.deque()
-        self.queued = 0
-        os.set_blocking(fd, False)
-
-    def send(self, kind, payload=b"", rows=0, ended=False):
-        """Queue one message, the header then the payload (bytes, or a C-contiguous array's
-        bytes: the array is kept, not copied), and write what the pipe takes now."""
-        if isinstance(payload, np.ndarray):
-            payload = payload.reshape(-1).view(np.uint8)
-        view = memoryview(payload)
-        self.queue.append(memoryview(HEADER.pack(kind, rows, int(ended), view.nbytes)))
-        self.queue.append(view)
-        self.queued += HEADER.size + view.nbytes
-        self.write(QUEUE_BYTES)
-
-    def write(self, keep=0):
-        """Write the queue into the pipe: what it takes now, and wait for the run while more than
-        ``keep`` bytes are left (0: all of it)."""
-        while self.queue:
-            view = self.queue[0]
-            try:
-                n = os.write(self.fd, view)
-            except BlockingIOError:
-                if self.queued <= keep:
-                    return
-                select.select([], [self.fd], [])
-                continue
-            self.queued -= n
-            if n == view.nbytes:
-                self.queue.popleft()
-            else:
-                self.queue[0] = view[n:]
+def _send(out, kind, payload=b"", rows=0, ended=False):
+    size = payload.nbytes if isinstance(payload, np.ndarray) else len(payload)
+    out.send(HEADER.pack(kind, rows, int(ended), size), payload)
 
 
-def _child(source, blocks, fd):
-    """The child's whole life: fly, send, exit (never returns; no atexit, no buffers of the run)."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    signal.signal(signal.SIGPIPE, signal.SIG_DFL)     # the run gone: die at the next write
-    out = _Outbox(fd)
+def _child(source, blocks, out):
+    """The child's work: fly and send (forked.spawn then exits)."""
     try:
         raw, _ = source.fly(1, first=True)
-        out.send(ROWS, raw, raw.shape[0])
+        _send(out, ROWS, raw, raw.shape[0])
         for n in blocks:
             raw, ended = source.fly(n)
-            out.send(ROWS, np.ascontiguousarray(raw), raw.shape[0], ended)
+            _send(out, ROWS, np.ascontiguousarray(raw), raw.shape[0], ended)
             if ended:
                 break
-        out.send(WARNINGS, pickle.dumps(list(source.warnings()) if hasattr(source, "warnings") else []))
+        _send(out, WARNINGS, pickle.dumps(list(source.warnings()) if hasattr(source, "warnings") else []))
         out.write()
     except BaseException as e:            # the flight failed: the run raises it where it happened
         try:
-            out.send(FAILED, pickle.dumps(e))
+            _send(out, FAILED, pickle.dumps(e))
             out.write()
         except BaseException:
             try:
-                out.send(FAILED, pickle.dumps(RunError(f"{type(e).__name__}: {e}")))
+                _send(out, FAILED, pickle.dumps(RunError(f"{type(e).__name__}: {e}")))
                 out.write()
             except BaseException:
                 pass
-    finally:
-        os._exit(0)
-
-
-def _stop(pid, fd):
-    """Kill and reap the child, close the pipe (safe to call twice)."""
-    try:
-        os.kill(pid, signal.SIGKILL)
-    except ProcessLookupError:
-        pass
-    try:
-        os.waitpid(pid, 0)
-    except ChildProcessError:
-        pass
-    try:
-        os.close(fd)
-    except OSError:
-        pass
 
 
 class AheadTruth:
@@ -146,27 +73,11 @@ class AheadTruth:
     def __init__(self, source, blocks):
         self.source = source
         self.blocks = list(blocks)
-        r, w = os.pipe()
-        try:
-            fcntl.fcntl(w, F_SETPIPE_SZ, PIPE_BYTES)
-        except OSError:
-            pass
-        sys.stdout.flush()
-        sys.stderr.flush()
-        try:
-            pid = os.fork()
-        except OSError:
-            os.close(r)
-            os.close(w)
-            raise
-        if pid == 0:                       # pragma: no cover (the child ends in os._exit)
-            os.close(r)
-            _child(source, self.blocks, w)
-        os.close(w)
+        pid, r = forked.spawn(lambda out: _child(source, self.blocks, out))
         self.pid, self.fd = pid, r
         self._next = 0
         self._warnings = None
-        self._stop = weakref.finalize(self, _stop, pid, r)
+        self._stop = weakref.finalize(self, forked.stop, pid, r)
 
     def __getattr__(self, name):           # rate_hz, lever_arms, description, aircraft, script ...
         if name == "source":               # not set yet: no recursion
@@ -174,14 +85,9 @@ class AheadTruth:
         return getattr(self.source, name)
 
     def _read(self, n):
-        buf = bytearray(n)
-        view = memoryview(buf)
-        got = 0
-        while got < n:
-            k = os.readv(self.fd, [view[got:]])
-            if k == 0:
-                self._ended_early()
-            got += k
+        buf = forked.read_exact(self.fd, n)
+        if buf is None:
+            self._ended_early()
         return buf
 
     def _ended_early(self):
