@@ -384,9 +384,10 @@ def environment(env, seed):
 
 
 def recorded_feed(sc, path, chunk_s, ahead=False):
-    """What makes the recorded feed: (a function of no arguments building it, whether its files
-    are read ahead). The sections are checked here; with ``ahead`` a child process starts
-    reading the files now (feeds/readahead.py), and the feed takes them when it is made."""
+    """What makes the recorded feed: a function of no arguments building it. The sections are
+    checked here; with ``ahead`` a child process starts reading the files now
+    (feeds/readahead.py), and the feed takes them when it is made, after numba's compiler has
+    loaded meanwhile."""
     from harness.feeds.readahead import Reads
     from harness.feeds.recorded import RecordedFeed, reads
     imu, g = sc.imu, sc.gnss
@@ -435,6 +436,8 @@ def recorded_feed(sc, path, chunk_s, ahead=False):
 
     def make():
         try:
+            if read.ahead:
+                load_numba()
             read.logs()
             if sigmas_given is not None and flightlog.read(*sigmas_given[:2]).gnss_sigmas:
                 raise ScenarioError(f"gnss.{sigmas_given[2]}", "the log gives its receiver's own accuracies; only "
@@ -445,7 +448,7 @@ def recorded_feed(sc, path, chunk_s, ahead=False):
                                 mounting_auto=imu.mounting_rpy_deg == "auto", read=read)
         finally:
             read.close()
-    return make, read.ahead
+    return make
 
 
 def load_numba():
@@ -508,7 +511,7 @@ def _parts(sc, path, opts):
         elif opts.ahead and sc.truth.source == "jsbsim" and opts.truth is None and sc.autopilot.type == "internal":
             source = _flown_ahead(source, truth_blocks(epochs(sc.duration_s, dt), chunk_epochs, n_per))
     else:
-        make_feed, read_ahead = recorded_feed(sc, path, chunk_s, ahead=opts.ahead)
+        make_feed = recorded_feed(sc, path, chunk_s, ahead=opts.ahead)
     # the rest of the run's parts (and numba, their kernels) while the flight may be flying ahead
     # or the recorded files be read
     from harness.filter.navigator import EkfNavigator, FreeInertial
@@ -516,11 +519,7 @@ def _parts(sc, path, opts):
     from harness.ins.frontend import FrontEnd
     from harness.outputs import sinks as S
     imu_true, belief = imu_specs(sc)
-    feed = None
-    if recorded:
-        if read_ahead:
-            load_numba()
-        feed = make_feed()
+    feed = make_feed() if recorded else None
     rpy = sc.imu.mounting_rpy_deg
     m_imu = mounting([feed.mounting_rpy] if rpy == "auto" else rpy)       # auto: the recorded feed's estimate
     ins = InsSpec(gravity_model=earth.GRAVITY_MODELS[sc.ins.gravity_model], compensation=sc.ins.compensation,

@@ -26,6 +26,7 @@ NOT_COMPARED = {"wall_s", "loop_s", "truth_ahead", "read_ahead", "speed_x_realti
                 "statustext"}        # (ArduPilot's messages: its words, not figures)
 DEFAULT_ABS_TOL = 1e-3
 DEFAULT_REL_TOL = 0.05
+SKIPPED = "skipped: "      # a scenario this machine cannot fly (its error text starts so)
 
 
 def flatten(d, prefix=""):
@@ -58,9 +59,6 @@ def _run_one(path, duration):
         return sc.name, api.run_scenario(sc, p, keep_series=False).summary, None
     except Exception as e:  # reported by name, the other scenarios still run
         return sc.name, None, f"{type(e).__name__}: {e}"
-
-
-SKIPPED = "skipped: "      # a scenario this machine cannot fly (its error text starts so)
 
 
 def default_golden(folder):

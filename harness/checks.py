@@ -222,6 +222,9 @@ def _check_integrity(sc, refuse):
                "filter.integrity: it needs gnss.mode pseudorange with a simulated truth")
 
 
+ARDUPILOT_MIN_HZ = 100.0        # an IMU epoch is one of ArduPilot's physics frames: faster than its 50 Hz loop
+
+
 def _check_autopilot(sc, kind, refuse):
     """autopilot.type ardupilot: ArduPlane flies a JSBSim aircraft's mission from the runway on
     the harness's GNSS; the internal autopilot's own keys do not apply (harness/ardupilot)."""
@@ -256,9 +259,6 @@ def _check_autopilot(sc, kind, refuse):
     if sc.imu.rate_hz < ARDUPILOT_MIN_HZ:
         refuse("imu.rate_hz", f"autopilot.type ardupilot: each IMU epoch is one of ArduPilot's physics frames, "
                f"which must come faster than ArduPlane's 50 Hz loop; allowed: {ARDUPILOT_MIN_HZ:g} Hz and up")
-
-
-ARDUPILOT_MIN_HZ = 100.0
 
 
 def check_consistency(sc, path):

@@ -238,6 +238,56 @@ def _run_files(out):
     return {f.name: f.read_bytes() for f in out.iterdir() if f.suffix == ".csv" or f.suffix == ".yaml"}
 
 
+def _both_ways(tmp_path, args, off):
+    """{"ahead": summary, "in_process": summary} of ``harness`` ``args`` run as typed and with the
+    environment ``off``, once both are shown to have written the same files byte for byte."""
+    files, summaries = {}, {}
+    for name, env in (("ahead", None), ("in_process", off)):
+        out = tmp_path / name
+        p = subprocess.run([sys.executable, "-m", "harness", *args, "--out", str(out)], cwd=ROOT, env=env,
+                           capture_output=True, text=True, timeout=600)
+        assert p.returncode == 0, p.stderr
+        files[name], summaries[name] = _run_files(out), json.loads((out / "summary.json").read_text())
+    assert files["ahead"] == files["in_process"]
+    return summaries
+
+
+def _same_figures(summaries, *how):
+    """The two summaries alike but for their timings and the keys ``how`` (which way each went)."""
+    a, b = (dict(s) for s in summaries.values())
+    for k in ("wall_s", "loop_s", "speed_x_realtime", "filter_step_cpu_us", "filter_propagate_cpu_us", *how):
+        a.pop(k, None), b.pop(k, None)
+    assert a == b
+
+
+def _refused_both_ways(tmp_path, args, off):
+    """The one line of ``harness`` ``args`` refused (exit 2) as typed and with the environment
+    ``off``, each with nothing written and no process of it left: {"ahead": ..., "in_process": ...}."""
+    lines = {}
+    for name, env in (("ahead", None), ("in_process", off)):
+        p = subprocess.Popen([sys.executable, "-m", "harness", *args, "--out", str(tmp_path / name)], cwd=ROOT,
+                             env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             start_new_session=True)
+        _, err = p.communicate(timeout=600)
+        assert p.returncode == 2, err
+        assert len(err.strip().splitlines()) == 1, err
+        assert _group_gone(p.pid)
+        assert not (tmp_path / name).exists()
+        lines[name] = err.strip()
+    return lines
+
+
+def _spied_run(tmp_path, spies, args, unset):
+    """The output of a run (``args``, then --out) in a fresh interpreter that first runs ``spies``
+    (patches printing what they see), with ``unset`` left out of its environment."""
+    code = ("import sys\n" + spies + "from harness import cli\n"
+            f"sys.exit(cli.main({list(args)!r} + ['--out', sys.argv[1]]))\n")
+    p = subprocess.run([sys.executable, "-c", code, str(tmp_path / "o")], capture_output=True, text=True, cwd=ROOT,
+                       env={k: v for k, v in os.environ.items() if k != unset}, timeout=300)
+    assert p.returncode == 0, p.stderr
+    return p.stdout
+
+
 @pytest.mark.skipif(not TWO_CPUS, reason="JSBSim flies ahead only with two CPUs or more")
 @pytest.mark.parametrize("extra", [[], ["--set", "truth.script=737_cruise.xml", "--set", "truth.manoeuvres=[]",
                                         "--set", "imu.rate_hz=120", "--duration", "3000"]])
@@ -245,20 +295,9 @@ def test_jsbsim_flown_ahead_gives_the_bytes_of_a_run_in_process(tmp_path, extra)
     """A run whose JSBSim flies in a child process (the default on two CPUs) writes every file
     byte for byte as the run in one process, for our own manoeuvres and for a script that ends
     before the duration asked (a last, short block)."""
-    args = ["run", "--no-plots", "--quiet", *(extra or ["--duration", "40"])]
-    runs = {}
-    for name, env in (("ahead", None), ("in_process", AHEAD_OFF)):
-        out = tmp_path / name
-        p = subprocess.run([sys.executable, "-m", "harness", *args, "--out", str(out)], cwd=ROOT, env=env,
-                           capture_output=True, text=True, timeout=600)
-        assert p.returncode == 0, p.stderr
-        runs[name] = (_run_files(out), json.loads((out / "summary.json").read_text()))
-    assert runs["ahead"][1]["truth_ahead"] is True and runs["in_process"][1]["truth_ahead"] is False
-    assert runs["ahead"][0] == runs["in_process"][0]
-    a, b = (dict(r[1]) for r in runs.values())
-    for k in ("wall_s", "loop_s", "speed_x_realtime", "filter_step_cpu_us", "filter_propagate_cpu_us", "truth_ahead"):
-        a.pop(k, None), b.pop(k, None)
-    assert a == b
+    runs = _both_ways(tmp_path, ["run", "--no-plots", "--quiet", *(extra or ["--duration", "40"])], AHEAD_OFF)
+    assert runs["ahead"]["truth_ahead"] is True and runs["in_process"]["truth_ahead"] is False
+    _same_figures(runs, "truth_ahead")
 
 
 def _group_gone(pgid, timeout=20.0):
@@ -281,17 +320,8 @@ def test_a_flight_that_fails_ahead_fails_the_run_as_in_process_and_leaves_no_pro
     (tmp_path / "down.yaml").write_text("extends: " + str(ROOT / "scenarios" / "default.yaml") + "\nname: down\n"
                                         "truth:\n  initial: {alt_m: 100}\n  environment:\n    gusts: [{start_s: 5, "
                                         "duration_s: 40, speed_mps: 0, up_mps: -30}]\n")
-    lines = {}
-    for name, env in (("ahead", None), ("in_process", AHEAD_OFF)):
-        p = subprocess.Popen([sys.executable, "-m", "harness", "run", str(tmp_path / "down.yaml"), "--quiet",
-                              "--no-plots", "--duration", "120", "--out", str(tmp_path / name)], cwd=ROOT, env=env,
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
-        _, err = p.communicate(timeout=600)
-        assert p.returncode == 2, err
-        assert len(err.strip().splitlines()) == 1, err
-        assert _group_gone(p.pid)
-        assert not (tmp_path / name).exists()
-        lines[name] = err.strip()
+    lines = _refused_both_ways(tmp_path, ["run", str(tmp_path / "down.yaml"), "--quiet", "--no-plots", "--duration",
+                                          "120"], AHEAD_OFF)
     assert lines["ahead"] == lines["in_process"] and "hit the ground" in lines["ahead"], lines
 
 
@@ -350,20 +380,16 @@ def test_the_child_flies_on_while_the_run_is_busy_and_its_rows_arrive_whole_and_
 def test_a_run_forks_its_flight_before_numba_is_imported(tmp_path):
     """Start-up: JSBSim starts flying before the run imports numba and its kernels (about 0.2 s
     here), which then load while the flight goes."""
-    code = ("import sys\n"
-            "import harness.truth.ahead as A\n"
-            "init = A.AheadTruth.__init__\n"
-            "def spy(self, *a):\n"
-            "    print('numba at the fork:', 'numba' in sys.modules, flush=True)\n"
-            "    init(self, *a)\n"
-            "A.AheadTruth.__init__ = spy\n"
-            "from harness import cli\n"
-            "sys.exit(cli.main(['run', '--quiet', '--no-plots', '--duration', '2', '--out', sys.argv[1]]))\n")
-    p = subprocess.run([sys.executable, "-c", code, str(tmp_path / "o")], capture_output=True, text=True, cwd=ROOT,
-                       env={k: v for k, v in os.environ.items() if k != "HARNESS_TRUTH_AHEAD"}, timeout=300)
-    assert p.returncode == 0, p.stderr
+    out = _spied_run(tmp_path, "import sys\n"
+                     "import harness.truth.ahead as A\n"
+                     "init = A.AheadTruth.__init__\n"
+                     "def spy(self, *a):\n"
+                     "    print('numba at the fork:', 'numba' in sys.modules, flush=True)\n"
+                     "    init(self, *a)\n"
+                     "A.AheadTruth.__init__ = spy\n",
+                     ["run", "--quiet", "--no-plots", "--duration", "2"], "HARNESS_TRUTH_AHEAD")
     if TWO_CPUS:
-        assert "numba at the fork: False" in p.stdout, p.stdout
+        assert "numba at the fork: False" in out, out
 
 
 @pytest.mark.skipif(not TWO_CPUS, reason="JSBSim flies ahead only with two CPUs or more")
@@ -387,57 +413,37 @@ def test_sigterm_to_the_group_ends_a_run_flying_ahead_as_terminated(tmp_path):
 READ_IN_PROCESS = {**os.environ, "HARNESS_READ_AHEAD": "0"}
 
 
-def _recorded_run(tmp_path, name, scenario, env, *extra):
-    out = tmp_path / name
-    p = subprocess.run([sys.executable, "-m", "harness", "run", scenario, "--quiet", "--no-plots", "--out", str(out),
-                        *extra], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
-    return p, out
-
-
 @pytest.mark.skipif(not TWO_CPUS, reason="the files are read ahead only with two CPUs or more")
 @pytest.mark.parametrize("scenario", ["scenarios/data/ardupilot-copter.yaml", "scenarios/data/drive-0708.yaml"])
 def test_files_read_ahead_give_the_bytes_of_a_run_reading_them_in_process(tmp_path, scenario):
     """A DataFlash log (IMU, GNSS, baro and the autopilot's estimate from one file, read once)
     and text files (an IMU log, an RTKLIB .pos): every file byte for byte as read in process,
     and summary.json's recorded.read_ahead says which way each went."""
-    runs = {}
-    for name, env in (("ahead", None), ("in_process", READ_IN_PROCESS)):
-        p, out = _recorded_run(tmp_path, name, scenario, env)
-        assert p.returncode == 0, p.stderr
-        runs[name] = (_run_files(out), json.loads((out / "summary.json").read_text()))
-    assert runs["ahead"][1]["recorded"]["read_ahead"] is True
-    assert runs["in_process"][1]["recorded"]["read_ahead"] is False
-    assert runs["ahead"][0] == runs["in_process"][0]
-    a, b = (dict(r[1]) for r in runs.values())
-    for k in ("wall_s", "loop_s", "speed_x_realtime", "filter_step_cpu_us", "filter_propagate_cpu_us", "recorded"):
-        a.pop(k, None), b.pop(k, None)
-    assert a == b
+    runs = _both_ways(tmp_path, ["run", scenario, "--quiet", "--no-plots"], READ_IN_PROCESS)
+    assert runs["ahead"]["recorded"]["read_ahead"] is True
+    assert runs["in_process"]["recorded"]["read_ahead"] is False
+    _same_figures(runs, "recorded")
 
 
 @pytest.mark.skipif(not TWO_CPUS, reason="the files are read ahead only with two CPUs or more")
 def test_a_log_read_ahead_is_read_once_in_the_child_and_before_numba_loads(tmp_path):
     """The DataFlash log, named by the IMU, GNSS, baro and autopilot sections and checked for the
     GNSS sigmas: read once, in the child, which starts before the run loads numba's compiler."""
-    code = ("import os, sys\n"
-            "import harness.flightlog.dataflash as D, harness.build as B, harness.forked as F\n"
-            "main, read, load, spawn = os.getpid(), D.read, B.load_numba, F.spawn\n"
-            "def spy(*a):\n"
-            "    print('read in', 'the run' if os.getpid() == main else 'the child', flush=True)\n"
-            "    return read(*a)\n"
-            "def loading():\n"
-            "    print('numba loads', flush=True)\n"
-            "    load()\n"
-            "def forking(work):\n"
-            "    print('fork', flush=True)\n"
-            "    return spawn(work)\n"
-            "D.read, B.load_numba, F.spawn = spy, loading, forking\n"
-            "from harness import cli\n"
-            "sys.exit(cli.main(['run', 'scenarios/data/ardupilot-copter.yaml', '--quiet', '--no-plots', '--out', "
-            "sys.argv[1]]))\n")
-    p = subprocess.run([sys.executable, "-c", code, str(tmp_path / "o")], capture_output=True, text=True, cwd=ROOT,
-                       env={k: v for k, v in os.environ.items() if k != "HARNESS_READ_AHEAD"}, timeout=300)
-    assert p.returncode == 0, p.stderr
-    said = p.stdout.splitlines()
+    out = _spied_run(tmp_path, "import os, sys\n"
+                     "import harness.flightlog.dataflash as D, harness.build as B, harness.forked as F\n"
+                     "main, read, load, spawn = os.getpid(), D.read, B.load_numba, F.spawn\n"
+                     "def spy(*a):\n"
+                     "    print('read in', 'the run' if os.getpid() == main else 'the child', flush=True)\n"
+                     "    return read(*a)\n"
+                     "def loading():\n"
+                     "    print('numba loads', flush=True)\n"
+                     "    load()\n"
+                     "def forking(work):\n"
+                     "    print('fork', flush=True)\n"
+                     "    return spawn(work)\n"
+                     "D.read, B.load_numba, F.spawn = spy, loading, forking\n",
+                     ["run", "scenarios/data/ardupilot-copter.yaml", "--quiet", "--no-plots"], "HARNESS_READ_AHEAD")
+    said = out.splitlines()
     assert said.count("fork") == 1 and said.count("read in the child") == 1 and "read in the run" not in said, said
     parent = [ln for ln in said if not ln.startswith("read in")]
     assert parent[:2] == ["fork", "numba loads"], said
@@ -471,16 +477,8 @@ def test_a_bad_file_read_ahead_is_refused_with_the_line_of_a_run_in_process(reco
         (d / f).write_text("\n".join(lines) + "\n")
     scenario = tmp_path / "rec.yaml"
     scenario.write_text((recorded_files / "rec.yaml").read_text().replace(str(recorded_files / "sim"), str(d)))
-    errs = {}
-    for name, env in (("ahead", None), ("in_process", READ_IN_PROCESS)):
-        p = subprocess.Popen([sys.executable, "-m", "harness", "run", str(scenario), "--quiet", "--no-plots", "--out",
-                              str(tmp_path / name)], cwd=ROOT, env=env, stdout=subprocess.PIPE,
-                             stderr=subprocess.PIPE, text=True, start_new_session=True)
-        _, err = p.communicate(timeout=300)
-        assert p.returncode == 2, err
-        assert _group_gone(p.pid) and not (tmp_path / name).exists()
-        errs[name] = err.strip()
-    assert len(errs["ahead"].splitlines()) == 1 and f"{file}: line {line}" in errs["ahead"], errs
+    errs = _refused_both_ways(tmp_path, ["run", str(scenario), "--quiet", "--no-plots"], READ_IN_PROCESS)
+    assert f"{file}: line {line}" in errs["ahead"], errs
     assert errs["ahead"] == errs["in_process"]
 
 

@@ -90,11 +90,12 @@ class Reads:
         """Take the child's results up to ``name``'s; stop it at the last, or where it is gone."""
         while name not in self.done:
             head = forked.read_exact(self.fd, HEADER.size)
-            payload = forked.read_exact(self.fd, HEADER.unpack(head)[1]) if head is not None else None
+            i, size = HEADER.unpack(head) if head is not None else (None, 0)
+            payload = forked.read_exact(self.fd, size) if head is not None else None
             if payload is None:           # gone early: the rest is read here
                 self.close()
                 return
-            self.done[self.names[HEADER.unpack(head)[0]]] = pickle.loads(payload)
+            self.done[self.names[i]] = pickle.loads(payload)
         if len(self.done) == len(self.names):
             self.close()
 

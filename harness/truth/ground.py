@@ -48,11 +48,10 @@ class Runway:
 
     def point(self, x, y):
         """(lat, lon) rad of the point x along the runway and y to its right (``frame``'s inverse)."""
-        from harness.ins.earth import radii
-        r_n, r_e = radii(self.lat)
+        from harness.ins.earth import offset_geodetic
         c, s = math.cos(self.heading), math.sin(self.heading)
-        n, e = x * c - y * s, x * s + y * c
-        return self.lat + n / (r_n + self.height), self.lon + e / ((r_e + self.height) * math.cos(self.lat))
+        lat, lon, _ = offset_geodetic(self.lat, self.lon, self.height, (x * c - y * s, x * s + y * c, 0.0))
+        return float(lat), float(lon)
 
 
 def course_to_line(line, st, lookahead=LOOKAHEAD_M):
